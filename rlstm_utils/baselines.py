@@ -1,0 +1,165 @@
+r"""Motion-model predictors: what surveillance trackers in service use.
+
+Each sees exactly what the networks see -- the last ``window`` reports
+(lat, lon, alt and their times) -- and predicts the next ``horizon`` reports.
+The time of a future report is not known in advance; every predictor
+assumes the next reports come at the window's mean interval
+:math:`\bar{\Delta}`, i.e. at :math:`\tau_h = h \bar{\Delta}` after the last.
+Positions are handled in the local East-North-Up frame of the last report.
+
+* ``cv``  -- constant velocity: least-squares line through the last ``m`` points;
+* ``ca``  -- constant acceleration: least-squares parabola through the last ``m``;
+* ``kf``  -- Kalman filter with a constant-velocity model (white-noise
+  acceleration, spectral density ``q``; measurement noise ``r``) run over the
+  window, then predicted ahead.
+
+Their settings (``m``; ``q``, ``r``) are chosen by grid search on the
+**training** trajectories only (:meth:`fit`). The Kalman filter is our own,
+vectorised over thousands of windows at once; ``tests/test_baselines.py``
+checks it against ``filterpy.kalman.KalmanFilter`` step by step.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from . import geo
+
+
+def to_local(X, T):
+    """Windows (N, W, 3) lat/lon/alt and times (N, W) -> ENU metres and seconds
+    relative to each window's last report, plus the reference point (N, 3)."""
+    ref = X[:, -1]
+    e, n, u = geo.geodetic_to_enu(X[..., 0], X[..., 1], X[..., 2],
+                                  ref[:, None, 0], ref[:, None, 1], ref[:, None, 2])
+    return np.stack([e, n, u], -1), T - T[:, -1:], ref
+
+
+def to_geodetic(P, ref):
+    """ENU predictions (N, H, 3) around ``ref`` (N, 3) -> lat/lon/alt (N, H, 3)."""
+    lat, lon, alt = geo.enu_to_geodetic(P[..., 0], P[..., 1], P[..., 2],
+                                        ref[:, None, 0], ref[:, None, 1], ref[:, None, 2])
+    return np.stack([lat, lon, alt], -1)
+
+
+def future_times(tau, horizon):
+    """tau_h = h * mean interval of the window, shape (N, horizon)."""
+    mean_dt = -tau[:, 0] / (tau.shape[1] - 1)
+    return mean_dt[:, None] * np.arange(1, horizon + 1)
+
+
+def polyfit_predict(P, tau, tau_f, degree, m):
+    """Least-squares polynomial of ``degree`` through the last ``m`` points, per axis."""
+    Pm, tm = P[:, -m:], tau[:, -m:]
+    A = np.stack([tm ** k for k in range(degree + 1)], -1)               # (N, m, d+1)
+    AtA = A.transpose(0, 2, 1) @ A + 1e-9 * np.eye(degree + 1)
+    coef = np.linalg.solve(AtA, A.transpose(0, 2, 1) @ Pm)               # (N, d+1, 3)
+    Af = np.stack([tau_f ** k for k in range(degree + 1)], -1)           # (N, H, d+1)
+    return Af @ coef
+
+
+def kalman_cv(z, tau, tau_f, q, r, v0_std=30.0):
+    """Constant-velocity Kalman filter over each row of ``z`` (M, W), one axis.
+
+    ``q`` (M,) acceleration noise spectral density (m^2/s^3), ``r`` (M,)
+    measurement std (m). Returns predicted positions at ``tau_f`` (M, H).
+    """
+    M, W = z.shape
+    x = np.stack([z[:, 0], np.zeros(M)], -1)                              # position, velocity
+    P = np.zeros((M, 2, 2))
+    P[:, 0, 0], P[:, 1, 1] = r ** 2, v0_std ** 2
+    for k in range(1, W):
+        dt = tau[:, k] - tau[:, k - 1]
+        x = np.stack([x[:, 0] + dt * x[:, 1], x[:, 1]], -1)              # predict
+        F = np.zeros((M, 2, 2))
+        F[:, 0, 0] = F[:, 1, 1] = 1
+        F[:, 0, 1] = dt
+        Q = q[:, None, None] * np.stack([np.stack([dt ** 3 / 3, dt ** 2 / 2], -1),
+                                         np.stack([dt ** 2 / 2, dt], -1)], -2)
+        P = F @ P @ F.transpose(0, 2, 1) + Q
+        S = P[:, 0, 0] + r ** 2                                            # update, H = [1, 0]
+        K = P[:, :, 0] / S[:, None]
+        x = x + K * (z[:, k] - x[:, 0])[:, None]
+        P = P - K[:, :, None] * P[:, None, 0, :]
+    return x[:, :1] + x[:, 1:] * tau_f
+
+
+class MotionModel:
+    """Common interface: ``fit(X, T, Y)`` on training windows, then ``predict(X, T)``."""
+
+    name = ""
+    grid: dict = {}
+
+    def __init__(self, horizon: int = 2, **params):
+        self.horizon = horizon
+        self.params = params or {k: v[0] for k, v in self.grid.items()}
+
+    def predict(self, X, T):
+        P, tau, ref = to_local(np.asarray(X, float), np.asarray(T, float))
+        return to_geodetic(self._predict_local(P, tau, future_times(tau, self.horizon)), ref)
+
+    def fit(self, X, T, Y):
+        """Grid search on training windows: pick the settings with the least mean 3D error."""
+        P, tau, ref = to_local(np.asarray(X, float), np.asarray(T, float))
+        e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2],
+                                      ref[:, None, 0], ref[:, None, 1], ref[:, None, 2])
+        target = np.stack([e, n, u], -1)
+        tau_f = future_times(tau, self.horizon)
+        self.scores = {}
+        for values in itertools.product(*self.grid.values()):
+            params = dict(zip(self.grid, values))
+            err = self._predict_local(P, tau, tau_f, **params) - target
+            self.scores[values] = float(np.sqrt((err ** 2).sum(-1)).mean())
+        best = min(self.scores, key=self.scores.get)
+        self.params = dict(zip(self.grid, best))
+        return self
+
+
+class ConstantVelocity(MotionModel):
+    name = "cv"
+    grid = {"m": [2, 3, 4, 6, 8, 11, 15]}
+
+    def _predict_local(self, P, tau, tau_f, **kw):
+        m = min(kw.get("m", self.params["m"]), P.shape[1])
+        return polyfit_predict(P, tau, tau_f, 1, m)
+
+
+class ConstantAcceleration(MotionModel):
+    name = "ca"
+    grid = {"m": [3, 4, 6, 8, 11, 15]}
+
+    def _predict_local(self, P, tau, tau_f, **kw):
+        m = min(kw.get("m", self.params["m"]), P.shape[1])
+        return polyfit_predict(P, tau, tau_f, 2, m)
+
+
+class KalmanCV(MotionModel):
+    name = "kf"
+    grid = {"q_h": [0.01, 0.1, 0.5, 2.0, 10.0], "r_h": [1.0, 3.0, 10.0, 30.0],
+            "q_v": [0.01, 0.1, 1.0], "r_v": [1.0, 3.0, 10.0]}
+
+    def _predict_local(self, P, tau, tau_f, **kw):
+        p = {**self.params, **kw}
+        N = len(P)
+        q = np.concatenate([np.full(2 * N, p["q_h"]), np.full(N, p["q_v"])])
+        r = np.concatenate([np.full(2 * N, p["r_h"]), np.full(N, p["r_v"])])
+        z = P.transpose(2, 0, 1).reshape(3 * N, -1)                       # axes stacked
+        out = kalman_cv(z, np.tile(tau, (3, 1)), np.tile(tau_f, (3, 1)), q, r)
+        return out.reshape(3, N, -1).transpose(1, 2, 0)
+
+    def fit(self, X, T, Y):
+        """Horizontal and vertical noise are independent: search them separately."""
+        full = self.grid
+        best = {}
+        for axes, keys in (("h", ("q_h", "r_h")), ("v", ("q_v", "r_v"))):
+            self.grid = {k: full[k] for k in keys}
+            self.params = {**{k: v[0] for k, v in full.items()}, **best}
+            sub = super().fit(X, T, Y)
+            best.update(sub.params)
+        self.grid = full
+        self.params = best
+        return self
+
+
+PHYSICS = {m.name: m for m in (ConstantVelocity, ConstantAcceleration, KalmanCV)}

@@ -1,0 +1,91 @@
+r"""The paper's error measures (eqs. 1-12) and the ones a reader can trust.
+
+Per predicted point (eqs. 1-3), in the paper's units:
+
+.. math:: Jx_t = \hat{Lat}_t - Lat_t, \quad Jy_t = \hat{Lon}_t - Lon_t, \quad
+          Jz_t = \hat{Alt}_t - Alt_t
+
+and three variants of the 3D error of eq. (4):
+
+* ``printed`` -- eq. (4) as printed, *dividing* the degree errors by 114,100
+  and 89,900: the horizontal terms become ~1e-10 m and J3d reduces to |Jz|;
+* ``paper`` -- the intended metres: Jx x 114,100 m/deg, Jy x 89,900 m/deg;
+* ``geodesic`` -- the length of the error vector in the WGS84 East-North-Up
+  frame at the true point. **The headline metric.**
+
+Eqs. (9)-(11) are called MSE in the paper but average *signed* errors; we
+report them as ``bias`` and add the mean absolute error and the RMSE, all in
+metres along north (x), east (y) and up (z).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from . import geo
+
+LAT_M, LON_M = 114_100.0, 89_900.0   # the paper's metres per degree
+
+
+def point_errors(pred, true) -> dict:
+    """Errors of predictions ``pred`` against ``true``, both (..., 3) lat/lon/alt."""
+    pred, true = np.asarray(pred, float), np.asarray(true, float)
+    jx, jy, jz = (pred - true)[..., 0], (pred - true)[..., 1], (pred - true)[..., 2]
+    e, n, u = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
+                                  true[..., 0], true[..., 1], true[..., 2])
+    return dict(
+        jx_deg=jx, jy_deg=jy, jz_m=jz,
+        north_m=n, east_m=e, up_m=u,
+        j3d_printed=np.sqrt((jx / LAT_M) ** 2 + (jy / LON_M) ** 2 + jz ** 2),
+        j3d_paper_m=np.sqrt((jx * LAT_M) ** 2 + (jy * LON_M) ** 2 + jz ** 2),
+        j3d_geodesic_m=np.sqrt(e ** 2 + n ** 2 + u ** 2),
+    )
+
+
+J3D = {"printed": "j3d_printed", "paper": "j3d_paper_m", "geodesic": "j3d_geodesic_m"}
+AXES = {"x (north)": "north_m", "y (east)": "east_m", "z (up)": "up_m"}
+
+
+def two_step_mean(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.DataFrame:
+    r"""Eq. (8): :math:`\bar{J3d}_t = (J3d_{t+1} + J3d_{t+2}) / 2` for every prediction step."""
+    keys = [c for c in ("dataset", "model", "repeat", "traj_id", "t") if c in results]
+    return results.groupby(keys, sort=False)[column].mean().reset_index()
+
+
+def axis_summary(results: pd.DataFrame, by=("model",)) -> pd.DataFrame:
+    """Per-axis MAE, RMSE and bias (signed mean, the paper's eqs. 9-11), metres."""
+    rows = []
+    for key, g in results.groupby(list(by), sort=False):
+        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
+        for label, col in AXES.items():
+            v = g[col].to_numpy()
+            row[f"mae_{col[:-2]}"] = np.abs(v).mean()
+            row[f"rmse_{col[:-2]}"] = np.sqrt((v ** 2).mean())
+            row[f"bias_{col[:-2]}"] = v.mean()
+        row["rmse_3d"] = np.sqrt((g.j3d_geodesic_m.to_numpy() ** 2).mean())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("model",),
+                   confidence: float = 0.95) -> pd.DataFrame:
+    """Mean error per repeat, then mean, std and a ``confidence`` interval across repeats.
+
+    The interval is Student's t over the repeat means. A deterministic
+    predictor (one repeat) gets std 0 and a zero-width interval.
+    """
+    per_rep = results.groupby(list(by) + ["repeat"], sort=False)[column].mean().reset_index()
+    counts = results.groupby(list(by), sort=False).size()
+    counts.index = [k if isinstance(k, tuple) else (k,) for k in counts.index]
+    rows = []
+    for key, g in per_rep.groupby(list(by), sort=False):
+        v = g[column].to_numpy()
+        n = len(v)
+        std = v.std(ddof=1) if n > 1 else 0.0
+        half = stats.t.ppf(0.5 + confidence / 2, n - 1) * std / np.sqrt(n) if n > 1 else 0.0
+        row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
+        row.update(mean=v.mean(), std=std, ci_low=v.mean() - half, ci_high=v.mean() + half,
+                   repeats=n, predictions=int(counts[key if isinstance(key, tuple) else (key,)]))
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -1,0 +1,138 @@
+"""RLSTM: the online recurrent training-prediction loop (Alg. 1, lines 8-18).
+
+Every test trajectory starts from a copy of the pretrained LSTM of its
+repeat. When point t arrives (t >= window + horizon = 17):
+
+1. train ``k`` Adam iterations, each on one window drawn at random from
+   points 1..t, continuing from the previous step's weights
+   (``carry=False`` resets to the pretrained weights at every step: an ablation);
+2. predict points t+1 and t+2 from the last ``window`` points.
+
+All (repeat x trajectory) copies advance together through the ensemble
+dimension; a copy whose trajectory has ended leaves the ensemble, so short
+trajectories never stall long ones. Copy (r, j) draws its windows from
+``numpy.random.default_rng([seeds[r], j])`` only, so it behaves the same
+alone or in a group.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from . import fast, models
+from .windows import first_step
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    iters: int = 300       # k: Adam iterations per received point
+    lr: float = 0.01
+    window: int = 15
+    horizon: int = 2
+    carry: bool = True     # keep weights (and Adam state) between steps, as the paper does
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass
+class OnlineResult:
+    """Predictions and timings of one lockstep run.
+
+    ``predictions[(r, j)]``: (n_steps_j, horizon, 3) normalised predictions made
+    at t = 17 .. n_j - horizon; ``before[(r, j)]`` the same from the weights
+    before that step's retraining (when recorded); ``step_seconds``: one row
+    per lockstep step (t, active copies, seconds for retrain + predict).
+    """
+
+    predictions: dict
+    before: dict
+    steps: np.ndarray
+    step_seconds: np.ndarray
+    active: np.ndarray
+    final: models.Ensemble | None = None
+    copies: list | None = None
+
+
+def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
+        record_before: bool = False, keep_final: bool = False, progress: bool = True,
+        use_fast: bool = True, traj_keys=None) -> OnlineResult:
+    """RLSTM on every (repeat r, trajectory j) pair in lockstep.
+
+    ``pretrained``: LSTM ensemble with one copy per repeat; ``trajectories``:
+    list of (n_j, 3) normalised arrays; ``seeds[r]`` seeds repeat r;
+    ``traj_keys[j]`` (default j) names trajectory j in the random streams.
+    """
+    R, J = pretrained.n_copies, len(trajectories)
+    span = first_step(cfg.window, cfg.horizon)
+    lengths = np.array([len(p) for p in trajectories])
+    last_t = lengths - cfg.horizon                                  # last step with known targets
+    copies = [(r, j) for r in range(R) for j in range(J) if last_t[j] >= span]
+    rep = torch.tensor([r for r, _ in copies])
+    traj = torch.tensor([j for _, j in copies])
+    pad = np.zeros((J, lengths.max(), 3), np.float32)
+    for j, p in enumerate(trajectories):
+        pad[j, :len(p)] = p
+    data = torch.as_tensor(pad)
+    keys = list(range(J)) if traj_keys is None else [int(k) for k in traj_keys]
+    rngs = [np.random.default_rng([int(seeds[r]), keys[j]]) for r, j in copies]
+
+    init = pretrained.select(rep)
+    model, opt = init.select(torch.arange(len(copies))), None
+    opt = fast.FlatAdam(model.flat, cfg.lr)
+    alive = np.arange(len(copies))            # positions in `copies` of the current members
+    preds = {c: [] for c in copies}
+    before = {c: [] for c in copies}
+    final = {}
+    steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
+    secs, active = [], []
+    step_fn = fast.loss_and_grad if use_fast else fast.autograd_loss_and_grad
+    offs = torch.arange(span)
+    for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=2.0):
+        done = last_t[traj[alive].numpy()] < t
+        if done.any():                         # trajectories that ended leave the ensemble
+            if keep_final:
+                for k in np.flatnonzero(done):
+                    final[int(alive[k])] = model.flat.detach()[k].clone()
+            keep = np.flatnonzero(~done)
+            model = model.select(keep)
+            opt = opt.select(model.flat, keep)
+            alive = alive[keep]
+        tj = traj[alive]
+        last = data[tj][:, None, t - cfg.window:t]                 # (E, 1, window, 3)
+        tic = time.perf_counter()
+        if record_before:
+            y0 = models.predict(model, last)[:, 0]
+        if not cfg.carry:
+            model = init.select(torch.as_tensor(alive))
+            opt = fast.FlatAdam(model.flat, cfg.lr)
+        n_windows = t - span + 1
+        u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
+        starts = torch.as_tensor(np.floor(u * n_windows).astype(np.int64))
+        for i in range(cfg.iters):
+            win = data[tj[:, None], starts[i][:, None] + offs].unsqueeze(1)
+            step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
+            opt.step()
+        y = models.predict(model, last)[:, 0]
+        secs.append(time.perf_counter() - tic)
+        active.append(len(alive))
+        for k, c in enumerate(alive):
+            preds[copies[c]].append(y[k])
+            if record_before:
+                before[copies[c]].append(y0[k])
+    if keep_final:
+        for k, c in enumerate(alive):
+            final[int(c)] = model.flat.detach()[k].clone()
+    out_final = None
+    if keep_final and copies:
+        out_final = init.select(torch.arange(len(copies)))
+        with torch.no_grad():
+            for c, w in final.items():
+                out_final.flat[c] = w
+    stack = lambda d: {c: np.array(v) for c, v in d.items()}  # noqa: E731
+    return OnlineResult(stack(preds), stack(before) if record_before else {}, steps,
+                        np.array(secs), np.array(active), out_final, copies)

@@ -1,0 +1,197 @@
+"""Figures. Every figure is saved through :func:`save` under ``reports/figures/``
+with a name that follows the paper (``fig3a_...``, ``fig4_...``)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from . import geo
+
+MODEL_ORDER = ["rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"]
+LABELS = {"rlstm": "RLSTM", "lstm": "LSTM", "bilstm": "Bi-LSTM", "rnn": "RNN", "mlp": "MLP",
+          "kf": "Kalman (CV)", "cv": "Const. velocity", "ca": "Const. accel."}
+COLORS = {"rlstm": "#d62728", "lstm": "#1f77b4", "bilstm": "#9467bd", "rnn": "#ff7f0e",
+          "mlp": "#8c564b", "kf": "#2ca02c", "cv": "#17becf", "ca": "#7f7f7f"}
+
+
+def save(fig, name: str, store, dpi: int = 130) -> Path:
+    """Save ``fig`` as ``reports/figures/<name>_<dataset>.png`` and return the path."""
+    path = store.figures / f"{name}_{store.dataset}.png"
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def ordered(models):
+    return [m for m in MODEL_ORDER if m in set(models)] + sorted(set(models) - set(MODEL_ORDER))
+
+
+def trajectory_map(df: pd.DataFrame, split: pd.DataFrame | None = None, ax=None, title=""):
+    """Ground tracks (lon, lat); test trajectories in red when ``split`` is given."""
+    ax = ax or plt.subplots(figsize=(6, 5))[1]
+    test = set(split.traj_id[split.extended_test.astype(str) == "True"]) if split is not None else set()
+    for tid, g in df.groupby("traj_id", sort=False):
+        ax.plot(g.lon, g.lat, lw=0.8, color="tab:red" if tid in test else "tab:blue", alpha=0.7)
+    ax.set(xlabel="longitude (deg)", ylabel="latitude (deg)", title=title)
+    if split is not None:
+        ax.plot([], [], color="tab:blue", label="train / unused")
+        ax.plot([], [], color="tab:red", label="held-out test")
+        ax.legend(loc="best", fontsize=8)
+    ax.set_aspect(1 / np.cos(np.radians(df.lat.mean())))
+    return ax
+
+
+def trajectories_3d(df: pd.DataFrame, n: int = 12, title=""):
+    """A few trajectories in 3D, local metres around the data's centre."""
+    fig = plt.figure(figsize=(6.5, 5))
+    ax = fig.add_subplot(projection="3d")
+    lat0, lon0 = df.lat.mean(), df.lon.mean()
+    for tid in list(dict.fromkeys(df.traj_id))[:n]:
+        g = df[df.traj_id == tid]
+        e, nn, _ = geo.geodetic_to_enu(g.lat, g.lon, 0.0, lat0, lon0, 0.0)
+        ax.plot(e / 1000, nn / 1000, g.alt, lw=1)
+    ax.set(xlabel="east (km)", ylabel="north (km)", zlabel="altitude (m)", title=title)
+    return fig
+
+
+def intervals_and_speeds(df: pd.DataFrame, title=""):
+    """Broadcast interval and ground speed distributions."""
+    dt = df.groupby("traj_id", sort=False).t.diff().dropna()
+    speed = pd.concat([pd.Series(geo.ground_speed(g.lat, g.lon, g.t))
+                       for _, g in df.groupby("traj_id", sort=False)]).dropna()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    axes[0].hist(dt.clip(upper=12), bins=np.arange(0, 12.25, 0.25), color="tab:blue")
+    axes[0].axvline(dt.median(), color="k", ls="--", label=f"median {dt.median():.2f} s")
+    axes[0].set(xlabel="interval between reports (s, clipped at 12)", ylabel="reports", title=title)
+    axes[0].legend()
+    axes[1].hist(speed.clip(upper=120), bins=60, color="tab:green")
+    axes[1].set(xlabel="ground speed between reports (m/s)", ylabel="reports")
+    fig.tight_layout()
+    return fig
+
+
+def cleaning_effect(summary: pd.DataFrame, title=""):
+    """Points and trajectories remaining after each cleaning rule."""
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    x = np.arange(len(summary))
+    ax.bar(x, summary.points, color="tab:blue")
+    ax.set_xticks(x, summary.rule, rotation=30, ha="right")
+    ax.set_ylabel("points remaining")
+    ax2 = ax.twinx()
+    ax2.plot(x, summary.trajectories, "o-", color="tab:red")
+    ax2.set_ylabel("trajectories", color="tab:red")
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def distributions(before: np.ndarray, after: np.ndarray, names=("lat", "lon", "alt")):
+    """Histograms per coordinate, raw (top) and normalised (bottom)."""
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5))
+    for k, name in enumerate(names):
+        axes[0, k].hist(before[:, k], bins=50, color="tab:gray")
+        axes[0, k].set_title(f"{name} (raw)")
+        axes[1, k].hist(after[:, k], bins=50, color="tab:blue")
+        axes[1, k].set_title(f"{name}* (Z-score)")
+    fig.tight_layout()
+    return fig
+
+
+def loss_curves(curves: dict, title=""):
+    """Smoothed training loss per model: mean over repeats with min-max band."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for arch, c in curves.items():
+        x = np.arange(len(c))
+        ax.plot(x, c.mean(1), label=LABELS.get(arch, arch), color=COLORS.get(arch))
+        ax.fill_between(x, c.min(1), c.max(1), alpha=0.2, color=COLORS.get(arch))
+    ax.set(yscale="log", xlabel="iteration", ylabel="loss alpha (eq. 12), running mean", title=title)
+    ax.legend()
+    return fig
+
+
+def fig3a(traj: pd.DataFrame, pred: np.ndarray, steps: np.ndarray, title="Predicted trajectory of T1"):
+    """Paper Fig. 3a: OTP, PTP (from the 18th point on) and their ground projections.
+
+    ``pred`` (n_steps, horizon, 3): predictions made at ``steps``; the one-step
+    predictions (t+1) form the PTP curve, as in the paper.
+    """
+    fig = plt.figure(figsize=(7, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    p = pred[:, 0]
+    z0 = min(traj.alt.min(), p[:, 2].min()) - 0.1 * (traj.alt.max() - traj.alt.min() + 1)
+    ax.plot(traj.lon, traj.lat, traj.alt, "o-", ms=2.5, color="tab:blue", label="OTP (original)")
+    ax.plot(p[:, 1], p[:, 0], p[:, 2], "^-", ms=2.5, color="tab:red", label="PTP (predicted)")
+    ax.plot(traj.lon, traj.lat, np.full(len(traj), z0), color="tab:blue", alpha=0.5, lw=1, label="GPOTP")
+    ax.plot(p[:, 1], p[:, 0], np.full(len(p), z0), color="tab:red", alpha=0.5, lw=1, ls="--", label="GPPTP")
+    ax.set(xlabel="longitude (deg)", ylabel="latitude (deg)", zlabel="altitude (m)", title=title)
+    ax.ticklabel_format(useOffset=False)
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def fig3b(step_error: pd.DataFrame, title="Average prediction error of T1 in 3D"):
+    """Paper Fig. 3b: eq. (8) two-step mean 3D error at each prediction step.
+
+    ``step_error``: columns ``t``, ``mean`` and optionally ``std`` (across repeats).
+    """
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    x = np.arange(1, len(step_error) + 1)
+    ax.plot(x, step_error["mean"], "o-", color="tab:red", label="RLSTM, mean over repeats")
+    if "std" in step_error:
+        ax.fill_between(x, step_error["mean"] - step_error["std"], step_error["mean"] + step_error["std"],
+                        color="tab:red", alpha=0.2, label="± 1 std")
+    ax.set(xlabel="prediction time step", ylabel="average 3D error (m)", title=title)
+    ax.legend()
+    return fig
+
+
+def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average prediction error of different algorithms"):
+    """Paper Fig. 4: mean 3D error per predictor, with each repeat as a dot and a 95 % interval."""
+    order = ordered(summary.model)
+    s = summary.set_index("model").loc[order]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    x = np.arange(len(order))
+    ax.bar(x, s["mean"], color=[COLORS.get(m, "gray") for m in order], alpha=0.8)
+    ax.errorbar(x, s["mean"], yerr=[s["mean"] - s.ci_low, s.ci_high - s["mean"]], fmt="none",
+                ecolor="k", capsize=4, label="95 % interval across repeats")
+    for k, m in enumerate(order):
+        v = per_repeat[per_repeat.model == m].iloc[:, -1].to_numpy()
+        ax.plot(np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)), v, "k.", ms=4)
+    for k, v in enumerate(s["mean"]):
+        ax.text(k, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, [LABELS.get(m, m) for m in order], rotation=20)
+    ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test trajectory"):
+    """Paper Fig. 5: grouped bars, one group per test trajectory T1..T7."""
+    order = ordered(per_traj.model)
+    names = sorted(per_traj.test_name.unique(), key=lambda s: int(s[1:]))
+    fig, ax = plt.subplots(figsize=(10, 4))
+    w = 0.8 / len(order)
+    for k, m in enumerate(order):
+        g = per_traj[per_traj.model == m].set_index("test_name").reindex(names)
+        ax.bar(np.arange(len(names)) + k * w - 0.4 + w / 2, g["mean"], w, yerr=g.get("std"),
+               color=COLORS.get(m, "gray"), label=LABELS.get(m, m), capsize=1.5, error_kw=dict(lw=0.6))
+    ax.axhline(10, color="k", ls=":", lw=1, label="10 m")
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
+    ax.legend(ncol=4, fontsize=8)
+    return fig
+
+
+def latency(step_seconds: np.ndarray, active: np.ndarray, interval_s: float = 2.0, title=""):
+    """Wall time of each online step against the broadcast interval."""
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    ax.plot(step_seconds, ".-", label="retrain + predict, all active copies")
+    ax.axhline(interval_s, color="tab:red", ls="--", label=f"broadcast interval {interval_s:g} s")
+    ax.set(xlabel="online step (t - 16)", ylabel="seconds", yscale="log", title=title)
+    ax2 = ax.twinx()
+    ax2.plot(active, color="tab:gray", alpha=0.5)
+    ax2.set_ylabel("copies in the ensemble", color="tab:gray")
+    ax.legend(fontsize=8)
+    return fig

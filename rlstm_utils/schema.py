@@ -1,0 +1,74 @@
+"""The tidy trajectory schema passed between all stages, and its validation.
+
+One row per ADS-B report:
+
+========== ======= ==========================================================
+column     unit    meaning
+========== ======= ==========================================================
+traj_id    --      trajectory identifier (str)
+flight_id  --      aircraft/flight the trajectory came from; splits use this
+t          s       time of the report (float seconds)
+lat, lon   degree  WGS84 latitude, longitude
+alt        m       altitude (barometric in ADS-B)
+========== ======= ==========================================================
+
+Optional columns such as ``source``, ``gs`` (m/s) or ``*_true`` ground truth
+travel along untouched.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+REQUIRED = ("traj_id", "flight_id", "t", "lat", "lon", "alt")
+NUMERIC = ("t", "lat", "lon", "alt")
+
+
+class DataError(ValueError):
+    """Input that cannot be used, with the place it was found."""
+
+    def __init__(self, message: str, *, file=None, column=None, row=None):
+        where = []
+        if file is not None:
+            where.append(f"file {file}")
+        if column is not None:
+            where.append(f"column '{column}'")
+        if row is not None:
+            where.append(f"row {row}")
+        self.file, self.column, self.row = file, column, row
+        super().__init__(f"{message} ({', '.join(where)})" if where else message)
+
+
+def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0) -> pd.DataFrame:
+    """Check structure and types; return a copy with ``traj_id``/``flight_id`` as str.
+
+    Raises :class:`DataError` naming the file, the column and the first bad row
+    (``row_offset`` + position, so a CSV reader can pass line numbers). Values
+    that are present but implausible (NaN, out of range, backwards time) are
+    *not* errors here: :mod:`rlstm_utils.cleaning` drops and logs them.
+
+    >>> validate(pd.DataFrame({"traj_id": [1], "flight_id": [1], "t": [0.0],
+    ...                        "lat": [47.0], "lon": [8.0], "alt": [500.0]})).dtypes["traj_id"]
+    dtype('O')
+    """
+    if df is None or len(df) == 0:
+        raise DataError("no rows: the input is empty", file=file)
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}",
+                        file=file, column=missing[0])
+    out = df.copy()
+    for col in NUMERIC:
+        values = pd.to_numeric(out[col], errors="coerce")
+        bad = values.isna() & out[col].notna()
+        if bad.any():
+            pos = int(np.flatnonzero(bad.to_numpy())[0])
+            raise DataError(f"non-numeric value {out[col].iloc[pos]!r}",
+                            file=file, column=col, row=pos + row_offset)
+        out[col] = values.astype(float)
+    for col in ("traj_id", "flight_id"):
+        if out[col].isna().any():
+            pos = int(np.flatnonzero(out[col].isna().to_numpy())[0])
+            raise DataError("missing identifier", file=file, column=col, row=pos + row_offset)
+        out[col] = out[col].astype(str)
+    return out

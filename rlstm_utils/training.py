@@ -1,0 +1,101 @@
+"""Pretraining protocol of the paper (Alg. 1, lines 2-7; Sec. IV).
+
+``epochs`` (e = 2) passes; in each, every training trajectory gets
+``iters_per_traj`` (k = 300) Adam iterations; each iteration draws one random
+start x and trains on one window (batch of one): points x..x+14 in, x+15 and
+x+16 as targets, loss alpha of eq. (12) on normalised coordinates.
+
+All ``E`` copies (repeats) take each step together. Copy k's randomness --
+its initial weights, its order of trajectories in each epoch, its window
+starts -- comes from its own seed only, so it trains exactly as it would
+alone (``tests/test_training.py``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from . import fast, models
+from .windows import first_step
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 2             # e
+    iters_per_traj: int = 300   # k
+    lr: float = 0.01            # Adam learning rate
+    window: int = 15
+    horizon: int = 2
+
+    def to_dict(self):
+        return asdict(self)
+
+
+def schedule(lengths, seed: int, cfg: TrainConfig) -> np.ndarray:
+    """Window starts of one copy, as indices into the concatenated points.
+
+    Returns (epochs * n_traj * iters_per_traj,) int64. Trajectory order is
+    shuffled per epoch; starts are uniform over each trajectory's windows.
+    """
+    lengths = np.asarray(lengths)
+    span = first_step(cfg.window, cfg.horizon)
+    if (lengths < span).any():
+        raise ValueError(f"training trajectories need >= {span} points")
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(cfg.epochs):
+        for j in rng.permutation(len(lengths)):
+            n_windows = lengths[j] - span + 1
+            starts = np.floor(rng.random(cfg.iters_per_traj) * n_windows).astype(np.int64)
+            out.append(offsets[j] + starts)
+    return np.concatenate(out)
+
+
+def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = TrainConfig(),
+             use_fast: bool = True, progress: bool = True, desc: str = ""):
+    """Train every copy of ``model`` in lockstep; copy k uses ``seeds[k]``.
+
+    ``trajectories``: list of (n_i, 3) arrays of normalised lat, lon, alt.
+    Returns ``(losses, seconds)``: losses (n_steps, E) float32.
+    """
+    points = torch.as_tensor(np.concatenate(trajectories), dtype=torch.float32)
+    lengths = [len(t) for t in trajectories]
+    starts = torch.as_tensor(np.stack([schedule(lengths, s, cfg) for s in seeds], 1))
+    span = torch.arange(first_step(cfg.window, cfg.horizon))
+    opt = fast.FlatAdam(model.flat, cfg.lr)
+    step = fast.loss_and_grad if use_fast else fast.autograd_loss_and_grad
+    losses = np.empty((len(starts), model.n_copies), np.float32)
+    t0 = time.perf_counter()
+    for s in tqdm(range(len(starts)), desc=desc or f"pretrain {model.arch}", disable=not progress,
+                  mininterval=2.0):
+        win = points[starts[s][:, None] + span].unsqueeze(1)          # (E, 1, w + h, 3)
+        losses[s] = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:]).numpy()
+        opt.step()
+    return losses, time.perf_counter() - t0
+
+
+def smooth(losses: np.ndarray, n: int = 300) -> np.ndarray:
+    """Running mean over ``n`` iterations (one trajectory's worth), for loss curves."""
+    if len(losses) < n:
+        return losses
+    c = np.cumsum(np.insert(losses, 0, 0, axis=0), axis=0)
+    return (c[n:] - c[:-n]) / n
+
+
+def pretrain_all(archs, trajectories, seeds, cfg: TrainConfig = TrainConfig(), progress: bool = True):
+    """Build and pretrain every architecture in ``archs`` (one copy per seed).
+
+    Returns {arch: (model, losses (n_steps, E), seconds)}.
+    """
+    out = {}
+    for arch in archs:
+        model = models.build(arch, n_copies=len(seeds), seeds=seeds, window=cfg.window,
+                             horizon=cfg.horizon)
+        losses, secs = pretrain(model, trajectories, seeds, cfg, progress=progress)
+        out[arch] = (model, losses, secs)
+    return out
