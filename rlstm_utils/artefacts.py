@@ -123,6 +123,17 @@ class Store:
         return [scaler.transform(groups[i][list(COORDS)].to_numpy()).astype(np.float32) for i in ids], ids
 
     # 03 / 04 ---------------------------------------------------------------
+    def save_physics(self, physics: dict, horizon: int):
+        (self.models / "physics.json").write_text(json.dumps(
+            {name: dict(params=m.params, horizon=horizon) for name, m in physics.items()}, indent=1))
+
+    def physics(self) -> dict:
+        """The motion models with the settings chosen on this dataset's training set."""
+        from .baselines import PHYSICS
+
+        saved = json.loads((self.models / "physics.json").read_text())
+        return {n: PHYSICS[n](horizon=d["horizon"], **d["params"]) for n, d in saved.items()}
+
     def save_results(self, name: str, results: pd.DataFrame):
         results.to_parquet(self.results / f"{name}.parquet", index=False)
 

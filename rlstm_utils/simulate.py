@@ -192,8 +192,10 @@ def simulate(n_trajectories: int = 74, seed: int = 0, config: SimConfig | None =
         n_points = int(rng.integers(*cfg.points))
         ts, ps = _fly(rng, vehicle, cfg, duration=n_points * 2.6 / (1 - cfg.p_lost) + 10)
         times, truth, meas = _broadcast(rng, ts, ps, n_points, cfg)
-        lat, lon, alt = geo.enu_to_geodetic(meas[:, 0], meas[:, 1], meas[:, 2], lat0, lon0, alt0)
-        lat_t, lon_t, alt_t = geo.enu_to_geodetic(truth[:, 0], truth[:, 1], truth[:, 2], lat0, lon0, alt0)
+        # horizontal position from the local frame; altitude is the (barometric) height itself
+        lat, lon, _ = geo.enu_to_geodetic(meas[:, 0], meas[:, 1], 0.0, lat0, lon0, alt0)
+        lat_t, lon_t, _ = geo.enu_to_geodetic(truth[:, 0], truth[:, 1], 0.0, lat0, lon0, alt0)
+        alt, alt_t = alt0 + meas[:, 2], alt0 + truth[:, 2]
         tid = f"sim-{i:03d}"
         frames.append(pd.DataFrame(dict(
             traj_id=tid, flight_id=tid, t=times, lat=lat, lon=lon, alt=alt,

@@ -78,7 +78,7 @@ def adsb_real(max_alt_m: float = 1524.0, max_gs_kt: float = 160.0,
 
     >>> df = adsb_real(samples=("rega_zh",))
     >>> df.flight_id.unique().tolist(), bool(df.alt.max() < 1524.0)
-    (['rega_zh'], True)
+    (['rega_zh-4b43ac'], True)
     """
     frames = []
     for df in _traffic_samples(samples):

@@ -1,0 +1,91 @@
+"""``reports/index.html``: one page with the headline tables, Figs. 3-5 and links."""
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import pandas as pd
+
+from .plots import LABELS
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.45}
+h1{margin-bottom:.2em} h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.92em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right} th{background:#f3f3f3}
+td:first-child,th:first-child{text-align:left}
+.figs{display:grid;grid-template-columns:1fr 1fr;gap:1em} .figs img{width:100%;border:1px solid #eee}
+.meta{color:#666;font-size:.9em} .yes{color:#1a7f37;font-weight:600} .no{color:#c62828;font-weight:600}
+.note{background:#fff8e1;border-left:4px solid #f9a825;padding:.5em 1em}
+"""
+
+FIGURES = [("fig3a_T1_trajectory", "Fig. 3a — predicted trajectory of T1 (RLSTM)"),
+           ("fig3b_T1_error", "Fig. 3b — average 3D error of T1 at each step"),
+           ("fig4_mean_error", "Fig. 4 — mean 3D error of each predictor (T1..T7)"),
+           ("fig5_per_trajectory", "Fig. 5 — mean 3D error per test trajectory")]
+
+
+def _headline(out: Path, ds: str) -> str:
+    parts = []
+    for name, label in (("T1-T7", "the paper's 7 test trajectories"), ("extended", "the extended test set")):
+        f = out / "results" / ds / f"table_{name}.csv"
+        if not f.exists():
+            continue
+        t = pd.read_csv(f, index_col=0)
+        t = pd.DataFrame({
+            "predictor": [LABELS.get(m, m) for m in t.index],
+            "3D error, mean (m)": t["J3d mean (m)"].map("{:.2f}".format),
+            "± std across repeats": t["std"].map("{:.2f}".format),
+            "95 % interval": [f"{a:.2f} – {b:.2f}" for a, b in zip(t["95% CI low"], t["95% CI high"])],
+            "MAE x / y / z (m)": [f"{a:.1f} / {b:.1f} / {c:.1f}" for a, b, c in
+                                  zip(t["MAE x"], t["MAE y"], t["MAE z"])],
+        })
+        parts.append(f"<h3>Geodesic 3D error on {label}</h3>" + t.to_html(index=False, escape=True))
+    return "".join(parts)
+
+
+def _claims(out: Path, ds: str) -> str:
+    f = out / "results" / ds / "paper_claims.csv"
+    if not f.exists():
+        return ""
+    c = pd.read_csv(f)
+    rows = "".join(
+        f"<tr><td>{html.escape(r.claim)}</td><td>{html.escape(str(r.paper))}</td><td>{html.escape(str(r.ours))}</td>"
+        f"<td class={'yes' if r.supported else 'no'}>{'supported' if r.supported else 'not supported'}</td></tr>"
+        for r in c.itertuples())
+    return ("<h3>The paper's claims against these runs</h3><table><tr><th>claim</th><th>paper</th>"
+            f"<th>ours (T1..T7)</th><th>verdict</th></tr>{rows}</table>")
+
+
+def render(out: Path, manifest: dict) -> str:
+    sections = []
+    for ds in manifest["datasets"]:
+        figs = "".join(f'<figure><img src="figures/{f}_{ds}.png" alt="{html.escape(cap)}">'
+                       f"<figcaption>{html.escape(cap)}</figcaption></figure>"
+                       for f, cap in FIGURES if (out / "figures" / f"{f}_{ds}.png").exists())
+        links = "".join(
+            f"<tr><td>{nb}</td><td><a href='{ds}/{nb}.nocode.html'>read</a></td>"
+            f"<td><a href='{ds}/{nb}.html'>with code</a></td><td><a href='{ds}/{nb}.ipynb'>.ipynb</a></td>"
+            f"<td>{manifest['wall_s'][ds][nb]:.1f} s</td></tr>" for nb in manifest["wall_s"][ds])
+        sections.append(
+            f"<h2>Dataset <code>{ds}</code></h2>{_headline(out, ds)}{_claims(out, ds)}"
+            f"<div class=figs>{figs}</div><h3>Notebooks</h3><table><tr><th>chapter</th><th>without code</th>"
+            f"<th>with code</th><th>notebook</th><th>wall time</th></tr>{links}</table>")
+    m = manifest
+    return f"""<!doctype html><html lang=en><head><meta charset=utf-8>
+<title>RLSTM UAV trajectory prediction — report</title><style>{CSS}</style></head><body>
+<h1>RLSTM UAV trajectory prediction — report</h1>
+<p class=meta>Profile <b>{html.escape(m['profile'])}</b> · commit <code>{html.escape(m['commit'][:10])}</code>
+{'(with uncommitted changes)' if m.get('dirty') else ''} · {html.escape(m['created'])} ·
+total wall time {m['wall_s_total']:.0f} s on {m['machine']['cpus']} CPU cores ·
+<a href="manifest.json">manifest.json</a></p>
+<p>Regenerated from <i>Recurrent LSTM-based UAV Trajectory Prediction with ADS-B Information</i>:
+RLSTM (an LSTM retrained on each trajectory's own history at every new ADS-B point) against
+the frozen MLP, RNN, LSTM and Bi-LSTM of the paper and three motion models the paper leaves out
+(constant velocity, constant acceleration, Kalman filter). All predictors are scored on the
+same (trajectory, t) pairs; networks over {html.escape(str(m['parameters'][m['datasets'][0]].get('profile')))}-profile
+repeats. The headline metric is the geodesic 3D error (WGS84 East-North-Up), not the
+printed eq. 4, which measures altitude only (chapter 3).</p>
+{''.join(sections)}
+</body></html>"""

@@ -1,0 +1,171 @@
+"""The report: notebooks 01 -> 05 run headless by papermill, for each dataset.
+
+Writes under ``reports/`` (or ``--out``):
+
+* ``<dataset>/NN_name.ipynb`` -- the executed notebooks, and their HTML
+  (``.html`` with code, ``.nocode.html`` without);
+* ``figures/``, ``results/`` -- written by the notebooks themselves;
+* ``index.html`` -- one page with the headline tables and figures;
+* ``manifest.json`` -- commit, profile, parameters, package versions, wall times.
+
+A run first removes ``index.html`` and ``manifest.json``; they are written
+only when every notebook succeeded, so a failed run never leaves a report
+that looks complete. On failure the executed notebook stays for inspection
+and the error names the notebook and the cell.
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+
+from . import paths
+from .checkpoints import git_commit
+
+NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis")
+PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pyproj", "filterpy",
+            "papermill", "nbconvert", "rlstm-utils")
+
+
+class ReportError(RuntimeError):
+    pass
+
+
+def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=NOTEBOOKS,
+                params: dict | None = None, source: Path | None = None) -> dict:
+    """Run the notebooks for one dataset in order; stop at the first failure.
+
+    Returns {"timings": {notebook: seconds}, "parameters": {...}} or raises
+    :class:`ReportError` naming the notebook and cell.
+    """
+    import papermill as pm
+
+    folder = out / dataset
+    folder.mkdir(parents=True, exist_ok=True)
+    parameters = dict(dataset=dataset, profile=profile, reports_root=str(out),
+                      data_root=str(data_root) if data_root else "", **(params or {}))
+    timings = {}
+    for k, name in enumerate(notebooks):
+        target = folder / f"{name}.ipynb"
+        print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
+        tic = time.perf_counter()
+        try:
+            pm.execute_notebook(Path(source or paths.NOTEBOOKS) / f"{name}.ipynb", target, parameters=parameters,
+                                cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3")
+        except pm.PapermillExecutionError as exc:
+            raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
+                              f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
+                              f"  the executed notebook is kept at {target}") from None
+        timings[name] = round(time.perf_counter() - tic, 2)
+        print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} done in {timings[name]:.1f} s", flush=True)
+    return dict(timings=timings, parameters=parameters)
+
+
+def _convert(nb_path: Path):
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    nb = nbformat.read(nb_path, as_version=4)
+    for exclude, suffix in ((False, ".html"), (True, ".nocode.html")):
+        body, _ = HTMLExporter(exclude_input=exclude, exclude_input_prompt=exclude,
+                               exclude_output_prompt=exclude).from_notebook_node(nb)
+        nb_path.with_suffix(suffix).write_text(body)
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version()}
+    for p in PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = None
+    return out
+
+
+def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None,
+        data_root: Path | None = None, jobs: int = 2, params: dict | None = None,
+        source: Path | None = None) -> Path:
+    """Run everything and write the report; returns the path of ``index.html``."""
+    out = Path(out or paths.REPORTS).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("index.html", "manifest.json"):
+        (out / stale).unlink(missing_ok=True)
+    started = time.perf_counter()
+    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source)
+    for ds in datasets:
+        for name in NOTEBOOKS:
+            _convert(out / ds / f"{name}.ipynb")
+    total = time.perf_counter() - started
+    manifest = dict(
+        created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        commit=git_commit(), dirty=_dirty(), profile=profile, datasets=list(datasets),
+        command=" ".join(sys.argv), wall_s_total=round(total, 1),
+        wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
+        parameters={ds: runs[ds]["parameters"] for ds in datasets},
+        packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
+    )
+    from . import index
+
+    (out / "index.html").write_text(index.render(out, manifest))
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    print(f"report: {out / 'index.html'}  ({total:.0f} s)")
+    return out / "index.html"
+
+
+def _dirty() -> bool:
+    try:
+        r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=paths.PROJECT_ROOT,
+                           capture_output=True, text=True, check=True)
+        return bool(r.stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        return False
+
+
+def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
+    """One child process per dataset (at most ``jobs`` at a time); the first failure stops all."""
+    if jobs <= 1 or len(datasets) == 1:
+        return {ds: run_dataset(ds, profile, out, data_root, params=params, source=source) for ds in datasets}
+    pending, running, results = list(datasets), {}, {}
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                ds = pending.pop(0)
+                cmd = [sys.executable, "-m", "rlstm_utils", "_dataset", "--dataset", ds, "--profile", profile,
+                       "--out", str(out), "--result", str(out / ds / "_run.json")]
+                if data_root:
+                    cmd += ["--data-root", str(data_root)]
+                if params:
+                    cmd += ["--params", json.dumps(params)]
+                if source:
+                    cmd += ["--notebooks", str(source)]
+                running[ds] = subprocess.Popen(cmd, start_new_session=True)
+            time.sleep(0.5)
+            for ds, proc in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                del running[ds]
+                result = out / ds / "_run.json"
+                info = json.loads(result.read_text()) if result.exists() else {"error": "no result"}
+                result.unlink(missing_ok=True)
+                if proc.returncode != 0 or "error" in info:
+                    raise ReportError(info.get("error", f"[{ds}] exited with {proc.returncode}"))
+                results[ds] = info
+    finally:
+        for proc in running.values():
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    return results
+
+
+def html_escape(s) -> str:
+    return html.escape(str(s))

@@ -1,0 +1,30 @@
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def make_traj(n=30, traj_id="a", flight_id=None, dt=2.0, lat0=36.0, lon0=120.0, v_north=10.0, alt=100.0):
+    """A straight, steady trajectory in the tidy schema (v_north m/s)."""
+    t = np.arange(n) * dt
+    return pd.DataFrame(dict(traj_id=traj_id, flight_id=flight_id or traj_id, t=t,
+                             lat=lat0 + v_north * t / 111_000.0, lon=lon0, alt=alt))
+
+
+@pytest.fixture
+def traj():
+    return make_traj
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory):
+    """The whole report, quick profile, both datasets, into a temporary folder."""
+    from rlstm_utils import report
+
+    root = tmp_path_factory.mktemp("report")
+    out, data = root / "reports", root / "data"
+    index = report.run(profile="quick", out=out, data_root=data, jobs=2)
+    return dict(index=index, out=out, data=data)

@@ -1,0 +1,33 @@
+"""The hand-written backward passes agree with autograd on the reference cells."""
+import pytest
+import torch
+
+from rlstm_utils import fast, models
+
+
+@pytest.mark.parametrize("arch", models.ARCHS)
+@pytest.mark.parametrize("E, B", [(1, 1), (4, 3)])
+def test_fast_gradients_equal_autograd(arch, E, B):
+    torch.manual_seed(E * 10 + B)
+    m = models.build(arch, E, seeds=range(E))
+    X, Y = torch.randn(E, B, 15, 3), torch.randn(E, B, 2, 3)
+    loss_ref = fast.autograd_loss_and_grad(m, X, Y)
+    g_ref = m.flat.grad.clone()
+    m.flat.grad = None
+    loss = fast.loss_and_grad(m, X, Y)
+    torch.testing.assert_close(loss, loss_ref, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(m.flat.grad, g_ref, atol=1e-6, rtol=1e-4)
+
+
+def test_fast_training_follows_the_reference_path():
+    """Ten Adam steps: the fast path and autograd land on the same weights."""
+    a, b = models.build("lstm", 2, seeds=[0, 1]), models.build("lstm", 2, seeds=[0, 1])
+    oa, ob = fast.FlatAdam(a.flat), fast.FlatAdam(b.flat)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(10):
+        X, Y = torch.randn(2, 1, 15, 3, generator=g), torch.randn(2, 1, 2, 3, generator=g)
+        fast.loss_and_grad(a, X, Y)
+        oa.step()
+        fast.autograd_loss_and_grad(b, X, Y)
+        ob.step()
+    torch.testing.assert_close(a.flat, b.flat, atol=1e-5, rtol=0)

@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+from rlstm_utils import metrics, models, normalise, online, simulate, training
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """A pretrained LSTM and a steady turn it has never seen."""
+    df = simulate.simulate(10, seed=2)
+    scaler = normalise.ZScore.fit(df)
+    trajs = [scaler.transform(g[["lat", "lon", "alt"]].to_numpy()).astype(np.float32)
+             for _, g in df.groupby("traj_id")]
+    model = models.build("lstm", 2, seeds=[0, 1])
+    training.pretrain(model, trajs, [0, 1], training.TrainConfig(epochs=1, iters_per_traj=30), progress=False)
+    # a steady 200 m-radius turn at 8 m/s, 2.5 s between reports: 40 points
+    t = np.arange(40) * 2.5
+    ang = 8.0 * t / 200.0
+    lat = 36.0 + 200 * np.sin(ang) / 111_000
+    lon = 120.0 + 200 * (1 - np.cos(ang)) / 90_000
+    turn = np.stack([lat, lon, np.full_like(lat, 80.0)], 1)
+    return model, scaler, scaler.transform(turn).astype(np.float32), turn
+
+
+def errors(pred_norm, scaler, truth, steps):
+    target = np.stack([truth[steps], truth[steps + 1]], 1)
+    return metrics.point_errors(scaler.inverse(pred_norm), target)["j3d_geodesic_m"].mean()
+
+
+def test_online_retraining_lowers_the_error_on_a_turn(setup):
+    model, scaler, turn_norm, turn = setup
+    cfg = online.OnlineConfig(iters=40)
+    res = online.run(model, [turn_norm], [0, 1], cfg, record_before=True, progress=False)
+    steps = res.steps
+    frozen = models.predict(model, np.stack([turn_norm[t - 15:t] for t in steps]))   # (E, N, 2, 3)
+    for r in range(2):
+        e_online = errors(res.predictions[(r, 0)], scaler, turn, steps)
+        e_frozen = errors(frozen[r], scaler, turn, steps)
+        assert e_online < 0.5 * e_frozen
+    assert res.predictions[(0, 0)].shape == (len(steps), 2, 3)
+    assert steps[0] == 17 and steps[-1] == 38
+
+
+def test_online_is_reproducible_and_copies_are_independent(setup):
+    model, scaler, turn_norm, _ = setup
+    other = turn_norm[::-1].copy()[:30]
+    cfg = online.OnlineConfig(iters=10)
+    a = online.run(model, [turn_norm, other], [5, 6], cfg, progress=False)
+    b = online.run(model, [turn_norm, other], [5, 6], cfg, progress=False)
+    for key in a.predictions:
+        assert np.array_equal(a.predictions[key], b.predictions[key])
+    alone = online.run(model.select([1]), [other], [6], cfg, progress=False, traj_keys=[1])
+    np.testing.assert_allclose(alone.predictions[(0, 0)], a.predictions[(1, 1)], atol=1e-6)
+    assert a.active.tolist()[0] == 4 and a.active.tolist()[-1] == 2    # short trajectory left
+
+
+def test_reset_ablation_and_final_models(setup):
+    model, _, turn_norm, _ = setup
+    res = online.run(model, [turn_norm], [0, 1], online.OnlineConfig(iters=5, carry=False),
+                     keep_final=True, progress=False)
+    assert res.final.n_copies == 2
+    assert not np.array_equal(res.final.flat.detach().numpy(), model.flat.detach().numpy())

@@ -1,0 +1,100 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rlstm_utils import simulate, sources
+from rlstm_utils.schema import REQUIRED, DataError
+
+
+def test_adsb_real_schema_and_units():
+    df = sources.adsb_real(samples=("rega_zh", "samu31"), max_alt_m=1000.0)
+    assert list(df.columns[:6]) == list(REQUIRED)
+    assert set(df.flight_id) == {"rega_zh-4b43ac", "samu31-39ac45"}
+    assert df.alt.max() < 1000.0                          # metres, after conversion from feet
+    raw = __import__("traffic.data.samples", fromlist=["x"]).samu31.data
+    ft = float(raw.altitude.iloc[0])
+    assert df[df.flight_id == "samu31-39ac45"].alt.iloc[0] == pytest.approx(ft * 0.3048)
+    assert (df.groupby("flight_id").t.min() == 0).all()
+
+
+def test_adsb_real_collection_is_one_flight_per_aircraft():
+    df = sources.adsb_real(samples=("quickstart",))
+    assert df.flight_id.str.startswith("quickstart-").all()
+    assert df.flight_id.nunique() > 100
+    assert df.gs.max() < 160 * 1852 / 3600 + 1e-6
+
+
+def test_uav_sim_is_deterministic_and_mirrors_the_paper():
+    a, b = simulate.simulate(10, seed=4), simulate.simulate(10, seed=4)
+    pd.testing.assert_frame_equal(a, b)
+    assert not a.equals(simulate.simulate(10, seed=5))
+    full = simulate.simulate()
+    sizes = full.groupby("traj_id").size()
+    assert len(sizes) == 74 and (sizes > 25).all()
+    dt = full.groupby("traj_id").t.diff().dropna()
+    assert 2.0 <= dt.median() <= 3.0
+    assert set(full.vehicle) == {"multirotor", "fixed-wing"}
+
+
+def test_uav_sim_noise_and_altitude_steps():
+    df = simulate.simulate(3, seed=1, config=simulate.SimConfig(alt_step_ft=25.0))
+    step = 25 * 0.3048
+    assert np.allclose(np.round(df.alt / step) * step, df.alt)
+    err = np.hypot((df.lat - df.lat_true) * 111_000, (df.lon - df.lon_true) * 90_000)
+    assert 0.5 < err.mean() < 10                          # a few metres of GNSS noise
+
+
+def write(tmp_path, text, name="in.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_read_csv_with_mapping_and_units(tmp_path):
+    p = write(tmp_path, "icao24,time,latitude,longitude,baroaltitude\n"
+                        "abc,2021-01-01T00:00:00Z,47.0,8.0,1000\nabc,2021-01-01T00:00:02Z,47.001,8.0,1010\n")
+    df = sources.read_csv(p, columns={"icao24": "flight_id", "time": "t", "latitude": "lat",
+                                      "longitude": "lon", "baroaltitude": "alt"},
+                          time_unit="datetime", alt_unit="ft")
+    assert df.t.tolist() == [0.0, 2.0]
+    assert df.alt.iloc[0] == pytest.approx(304.8)
+    assert df.traj_id.tolist() == ["abc", "abc"]
+
+
+@pytest.mark.parametrize("text, column, row", [
+    ("traj_id,t,lat,lon\na,0,47,8\n", "alt", None),                       # missing column
+    ("traj_id,flight_id,t,lat,lon,alt\na,a,0,47,8,100\na,a,2,north,8,100\n", "lat", 2),   # non-numeric
+])
+def test_read_csv_errors_name_column_and_row(tmp_path, text, column, row):
+    p = write(tmp_path, text)
+    with pytest.raises(DataError) as err:
+        sources.read_csv(p)
+    msg = str(err.value)
+    assert str(p) in msg and f"column '{column}'" in msg
+    if row is not None:
+        assert f"row {row}" in msg
+
+
+@pytest.mark.parametrize("text", ["", "traj_id,flight_id,t,lat,lon,alt\n"])
+def test_read_csv_empty(tmp_path, text):
+    with pytest.raises(DataError, match="empty"):
+        sources.read_csv(write(tmp_path, text))
+
+
+def test_read_csv_missing_file(tmp_path):
+    with pytest.raises(DataError, match="not found"):
+        sources.read_csv(tmp_path / "nope.csv")
+
+
+def test_materialise_writes_once_and_never_overwrites(tmp_path):
+    csv = sources.materialise("uav-sim", root=tmp_path, n_trajectories=3, seed=0)
+    before = (csv.read_bytes(), csv.stat().st_mtime_ns)
+    again = sources.materialise("uav-sim", root=tmp_path, n_trajectories=3, seed=0)
+    assert again == csv and (csv.read_bytes(), csv.stat().st_mtime_ns) == before
+    with pytest.raises(FileExistsError, match="never overwritten"):
+        sources.materialise("uav-sim", root=tmp_path, n_trajectories=4, seed=0)
+    assert json.loads((csv.parent / "source.json").read_text())["params"]["n_trajectories"] == 3
+    back = sources.read_raw("uav-sim", root=tmp_path)
+    assert len(back) == len(simulate.simulate(3, seed=0))

@@ -1,0 +1,63 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from rlstm_utils import cleaning, normalise, simulate, split
+from conftest import make_traj
+
+
+def corpus():
+    # 40 flights with 1-3 trajectories each
+    parts, k = [], 0
+    for f in range(40):
+        for p in range(1 + f % 3):
+            parts.append(make_traj(30 + (k % 5), traj_id=f"f{f}-{p}", flight_id=f"f{f}"))
+            k += 1
+    return pd.concat(parts, ignore_index=True)
+
+
+def test_split_by_flight_has_no_leak_and_paper_counts():
+    sp = split.split_by_flight(corpus(), n_train=40, n_test=7, seed=3)
+    split.check_no_leak(sp)
+    assert (sp.role == "train").sum() == 40
+    assert sp.paper_test.sum() == 7 and sp.extended_test.sum() >= 7
+    assert sorted(sp.test_name[sp.paper_test]) == sorted(f"T{i}" for i in range(1, 8))
+    assert set(sp.flight_id[sp.role == "train"]).isdisjoint(sp.flight_id[sp.extended_test])
+
+
+def test_split_is_deterministic():
+    a = split.split_by_flight(corpus(), n_train=40, seed=1)
+    assert a.equals(split.split_by_flight(corpus(), n_train=40, seed=1))
+    assert not a.equals(split.split_by_flight(corpus(), n_train=40, seed=2))
+
+
+def test_leak_check_catches_a_shared_flight():
+    sp = split.split_by_flight(corpus(), n_train=40, seed=0)
+    test_flight = sp.flight_id[sp.extended_test].iloc[0]
+    sp.loc[sp.index[(sp.flight_id == test_flight)][0], "role"] = "train"
+    with pytest.raises(AssertionError, match="both"):
+        split.check_no_leak(sp)
+
+
+def test_uav_sim_gives_the_papers_67_and_7():
+    df, _ = cleaning.clean(simulate.simulate())
+    sp = split.split_by_flight(df)
+    assert (sp.role == "train").sum() == 67 and sp.paper_test.sum() == 7
+
+
+def test_zscore_round_trip_and_json(tmp_path):
+    df = simulate.simulate(5, seed=0)
+    s = normalise.ZScore.fit(df)
+    x = df[["lat", "lon", "alt"]].to_numpy()
+    z = s.transform(x)
+    assert np.allclose(z.mean(0), 0) and np.allclose(z.std(0), 1)
+    assert np.abs(s.inverse(z) - x).max() < 1e-9
+    s.save(tmp_path / "s.json")
+    assert normalise.ZScore.load(tmp_path / "s.json") == s
+
+
+def test_zscore_is_fitted_on_what_it_is_given_only():
+    train, test = make_traj(30, lat0=36.0), make_traj(30, lat0=37.0)
+    s = normalise.ZScore.fit(train)
+    assert s.mean[0] == pytest.approx(train.lat.mean())
+    assert s.transform(test[["lat", "lon", "alt"]].to_numpy())[:, 0].mean() > 10

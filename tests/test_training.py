@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+import torch
+
+from rlstm_utils import models, training
+
+
+def sine_trajs(n=4, length=40):
+    t = np.linspace(0, 4 * np.pi, length)
+    return [np.stack([np.sin(t + k), np.cos(t + k), 0.1 * t], 1).astype(np.float32) for k in range(n)]
+
+
+def test_schedule_follows_the_protocol():
+    cfg = training.TrainConfig(epochs=2, iters_per_traj=300)
+    lengths = [30, 17, 50]
+    s = training.schedule(lengths, seed=0, cfg=cfg)
+    assert len(s) == 2 * 3 * 300
+    offsets = np.array([0, 30, 47])
+    for block in s.reshape(6, 300):                      # each block: one trajectory, 300 iterations
+        j = np.searchsorted(offsets, block[0], side="right") - 1
+        assert ((block - offsets[j]) <= lengths[j] - 17).all() and (block >= offsets[j]).all()
+    assert np.array_equal(s, training.schedule(lengths, seed=0, cfg=cfg))
+    assert not np.array_equal(s, training.schedule(lengths, seed=1, cfg=cfg))
+
+
+def test_schedule_rejects_short_trajectories():
+    with pytest.raises(ValueError, match="17"):
+        training.schedule([10], 0, training.TrainConfig())
+
+
+def test_pretraining_lowers_the_loss_and_is_reproducible():
+    trajs = sine_trajs()
+    cfg = training.TrainConfig(epochs=2, iters_per_traj=100)
+    m1 = models.build("lstm", 2, seeds=[0, 1])
+    l1, _ = training.pretrain(m1, trajs, [0, 1], cfg, progress=False)
+    assert l1[-100:].mean() < 0.3 * l1[:100].mean()
+    m2 = models.build("lstm", 2, seeds=[0, 1])
+    l2, _ = training.pretrain(m2, trajs, [0, 1], cfg, progress=False)
+    assert np.array_equal(l1, l2) and torch.equal(m1.flat, m2.flat)
+
+
+def test_fast_and_autograd_pretraining_agree():
+    trajs = sine_trajs(2, 25)
+    cfg = training.TrainConfig(epochs=1, iters_per_traj=20)
+    a, b = models.build("bilstm", 2, seeds=[3, 4]), models.build("bilstm", 2, seeds=[3, 4])
+    la, _ = training.pretrain(a, trajs, [3, 4], cfg, use_fast=True, progress=False)
+    lb, _ = training.pretrain(b, trajs, [3, 4], cfg, use_fast=False, progress=False)
+    np.testing.assert_allclose(la, lb, atol=1e-5)
