@@ -23,7 +23,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import fast, models
+from . import fast, models, native
+from .training import resolve_backend
 from .windows import first_step
 
 
@@ -60,13 +61,16 @@ class OnlineResult:
 
 def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
         record_before: bool = False, keep_final: bool = False, progress: bool = True,
-        use_fast: bool = True, traj_keys=None) -> OnlineResult:
+        backend: str = "auto", traj_keys=None, threads: int | None = None) -> OnlineResult:
     """RLSTM on every (repeat r, trajectory j) pair in lockstep.
 
     ``pretrained``: LSTM ensemble with one copy per repeat; ``trajectories``:
     list of (n_j, 3) normalised arrays; ``seeds[r]`` seeds repeat r;
-    ``traj_keys[j]`` (default j) names trajectory j in the random streams.
+    ``traj_keys[j]`` (default j) names trajectory j in the random streams;
+    ``backend``: see :func:`rlstm_utils.training.resolve_backend`.
     """
+    backend = resolve_backend(backend)
+    threads = threads or torch.get_num_threads()
     R, J = pretrained.n_copies, len(trajectories)
     span = first_step(cfg.window, cfg.horizon)
     lengths = np.array([len(p) for p in trajectories])
@@ -78,6 +82,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     for j, p in enumerate(trajectories):
         pad[j, :len(p)] = p
     data = torch.as_tensor(pad)
+    flat_data = pad.reshape(-1, 3)                 # row j * maxlen + i is point i of trajectory j
     keys = list(range(J)) if traj_keys is None else [int(k) for k in traj_keys]
     rngs = [np.random.default_rng([int(seeds[r]), keys[j]]) for r, j in copies]
 
@@ -90,9 +95,9 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     final = {}
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
-    step_fn = fast.loss_and_grad if use_fast else fast.autograd_loss_and_grad
+    step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
     offs = torch.arange(span)
-    for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=2.0):
+    for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0):
         done = last_t[traj[alive].numpy()] < t
         if done.any():                         # trajectories that ended leave the ensemble
             if keep_final:
@@ -112,11 +117,15 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             opt = fast.FlatAdam(model.flat, cfg.lr)
         n_windows = t - span + 1
         u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
-        starts = torch.as_tensor(np.floor(u * n_windows).astype(np.int64))
-        for i in range(cfg.iters):
-            win = data[tj[:, None], starts[i][:, None] + offs].unsqueeze(1)
-            step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
-            opt.step()
+        starts = np.floor(u * n_windows).astype(np.int64)
+        if backend == "native":
+            native.train(model, opt, flat_data, starts + tj.numpy() * pad.shape[1], threads)
+        else:
+            starts = torch.as_tensor(starts)
+            for i in range(cfg.iters):
+                win = data[tj[:, None], starts[i][:, None] + offs].unsqueeze(1)
+                step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
+                opt.step()
         y = models.predict(model, last)[:, 0]
         secs.append(time.perf_counter() - tic)
         active.append(len(alive))

@@ -19,8 +19,24 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import fast, models
+from . import fast, models, native
 from .windows import first_step
+
+
+def resolve_backend(backend: str) -> str:
+    """``auto`` -> ``native`` when the C kernels build here, else ``torch``.
+
+    ``native``: the compiled loop (:mod:`native`); ``torch``: hand-written
+    backward in PyTorch (:mod:`fast`); ``autograd``: the readable reference.
+    All three compute the same numbers (tests); they differ in speed.
+    """
+    if backend == "auto":
+        return "native" if native.available() else "torch"
+    if backend not in ("native", "torch", "autograd"):
+        raise ValueError(f"unknown backend {backend!r}")
+    if backend == "native" and not native.available():
+        raise RuntimeError("native kernels are not available on this machine (no C compiler?)")
+    return backend
 
 
 @dataclass(frozen=True)
@@ -57,25 +73,36 @@ def schedule(lengths, seed: int, cfg: TrainConfig) -> np.ndarray:
 
 
 def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = TrainConfig(),
-             use_fast: bool = True, progress: bool = True, desc: str = ""):
+             backend: str = "auto", progress: bool = True, desc: str = "", threads: int | None = None):
     """Train every copy of ``model`` in lockstep; copy k uses ``seeds[k]``.
 
     ``trajectories``: list of (n_i, 3) arrays of normalised lat, lon, alt.
     Returns ``(losses, seconds)``: losses (n_steps, E) float32.
     """
-    points = torch.as_tensor(np.concatenate(trajectories), dtype=torch.float32)
+    backend = resolve_backend(backend)
+    points_np = np.ascontiguousarray(np.concatenate(trajectories), np.float32)
+    points = torch.as_tensor(points_np)
     lengths = [len(t) for t in trajectories]
-    starts = torch.as_tensor(np.stack([schedule(lengths, s, cfg) for s in seeds], 1))
+    starts_np = np.stack([schedule(lengths, s, cfg) for s in seeds], 1)
+    starts = torch.as_tensor(starts_np)
     span = torch.arange(first_step(cfg.window, cfg.horizon))
     opt = fast.FlatAdam(model.flat, cfg.lr)
-    step = fast.loss_and_grad if use_fast else fast.autograd_loss_and_grad
     losses = np.empty((len(starts), model.n_copies), np.float32)
+    threads = threads or torch.get_num_threads()
     t0 = time.perf_counter()
-    for s in tqdm(range(len(starts)), desc=desc or f"pretrain {model.arch}", disable=not progress,
-                  mininterval=2.0):
-        win = points[starts[s][:, None] + span].unsqueeze(1)          # (E, 1, w + h, 3)
-        losses[s] = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:]).numpy()
-        opt.step()
+    chunk = cfg.iters_per_traj if backend == "native" else 1
+    bar = tqdm(total=len(starts), desc=desc or f"pretrain {model.arch}", disable=not progress,
+               mininterval=10.0)
+    for s in range(0, len(starts), chunk):
+        if backend == "native":
+            losses[s:s + chunk] = native.train(model, opt, points_np, starts_np[s:s + chunk], threads)
+        else:
+            step = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
+            win = points[starts[s][:, None] + span].unsqueeze(1)          # (E, 1, w + h, 3)
+            losses[s] = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:]).numpy()
+            opt.step()
+        bar.update(min(chunk, len(starts) - s))
+    bar.close()
     return losses, time.perf_counter() - t0
 
 
@@ -87,7 +114,8 @@ def smooth(losses: np.ndarray, n: int = 300) -> np.ndarray:
     return (c[n:] - c[:-n]) / n
 
 
-def pretrain_all(archs, trajectories, seeds, cfg: TrainConfig = TrainConfig(), progress: bool = True):
+def pretrain_all(archs, trajectories, seeds, cfg: TrainConfig = TrainConfig(), progress: bool = True,
+                 backend: str = "auto"):
     """Build and pretrain every architecture in ``archs`` (one copy per seed).
 
     Returns {arch: (model, losses (n_steps, E), seconds)}.
@@ -96,6 +124,6 @@ def pretrain_all(archs, trajectories, seeds, cfg: TrainConfig = TrainConfig(), p
     for arch in archs:
         model = models.build(arch, n_copies=len(seeds), seeds=seeds, window=cfg.window,
                              horizon=cfg.horizon)
-        losses, secs = pretrain(model, trajectories, seeds, cfg, progress=progress)
+        losses, secs = pretrain(model, trajectories, seeds, cfg, backend=backend, progress=progress)
         out[arch] = (model, losses, secs)
     return out

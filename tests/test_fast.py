@@ -2,7 +2,9 @@
 import pytest
 import torch
 
-from rlstm_utils import fast, models
+import numpy as np
+
+from rlstm_utils import fast, models, native
 
 
 @pytest.mark.parametrize("arch", models.ARCHS)
@@ -31,3 +33,24 @@ def test_fast_training_follows_the_reference_path():
         fast.autograd_loss_and_grad(b, X, Y)
         ob.step()
     torch.testing.assert_close(a.flat, b.flat, atol=1e-5, rtol=0)
+
+
+@pytest.mark.skipif(not native.available(), reason="no C compiler")
+@pytest.mark.parametrize("arch", models.ARCHS)
+def test_native_gradients_equal_autograd(arch):
+    rng = np.random.default_rng(1)
+    data = rng.standard_normal((100, 3)).astype(np.float32)
+    starts = np.array([0, 40, 83])
+    m = models.build(arch, 3, seeds=[5, 6, 7])
+    win = torch.as_tensor(data[starts[:, None] + np.arange(17)]).unsqueeze(1)
+    loss_ref = fast.autograd_loss_and_grad(m, win[:, :, :15], win[:, :, 15:])
+    loss, grads = native.grad(m, data, starts)
+    np.testing.assert_allclose(loss, loss_ref.numpy(), atol=1e-6, rtol=1e-5)
+    np.testing.assert_allclose(grads, m.flat.grad.numpy(), atol=1e-6, rtol=1e-4)
+
+
+@pytest.mark.skipif(not native.available(), reason="no C compiler")
+def test_native_rejects_windows_past_the_data():
+    m = models.build("lstm", 1)
+    with pytest.raises(IndexError):
+        native.train(m, fast.FlatAdam(m.flat), np.zeros((20, 3), np.float32), np.array([[5]]))

@@ -60,3 +60,15 @@ def test_reset_ablation_and_final_models(setup):
                      keep_final=True, progress=False)
     assert res.final.n_copies == 2
     assert not np.array_equal(res.final.flat.detach().numpy(), model.flat.detach().numpy())
+
+
+def test_online_backends_agree(setup):
+    from rlstm_utils import native
+
+    model, _, turn_norm, _ = setup
+    cfg = online.OnlineConfig(iters=5)
+    ref = online.run(model, [turn_norm[:25]], [0, 1], cfg, backend="autograd", progress=False)
+    for backend in ["torch"] + (["native"] if native.available() else []):
+        res = online.run(model, [turn_norm[:25]], [0, 1], cfg, backend=backend, progress=False)
+        for key in ref.predictions:
+            np.testing.assert_allclose(res.predictions[key], ref.predictions[key], atol=1e-4)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import models, training
+from rlstm_utils import models, native, training
 
 
 def sine_trajs(n=4, length=40):
@@ -39,10 +39,26 @@ def test_pretraining_lowers_the_loss_and_is_reproducible():
     assert np.array_equal(l1, l2) and torch.equal(m1.flat, m2.flat)
 
 
-def test_fast_and_autograd_pretraining_agree():
+BACKENDS = ["autograd", "torch"] + (["native"] if native.available() else [])
+
+
+@pytest.mark.parametrize("arch", models.ARCHS)
+def test_backends_train_to_the_same_weights(arch):
+    """The readable reference (autograd), the PyTorch fast path and the C kernels agree."""
     trajs = sine_trajs(2, 25)
     cfg = training.TrainConfig(epochs=1, iters_per_traj=20)
-    a, b = models.build("bilstm", 2, seeds=[3, 4]), models.build("bilstm", 2, seeds=[3, 4])
-    la, _ = training.pretrain(a, trajs, [3, 4], cfg, use_fast=True, progress=False)
-    lb, _ = training.pretrain(b, trajs, [3, 4], cfg, use_fast=False, progress=False)
-    np.testing.assert_allclose(la, lb, atol=1e-5)
+    out = {}
+    for backend in BACKENDS:
+        m = models.build(arch, 2, seeds=[3, 4])
+        losses, _ = training.pretrain(m, trajs, [3, 4], cfg, backend=backend, progress=False)
+        out[backend] = (losses, m.flat.detach().clone())
+    ref_l, ref_w = out["autograd"]
+    for backend, (l, w) in out.items():
+        np.testing.assert_allclose(l, ref_l, rtol=1e-4, atol=2e-5, err_msg=backend)
+        torch.testing.assert_close(w, ref_w, atol=1e-4, rtol=0, msg=backend)
+
+
+def test_native_is_used_when_it_builds():
+    assert training.resolve_backend("auto") == ("native" if native.available() else "torch")
+    with pytest.raises(ValueError):
+        training.resolve_backend("gpu")

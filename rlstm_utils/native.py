@@ -1,0 +1,119 @@
+"""The native training loop (``_kernels.c``), compiled on first use.
+
+The C file is compiled with the system C compiler (``$CC``, default ``cc``)
+into a shared library cached under ``~/.cache/rlstm_utils/`` by a hash of the
+source, the flags and the CPU; loading it takes milliseconds afterwards. If
+no compiler is available the project still works: :func:`available` returns
+False and training falls back to the PyTorch fast path (``fast.py``), which
+computes the same thing more slowly. ``RLSTM_NATIVE=0`` disables it.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import platform
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("_kernels.c")
+FLAGS = ["-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
+ARCH_CODES = {"mlp": 0, "rnn": 1, "lstm": 2, "bilstm": 3}
+
+
+def _cpu_id() -> str:
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        return next((ln for ln in info.splitlines() if ln.startswith("flags")), platform.processor())
+    except OSError:
+        return platform.processor()
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("RLSTM_CACHE") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rlstm_utils"
+
+
+@lru_cache(maxsize=1)
+def library():
+    """The loaded library, or None when it cannot be built."""
+    if os.environ.get("RLSTM_NATIVE", "1") == "0":
+        return None
+    cc = os.environ.get("CC", "cc")
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + FLAGS).encode() + _cpu_id().encode())
+    target = _cache_dir() / f"kernels-{key.hexdigest()[:16]}.so"
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_suffix(f".{os.getpid()}.tmp")
+        try:
+            subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(tmp), "-lm"], check=True,
+                           capture_output=True, text=True)
+            tmp.replace(target)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            log.warning("native kernels unavailable (%s); using the PyTorch fast path",
+                        getattr(exc, "stderr", exc))
+            return None
+    lib = ctypes.CDLL(str(target))
+    f, i, i64, fl = ctypes.POINTER(ctypes.c_float), ctypes.c_int, ctypes.POINTER(ctypes.c_int64), ctypes.c_float
+    lib.rlstm_train.argtypes = [i, i, i, f, f, f, ctypes.c_long, f, i64, i, i, i, i, i, fl, fl, fl, fl, f, i]
+    lib.rlstm_train.restype = i
+    lib.rlstm_grad.argtypes = [i, i, i, f, f, f, i64, i, i, i, i, f]
+    lib.rlstm_grad.restype = i
+    return lib
+
+
+def available() -> bool:
+    return library() is not None
+
+
+def _ptr(a: np.ndarray, kind=ctypes.c_float):
+    assert a.flags.c_contiguous, "arrays passed to the kernels must be C-contiguous"
+    return a.ctypes.data_as(ctypes.POINTER(kind))
+
+
+def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int = 1) -> np.ndarray:
+    """Run ``len(starts)`` Adam iterations on every copy, in place.
+
+    ``model``: an Ensemble; ``opt``: its :class:`fast.FlatAdam` (state is
+    updated); ``data`` (N, 3) float32 rows; ``starts`` (n_steps, E) int64 row
+    index of each window's first point. Returns the losses (n_steps, E).
+    """
+    lib = library()
+    params = model.flat.detach().numpy()
+    m, v = opt.m.numpy(), opt.v.numpy()
+    data = np.ascontiguousarray(data, np.float32)
+    starts = np.ascontiguousarray(starts, np.int64)
+    n_steps, E = starts.shape
+    if E != model.n_copies:
+        raise ValueError(f"starts has {E} columns for {model.n_copies} copies")
+    if starts.size and (starts.min() < 0 or starts.max() + model.window + model.horizon > len(data)):
+        raise IndexError("a window runs past the end of the data")
+    losses = np.empty((n_steps, E), np.float32)
+    rc = lib.rlstm_train(ARCH_CODES[model.arch], E, params.shape[1], _ptr(params), _ptr(m), _ptr(v),
+                         opt.steps, _ptr(data), _ptr(starts, ctypes.c_int64), n_steps, model.n_features,
+                         model.hidden, model.window, model.horizon, opt.lr, opt.betas[0], opt.betas[1],
+                         opt.eps, _ptr(losses), max(1, int(threads)))
+    if rc:
+        raise MemoryError("native kernels could not allocate their buffers")
+    opt.steps += n_steps
+    return losses
+
+
+def grad(model, data: np.ndarray, starts: np.ndarray):
+    """Loss and gradient of one window per copy (for the agreement tests)."""
+    lib = library()
+    params = np.ascontiguousarray(model.flat.detach().numpy())
+    grads = np.zeros_like(params)
+    losses = np.empty(model.n_copies, np.float32)
+    data = np.ascontiguousarray(data, np.float32)
+    starts = np.ascontiguousarray(starts, np.int64)
+    lib.rlstm_grad(ARCH_CODES[model.arch], model.n_copies, params.shape[1], _ptr(params), _ptr(grads),
+                   _ptr(data), _ptr(starts, ctypes.c_int64), model.n_features, model.hidden, model.window,
+                   model.horizon, _ptr(losses))
+    return losses, grads
