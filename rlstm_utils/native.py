@@ -59,6 +59,8 @@ def library():
             log.warning("native kernels unavailable (%s); using the PyTorch fast path",
                         getattr(exc, "stderr", exc))
             return None
+    # idle OpenMP threads sleep instead of spinning: two notebooks may share the cores
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     lib = ctypes.CDLL(str(target))
     f, i, i64, fl = ctypes.POINTER(ctypes.c_float), ctypes.c_int, ctypes.POINTER(ctypes.c_int64), ctypes.c_float
     lib.rlstm_train.argtypes = [i, i, i, f, f, f, ctypes.c_long, f, i64, i, i, i, i, i, fl, fl, fl, fl, f, i]
@@ -77,12 +79,13 @@ def _ptr(a: np.ndarray, kind=ctypes.c_float):
     return a.ctypes.data_as(ctypes.POINTER(kind))
 
 
-def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int = 1) -> np.ndarray:
+def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None = None) -> np.ndarray:
     """Run ``len(starts)`` Adam iterations on every copy, in place.
 
     ``model``: an Ensemble; ``opt``: its :class:`fast.FlatAdam` (state is
     updated); ``data`` (N, 3) float32 rows; ``starts`` (n_steps, E) int64 row
-    index of each window's first point. Returns the losses (n_steps, E).
+    index of each window's first point; ``threads`` defaults to every core.
+    Returns the losses (n_steps, E).
     """
     lib = library()
     params = model.flat.detach().numpy()
@@ -98,7 +101,7 @@ def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int = 1) ->
     rc = lib.rlstm_train(ARCH_CODES[model.arch], E, params.shape[1], _ptr(params), _ptr(m), _ptr(v),
                          opt.steps, _ptr(data), _ptr(starts, ctypes.c_int64), n_steps, model.n_features,
                          model.hidden, model.window, model.horizon, opt.lr, opt.betas[0], opt.betas[1],
-                         opt.eps, _ptr(losses), max(1, int(threads)))
+                         opt.eps, _ptr(losses), max(1, int(threads or os.cpu_count() or 1)))
     if rc:
         raise MemoryError("native kernels could not allocate their buffers")
     opt.steps += n_steps

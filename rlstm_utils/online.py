@@ -70,7 +70,6 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     ``backend``: see :func:`rlstm_utils.training.resolve_backend`.
     """
     backend = resolve_backend(backend)
-    threads = threads or torch.get_num_threads()
     R, J = pretrained.n_copies, len(trajectories)
     span = first_step(cfg.window, cfg.horizon)
     lengths = np.array([len(p) for p in trajectories])

@@ -88,7 +88,6 @@ def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = Tra
     span = torch.arange(first_step(cfg.window, cfg.horizon))
     opt = fast.FlatAdam(model.flat, cfg.lr)
     losses = np.empty((len(starts), model.n_copies), np.float32)
-    threads = threads or torch.get_num_threads()
     t0 = time.perf_counter()
     chunk = cfg.iters_per_traj if backend == "native" else 1
     bar = tqdm(total=len(starts), desc=desc or f"pretrain {model.arch}", disable=not progress,

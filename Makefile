@@ -1,0 +1,31 @@
+# Two commands: `make report` (the main job) and `make test`. Both create .venv when missing.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+PROFILE ?= paper
+
+.PHONY: report test benchmark lab clean
+
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 > /dev/null
+	touch $(STAMP)
+
+report: $(STAMP)  ## regenerate reports/ (PROFILE=paper|quick)
+	$(BIN)/python -m rlstm_utils report --profile $(PROFILE)
+
+test: $(STAMP)  ## unit tests + every notebook headless (quick profile)
+	$(BIN)/python -m pytest
+
+benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer
+	$(BIN)/python benchmarks/online_throughput.py
+
+lab: $(STAMP)  ## open the notebooks in JupyterLab
+	$(BIN)/jupyter lab notebooks/
+
+clean:  ## remove derived data (data/raw and reports/ are kept)
+	rm -rf data/processed

@@ -1,0 +1,52 @@
+"""simulate -> evaluate on the written file, and evaluate on malformed input."""
+import subprocess
+import sys
+
+import pandas as pd
+
+from rlstm_utils import paths
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "rlstm_utils", *map(str, args)], capture_output=True,
+                          text=True, cwd=paths.PROJECT_ROOT)
+
+
+def test_simulate_then_evaluate(quick_report, tmp_path):
+    csv = tmp_path / "uavs.csv"
+    r = cli("simulate", "--out", csv, "--seed", 9, "--n-trajectories", 3)
+    assert r.returncode == 0, r.stderr
+    assert pd.read_csv(csv).traj_id.nunique() == 3
+    out = tmp_path / "eval"
+    r = cli("evaluate", "--data", csv, "--out", out, "--checkpoint", quick_report["data"] / "processed" / "uav-sim",
+            "--online-iters", 5)
+    assert r.returncode == 0, r.stderr
+    summary = pd.read_csv(out / "summary.csv")
+    assert set(summary.model) == {"rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"}
+    assert list(summary.columns) == ["model", "n_predictions", "j3d_geodesic_m", "mae_north_m", "mae_east_m",
+                                     "mae_up_m"]
+    pred = pd.read_csv(out / "predictions.csv")
+    # every predictor (and every repeat) on the same (trajectory, t, step) rows
+    per = pred.groupby(["model", "repeat"]).size()
+    assert per.nunique() == 1
+    assert summary.n_predictions.max() == per.max() * pred.groupby("model").repeat.nunique().max()
+    assert (out / "cleaning_log.csv").exists()
+
+
+def test_evaluate_reports_bad_input_clearly(quick_report, tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("traj_id,t,lat,lon,alt\na,0,47.0,8.0,500\na,2,forty-seven,8.0,500\n")
+    r = cli("evaluate", "--data", bad, "--out", tmp_path / "o",
+            "--checkpoint", quick_report["data"] / "processed" / "uav-sim")
+    assert r.returncode == 2
+    assert "column 'lat'" in r.stderr and "row 2" in r.stderr and str(bad) in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_evaluate_with_column_mapping_and_missing_checkpoint(tmp_path):
+    f = tmp_path / "opensky.csv"
+    f.write_text("icao24,time,latitude,longitude,baroaltitude\nabc,0,47,8,100\n")
+    r = cli("evaluate", "--data", f, "--out", tmp_path / "o", "--checkpoint", tmp_path / "nothing",
+            "--column", "icao24=flight_id", "--column", "time=t", "--column", "latitude=lat",
+            "--column", "longitude=lon", "--column", "baroaltitude=alt")
+    assert r.returncode == 2 and "make report" in r.stderr

@@ -1,0 +1,88 @@
+"""The report command end to end (quick profile), and what it does when a notebook fails."""
+import json
+import shutil
+import subprocess
+import sys
+
+import nbformat
+import pandas as pd
+import pytest
+
+from rlstm_utils import paths, report
+
+FIGS = ["fig3a_T1_trajectory", "fig3b_T1_error", "fig4_mean_error", "fig5_per_trajectory"]
+
+
+def test_report_writes_index_figures_results_and_manifest(quick_report):
+    out = quick_report["out"]
+    index = quick_report["index"].read_text()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["profile"] == "quick" and manifest["datasets"] == list(paths.DATASETS)
+    assert manifest["packages"]["torch"].startswith("2.13")
+    for ds in paths.DATASETS:
+        assert list(manifest["wall_s"][ds]) == list(report.NOTEBOOKS)
+        for nb in report.NOTEBOOKS:
+            assert (out / ds / f"{nb}.ipynb").exists() and (out / ds / f"{nb}.nocode.html").exists()
+            assert f"{ds}/{nb}.nocode.html" in index
+        for fig in FIGS:
+            assert (out / "figures" / f"{fig}_{ds}.png").stat().st_size > 10_000
+            assert f"figures/{fig}_{ds}.png" in index
+        table = pd.read_csv(out / "results" / ds / "table_T1-T7.csv", index_col=0)
+        assert {"rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"} == set(table.index)
+        # the index shows the same numbers as the results table
+        assert f"{table.loc['rlstm', 'J3d mean (m)']:.2f}" in index
+        results = pd.concat([pd.read_parquet(out / "results" / ds / f"{n}.parquet") for n in ("frozen", "rlstm")])
+        pairs = results.groupby(["model", "repeat"]).apply(lambda g: len(g), include_groups=False)
+        assert pairs.nunique() == 1                     # every predictor, every repeat: same pairs
+        assert results.groupby("model").repeat.nunique().loc["rlstm"] == 2
+
+
+def test_executed_notebooks_have_no_errors_and_the_sources_no_outputs(quick_report):
+    for ds in paths.DATASETS:
+        for nb in report.NOTEBOOKS:
+            executed = nbformat.read(quick_report["out"] / ds / f"{nb}.ipynb", as_version=4)
+            errors = [o for c in executed.cells if c.cell_type == "code" for o in c.get("outputs", [])
+                      if o.get("output_type") == "error"]
+            assert not errors, (ds, nb)
+    for nb in report.NOTEBOOKS:
+        source = nbformat.read(paths.NOTEBOOKS / f"{nb}.ipynb", as_version=4)
+        assert all(not c.get("outputs") for c in source.cells if c.cell_type == "code"), nb
+        tagged = [c for c in source.cells if "parameters" in c.metadata.get("tags", [])]
+        assert len(tagged) == 1 and "dataset: str" in tagged[0].source and "profile: str" in tagged[0].source
+
+
+def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
+    nb = nbformat.read(quick_report["out"] / "adsb-real" / "01_data_cleaning.ipynb", as_version=4)
+    text = "\n".join(o.get("text", "") + o.get("data", {}).get("text/plain", "")
+                     for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "median broadcast interval 2.00 s" in text
+    assert "stale_position" in text and "too_short" in text
+    assert "training trajectories" in text and "67" in text
+
+
+def test_same_seed_same_numbers(quick_report, tmp_path):
+    """Run the uav-sim chain again into another folder: identical results."""
+    report.run(profile="quick", datasets=["uav-sim"], out=tmp_path / "r", data_root=tmp_path / "d", jobs=1)
+    for name in ("frozen", "rlstm"):
+        a = pd.read_parquet(quick_report["out"] / "results" / "uav-sim" / f"{name}.parquet")
+        b = pd.read_parquet(tmp_path / "r" / "results" / "uav-sim" / f"{name}.parquet")
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_a_failing_notebook_stops_the_report(tmp_path):
+    src = tmp_path / "notebooks"
+    shutil.copytree(paths.NOTEBOOKS, src)
+    nb = nbformat.read(src / "02_normalisation.ipynb", as_version=4)
+    nb.cells.insert(4, nbformat.v4.new_code_cell("raise RuntimeError('boom: injected failure')"))
+    nbformat.write(nb, src / "02_normalisation.ipynb")
+    out = tmp_path / "reports"
+    out.mkdir()
+    (out / "index.html").write_text("an old, complete-looking report")
+    r = subprocess.run([sys.executable, "-m", "rlstm_utils", "report", "--profile", "quick", "--dataset", "uav-sim",
+                        "--out", str(out), "--data-root", str(tmp_path / "data"), "--notebooks", str(src)],
+                       capture_output=True, text=True, cwd=paths.PROJECT_ROOT)
+    assert r.returncode == 1
+    assert "02_normalisation failed in cell" in r.stderr and "boom: injected failure" in r.stderr
+    assert not (out / "index.html").exists() and not (out / "manifest.json").exists()
+    assert (out / "uav-sim" / "02_normalisation.ipynb").exists()        # kept for inspection
+    assert not (out / "uav-sim" / "03_baselines.ipynb").exists()        # stopped at the first failure
