@@ -29,8 +29,19 @@ LAT_M, LON_M = 114_100.0, 89_900.0   # the paper's metres per degree
 
 
 def point_errors(pred, true) -> dict:
-    """Errors of predictions ``pred`` against ``true``, both (..., 3) lat/lon/alt."""
-    pred, true = np.asarray(pred, float), np.asarray(true, float)
+    """Errors of predictions ``pred`` against ``true``, both (..., 3) lat/lon/alt.
+
+    A prediction off the globe (|lat| > 90, which a network extrapolating far
+    outside its training range can output) is moved onto it before the
+    geodesic error is computed (latitude clipped, longitude wrapped) so that
+    it still counts, with an error of thousands of kilometres, instead of
+    becoming NaN; ``on_globe`` flags which predictions needed no such move.
+    """
+    pred, true = np.array(pred, float), np.asarray(true, float)
+    on_globe = (np.abs(pred[..., 0]) <= 90) & np.isfinite(pred).all(-1)
+    pred[..., 0] = np.clip(np.nan_to_num(pred[..., 0], nan=90.0, posinf=90.0, neginf=-90.0), -90, 90)
+    pred[..., 1] = (np.nan_to_num(pred[..., 1]) + 180.0) % 360.0 - 180.0
+    pred[..., 2] = np.nan_to_num(pred[..., 2], nan=1e7, posinf=1e7, neginf=-1e7)
     jx, jy, jz = (pred - true)[..., 0], (pred - true)[..., 1], (pred - true)[..., 2]
     e, n, u = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
                                   true[..., 0], true[..., 1], true[..., 2])
@@ -40,6 +51,7 @@ def point_errors(pred, true) -> dict:
         j3d_printed=np.sqrt((jx / LAT_M) ** 2 + (jy / LON_M) ** 2 + jz ** 2),
         j3d_paper_m=np.sqrt((jx * LAT_M) ** 2 + (jy * LON_M) ** 2 + jz ** 2),
         j3d_geodesic_m=np.sqrt(e ** 2 + n ** 2 + u ** 2),
+        on_globe=on_globe,
     )
 
 

@@ -122,9 +122,9 @@ def fig3a(traj: pd.DataFrame, pred: np.ndarray, steps: np.ndarray, title="Predic
     p = pred[:, 0]
     z0 = min(traj.alt.min(), p[:, 2].min()) - 0.1 * (traj.alt.max() - traj.alt.min() + 1)
     ax.plot(traj.lon, traj.lat, traj.alt, "o-", ms=2.5, color="tab:blue", label="OTP (original)")
-    ax.plot(p[:, 1], p[:, 0], p[:, 2], "^-", ms=2.5, color="tab:red", label="PTP (predicted)")
+    ax.plot(p[:, 1], p[:, 0], p[:, 2], "^", ms=3, color="tab:red", label="PTP (predicted, t+1)")
     ax.plot(traj.lon, traj.lat, np.full(len(traj), z0), color="tab:blue", alpha=0.5, lw=1, label="GPOTP")
-    ax.plot(p[:, 1], p[:, 0], np.full(len(p), z0), color="tab:red", alpha=0.5, lw=1, ls="--", label="GPPTP")
+    ax.plot(p[:, 1], p[:, 0], np.full(len(p), z0), ".", ms=2, color="tab:red", alpha=0.6, label="GPPTP")
     ax.set(xlabel="longitude (deg)", ylabel="latitude (deg)", zlabel="altitude (m)", title=title)
     ax.ticklabel_format(useOffset=False)
     ax.legend(loc="upper left", fontsize=8)
@@ -163,8 +163,18 @@ def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average predict
         ax.text(k, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, [LABELS.get(m, m) for m in order], rotation=20)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
+    _log_if_wide(ax, s["mean"])
     ax.legend(loc="upper left", fontsize=8)
     return fig
+
+
+def _log_if_wide(ax, values, ratio=30.0):
+    """Log scale when the bars span more than ``ratio``: small ones stay visible."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v) & (v > 0)]
+    if len(v) and v.max() / v.min() > ratio:
+        ax.set_yscale("log")
+        ax.set_ylabel(ax.get_ylabel() + ", log scale")
 
 
 def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test trajectory"):
@@ -180,6 +190,7 @@ def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test tr
     ax.axhline(10, color="k", ls=":", lw=1, label="10 m")
     ax.set_xticks(np.arange(len(names)), names)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
+    _log_if_wide(ax, per_traj["mean"])
     ax.legend(ncol=4, fontsize=8)
     return fig
 

@@ -27,7 +27,7 @@ from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
-from . import paths
+from . import paths, profiles
 from .checkpoints import git_commit
 
 NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis")
@@ -59,7 +59,8 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
         tic = time.perf_counter()
         try:
             pm.execute_notebook(Path(source or paths.NOTEBOOKS) / f"{name}.ipynb", target, parameters=parameters,
-                                cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3")
+                                cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
+                                extra_arguments=["--IPKernelApp.log_level=ERROR"])
         except pm.PapermillExecutionError as exc:
             raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
                               f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
@@ -110,6 +111,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
         command=" ".join(sys.argv), wall_s_total=round(total, 1),
         wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
         parameters={ds: runs[ds]["parameters"] for ds in datasets},
+        settings=profiles.resolve(profile),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
     )
     from . import index

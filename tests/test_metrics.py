@@ -47,3 +47,10 @@ def test_axis_summary_mae_rmse_bias():
     assert a.mae_north == 3.0 and a.bias_north == 3.0 and a.bias_east == -3.0
     assert a.rmse_north == pytest.approx(np.sqrt(10))
     assert a.mae_up == 1.0
+
+
+def test_predictions_off_the_globe_still_count():
+    e = metrics.point_errors([[2007.0, 293.0, -2e5], [36.0, 120.0, 100.0]], [[47.0, 9.0, 800.0]] * 2)
+    assert e["on_globe"].tolist() == [False, True]
+    assert np.isfinite(e["j3d_geodesic_m"]).all()
+    assert e["j3d_geodesic_m"][0] > 4.0e6            # ~ from 47 N to the pole, and 200 km down
