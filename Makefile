@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report test benchmark lab clean
+.PHONY: report report-history test benchmark lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +17,11 @@ $(STAMP): requirements.txt pyproject.toml
 
 report: $(STAMP)  ## regenerate reports/ (PROFILE=paper|quick)
 	$(BIN)/python -m rlstm_utils report --profile $(PROFILE)
+
+report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisation, in reports/history/
+	$(BIN)/python -m rlstm_utils report --profile $(PROFILE) --normalisation history \
+		--out reports/history --data-root data/history
+	$(BIN)/python -m rlstm_utils index --out reports
 
 test: $(STAMP)  ## unit tests + every notebook headless (quick profile)
 	$(BIN)/python -m pytest

@@ -13,11 +13,22 @@ def _report(args):
     from . import report
 
     try:
+        params = {"normalisation": args.normalisation} if args.normalisation != "train" else None
         report.run(profile=args.profile, datasets=args.dataset, out=args.out, data_root=args.data_root,
-                   jobs=args.jobs, source=args.notebooks)
+                   jobs=args.jobs, source=args.notebooks, params=params)
     except report.ReportError as exc:
         print(f"report FAILED: {exc}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _index(args):
+    """Re-render index.html from an existing report's manifest (e.g. after adding a variant)."""
+    from . import index
+
+    manifest = json.loads((args.out / "manifest.json").read_text())
+    (args.out / "index.html").write_text(index.render(args.out, manifest))
+    print(f"report: {args.out / 'index.html'}")
     return 0
 
 
@@ -76,8 +87,14 @@ def main(argv=None) -> int:
     r.add_argument("--out", type=Path, default=paths.REPORTS, help="report folder (default reports/)")
     r.add_argument("--data-root", type=Path, default=None, help="data folder (default data/)")
     r.add_argument("--jobs", type=int, default=2, help="datasets run in parallel (default 2)")
+    r.add_argument("--normalisation", default="train", choices=["train", "history"],
+                   help="Z-scores from the training set (default) or from each trajectory's past")
     r.add_argument("--notebooks", type=Path, default=None, help=argparse.SUPPRESS)
     r.set_defaults(fn=_report)
+
+    i = sub.add_parser("index", help="re-render reports/index.html from its manifest")
+    i.add_argument("--out", type=Path, default=paths.REPORTS)
+    i.set_defaults(fn=_index)
 
     d = sub.add_parser("_dataset", help=argparse.SUPPRESS)
     for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks"):

@@ -25,7 +25,8 @@ import numpy as np
 import pandas as pd
 
 from . import paths
-from .normalise import COORDS, ZScore
+from . import normalise
+from .normalise import COORDS
 
 
 @dataclass
@@ -108,19 +109,21 @@ class Store:
         return dict(zip(sp.traj_id[sp.test_name != ""], sp.test_name[sp.test_name != ""]))
 
     # 02 --------------------------------------------------------------------
-    def save_scaler(self, scaler: ZScore):
-        scaler.save(self.processed / "scaler.json")
+    def save_scaler(self, frame):
+        """The normalisation frame (``train`` Z-score or ``history``) as ``scaler.json``."""
+        frame.save(self.processed / "scaler.json")
 
-    def scaler(self) -> ZScore:
-        return ZScore.load(self.processed / "scaler.json")
+    def scaler(self):
+        return normalise.load(self.processed / "scaler.json")
 
-    def arrays(self, which: str, scaler: ZScore | None = None):
-        """Normalised (n_i, 3) float32 arrays of a subset, and their ids."""
-        scaler = scaler or self.scaler()
+    def arrays(self, which: str, frame=None, window: int = 15, horizon: int = 2):
+        """The normalised windows (:class:`~rlstm_utils.normalise.TrajectoryWindows`)
+        of every trajectory of a subset, and their ids."""
+        frame = frame or self.scaler()
         df = self.subset(which)
         ids = list(dict.fromkeys(df.traj_id))
         groups = dict(tuple(df.groupby("traj_id", sort=False)))
-        return [scaler.transform(groups[i][list(COORDS)].to_numpy()).astype(np.float32) for i in ids], ids
+        return [frame.windows(groups[i][list(COORDS)].to_numpy(), window, horizon) for i in ids], ids
 
     # 03 / 04 ---------------------------------------------------------------
     def save_physics(self, physics: dict, horizon: int):

@@ -27,18 +27,29 @@ class Windows:
     X: np.ndarray         # (N, window, 3) lat, lon, alt of points t-window+1..t
     T: np.ndarray         # (N, window) their times, s
     Y: np.ndarray         # (N, horizon, 3) points t+1..t+horizon
+    mu: np.ndarray        # (N, 3) how the networks' frame normalises this window ...
+    sigma: np.ndarray     # (N, 3) ... z = (x - mu) / sigma
 
     def __len__(self):
         return len(self.t)
 
 
-def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2) -> Windows:
-    """Evaluation windows of every trajectory in ``df`` (tidy schema), in file order."""
+def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, frame=None) -> Windows:
+    """Evaluation windows of every trajectory in ``df`` (tidy schema), in file order.
+
+    ``frame`` (a :mod:`~rlstm_utils.normalise` frame) supplies each window's
+    normalisation; without one, mu = 0 and sigma = 1.
+    """
     parts = []
     for tid, g in df.groupby("traj_id", sort=False):
         pts = g[list(COORDS) + ["t"]].to_numpy(float)
         steps, X, Y = eval_windows(pts, window, horizon)
-        parts.append((np.full(len(steps), tid, dtype=object), steps, X[..., :3], X[..., 3], Y[..., :3]))
+        if frame is not None:
+            tw = frame.windows(pts[:, :3], window, horizon)
+            mu, sigma = tw.mu[steps - window], tw.sigma[steps - window]
+        else:
+            mu, sigma = np.zeros((len(steps), 3)), np.ones((len(steps), 3))
+        parts.append((np.full(len(steps), tid, dtype=object), steps, X[..., :3], X[..., 3], Y[..., :3], mu, sigma))
     if not parts:
         raise ValueError("no trajectory is long enough to evaluate")
     return Windows(*(np.concatenate(p) for p in zip(*parts)))
@@ -48,12 +59,13 @@ def train_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, stride: 
     """Every window of the training trajectories (for tuning the motion models)."""
     w = make_windows(df, window, horizon)
     keep = np.arange(len(w)) % stride == 0
-    return Windows(w.traj_id[keep], w.t[keep], w.X[keep], w.T[keep], w.Y[keep])
+    return Windows(w.traj_id[keep], w.t[keep], w.X[keep], w.T[keep], w.Y[keep], w.mu[keep], w.sigma[keep])
 
 
-def network_predictions(model: models.Ensemble, scaler, win: Windows) -> np.ndarray:
+def network_predictions(model: models.Ensemble, win: Windows) -> np.ndarray:
     """Geodetic predictions (E, N, horizon, 3) of every copy of a frozen model."""
-    return scaler.inverse(models.predict(model, scaler.transform(win.X).astype(np.float32)))
+    z = ((win.X - win.mu[:, None]) / win.sigma[:, None]).astype(np.float32)
+    return models.predict(model, z) * win.sigma[:, None] + win.mu[:, None]
 
 
 def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "",
@@ -73,9 +85,10 @@ def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str 
     return out
 
 
-def online_predictions(result, scaler, trajectories_ids, win: Windows):
+def online_predictions(result, trajectories_ids, win: Windows):
     """Map :class:`rlstm_utils.online.OnlineResult` onto the evaluation windows.
 
+    ``win`` must come from the same frame as the online run's windows.
     Returns {repeat: (N, horizon, 3) geodetic} aligned with ``win``.
     """
     index = {(tid, t): i for i, (tid, t) in enumerate(zip(win.traj_id, win.t))}
@@ -83,7 +96,8 @@ def online_predictions(result, scaler, trajectories_ids, win: Windows):
     for (r, j), p in result.predictions.items():
         tid = trajectories_ids[j]
         rows = [index[(tid, int(t))] for t in result.steps[:len(p)]]
-        out.setdefault(r, np.full((len(win), p.shape[1], 3), np.nan))[rows] = scaler.inverse(p)
+        out.setdefault(r, np.full((len(win), p.shape[1], 3), np.nan))[rows] = (
+            p * win.sigma[rows][:, None] + win.mu[rows][:, None])
     return out
 
 
@@ -95,7 +109,7 @@ def check_same_pairs(results: pd.DataFrame) -> None:
         raise AssertionError(f"predictors were scored on different pairs: {keys.to_dict()}")
 
 
-def frozen_results(networks: dict, physics: dict, scaler, win: Windows, dataset: str = "",
+def frozen_results(networks: dict, physics: dict, win: Windows, dataset: str = "",
                    names: dict | None = None) -> pd.DataFrame:
     """Score frozen networks (every copy is a repeat) and motion models on ``win``.
 
@@ -104,7 +118,7 @@ def frozen_results(networks: dict, physics: dict, scaler, win: Windows, dataset:
     """
     parts = []
     for arch, model in networks.items():
-        pred = network_predictions(model, scaler, win)
+        pred = network_predictions(model, win)
         parts += [score(pred[r], win, arch, r, dataset) for r in range(model.n_copies)]
     for name, mm in physics.items():
         parts.append(score(mm.predict(win.X, win.T), win, name, 0, dataset))

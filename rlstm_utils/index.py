@@ -58,6 +58,30 @@ def _claims(out: Path, ds: str) -> str:
             f"<th>ours (T1..T7)</th><th>verdict</th></tr>{rows}</table>")
 
 
+def _variant(out: Path, datasets) -> str:
+    """Side by side with the ``history``-normalisation run in ``out/history``, when present."""
+    other = out / "history"
+    if not (other / "manifest.json").exists():
+        return ""
+    rows = []
+    for ds in datasets:
+        a, b = (f / "results" / ds / "table_T1-T7.csv" for f in (out, other))
+        if not (a.exists() and b.exists()):
+            continue
+        ta, tb = pd.read_csv(a, index_col=0), pd.read_csv(b, index_col=0)
+        for m in ta.index:
+            rows.append(f"<tr><td>{ds}</td><td>{html.escape(LABELS.get(m, m))}</td>"
+                        f"<td>{ta.loc[m, 'J3d mean (m)']:.2f} ± {ta.loc[m, 'std']:.2f}</td>"
+                        f"<td>{tb.loc[m, 'J3d mean (m)']:.2f} ± {tb.loc[m, 'std']:.2f}</td></tr>")
+    return ("<h2>Variant: per-trajectory normalisation from each trajectory's past</h2>"
+            "<p>The paper writes μ and σ per trajectory. The main report uses training-set statistics "
+            "(no leak, but one normalised unit is kilometres); the <a href='history/index.html'>history "
+            "variant</a> normalises every window with the mean and std of the points received so far. "
+            "Motion models do not normalise and are identical in both.</p>"
+            "<table><tr><th>dataset</th><th>predictor</th><th>training-set μ, σ (m)</th>"
+            f"<th>history μ, σ (m)</th></tr>{''.join(rows)}</table>")
+
+
 def render(out: Path, manifest: dict) -> str:
     sections = []
     for ds in manifest["datasets"]:
@@ -76,7 +100,8 @@ def render(out: Path, manifest: dict) -> str:
     return f"""<!doctype html><html lang=en><head><meta charset=utf-8>
 <title>RLSTM UAV trajectory prediction — report</title><style>{CSS}</style></head><body>
 <h1>RLSTM UAV trajectory prediction — report</h1>
-<p class=meta>Profile <b>{html.escape(m['profile'])}</b> · commit <code>{html.escape(m['commit'][:10])}</code>
+<p class=meta>Profile <b>{html.escape(m['profile'])}</b> · normalisation
+<b>{html.escape(m.get('normalisation', 'train'))}</b> · commit <code>{html.escape(m['commit'][:10])}</code>
 {'(with uncommitted changes)' if m.get('dirty') else ''} · {html.escape(m['created'])} ·
 total wall time {m['wall_s_total']:.0f} s on {m['machine']['cpus']} CPU cores ·
 <a href="manifest.json">manifest.json</a></p>
@@ -88,4 +113,5 @@ same (trajectory, t) pairs; networks over {html.escape(str(m['parameters'][m['da
 repeats. The headline metric is the geodesic 3D error (WGS84 East-North-Up), not the
 printed eq. 4, which measures altitude only (chapter 3).</p>
 {''.join(sections)}
+{_variant(out, m['datasets'])}
 </body></html>"""

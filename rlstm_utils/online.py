@@ -24,6 +24,7 @@ import torch
 from tqdm import tqdm
 
 from . import fast, models, native
+from .normalise import as_windows
 from .training import resolve_backend
 from .windows import first_step
 
@@ -65,23 +66,25 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     """RLSTM on every (repeat r, trajectory j) pair in lockstep.
 
     ``pretrained``: LSTM ensemble with one copy per repeat; ``trajectories``:
-    list of (n_j, 3) normalised arrays; ``seeds[r]`` seeds repeat r;
+    list of :class:`~rlstm_utils.normalise.TrajectoryWindows` (or of (n_j, 3)
+    normalised arrays); ``seeds[r]`` seeds repeat r. Predictions are in each
+    window's normalised units (undo with ``mu``/``sigma`` of window t - window);
     ``traj_keys[j]`` (default j) names trajectory j in the random streams;
     ``backend``: see :func:`rlstm_utils.training.resolve_backend`.
     """
     backend = resolve_backend(backend)
     R, J = pretrained.n_copies, len(trajectories)
     span = first_step(cfg.window, cfg.horizon)
-    lengths = np.array([len(p) for p in trajectories])
+    wins = [as_windows(t, cfg.window, cfg.horizon) for t in trajectories]
+    lengths = np.array([w.n_points for w in wins])
     last_t = lengths - cfg.horizon                                  # last step with known targets
     copies = [(r, j) for r in range(R) for j in range(J) if last_t[j] >= span]
     rep = torch.tensor([r for r, _ in copies])
     traj = torch.tensor([j for _, j in copies])
-    pad = np.zeros((J, lengths.max(), 3), np.float32)
-    for j, p in enumerate(trajectories):
-        pad[j, :len(p)] = p
-    data = torch.as_tensor(pad)
-    flat_data = pad.reshape(-1, 3)                 # row j * maxlen + i is point i of trajectory j
+    all_windows = np.ascontiguousarray(np.concatenate([w.Z for w in wins]), np.float32)
+    woff = np.concatenate([[0], np.cumsum([len(w.Z) for w in wins])[:-1]]).astype(np.int64)
+    flat_data = all_windows.reshape(-1, 3)         # window k of trajectory j: rows (woff[j] + k) * span
+    windows_t = torch.as_tensor(all_windows)
     keys = list(range(J)) if traj_keys is None else [int(k) for k in traj_keys]
     rngs = [np.random.default_rng([int(seeds[r]), keys[j]]) for r, j in copies]
 
@@ -95,7 +98,6 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
-    offs = torch.arange(span)
     for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0):
         done = last_t[traj[alive].numpy()] < t
         if done.any():                         # trajectories that ended leave the ensemble
@@ -107,7 +109,8 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             opt = opt.select(model.flat, keep)
             alive = alive[keep]
         tj = traj[alive]
-        last = data[tj][:, None, t - cfg.window:t]                 # (E, 1, window, 3)
+        wid = woff[tj.numpy()]                                      # first window of each copy's trajectory
+        last = windows_t[torch.as_tensor(wid + t - cfg.window)][:, None, :cfg.window]   # points t-14..t
         tic = time.perf_counter()
         if record_before:
             y0 = models.predict(model, last)[:, 0]
@@ -118,11 +121,11 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
         starts = np.floor(u * n_windows).astype(np.int64)
         if backend == "native":
-            native.train(model, opt, flat_data, starts + tj.numpy() * pad.shape[1], threads)
+            native.train(model, opt, flat_data, (starts + wid) * span, threads)
         else:
-            starts = torch.as_tensor(starts)
+            ids = torch.as_tensor(starts + wid)
             for i in range(cfg.iters):
-                win = data[tj[:, None], starts[i][:, None] + offs].unsqueeze(1)
+                win = windows_t[ids[i]].unsqueeze(1)
                 step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
                 opt.step()
         y = models.predict(model, last)[:, 0]

@@ -57,8 +57,11 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
         target = folder / f"{name}.ipynb"
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
         tic = time.perf_counter()
+        path = Path(source or paths.NOTEBOOKS) / f"{name}.ipynb"
+        declared = pm.inspect_notebook(str(path))
+        given = {k: v for k, v in parameters.items() if k in declared}    # each notebook gets its own
         try:
-            pm.execute_notebook(Path(source or paths.NOTEBOOKS) / f"{name}.ipynb", target, parameters=parameters,
+            pm.execute_notebook(path, target, parameters=given,
                                 cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
                                 extra_arguments=["--IPKernelApp.log_level=ERROR"])
         except pm.PapermillExecutionError as exc:
@@ -94,7 +97,11 @@ def versions() -> dict:
 def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None,
         data_root: Path | None = None, jobs: int = 2, params: dict | None = None,
         source: Path | None = None) -> Path:
-    """Run everything and write the report; returns the path of ``index.html``."""
+    """Run everything and write the report; returns the path of ``index.html``.
+
+    ``params`` go to every notebook that declares them, e.g.
+    ``{"normalisation": "history"}`` for chapter 2.
+    """
     out = Path(out or paths.REPORTS).resolve()
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("index.html", "manifest.json"):
@@ -111,7 +118,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
         command=" ".join(sys.argv), wall_s_total=round(total, 1),
         wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
         parameters={ds: runs[ds]["parameters"] for ds in datasets},
-        settings=profiles.resolve(profile),
+        settings=profiles.resolve(profile), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
     )
     from . import index

@@ -20,6 +20,7 @@ import torch
 from tqdm import tqdm
 
 from . import fast, models, native
+from .normalise import as_windows
 from .windows import first_step
 
 
@@ -51,23 +52,23 @@ class TrainConfig:
         return asdict(self)
 
 
-def schedule(lengths, seed: int, cfg: TrainConfig) -> np.ndarray:
-    """Window starts of one copy, as indices into the concatenated points.
+def schedule(n_windows, seed: int, cfg: TrainConfig) -> np.ndarray:
+    """Windows one copy trains on, in order, as indices into all training windows.
 
-    Returns (epochs * n_traj * iters_per_traj,) int64. Trajectory order is
-    shuffled per epoch; starts are uniform over each trajectory's windows.
+    ``n_windows[j]``: how many full windows trajectory j has (n_j - 16 for
+    window 15, horizon 2). Returns (epochs * n_traj * iters_per_traj,) int64.
+    Trajectory order is shuffled per epoch; within a trajectory the start is
+    uniform over its windows.
     """
-    lengths = np.asarray(lengths)
-    span = first_step(cfg.window, cfg.horizon)
-    if (lengths < span).any():
-        raise ValueError(f"training trajectories need >= {span} points")
-    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    n_windows = np.asarray(n_windows)
+    if (n_windows < 1).any():
+        raise ValueError(f"training trajectories need >= {first_step(cfg.window, cfg.horizon)} points")
+    offsets = np.concatenate([[0], np.cumsum(n_windows)[:-1]])
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(cfg.epochs):
-        for j in rng.permutation(len(lengths)):
-            n_windows = lengths[j] - span + 1
-            starts = np.floor(rng.random(cfg.iters_per_traj) * n_windows).astype(np.int64)
+        for j in rng.permutation(len(n_windows)):
+            starts = np.floor(rng.random(cfg.iters_per_traj) * n_windows[j]).astype(np.int64)
             out.append(offsets[j] + starts)
     return np.concatenate(out)
 
@@ -76,31 +77,31 @@ def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = Tra
              backend: str = "auto", progress: bool = True, desc: str = "", threads: int | None = None):
     """Train every copy of ``model`` in lockstep; copy k uses ``seeds[k]``.
 
-    ``trajectories``: list of (n_i, 3) arrays of normalised lat, lon, alt.
+    ``trajectories``: list of :class:`~rlstm_utils.normalise.TrajectoryWindows`
+    (or of (n_i, 3) arrays already normalised).
     Returns ``(losses, seconds)``: losses (n_steps, E) float32.
     """
     backend = resolve_backend(backend)
-    points_np = np.ascontiguousarray(np.concatenate(trajectories), np.float32)
-    points = torch.as_tensor(points_np)
-    lengths = [len(t) for t in trajectories]
-    starts_np = np.stack([schedule(lengths, s, cfg) for s in seeds], 1)
-    starts = torch.as_tensor(starts_np)
-    span = torch.arange(first_step(cfg.window, cfg.horizon))
+    wins = [as_windows(t, cfg.window, cfg.horizon) for t in trajectories]
+    full = np.ascontiguousarray(np.concatenate([w.Z[:w.n_train_windows] for w in wins]), np.float32)
+    span = cfg.window + cfg.horizon
+    ids = np.stack([schedule([w.n_train_windows for w in wins], s, cfg) for s in seeds], 1)
+    rows, windows_t = full.reshape(-1, full.shape[-1]), torch.as_tensor(full)
     opt = fast.FlatAdam(model.flat, cfg.lr)
-    losses = np.empty((len(starts), model.n_copies), np.float32)
+    losses = np.empty((len(ids), model.n_copies), np.float32)
     t0 = time.perf_counter()
     chunk = cfg.iters_per_traj if backend == "native" else 1
-    bar = tqdm(total=len(starts), desc=desc or f"pretrain {model.arch}", disable=not progress,
+    bar = tqdm(total=len(ids), desc=desc or f"pretrain {model.arch}", disable=not progress,
                mininterval=10.0)
-    for s in range(0, len(starts), chunk):
+    for s in range(0, len(ids), chunk):
         if backend == "native":
-            losses[s:s + chunk] = native.train(model, opt, points_np, starts_np[s:s + chunk], threads)
+            losses[s:s + chunk] = native.train(model, opt, rows, ids[s:s + chunk] * span, threads)
         else:
             step = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
-            win = points[starts[s][:, None] + span].unsqueeze(1)          # (E, 1, w + h, 3)
+            win = windows_t[torch.as_tensor(ids[s])].unsqueeze(1)          # (E, 1, w + h, 3)
             losses[s] = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:]).numpy()
             opt.step()
-        bar.update(min(chunk, len(starts) - s))
+        bar.update(min(chunk, len(ids) - s))
     bar.close()
     return losses, time.perf_counter() - t0
 

@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from . import checkpoints, cleaning, evaluate, metrics, online, sources
-from .normalise import COORDS, ZScore
+from . import normalise
+from .normalise import COORDS
 from .schema import DataError
 
 NETWORKS = ("lstm", "bilstm", "rnn", "mlp")
@@ -43,14 +44,14 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
     if clean.empty:
         raise DataError(f"no trajectory of at least 18 points is left after cleaning "
                         f"(see {out / 'cleaning_log.csv'})", file=data)
-    scaler = ZScore.load(checkpoint / "scaler.json")
+    frame = normalise.load(checkpoint / "scaler.json")
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")
-    win = evaluate.make_windows(clean, ck["window"], ck["horizon"])
+    win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
     parts = []
     for arch in [m for m in wanted if m in NETWORKS]:
         model, _ = checkpoints.load(checkpoint / "models" / arch)
         model = model.select(range(repeats or model.n_copies))
-        pred = evaluate.network_predictions(model, scaler, win)
+        pred = evaluate.network_predictions(model, win)
         parts += [evaluate.score(pred[r], win, arch, r) for r in range(model.n_copies)]
     phys = json.loads((checkpoint / "models" / "physics.json").read_text())
     from .baselines import PHYSICS as CLASSES
@@ -62,10 +63,10 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
         lstm = lstm.select(range(repeats or lstm.n_copies))
         ids = list(dict.fromkeys(clean.traj_id))
         groups = dict(tuple(clean.groupby("traj_id", sort=False)))
-        arrays = [scaler.transform(groups[i][list(COORDS)].to_numpy()).astype(np.float32) for i in ids]
+        arrays = [frame.windows(groups[i][list(COORDS)].to_numpy(), ck["window"], ck["horizon"]) for i in ids]
         res = online.run(lstm, arrays, ck["seeds"][:lstm.n_copies],
                          online.OnlineConfig(iters=online_iters, window=ck["window"], horizon=ck["horizon"]))
-        for r, p in evaluate.online_predictions(res, scaler, ids, win).items():
+        for r, p in evaluate.online_predictions(res, ids, win).items():
             parts.append(evaluate.score(p, win, "rlstm", r))
     results = pd.concat(parts, ignore_index=True).drop(columns="dataset")
     results.to_csv(out / "predictions.csv", index=False)

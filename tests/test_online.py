@@ -72,3 +72,25 @@ def test_online_backends_agree(setup):
         res = online.run(model, [turn_norm[:25]], [0, 1], cfg, backend=backend, progress=False)
         for key in ref.predictions:
             np.testing.assert_allclose(res.predictions[key], ref.predictions[key], atol=1e-4)
+
+
+def test_history_frame_end_to_end():
+    """Pretrain, follow and score with per-trajectory (history) normalisation."""
+    from rlstm_utils import evaluate
+
+    df = simulate.simulate(8, seed=5)
+    frame = normalise.HistoryZScore()
+    ids = list(dict.fromkeys(df.traj_id))
+    wins = [frame.windows(df[df.traj_id == i][["lat", "lon", "alt"]].to_numpy()) for i in ids]
+    model = models.build("lstm", 2, seeds=[0, 1])
+    training.pretrain(model, wins[:6], [0, 1], training.TrainConfig(epochs=1, iters_per_traj=20), progress=False)
+    res = online.run(model, wins[6:], [0, 1], online.OnlineConfig(iters=10), progress=False)
+    test = df[df.traj_id.isin(ids[6:])]
+    win = evaluate.make_windows(test, 15, 2, frame)
+    preds = evaluate.online_predictions(res, ids[6:], win)
+    frozen = evaluate.network_predictions(model, win)
+    for r in (0, 1):
+        assert np.isfinite(preds[r]).all()
+        e_online = metrics.point_errors(preds[r], win.Y)["j3d_geodesic_m"].mean()
+        e_frozen = metrics.point_errors(frozen[r], win.Y)["j3d_geodesic_m"].mean()
+        assert e_online < e_frozen

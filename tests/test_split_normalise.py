@@ -61,3 +61,39 @@ def test_zscore_is_fitted_on_what_it_is_given_only():
     s = normalise.ZScore.fit(train)
     assert s.mean[0] == pytest.approx(train.lat.mean())
     assert s.transform(test[["lat", "lon", "alt"]].to_numpy())[:, 0].mean() > 10
+
+
+def test_history_frame_uses_only_the_past(tmp_path):
+    pts = make_traj(40)[["lat", "lon", "alt"]].to_numpy()
+    f = normalise.HistoryZScore()
+    a = f.windows(pts)
+    changed = pts.copy()
+    changed[30:] += [0.01, 0.01, 50.0]                  # a different future
+    b = f.windows(changed)
+    k = 30 - 15                                         # windows whose inputs end before point 30
+    np.testing.assert_array_equal(a.mu[:k + 1], b.mu[:k + 1])
+    np.testing.assert_array_equal(a.Z[:k + 1, :15], b.Z[:k + 1, :15])
+    # window k's mu is the mean of points 0 .. k + 14
+    np.testing.assert_allclose(a.mu[3], pts[:18].mean(0))
+    # the inverse of the targets gives the points back
+    steps = np.arange(17, 39)
+    back = a.invert(a.Z[steps - 15, 15:], steps)
+    np.testing.assert_allclose(back[:, 0], pts[steps], atol=1e-6)
+    f.save(tmp_path / "f.json")
+    assert normalise.load(tmp_path / "f.json") == f
+
+
+def test_history_floor_keeps_a_hover_finite():
+    hover = np.tile([36.0, 120.0, 50.0], (30, 1))
+    w = normalise.HistoryZScore(floor_m=5.0).windows(hover)
+    assert np.isfinite(w.Z).all() and (w.sigma[:, 2] == 2.0).all()
+    assert w.sigma[0, 0] == pytest.approx(5.0 / 111_132.0)
+
+
+def test_train_frame_windows_equal_the_transformed_points():
+    df = simulate.simulate(3, seed=1)
+    s = normalise.ZScore.fit(df)
+    pts = df[df.traj_id == "sim-000"][["lat", "lon", "alt"]].to_numpy()
+    w = s.windows(pts)
+    np.testing.assert_allclose(w.Z[5], s.transform(pts[5:22]), atol=1e-5)
+    assert w.n_train_windows == len(pts) - 16 and len(w.Z) == len(pts) - 14

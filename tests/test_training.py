@@ -12,20 +12,23 @@ def sine_trajs(n=4, length=40):
 
 def test_schedule_follows_the_protocol():
     cfg = training.TrainConfig(epochs=2, iters_per_traj=300)
-    lengths = [30, 17, 50]
-    s = training.schedule(lengths, seed=0, cfg=cfg)
+    n_windows = [14, 1, 34]                               # trajectories of 30, 17 and 50 points
+    s = training.schedule(n_windows, seed=0, cfg=cfg)
     assert len(s) == 2 * 3 * 300
-    offsets = np.array([0, 30, 47])
+    offsets = np.array([0, 14, 15])
+    seen = []
     for block in s.reshape(6, 300):                      # each block: one trajectory, 300 iterations
         j = np.searchsorted(offsets, block[0], side="right") - 1
-        assert ((block - offsets[j]) <= lengths[j] - 17).all() and (block >= offsets[j]).all()
-    assert np.array_equal(s, training.schedule(lengths, seed=0, cfg=cfg))
-    assert not np.array_equal(s, training.schedule(lengths, seed=1, cfg=cfg))
+        assert ((block - offsets[j]) < n_windows[j]).all() and (block >= offsets[j]).all()
+        seen.append(j)
+    assert sorted(seen[:3]) == sorted(seen[3:]) == [0, 1, 2]   # every trajectory once per epoch
+    assert np.array_equal(s, training.schedule(n_windows, seed=0, cfg=cfg))
+    assert not np.array_equal(s, training.schedule(n_windows, seed=1, cfg=cfg))
 
 
 def test_schedule_rejects_short_trajectories():
     with pytest.raises(ValueError, match="17"):
-        training.schedule([10], 0, training.TrainConfig())
+        training.schedule([0], 0, training.TrainConfig())
 
 
 def test_pretraining_lowers_the_loss_and_is_reproducible():
