@@ -84,8 +84,10 @@ def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("m
                    confidence: float = 0.95) -> pd.DataFrame:
     """Mean error per repeat, then mean, std and a ``confidence`` interval across repeats.
 
-    The interval is Student's t over the repeat means. A deterministic
-    predictor (one repeat) gets std 0 and a zero-width interval.
+    The interval is Student's t over the repeat means, its lower end clipped
+    at 0 (an error cannot be negative; the clip only bites when repeats
+    disagree by orders of magnitude). A deterministic predictor (one repeat)
+    gets std 0 and a zero-width interval.
     """
     per_rep = results.groupby(list(by) + ["repeat"], sort=False)[column].mean().reset_index()
     counts = results.groupby(list(by), sort=False).size()
@@ -97,7 +99,7 @@ def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("m
         std = v.std(ddof=1) if n > 1 else 0.0
         half = stats.t.ppf(0.5 + confidence / 2, n - 1) * std / np.sqrt(n) if n > 1 else 0.0
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
-        row.update(mean=v.mean(), std=std, ci_low=v.mean() - half, ci_high=v.mean() + half,
+        row.update(mean=v.mean(), std=std, ci_low=max(0.0, v.mean() - half), ci_high=v.mean() + half,
                    repeats=n, predictions=int(counts[key if isinstance(key, tuple) else (key,)]))
         rows.append(row)
     return pd.DataFrame(rows)

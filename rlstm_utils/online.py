@@ -16,6 +16,7 @@ alone or in a group.
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass
 
@@ -98,7 +99,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
-    for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0):
+    for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0, file=sys.stdout):
         done = last_t[traj[alive].numpy()] < t
         if done.any():                         # trajectories that ended leave the ensemble
             if keep_final:

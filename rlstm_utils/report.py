@@ -131,7 +131,9 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
 
 def _dirty() -> bool:
     try:
-        r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=paths.PROJECT_ROOT,
+        # the report's own outputs do not count: regenerating them is what a run does
+        r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                            ":(exclude)reports", ":(exclude)data"], cwd=paths.PROJECT_ROOT,
                            capture_output=True, text=True, check=True)
         return bool(r.stdout.strip())
     except (OSError, subprocess.CalledProcessError):

@@ -28,7 +28,11 @@ COLLECTIONS = ("quickstart",)                      # ~200 flights around Paris
 
 
 def _traffic_samples(names):
-    from traffic.data import samples  # heavy import: only when needed
+    import warnings
+
+    with warnings.catch_warnings():   # traffic imports tqdm.auto, which warns in a kernel without ipywidgets
+        warnings.filterwarnings("ignore", message="IProgress not found")
+        from traffic.data import samples  # heavy import: only when needed
 
     for name in names:
         obj = getattr(samples, name)

@@ -12,6 +12,7 @@ alone (``tests/test_training.py``).
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass
 
@@ -92,7 +93,7 @@ def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = Tra
     t0 = time.perf_counter()
     chunk = cfg.iters_per_traj if backend == "native" else 1
     bar = tqdm(total=len(ids), desc=desc or f"pretrain {model.arch}", disable=not progress,
-               mininterval=10.0)
+               mininterval=10.0, file=sys.stdout)
     for s in range(0, len(ids), chunk):
         if backend == "native":
             losses[s:s + chunk] = native.train(model, opt, rows, ids[s:s + chunk] * span, threads)
