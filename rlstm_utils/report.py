@@ -104,6 +104,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     """
     out = Path(out or paths.REPORTS).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    data_root = Path(data_root).resolve() if data_root else None   # notebooks run in notebooks/
     for stale in ("index.html", "manifest.json"):
         (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
