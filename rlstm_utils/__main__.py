@@ -115,8 +115,9 @@ def main(argv=None) -> int:
     e.add_argument("--time-unit", default="s", choices=["s", "ms", "datetime"])
     e.add_argument("--alt-unit", default="m", choices=["m", "ft"])
     e.add_argument("--models", default=None, help="comma-separated subset of rlstm,lstm,bilstm,rnn,mlp,kf,cv,ca")
-    e.add_argument("--checkpoint", type=Path, default=paths.processed_dir("adsb-real"),
-                   help="folder with scaler.json and models/ (default: the last adsb-real run)")
+    e.add_argument("--checkpoint", type=Path, default=None,
+                   help="folder with scaler.json and models/ (default: the last adsb-real run, "
+                        "data/history/processed/adsb-real if it exists, else data/processed/adsb-real)")
     e.add_argument("--online-iters", type=int, default=300, help="RLSTM iterations per point (paper: 300)")
     e.add_argument("--repeats", type=int, default=0, help="pretrained copies to use (0: all)")
     e.add_argument("--thin-every", type=int, default=1, help="keep every n-th report (2 for 1 s data)")

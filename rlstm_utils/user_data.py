@@ -18,6 +18,15 @@ from .normalise import COORDS
 from .schema import DataError
 
 NETWORKS = ("lstm", "bilstm", "rnn", "mlp")
+
+
+def default_checkpoint() -> Path:
+    """The last ``adsb-real`` run's models: the history-normalised ones when they exist
+    (they do not depend on where the training data were flown), else the default ones."""
+    from . import paths
+
+    history = paths.DATA / "history" / "processed" / "adsb-real"
+    return history if (history / "scaler.json").exists() else paths.processed_dir("adsb-real")
 PHYSICS = ("kf", "cv", "ca")
 
 
@@ -27,8 +36,10 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
     """Run the predictors on ``data`` and write ``predictions.csv``, ``summary.csv``
     and ``cleaning_log.csv`` into ``out``. Returns the summary."""
     import json
+    import sys
 
-    checkpoint = Path(checkpoint)
+    checkpoint = Path(checkpoint) if checkpoint else default_checkpoint()
+    print(f"checkpoint: {checkpoint}")
     wanted = list(models or ("rlstm",) + NETWORKS + PHYSICS)
     unknown = set(wanted) - {"rlstm", *NETWORKS, *PHYSICS}
     if unknown:
@@ -45,6 +56,14 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
         raise DataError(f"no trajectory of at least 18 points is left after cleaning "
                         f"(see {out / 'cleaning_log.csv'})", file=data)
     frame = normalise.load(checkpoint / "scaler.json")
+    if frame.kind == "train":
+        z = np.abs(frame.transform(clean[list(COORDS)].to_numpy()).mean(0))
+        if z.max() > 5:
+            print(
+                f"warning: the data lie {z.max():.0f} standard deviations from this checkpoint's training data "
+                f"(normalisation 'train', fitted on another region): its networks cannot be expected to "
+                f"work here. Use a checkpoint trained with normalisation 'history' (`make report-history`, "
+                f"then --checkpoint data/history/processed/adsb-real).", file=sys.stderr)
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
     parts = []

@@ -50,3 +50,11 @@ def test_evaluate_with_column_mapping_and_missing_checkpoint(tmp_path):
             "--column", "icao24=flight_id", "--column", "time=t", "--column", "latitude=lat",
             "--column", "longitude=lon", "--column", "baroaltitude=alt")
     assert r.returncode == 2 and "make report" in r.stderr
+
+
+def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_report, tmp_path):
+    csv = tmp_path / "uavs.csv"
+    cli("simulate", "--out", csv, "--n-trajectories", 2)
+    r = cli("evaluate", "--data", csv, "--out", tmp_path / "o", "--models", "cv",
+            "--checkpoint", quick_report["data"] / "processed" / "adsb-real")
+    assert r.returncode == 0 and "standard deviations" in r.stderr
