@@ -19,6 +19,7 @@ import html
 import json
 import os
 import platform
+import shutil
 import signal
 import subprocess
 import sys
@@ -73,14 +74,23 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
     return dict(timings=timings, parameters=parameters)
 
 
-def _convert(nb_path: Path):
+MATHJAX = Path(__file__).with_name("static") / "mathjax-tex-svg.js"
+MATHJAX_CONFIG = ("<script>window.MathJax = {tex: {inlineMath: [['$', '$'], ['\\\\(', '\\\\)']], "
+                  "displayMath: [['$$', '$$'], ['\\\\[', '\\\\]']], processEscapes: true}};</script>")
+
+
+def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
+    """HTML with and without code; equations typeset by the bundled MathJax (works offline)."""
     import nbformat
     from nbconvert import HTMLExporter
 
     nb = nbformat.read(nb_path, as_version=4)
     for exclude, suffix in ((False, ".html"), (True, ".nocode.html")):
-        body, _ = HTMLExporter(exclude_input=exclude, exclude_input_prompt=exclude,
-                               exclude_output_prompt=exclude).from_notebook_node(nb)
+        exporter = HTMLExporter(exclude_input=exclude, exclude_input_prompt=exclude,
+                                exclude_output_prompt=exclude, mathjax_url=mathjax_url)
+        body, _ = exporter.from_notebook_node(nb)
+        body = body.replace(f'<script src="{mathjax_url}"> </script>',
+                            f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         nb_path.with_suffix(suffix).write_text(body)
 
 
@@ -109,6 +119,8 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
         (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
     runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source)
+    (out / "static").mkdir(exist_ok=True)
+    shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
     for ds in datasets:
         for name in NOTEBOOKS:
             _convert(out / ds / f"{name}.ipynb")

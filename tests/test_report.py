@@ -19,6 +19,8 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["profile"] == "quick" and manifest["datasets"] == list(paths.DATASETS)
     assert manifest["packages"]["torch"].startswith("2.13")
+    assert (out / "static" / "mathjax-tex-svg.js").stat().st_size > 1_000_000      # equations render offline
+    assert '<script src="../static/mathjax-tex-svg.js">' in (out / "uav-sim" / "03_baselines.html").read_text()
     for ds in paths.DATASETS:
         assert list(manifest["wall_s"][ds]) == list(report.NOTEBOOKS)
         for nb in report.NOTEBOOKS:
