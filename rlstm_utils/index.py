@@ -27,17 +27,23 @@ FIGURES = [("fig3a_T1_trajectory", "Fig. 3a — predicted trajectory of T1 (RLST
 
 
 def _headline(out: Path, ds: str) -> str:
-    parts = []
+    parts, seen = [], None
     for name, label in (("T1-T7", "the paper's 7 test trajectories"), ("extended", "the extended test set")):
         f = out / "results" / ds / f"table_{name}.csv"
         if not f.exists():
             continue
         t = pd.read_csv(f, index_col=0)
+        if seen is not None and t.equals(seen):
+            parts.append("<p>The extended test set is the same 7 trajectories here (every mission is its "
+                         "own flight and the corpus mirrors the paper's 74).</p>")
+            continue
+        seen = t
         t = pd.DataFrame({
             "predictor": [LABELS.get(m, m) for m in t.index],
             "3D error, mean (m)": t["J3d mean (m)"].map("{:.2f}".format),
             "± std across repeats": t["std"].map("{:.2f}".format),
-            "95 % interval": [f"{a:.2f} – {b:.2f}" for a, b in zip(t["95% CI low"], t["95% CI high"])],
+            "95 % CI of the mean": [f"{a:.2f} – {b:.2f}" for a, b in zip(t["95% CI low"], t["95% CI high"])],
+            "median (m)": t["median"].map("{:.2f}".format),
             "MAE x / y / z (m)": [f"{a:.1f} / {b:.1f} / {c:.1f}" for a, b, c in
                                   zip(t["MAE x"], t["MAE y"], t["MAE z"])],
         })

@@ -56,7 +56,9 @@ def point_errors(pred, true) -> dict:
 
 
 J3D = {"printed": "j3d_printed", "paper": "j3d_paper_m", "geodesic": "j3d_geodesic_m"}
-AXES = {"x (north)": "north_m", "y (east)": "east_m", "z (up)": "up_m"}
+# x and y are the East-North-Up components at the true point; z is the altitude difference
+# itself (Jz): for a miss of many kilometres the ENU "up" would be mostly Earth curvature
+AXES = {"x (north)": "north_m", "y (east)": "east_m", "z (up)": "jz_m"}
 
 
 def two_step_mean(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.DataFrame:
@@ -66,16 +68,23 @@ def two_step_mean(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.D
 
 
 def axis_summary(results: pd.DataFrame, by=("model",)) -> pd.DataFrame:
-    """Per-axis MAE, RMSE and bias (signed mean, the paper's eqs. 9-11), metres."""
+    """Per-axis MAE, RMSE and bias (signed mean, the paper's eqs. 9-11), metres.
+
+    x north and y east (ENU at the true point), z the altitude difference;
+    also the 3D RMSE and median, and how many predictions were off the globe.
+    """
     rows = []
     for key, g in results.groupby(list(by), sort=False):
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
-        for label, col in AXES.items():
+        for name, col in zip(("north", "east", "up"), AXES.values()):
             v = g[col].to_numpy()
-            row[f"mae_{col[:-2]}"] = np.abs(v).mean()
-            row[f"rmse_{col[:-2]}"] = np.sqrt((v ** 2).mean())
-            row[f"bias_{col[:-2]}"] = v.mean()
+            row[f"mae_{name}"] = np.abs(v).mean()
+            row[f"rmse_{name}"] = np.sqrt((v ** 2).mean())
+            row[f"bias_{name}"] = v.mean()
         row["rmse_3d"] = np.sqrt((g.j3d_geodesic_m.to_numpy() ** 2).mean())
+        row["median_3d"] = float(np.median(g.j3d_geodesic_m.to_numpy()))
+        if "on_globe" in g:
+            row["off_globe"] = int((~g.on_globe.astype(bool)).sum())
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -140,7 +140,7 @@ class HistoryZScore:
         n = np.arange(1, len(x) + 1)[:, None]
         mean = np.cumsum(x, 0) / n
         var = np.maximum(np.cumsum(x ** 2, 0) / n - mean ** 2, 0.0)
-        lat = np.radians(x[:, :1].mean() if len(x) else 0.0)
+        lat = np.radians(x[0, 0] if len(x) else 0.0)        # the first report: nothing from the future
         floor = np.array([self.floor_m / 111_132.0, self.floor_m / (111_320.0 * np.cos(lat)), self.floor_alt_m])
         std = np.maximum(np.sqrt(var), floor)
         last = np.arange(max(0, len(x) - window + 1)) + window - 1                 # a window's last input

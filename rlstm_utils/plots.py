@@ -134,14 +134,14 @@ def fig3a(traj: pd.DataFrame, pred: np.ndarray, steps: np.ndarray, title="Predic
 def fig3b(step_error: pd.DataFrame, title="Average prediction error of T1 in 3D"):
     """Paper Fig. 3b: eq. (8) two-step mean 3D error at each prediction step.
 
-    ``step_error``: columns ``t``, ``mean`` and optionally ``std`` (across repeats).
+    ``step_error``: columns ``t``, ``mean`` and optionally ``min``/``max`` (across repeats).
     """
     fig, ax = plt.subplots(figsize=(7, 3.6))
     x = np.arange(1, len(step_error) + 1)
     ax.plot(x, step_error["mean"], "o-", color="tab:red", label="RLSTM, mean over repeats")
-    if "std" in step_error:
-        ax.fill_between(x, step_error["mean"] - step_error["std"], step_error["mean"] + step_error["std"],
-                        color="tab:red", alpha=0.2, label="± 1 std")
+    if "min" in step_error:
+        ax.fill_between(x, step_error["min"], step_error["max"], color="tab:red", alpha=0.2,
+                        label="range over repeats")
     ax.set(xlabel="prediction time step", ylabel="average 3D error (m)", title=title)
     ax.legend()
     return fig
@@ -155,7 +155,7 @@ def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average predict
     x = np.arange(len(order))
     ax.bar(x, s["mean"], color=[COLORS.get(m, "gray") for m in order], alpha=0.8)
     ax.errorbar(x, s["mean"], yerr=[s["mean"] - s.ci_low, s.ci_high - s["mean"]], fmt="none",
-                ecolor="k", capsize=4, label="95 % interval across repeats")
+                ecolor="k", capsize=4, label="95 % CI of the mean over repeats (Student t)")
     for k, m in enumerate(order):
         v = per_repeat[per_repeat.model == m].iloc[:, -1].to_numpy()
         ax.plot(np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)), v, "k.", ms=4)
@@ -191,7 +191,7 @@ def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test tr
     ax.set_xticks(np.arange(len(names)), names)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
     _log_if_wide(ax, per_traj["mean"])
-    ax.legend(ncol=4, fontsize=8)
+    ax.legend(ncol=5, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     return fig
 
 

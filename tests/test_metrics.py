@@ -25,7 +25,7 @@ def table():
         for t in (17, 18):
             for step, err in [(1, 2.0), (2, 4.0)]:
                 rows.append(dict(model="m", repeat=rep, traj_id="a", t=t, step=step,
-                                 j3d_geodesic_m=err + offset, north_m=err, east_m=-err, up_m=1.0))
+                                 j3d_geodesic_m=err + offset, north_m=err, east_m=-err, up_m=7.0, jz_m=1.0))
     return pd.DataFrame(rows)
 
 
@@ -46,7 +46,8 @@ def test_axis_summary_mae_rmse_bias():
     a = metrics.axis_summary(table()).iloc[0]
     assert a.mae_north == 3.0 and a.bias_north == 3.0 and a.bias_east == -3.0
     assert a.rmse_north == pytest.approx(np.sqrt(10))
-    assert a.mae_up == 1.0
+    assert a.mae_up == 1.0                 # z is the altitude difference Jz, not the ENU up component
+    assert a.median_3d == 5.0
 
 
 def test_predictions_off_the_globe_still_count():
