@@ -6,7 +6,7 @@ file                                    written by   read by
 data/raw/<ds>/trajectories.csv          01 (once)    01
 data/processed/<ds>/clean.parquet       01           02-05
 data/processed/<ds>/split.csv           01           02-05
-data/processed/<ds>/cleaning_log.csv    01           05, report
+data/processed/<ds>/cleaning_log.csv    01           you (Store.cleaning_log)
 data/processed/<ds>/scaler.json         02           03, 04, evaluate
 data/processed/<ds>/models/*.pt|json    03, 04       04, evaluate
 reports/results/<ds>/*.parquet|csv      03, 04       05, report
@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import paths
-from . import normalise
+from . import baselines, normalise, paths
 from .normalise import COORDS
 
 
@@ -127,15 +126,11 @@ class Store:
 
     # 03 / 04 ---------------------------------------------------------------
     def save_physics(self, physics: dict, horizon: int):
-        (self.models / "physics.json").write_text(json.dumps(
-            {name: dict(params=m.params, horizon=horizon) for name, m in physics.items()}, indent=1))
+        baselines.save(physics, self.models / "physics.json", horizon)
 
     def physics(self) -> dict:
         """The motion models with the settings chosen on this dataset's training set."""
-        from .baselines import PHYSICS
-
-        saved = json.loads((self.models / "physics.json").read_text())
-        return {n: PHYSICS[n](horizon=d["horizon"], **d["params"]) for n, d in saved.items()}
+        return baselines.load(self.models / "physics.json")
 
     def save_results(self, name: str, results: pd.DataFrame):
         results.to_parquet(self.results / f"{name}.parquet", index=False)

@@ -21,6 +21,8 @@ checks it against ``filterpy.kalman.KalmanFilter`` step by step.
 from __future__ import annotations
 
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 
@@ -90,6 +92,7 @@ class MotionModel:
 
     name = ""
     grid: dict = {}
+    groups: tuple = ()   # settings searched jointly; () = the whole grid at once
 
     def __init__(self, horizon: int = 2, **params):
         self.horizon = horizon
@@ -100,19 +103,24 @@ class MotionModel:
         return to_geodetic(self._predict_local(P, tau, future_times(tau, self.horizon)), ref)
 
     def fit(self, X, T, Y):
-        """Grid search on training windows: pick the settings with the least mean 3D error."""
+        """Grid search on training windows: pick the settings with the least mean 3D error.
+
+        Settings in different ``groups`` are searched one group after the other,
+        the others held at their current values. ``scores`` keeps the last search.
+        """
         P, tau, ref = to_local(np.asarray(X, float), np.asarray(T, float))
         e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2],
                                       ref[:, None, 0], ref[:, None, 1], ref[:, None, 2])
         target = np.stack([e, n, u], -1)
         tau_f = future_times(tau, self.horizon)
-        self.scores = {}
-        for values in itertools.product(*self.grid.values()):
-            params = dict(zip(self.grid, values))
-            err = self._predict_local(P, tau, tau_f, **params) - target
-            self.scores[values] = float(np.sqrt((err ** 2).sum(-1)).mean())
-        best = min(self.scores, key=self.scores.get)
-        self.params = dict(zip(self.grid, best))
+        self.params = {k: v[0] for k, v in self.grid.items()}
+        for group in self.groups or (tuple(self.grid),):
+            self.scores = {}
+            for values in itertools.product(*(self.grid[k] for k in group)):
+                params = {**self.params, **dict(zip(group, values))}
+                err = self._predict_local(P, tau, tau_f, **params) - target
+                self.scores[values] = float(np.sqrt((err ** 2).sum(-1)).mean())
+            self.params.update(zip(group, min(self.scores, key=self.scores.get)))
         return self
 
 
@@ -138,6 +146,7 @@ class KalmanCV(MotionModel):
     name = "kf"
     grid = {"q_h": [0.01, 0.1, 0.5, 2.0, 10.0], "r_h": [1.0, 3.0, 10.0, 30.0],
             "q_v": [0.01, 0.1, 1.0], "r_v": [1.0, 3.0, 10.0]}
+    groups = (("q_h", "r_h"), ("q_v", "r_v"))   # horizontal and vertical noise are independent
 
     def _predict_local(self, P, tau, tau_f, **kw):
         p = {**self.params, **kw}
@@ -148,18 +157,17 @@ class KalmanCV(MotionModel):
         out = kalman_cv(z, np.tile(tau, (3, 1)), np.tile(tau_f, (3, 1)), q, r)
         return out.reshape(3, N, -1).transpose(1, 2, 0)
 
-    def fit(self, X, T, Y):
-        """Horizontal and vertical noise are independent: search them separately."""
-        full = self.grid
-        best = {}
-        for axes, keys in (("h", ("q_h", "r_h")), ("v", ("q_v", "r_v"))):
-            self.grid = {k: full[k] for k in keys}
-            self.params = {**{k: v[0] for k, v in full.items()}, **best}
-            sub = super().fit(X, T, Y)
-            best.update(sub.params)
-        self.grid = full
-        self.params = best
-        return self
-
-
 PHYSICS = {m.name: m for m in (ConstantVelocity, ConstantAcceleration, KalmanCV)}
+
+
+def save(physics: dict, path, horizon: int) -> None:
+    """The chosen settings of fitted motion models, as JSON."""
+    Path(path).write_text(json.dumps({n: dict(params=m.params, horizon=horizon) for n, m in physics.items()},
+                                     indent=1))
+
+
+def load(path, names=None) -> dict:
+    """Motion models with the settings :func:`save` wrote (optionally only ``names``)."""
+    saved = json.loads(Path(path).read_text())
+    return {n: PHYSICS[n](horizon=d["horizon"], **d["params"]) for n, d in saved.items()
+            if names is None or n in names}

@@ -24,7 +24,7 @@ Rows keep the order they were received in; nothing is sorted or interpolated.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -201,4 +201,4 @@ def clean(df: pd.DataFrame, config: CleaningConfig | None = None):
     return out, clog
 
 
-__all__ = ["CleaningConfig", "CleaningLog", "clean", "asdict"]
+__all__ = ["CleaningConfig", "CleaningLog", "clean"]

@@ -68,18 +68,16 @@ def network_predictions(model: models.Ensemble, win: Windows) -> np.ndarray:
     return models.predict(model, z) * win.sigma[:, None] + win.mu[:, None]
 
 
-def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "",
-          rows=None) -> pd.DataFrame:
+def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "") -> pd.DataFrame:
     """Tidy results of one predictor and repeat: ``pred`` (N, horizon, 3) geodetic."""
-    rows = np.arange(len(win)) if rows is None else rows
     N, H = pred.shape[:2]
-    err = metrics.point_errors(pred, win.Y[rows])
+    err = metrics.point_errors(pred, win.Y)
     out = pd.DataFrame({
         "dataset": dataset, "model": model, "repeat": repeat,
-        "traj_id": np.repeat(win.traj_id[rows], H), "t": np.repeat(win.t[rows], H),
+        "traj_id": np.repeat(win.traj_id, H), "t": np.repeat(win.t, H),
         "step": np.tile(np.arange(1, H + 1), N),
         **{f"{c}_hat": pred[..., k].ravel() for k, c in enumerate(COORDS)},
-        **{c: win.Y[rows][..., k].ravel() for k, c in enumerate(COORDS)},
+        **{c: win.Y[..., k].ravel() for k, c in enumerate(COORDS)},
         **{k: v.ravel() for k, v in err.items()},
     })
     return out

@@ -98,9 +98,8 @@ def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("m
     disagree by orders of magnitude). A deterministic predictor (one repeat)
     gets std 0 and a zero-width interval.
     """
-    per_rep = results.groupby(list(by) + ["repeat"], sort=False)[column].mean().reset_index()
-    counts = results.groupby(list(by), sort=False).size()
-    counts.index = [k if isinstance(k, tuple) else (k,) for k in counts.index]
+    per_rep = (results.groupby(list(by) + ["repeat"], sort=False)[column]
+               .agg(["mean", "size"]).rename(columns={"mean": column}).reset_index())
     rows = []
     for key, g in per_rep.groupby(list(by), sort=False):
         v = g[column].to_numpy()
@@ -109,6 +108,21 @@ def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("m
         half = stats.t.ppf(0.5 + confidence / 2, n - 1) * std / np.sqrt(n) if n > 1 else 0.0
         row = dict(zip(by, key if isinstance(key, tuple) else (key,)))
         row.update(mean=v.mean(), std=std, ci_low=max(0.0, v.mean() - half), ci_high=v.mean() + half,
-                   repeats=n, predictions=int(counts[key if isinstance(key, tuple) else (key,)]))
+                   repeats=n, predictions=int(g["size"].sum()))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def summary_table(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.DataFrame:
+    """One row per model: 3D error over repeats (mean, std, CI of the mean, median, RMSE),
+    per-axis MAE / RMSE / bias in metres and the off-globe count, rounded to 0.01."""
+    s = repeat_summary(results, column).set_index("model")
+    a = axis_summary(results).set_index("model")
+    t = pd.DataFrame({"J3d mean (m)": s["mean"], "std": s["std"],
+                      "95% CI low": s.ci_low, "95% CI high": s.ci_high,
+                      "median": a.median_3d, "RMSE 3D": a.rmse_3d,
+                      "MAE x": a.mae_north, "MAE y": a.mae_east, "MAE z": a.mae_up,
+                      "RMSE x": a.rmse_north, "RMSE y": a.rmse_east, "RMSE z": a.rmse_up,
+                      "bias x": a.bias_north, "bias y": a.bias_east, "bias z": a.bias_up,
+                      "off globe": a.get("off_globe", 0), "repeats": s.repeats})
+    return t.round(2)

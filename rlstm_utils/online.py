@@ -90,12 +90,12 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     rngs = [np.random.default_rng([int(seeds[r]), keys[j]]) for r, j in copies]
 
     init = pretrained.select(rep)
-    model, opt = init.select(torch.arange(len(copies))), None
+    model = init.select(torch.arange(len(copies)))
     opt = fast.FlatAdam(model.flat, cfg.lr)
+    final = init.flat.detach().clone() if keep_final else None     # each copy's weights when it ends
     alive = np.arange(len(copies))            # positions in `copies` of the current members
     preds = {c: [] for c in copies}
     before = {c: [] for c in copies}
-    final = {}
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
@@ -103,8 +103,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         done = last_t[traj[alive].numpy()] < t
         if done.any():                         # trajectories that ended leave the ensemble
             if keep_final:
-                for k in np.flatnonzero(done):
-                    final[int(alive[k])] = model.flat.detach()[k].clone()
+                final[torch.as_tensor(alive[done])] = model.flat.detach()[torch.as_tensor(np.flatnonzero(done))]
             keep = np.flatnonzero(~done)
             model = model.select(keep)
             opt = opt.select(model.flat, keep)
@@ -136,15 +135,12 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             preds[copies[c]].append(y[k])
             if record_before:
                 before[copies[c]].append(y0[k])
-    if keep_final:
-        for k, c in enumerate(alive):
-            final[int(c)] = model.flat.detach()[k].clone()
     out_final = None
     if keep_final and copies:
+        final[torch.as_tensor(alive)] = model.flat.detach()
         out_final = init.select(torch.arange(len(copies)))
         with torch.no_grad():
-            for c, w in final.items():
-                out_final.flat[c] = w
+            out_final.flat.copy_(final)
     stack = lambda d: {c: np.array(v) for c, v in d.items()}  # noqa: E731
     return OnlineResult(stack(preds), stack(before) if record_before else {}, steps,
                         np.array(secs), np.array(active), out_final, copies)

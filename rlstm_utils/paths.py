@@ -21,11 +21,3 @@ def raw_dir(dataset: str, root: Path | None = None) -> Path:
 def processed_dir(dataset: str, root: Path | None = None) -> Path:
     """``data/processed/<dataset>/``: derived artefacts, safe to delete and regenerate."""
     return (root or PROCESSED) / dataset
-
-
-def figures_dir(root: Path | None = None) -> Path:
-    return (root or REPORTS) / "figures"
-
-
-def results_dir(root: Path | None = None) -> Path:
-    return (root or REPORTS) / "results"

@@ -15,7 +15,6 @@ and the error names the notebook and the cell.
 """
 from __future__ import annotations
 
-import html
 import json
 import os
 import platform
@@ -190,6 +189,3 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
                 pass
     return results
 
-
-def html_escape(s) -> str:
-    return html.escape(str(s))

@@ -12,8 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import checkpoints, cleaning, evaluate, metrics, online, sources
-from . import normalise
+from . import baselines, checkpoints, cleaning, evaluate, metrics, normalise, online, sources
 from .normalise import COORDS
 from .schema import DataError
 
@@ -35,7 +34,6 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
                   thin_every: int = 1) -> pd.DataFrame:
     """Run the predictors on ``data`` and write ``predictions.csv``, ``summary.csv``
     and ``cleaning_log.csv`` into ``out``. Returns the summary."""
-    import json
     import sys
 
     checkpoint = Path(checkpoint) if checkpoint else default_checkpoint()
@@ -64,22 +62,15 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
                 f"(normalisation 'train', fitted on another region): its networks cannot be expected to "
                 f"work here. Use a checkpoint trained with normalisation 'history' (`make report-history`, "
                 f"then --checkpoint data/history/processed/adsb-real).", file=sys.stderr)
-    _, ck = checkpoints.load(checkpoint / "models" / "lstm")
+    lstm, ck = checkpoints.load(checkpoint / "models" / "lstm")
+    lstm = lstm.select(range(repeats or lstm.n_copies))
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
-    parts = []
-    for arch in [m for m in wanted if m in NETWORKS]:
-        model, _ = checkpoints.load(checkpoint / "models" / arch)
-        model = model.select(range(repeats or model.n_copies))
-        pred = evaluate.network_predictions(model, win)
-        parts += [evaluate.score(pred[r], win, arch, r) for r in range(model.n_copies)]
-    phys = json.loads((checkpoint / "models" / "physics.json").read_text())
-    from .baselines import PHYSICS as CLASSES
-    for name in [m for m in wanted if m in PHYSICS]:
-        mm = CLASSES[name](horizon=phys[name]["horizon"], **phys[name]["params"])
-        parts.append(evaluate.score(mm.predict(win.X, win.T), win, name, 0))
+    networks = {arch: (lstm if arch == "lstm" else checkpoints.load(checkpoint / "models" / arch)[0])
+                for arch in wanted if arch in NETWORKS}
+    networks = {arch: m.select(range(repeats or m.n_copies)) for arch, m in networks.items()}
+    physics = baselines.load(checkpoint / "models" / "physics.json", [m for m in wanted if m in PHYSICS])
+    parts = [evaluate.frozen_results(networks, physics, win)] if networks or physics else []
     if "rlstm" in wanted:
-        lstm, _ = checkpoints.load(checkpoint / "models" / "lstm")
-        lstm = lstm.select(range(repeats or lstm.n_copies))
         ids = list(dict.fromkeys(clean.traj_id))
         groups = dict(tuple(clean.groupby("traj_id", sort=False)))
         arrays = [frame.windows(groups[i][list(COORDS)].to_numpy(), ck["window"], ck["horizon"]) for i in ids]
@@ -87,7 +78,7 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
                          online.OnlineConfig(iters=online_iters, window=ck["window"], horizon=ck["horizon"]))
         for r, p in evaluate.online_predictions(res, ids, win).items():
             parts.append(evaluate.score(p, win, "rlstm", r))
-    results = pd.concat(parts, ignore_index=True).drop(columns="dataset")
+    results = pd.concat(parts, ignore_index=True).drop(columns=["dataset", "test_name"], errors="ignore")
     results.to_csv(out / "predictions.csv", index=False)
     a = metrics.axis_summary(results).set_index("model")
     summary = pd.DataFrame({

@@ -35,11 +35,3 @@ def eval_windows(points: np.ndarray, window: int = 15, horizon: int = 2):
     idx = steps[:, None] - window + np.arange(window)          # 0-based: t-window .. t-1
     tgt = steps[:, None] + np.arange(horizon)                    # 0-based: t .. t+horizon-1
     return steps, points[idx], points[tgt]
-
-
-def all_windows(points: np.ndarray, window: int = 15, horizon: int = 2) -> np.ndarray:
-    """Every (window + horizon)-long slice of one trajectory, shape (n - w - h + 1, w + h, d)."""
-    n = len(points) - window - horizon + 1
-    if n <= 0:
-        return points[:0, None].repeat(window + horizon, 1)
-    return points[np.arange(n)[:, None] + np.arange(window + horizon)]
