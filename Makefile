@@ -23,7 +23,8 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 		--out reports/history --data-root data/history
 	$(BIN)/python -m rlstm_utils index --out reports
 
-test: $(STAMP)  ## unit tests + every notebook headless (quick profile)
+test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
 benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from . import baselines, normalise, paths
+from .errors import ConfigError
 from .normalise import COORDS
 
 
@@ -98,7 +99,7 @@ class Store:
         elif which == "extended":
             ids = sp.traj_id[sp.extended_test.astype(str) == "True"]
         else:
-            raise ValueError(which)
+            raise ConfigError(f"unknown subset {which!r}; choose from 'train', 'test', 'extended'")
         order = {t: k for k, t in enumerate(ids)}
         out = df[df.traj_id.isin(order)]
         return out.iloc[np.argsort(out.traj_id.map(order).to_numpy(), kind="stable")]

@@ -8,64 +8,19 @@ results table, one row per (dataset, model, repeat, traj_id, t, step).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pandas as pd
 
 from . import metrics, models
+from .errors import RLSTMError
 from .normalise import COORDS
-from .windows import eval_windows
-
-
-@dataclass
-class Windows:
-    """All evaluation windows of a set of trajectories, in geodetic units."""
-
-    traj_id: np.ndarray   # (N,)
-    t: np.ndarray         # (N,) 1-based step: points 1..t are known
-    X: np.ndarray         # (N, window, 3) lat, lon, alt of points t-window+1..t
-    T: np.ndarray         # (N, window) their times, s
-    Y: np.ndarray         # (N, horizon, 3) points t+1..t+horizon
-    mu: np.ndarray        # (N, 3) how the networks' frame normalises this window ...
-    sigma: np.ndarray     # (N, 3) ... z = (x - mu) / sigma
-
-    def __len__(self):
-        return len(self.t)
-
-
-def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, frame=None) -> Windows:
-    """Evaluation windows of every trajectory in ``df`` (tidy schema), in file order.
-
-    ``frame`` (a :mod:`~rlstm_utils.normalise` frame) supplies each window's
-    normalisation; without one, mu = 0 and sigma = 1.
-    """
-    parts = []
-    for tid, g in df.groupby("traj_id", sort=False):
-        pts = g[list(COORDS) + ["t"]].to_numpy(float)
-        steps, X, Y = eval_windows(pts, window, horizon)
-        if frame is not None:
-            tw = frame.windows(pts[:, :3], window, horizon)
-            mu, sigma = tw.mu[steps - window], tw.sigma[steps - window]
-        else:
-            mu, sigma = np.zeros((len(steps), 3)), np.ones((len(steps), 3))
-        parts.append((np.full(len(steps), tid, dtype=object), steps, X[..., :3], X[..., 3], Y[..., :3], mu, sigma))
-    if not parts:
-        raise ValueError("no trajectory is long enough to evaluate")
-    return Windows(*(np.concatenate(p) for p in zip(*parts)))
-
-
-def train_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, stride: int = 1) -> Windows:
-    """Every window of the training trajectories (for tuning the motion models)."""
-    w = make_windows(df, window, horizon)
-    keep = np.arange(len(w)) % stride == 0
-    return Windows(w.traj_id[keep], w.t[keep], w.X[keep], w.T[keep], w.Y[keep], w.mu[keep], w.sigma[keep])
+from .predictors import FrozenNetwork, MotionPredictor
+from .windows import Windows, make_windows, train_windows  # noqa: F401  (the chapters call evaluate.*)
 
 
 def network_predictions(model: models.Ensemble, win: Windows) -> np.ndarray:
     """Geodetic predictions (E, N, horizon, 3) of every copy of a frozen model."""
-    z = ((win.X - win.mu[:, None]) / win.sigma[:, None]).astype(np.float32)
-    return models.predict(model, z) * win.sigma[:, None] + win.mu[:, None]
+    return FrozenNetwork(model).predict(win)
 
 
 def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "") -> pd.DataFrame:
@@ -104,23 +59,40 @@ def check_same_pairs(results: pd.DataFrame) -> None:
     keys = results.groupby(["model", "repeat"])[["traj_id", "t", "step"]].apply(
         lambda g: hash(tuple(sorted(map(tuple, g.to_numpy())))))
     if keys.nunique() > 1:
-        raise AssertionError(f"predictors were scored on different pairs: {keys.to_dict()}")
+        raise RLSTMError(f"predictors were scored on different pairs: {keys.to_dict()}")
+
+
+def score_predictors(predictors, win: Windows, dataset: str = "", names: dict | None = None,
+                     formulation: str = "next") -> pd.DataFrame:
+    """Score every :class:`~rlstm_utils.predictors.Predictor` on ``win``, every repeat of each.
+
+    ``names``: {traj_id: "T1", ...} marks the paper's test trajectories.
+    """
+    parts = []
+    for p in predictors:
+        pred = p.predict(win, formulation)
+        parts += [score(pred[r], win, p.name, r, dataset) for r in range(len(pred))]
+    return add_test_names(pd.concat(parts, ignore_index=True), names)
 
 
 def frozen_results(networks: dict, physics: dict, win: Windows, dataset: str = "",
                    names: dict | None = None) -> pd.DataFrame:
     """Score frozen networks (every copy is a repeat) and motion models on ``win``.
 
-    ``networks``: {arch: Ensemble}; ``physics``: {name: fitted MotionModel};
-    ``names``: {traj_id: "T1", ...} marks the paper's test trajectories.
+    ``networks``: {arch: Ensemble}; ``physics``: {name: fitted MotionModel}.
     """
-    parts = []
-    for arch, model in networks.items():
-        pred = network_predictions(model, win)
-        parts += [score(pred[r], win, arch, r, dataset) for r in range(model.n_copies)]
-    for name, mm in physics.items():
-        parts.append(score(mm.predict(win.X, win.T), win, name, 0, dataset))
-    return add_test_names(pd.concat(parts, ignore_index=True), names)
+    predictors = ([FrozenNetwork(m, arch) for arch, m in networks.items()]
+                  + [MotionPredictor(mm) for mm in physics.values()])
+    return score_predictors(predictors, win, dataset, names)
+
+
+def trajectory_summary(results: pd.DataFrame) -> pd.DataFrame:
+    """One row per (model, repeat, trajectory): predictions, mean 3D error, per-axis MAE (m)."""
+    keys = [k for k in ("model", "repeat", "traj_id", "test_name") if k in results]
+    return (results.groupby(keys)
+            .agg(predictions=("j3d_geodesic_m", "size"), j3d_geodesic_m=("j3d_geodesic_m", "mean"),
+                 mae_north_m=("north_m", lambda v: v.abs().mean()), mae_east_m=("east_m", lambda v: v.abs().mean()),
+                 mae_up_m=("jz_m", lambda v: v.abs().mean())).reset_index())
 
 
 def add_test_names(results: pd.DataFrame, names: dict | None) -> pd.DataFrame:

@@ -215,7 +215,7 @@ class FlatAdam:
         denom = (self.v.sqrt() / math.sqrt(bc2)).add_(self.eps)
         self.param.addcdiv_(self.m, denom, value=-self.lr / bc1)
 
-    def select(self, param: torch.Tensor, idx) -> "FlatAdam":
+    def select(self, param: torch.Tensor, idx) -> FlatAdam:
         """The optimiser state of copies ``idx``, attached to ``param``."""
         new = FlatAdam(param, self.lr, self.betas, self.eps)
         idx = torch.as_tensor(idx)

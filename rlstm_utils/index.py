@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .plots import LABELS
+from .predictors import registry
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2em auto;
@@ -39,7 +39,7 @@ def _headline(out: Path, ds: str) -> str:
             continue
         seen = t
         t = pd.DataFrame({
-            "predictor": [LABELS.get(m, m) for m in t.index],
+            "predictor": [registry.label(m) for m in t.index],
             "3D error, mean (m)": t["J3d mean (m)"].map("{:.2f}".format),
             "± std across repeats": t["std"].map("{:.2f}".format),
             "95 % CI of the mean": [f"{a:.2f} – {b:.2f}" for a, b in zip(t["95% CI low"], t["95% CI high"])],
@@ -76,7 +76,7 @@ def _variant(out: Path, datasets) -> str:
             continue
         ta, tb = pd.read_csv(a, index_col=0), pd.read_csv(b, index_col=0)
         for m in ta.index:
-            rows.append(f"<tr><td>{ds}</td><td>{html.escape(LABELS.get(m, m))}</td>"
+            rows.append(f"<tr><td>{ds}</td><td>{html.escape(registry.label(m))}</td>"
                         f"<td>{ta.loc[m, 'J3d mean (m)']:.2f} ± {ta.loc[m, 'std']:.2f}</td>"
                         f"<td>{tb.loc[m, 'J3d mean (m)']:.2f} ± {tb.loc[m, 'std']:.2f}</td></tr>")
     return ("<h2>Variant: per-trajectory normalisation from each trajectory's past</h2>"

@@ -126,3 +126,21 @@ def summary_table(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.D
                       "bias x": a.bias_north, "bias y": a.bias_east, "bias z": a.bias_up,
                       "off globe": a.get("off_globe", 0), "repeats": s.repeats})
     return t.round(2)
+
+
+BRIEF = ["J3d mean (m)", "std", "95% CI of the mean", "median", "MAE x", "MAE y", "MAE z", "repeats"]
+
+
+def results_table(results: pd.DataFrame, columns=None) -> pd.DataFrame:
+    """:func:`summary_table` in registry order, for the chapters.
+
+    ``columns``: ``None`` for every column but ``repeats``; ``"brief"`` for
+    :data:`BRIEF` (the CI as one "low–high" string); or a list of names.
+    """
+    from .predictors import registry
+
+    t = summary_table(results)
+    t["95% CI of the mean"] = [f"{lo:.2f}–{hi:.2f}" for lo, hi in zip(t["95% CI low"], t["95% CI high"])]
+    cols = ([c for c in t.columns if c not in ("repeats", "95% CI of the mean")] if columns is None
+            else BRIEF if columns == "brief" else list(columns))
+    return t.loc[registry.ordered(t.index), cols]

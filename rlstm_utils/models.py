@@ -77,7 +77,7 @@ class Ensemble(nn.Module):
                     n = math.prod(shape)
                     self.flat[k, start:start + n] = (torch.rand(n, generator=g) * 2 - 1) * bound
 
-    def select(self, idx) -> "Ensemble":
+    def select(self, idx) -> Ensemble:
         """A new ensemble holding copies ``idx`` (a copy of their weights)."""
         new = self.__class__.__new__(self.__class__)
         nn.Module.__init__(new)

@@ -81,7 +81,7 @@ class ZScore:
     kind = "train"
 
     @classmethod
-    def fit(cls, df: pd.DataFrame, columns=COORDS) -> "ZScore":
+    def fit(cls, df: pd.DataFrame, columns=COORDS) -> ZScore:
         """Fit per-column mean and (population) standard deviation.
 
         >>> s = ZScore.fit(pd.DataFrame(dict(lat=[1., 3.], lon=[0., 0.], alt=[10., 30.])))
@@ -109,7 +109,7 @@ class ZScore:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1))
 
     @classmethod
-    def load(cls, path: Path) -> "ZScore":
+    def load(cls, path: Path) -> ZScore:
         return load(path)
 
     def to_dict(self):

@@ -18,28 +18,17 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from . import fast, models, native
+from .config import OnlineConfig
 from .normalise import as_windows
 from .training import resolve_backend
 from .windows import first_step
-
-
-@dataclass(frozen=True)
-class OnlineConfig:
-    iters: int = 300       # k: Adam iterations per received point
-    lr: float = 0.01
-    window: int = 15
-    horizon: int = 2
-    carry: bool = True     # keep weights (and Adam state) between steps, as the paper does
-
-    def to_dict(self):
-        return asdict(self)
 
 
 @dataclass

@@ -9,9 +9,9 @@ from __future__ import annotations
 import pandas as pd
 
 from . import metrics
+from .predictors import registry
 
 REPORTED = {"rlstm": 6.25, "rnn": 14.96}     # metres, Fig. 4
-NETWORKS = ("rlstm", "rnn", "lstm", "bilstm", "mlp")
 BELOW_10M = ("T1", "T3", "T4")               # "RLSTM ... within 10 meters" on these
 
 
@@ -22,7 +22,7 @@ def claims(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.DataFram
     (``test_name`` T1..T7).
     """
     s = metrics.repeat_summary(results, column).set_index("model")["mean"]
-    nets = s[s.index.isin(NETWORKS)].sort_values()
+    nets = s[s.index.isin(registry.names(family="paper"))].sort_values()
     per_traj = (results[results.model == "rlstm"].groupby(["test_name", "repeat"])[column].mean()
                 .groupby("test_name").mean())
     best = s.idxmin()

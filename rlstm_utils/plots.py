@@ -9,12 +9,7 @@ import numpy as np
 import pandas as pd
 
 from . import geo
-
-MODEL_ORDER = ["rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"]
-LABELS = {"rlstm": "RLSTM", "lstm": "LSTM", "bilstm": "Bi-LSTM", "rnn": "RNN", "mlp": "MLP",
-          "kf": "Kalman (CV)", "cv": "Const. velocity", "ca": "Const. accel."}
-COLORS = {"rlstm": "#d62728", "lstm": "#1f77b4", "bilstm": "#9467bd", "rnn": "#ff7f0e",
-          "mlp": "#8c564b", "kf": "#2ca02c", "cv": "#17becf", "ca": "#7f7f7f"}
+from .predictors import registry
 
 
 def save(fig, name: str, store, dpi: int = 130) -> Path:
@@ -22,10 +17,6 @@ def save(fig, name: str, store, dpi: int = 130) -> Path:
     path = store.figures / f"{name}_{store.dataset}.png"
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
-
-
-def ordered(models):
-    return [m for m in MODEL_ORDER if m in set(models)] + sorted(set(models) - set(MODEL_ORDER))
 
 
 def trajectory_map(df: pd.DataFrame, split: pd.DataFrame | None = None, ax=None, title=""):
@@ -104,8 +95,8 @@ def loss_curves(curves: dict, title=""):
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for arch, c in curves.items():
         x = np.arange(len(c))
-        ax.plot(x, c.mean(1), label=LABELS.get(arch, arch), color=COLORS.get(arch))
-        ax.fill_between(x, c.min(1), c.max(1), alpha=0.2, color=COLORS.get(arch))
+        ax.plot(x, c.mean(1), label=registry.label(arch), color=registry.colour(arch))
+        ax.fill_between(x, c.min(1), c.max(1), alpha=0.2, color=registry.colour(arch))
     ax.set(yscale="log", xlabel="iteration", ylabel="loss alpha (eq. 12), running mean", title=title)
     ax.legend()
     return fig
@@ -149,11 +140,11 @@ def fig3b(step_error: pd.DataFrame, title="Average prediction error of T1 in 3D"
 
 def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average prediction error of different algorithms"):
     """Paper Fig. 4: mean 3D error per predictor, with each repeat as a dot and a 95 % interval."""
-    order = ordered(summary.model)
+    order = registry.ordered(summary.model)
     s = summary.set_index("model").loc[order]
     fig, ax = plt.subplots(figsize=(8, 4))
     x = np.arange(len(order))
-    ax.bar(x, s["mean"], color=[COLORS.get(m, "gray") for m in order], alpha=0.8)
+    ax.bar(x, s["mean"], color=[registry.colour(m) for m in order], alpha=0.8)
     ax.errorbar(x, s["mean"], yerr=[s["mean"] - s.ci_low, s.ci_high - s["mean"]], fmt="none",
                 ecolor="k", capsize=4, label="95 % CI of the mean over repeats (Student t)")
     for k, m in enumerate(order):
@@ -161,7 +152,7 @@ def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average predict
         ax.plot(np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)), v, "k.", ms=4)
     for k, v in enumerate(s["mean"]):
         ax.text(k, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
-    ax.set_xticks(x, [LABELS.get(m, m) for m in order], rotation=20)
+    ax.set_xticks(x, [registry.label(m) for m in order], rotation=20)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
     _log_if_wide(ax, s["mean"])
     ax.legend(loc="upper left", fontsize=8)
@@ -179,14 +170,14 @@ def _log_if_wide(ax, values, ratio=30.0):
 
 def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test trajectory"):
     """Paper Fig. 5: grouped bars, one group per test trajectory T1..T7."""
-    order = ordered(per_traj.model)
+    order = registry.ordered(per_traj.model)
     names = sorted(per_traj.test_name.unique(), key=lambda s: int(s[1:]))
     fig, ax = plt.subplots(figsize=(10, 4))
     w = 0.8 / len(order)
     for k, m in enumerate(order):
         g = per_traj[per_traj.model == m].set_index("test_name").reindex(names)
         ax.bar(np.arange(len(names)) + k * w - 0.4 + w / 2, g["mean"], w, yerr=g.get("std"),
-               color=COLORS.get(m, "gray"), label=LABELS.get(m, m), capsize=1.5, error_kw=dict(lw=0.6))
+               color=registry.colour(m), label=registry.label(m), capsize=1.5, error_kw=dict(lw=0.6))
     ax.axhline(10, color="k", ls=":", lw=1, label="10 m")
     ax.set_xticks(np.arange(len(names)), names)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)

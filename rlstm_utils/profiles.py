@@ -1,9 +1,14 @@
 """Named settings. ``paper`` is the paper's protocol; ``quick`` runs in seconds (tests).
 
-A notebook parameter left at ``0`` (or ``None``) takes its profile's value;
-any other value given explicitly (``papermill -p epochs 3``) wins.
+:func:`resolve` returns a frozen :class:`~rlstm_utils.config.Settings`; an
+override that is ``None`` is "not given" and keeps the profile's value.
+Notebook parameters use 0 for "the profile's value": :func:`from_parameters`
+turns them into overrides, in one place.
 """
 from __future__ import annotations
+
+from .config import OnlineConfig, Settings, TrainConfig
+from .errors import ConfigError
 
 PROFILES = {
     "paper": dict(
@@ -25,17 +30,35 @@ PROFILES = {
 }
 
 
-def resolve(profile: str, **overrides) -> dict:
-    """The profile's settings with every override that is not ``None`` or 0 applied.
-
-    >>> resolve("quick", repeats=3)["repeats"]
-    3
-    """
+def values(profile: str, **overrides) -> dict:
+    """The flat settings of ``profile`` with every override that is not ``None`` applied."""
     if profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
+        raise ConfigError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
     cfg = dict(PROFILES[profile])
     unknown = set(overrides) - set(cfg)
     if unknown:
-        raise ValueError(f"unknown setting(s) {sorted(unknown)}")
-    cfg.update({k: v for k, v in overrides.items() if v is not None and v != 0})
+        raise ConfigError(f"unknown setting(s) {sorted(unknown)}; known: {sorted(cfg)}")
+    cfg.update({k: v for k, v in overrides.items() if v is not None})
     return cfg
+
+
+def resolve(profile: str, **overrides) -> Settings:
+    """The profile's :class:`~rlstm_utils.config.Settings`.
+
+    >>> s = resolve("quick", repeats=3)
+    >>> s.repeats, s.train.iters_per_traj, s.online.iters
+    (3, 10, 5)
+    """
+    v = values(profile, **overrides)
+    train = TrainConfig(v["epochs"], v["iters_per_traj"], v["lr"], v["window"], v["horizon"])
+    online = OnlineConfig(v["online_iters"], v["lr"], v["window"], v["horizon"])
+    return Settings(profile, train, online, v["repeats"], v["n_train"], v["n_test"], v["sim_trajectories"])
+
+
+def from_parameters(profile: str, **params) -> Settings:
+    """:func:`resolve` for notebook parameters, where 0 means "the profile's value".
+
+    >>> from_parameters("paper", epochs=0, lr=0.0).train.epochs
+    2
+    """
+    return resolve(profile, **{k: (None if v == 0 else v) for k, v in params.items()})

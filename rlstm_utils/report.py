@@ -23,20 +23,17 @@ import signal
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
 from . import paths, profiles
 from .checkpoints import git_commit
+from .errors import ReportError
 
 NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis")
 PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pyproj", "filterpy",
             "papermill", "nbconvert", "rlstm-utils")
-
-
-class ReportError(RuntimeError):
-    pass
 
 
 def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=NOTEBOOKS,
@@ -125,12 +122,12 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
             _convert(out / ds / f"{name}.ipynb")
     total = time.perf_counter() - started
     manifest = dict(
-        created=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
         commit=git_commit(), dirty=_dirty(), profile=profile, datasets=list(datasets),
         command=" ".join(sys.argv), wall_s_total=round(total, 1),
         wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
         parameters={ds: runs[ds]["parameters"] for ds in datasets},
-        settings=profiles.resolve(profile), normalisation=(params or {}).get("normalisation", "train"),
+        settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
     )
     from . import index
@@ -161,7 +158,7 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
         while pending or running:
             while pending and len(running) < jobs:
                 ds = pending.pop(0)
-                cmd = [sys.executable, "-m", "rlstm_utils", "_dataset", "--dataset", ds, "--profile", profile,
+                cmd = [sys.executable, "-m", "rlstm_utils.report", "--dataset", ds, "--profile", profile,
                        "--out", str(out), "--result", str(out / ds / "_run.json")]
                 if data_root:
                     cmd += ["--data-root", str(data_root)]
@@ -189,3 +186,27 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
                 pass
     return results
 
+
+
+def _worker(argv=None) -> int:
+    """One dataset's notebooks in a child process of :func:`_run_parallel`; the outcome goes to
+    ``--result`` as JSON (``{"error": ...}`` on failure)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_worker.__doc__)
+    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks"):
+        p.add_argument(a, default=None)
+    args = p.parse_args(argv)
+    result = Path(args.result)
+    try:
+        info = run_dataset(args.dataset, args.profile, Path(args.out), args.data_root,
+                           params=json.loads(args.params) if args.params else None, source=args.notebooks)
+    except ReportError as exc:
+        result.write_text(json.dumps({"error": str(exc)}))
+        return 1
+    result.write_text(json.dumps(info))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_worker())

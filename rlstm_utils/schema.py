@@ -20,23 +20,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from .errors import DataError  # noqa: F401  (re-exported: `from .schema import DataError`)
+
 REQUIRED = ("traj_id", "flight_id", "t", "lat", "lon", "alt")
 NUMERIC = ("t", "lat", "lon", "alt")
-
-
-class DataError(ValueError):
-    """Input that cannot be used, with the place it was found."""
-
-    def __init__(self, message: str, *, file=None, column=None, row=None):
-        where = []
-        if file is not None:
-            where.append(f"file {file}")
-        if column is not None:
-            where.append(f"column '{column}'")
-        if row is not None:
-            where.append(f"row {row}")
-        self.file, self.column, self.row = file, column, row
-        super().__init__(f"{message} ({', '.join(where)})" if where else message)
 
 
 def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0) -> pd.DataFrame:

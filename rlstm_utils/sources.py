@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import paths, simulate as sim
+from . import paths
+from . import simulate as sim
 from .schema import REQUIRED, DataError, validate
 
 log = logging.getLogger(__name__)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from .errors import DataError
+
 
 def split_by_flight(df: pd.DataFrame, n_train: int = 67, n_test: int = 7,
                     min_train_points: int = 21, min_test_points: int = 26,
@@ -68,4 +70,4 @@ def check_no_leak(split: pd.DataFrame) -> None:
     test = set(split.flight_id[split.extended_test])
     both = train & test
     if both:
-        raise AssertionError(f"flights in both train and test: {sorted(both)[:5]}")
+        raise DataError(f"flights in both train and test: {sorted(both)[:5]}")

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from . import fast, models, native
+from .config import TrainConfig
+from .errors import ConfigError
 from .normalise import as_windows
 from .windows import first_step
 
@@ -35,22 +36,10 @@ def resolve_backend(backend: str) -> str:
     if backend == "auto":
         return "native" if native.available() else "torch"
     if backend not in ("native", "torch", "autograd"):
-        raise ValueError(f"unknown backend {backend!r}")
+        raise ConfigError(f"unknown backend {backend!r}; choose from auto, native, torch, autograd")
     if backend == "native" and not native.available():
-        raise RuntimeError("native kernels are not available on this machine (no C compiler?)")
+        raise ConfigError("native kernels are not available on this machine (no C compiler?)")
     return backend
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    epochs: int = 2             # e
-    iters_per_traj: int = 300   # k
-    lr: float = 0.01            # Adam learning rate
-    window: int = 15
-    horizon: int = 2
-
-    def to_dict(self):
-        return asdict(self)
 
 
 def schedule(n_windows, seed: int, cfg: TrainConfig) -> np.ndarray:

@@ -3,20 +3,24 @@
 The file is read with :func:`rlstm_utils.sources.read_csv` (column mapping,
 units), cleaned with the same rules and log as the notebooks, normalised with
 the scaler of the checkpoint's training set, and scored exactly like the
-test trajectories of chapters 3-4.
+test trajectories of chapters 3-4. What runs is one
+:class:`~rlstm_utils.config.EvalConfig`.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from . import baselines, checkpoints, cleaning, evaluate, metrics, normalise, online, sources
+from . import baselines, checkpoints, cleaning, evaluate, metrics, normalise, sources
+from .config import EvalConfig, OnlineConfig
+from .errors import CheckpointError, DataError
 from .normalise import COORDS
-from .schema import DataError
+from .predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, registry
 
-NETWORKS = ("lstm", "bilstm", "rnn", "mlp")
+log = logging.getLogger(__name__)
 
 
 def default_checkpoint() -> Path:
@@ -26,27 +30,73 @@ def default_checkpoint() -> Path:
 
     history = paths.DATA / "history" / "processed" / "adsb-real"
     return history if (history / "scaler.json").exists() else paths.processed_dir("adsb-real")
-PHYSICS = ("kf", "cv", "ca")
 
 
-def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=None,
-                  checkpoint: Path | None = None, online_iters: int = 300, repeats: int = 0,
-                  thin_every: int = 1) -> pd.DataFrame:
-    """Run the predictors on ``data`` and write ``predictions.csv``, ``summary.csv``
+def default_models() -> tuple:
+    """What ``evaluate`` runs without ``--models``: the paper's networks and the motion models."""
+    return tuple(registry.names(family="paper") + registry.names(family="motion"))
+
+
+def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
+    if frame.kind != "train":
+        return
+    z = np.abs(frame.transform(clean[list(COORDS)].to_numpy()).mean(0))
+    if z.max() > 5:
+        log.warning(
+            "the data lie %.0f standard deviations from this checkpoint's training data (normalisation "
+            "'train', fitted on another region): its networks cannot be expected to work here. Use a "
+            "checkpoint trained with normalisation 'history' (`make report-history`, then "
+            "--checkpoint data/history/processed/adsb-real).", z.max())
+
+
+def build_predictors(checkpoint: Path, wanted, cfg: EvalConfig, frame) -> list:
+    """The predictors of ``wanted`` (registry names) from the models saved in ``checkpoint``."""
+    nets = [n for n in wanted if registry.get(n).kind == "learned"]
+    take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
+    out, loaded = [], {}
+    for name in nets:
+        arch = "lstm" if name == "rlstm" else name
+        if arch not in loaded:
+            loaded[arch] = checkpoints.load(checkpoint / "models" / arch)
+        model, ck = loaded[arch]
+        if name == "rlstm":
+            online_cfg = OnlineConfig(iters=cfg.online_iters, window=ck["window"], horizon=ck["horizon"])
+            out.append(OnlineRLSTM(take(model), ck["seeds"], online_cfg, frame))
+        else:
+            out.append(FrozenNetwork(take(model), name))
+    motion = baselines.load(checkpoint / "models" / "physics.json", [n for n in wanted if n not in nets])
+    out += [MotionPredictor(m) for m in motion.values()]
+    order = {n: k for k, n in enumerate(registry.ordered(wanted))}
+    return sorted(out, key=lambda p: (p.name == "rlstm", order[p.name]))   # RLSTM last, as before
+
+
+def summarise(results: pd.DataFrame) -> pd.DataFrame:
+    """``summary.csv``: one row per model, sorted by mean geodesic 3D error."""
+    a = metrics.axis_summary(results).set_index("model")
+    by = results.groupby("model")
+    return pd.DataFrame({
+        "model": a.index,
+        "kind": [registry.kind(m) if m in registry.names() else "" for m in a.index],
+        "n_predictions": by.size().reindex(a.index).to_numpy(),
+        "j3d_geodesic_m": by.j3d_geodesic_m.mean().reindex(a.index).to_numpy(),
+        "mae_north_m": a.mae_north.to_numpy(), "mae_east_m": a.mae_east.to_numpy(),
+        "mae_up_m": a.mae_up.to_numpy(),
+    }).sort_values("j3d_geodesic_m")
+
+
+def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
+    """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``
     and ``cleaning_log.csv`` into ``out``. Returns the summary."""
-    import sys
-
-    checkpoint = Path(checkpoint) if checkpoint else default_checkpoint()
-    print(f"checkpoint: {checkpoint}")
-    wanted = list(models or ("rlstm",) + NETWORKS + PHYSICS)
-    unknown = set(wanted) - {"rlstm", *NETWORKS, *PHYSICS}
-    if unknown:
-        raise DataError(f"unknown model(s) {sorted(unknown)}")
+    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
+    log.info("checkpoint: %s", checkpoint)
+    wanted = list(cfg.models or default_models())
+    for name in wanted:
+        registry.get(name)                     # unknown names: a ConfigError listing the known ones
     if not (checkpoint / "scaler.json").exists():
-        raise FileNotFoundError(f"no trained models in {checkpoint}: run `make report` first, "
-                                f"or pass --checkpoint data/processed/<dataset>")
-    raw = sources.read_csv(data, columns=columns, time_unit=time_unit, alt_unit=alt_unit)
-    clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=thin_every, min_points=18))
+        raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
+                              f"or pass --checkpoint data/processed/<dataset>")
+    raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
+    clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     clog.table.to_csv(out / "cleaning_log.csv", index=False)
@@ -54,39 +104,12 @@ def evaluate_file(data, out, columns=None, time_unit="s", alt_unit="m", models=N
         raise DataError(f"no trajectory of at least 18 points is left after cleaning "
                         f"(see {out / 'cleaning_log.csv'})", file=data)
     frame = normalise.load(checkpoint / "scaler.json")
-    if frame.kind == "train":
-        z = np.abs(frame.transform(clean[list(COORDS)].to_numpy()).mean(0))
-        if z.max() > 5:
-            print(
-                f"warning: the data lie {z.max():.0f} standard deviations from this checkpoint's training data "
-                f"(normalisation 'train', fitted on another region): its networks cannot be expected to "
-                f"work here. Use a checkpoint trained with normalisation 'history' (`make report-history`, "
-                f"then --checkpoint data/history/processed/adsb-real).", file=sys.stderr)
-    lstm, ck = checkpoints.load(checkpoint / "models" / "lstm")
-    lstm = lstm.select(range(repeats or lstm.n_copies))
+    _warn_far_from_training(frame, clean)
+    predictors = build_predictors(checkpoint, wanted, cfg, frame)
+    _, ck = checkpoints.load(checkpoint / "models" / "lstm")
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
-    networks = {arch: (lstm if arch == "lstm" else checkpoints.load(checkpoint / "models" / arch)[0])
-                for arch in wanted if arch in NETWORKS}
-    networks = {arch: m.select(range(repeats or m.n_copies)) for arch, m in networks.items()}
-    physics = baselines.load(checkpoint / "models" / "physics.json", [m for m in wanted if m in PHYSICS])
-    parts = [evaluate.frozen_results(networks, physics, win)] if networks or physics else []
-    if "rlstm" in wanted:
-        ids = list(dict.fromkeys(clean.traj_id))
-        groups = dict(tuple(clean.groupby("traj_id", sort=False)))
-        arrays = [frame.windows(groups[i][list(COORDS)].to_numpy(), ck["window"], ck["horizon"]) for i in ids]
-        res = online.run(lstm, arrays, ck["seeds"][:lstm.n_copies],
-                         online.OnlineConfig(iters=online_iters, window=ck["window"], horizon=ck["horizon"]))
-        for r, p in evaluate.online_predictions(res, ids, win).items():
-            parts.append(evaluate.score(p, win, "rlstm", r))
-    results = pd.concat(parts, ignore_index=True).drop(columns=["dataset", "test_name"], errors="ignore")
+    results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
     results.to_csv(out / "predictions.csv", index=False)
-    a = metrics.axis_summary(results).set_index("model")
-    summary = pd.DataFrame({
-        "model": a.index,
-        "n_predictions": results.groupby("model").size().reindex(a.index).to_numpy(),
-        "j3d_geodesic_m": results.groupby("model").j3d_geodesic_m.mean().reindex(a.index).to_numpy(),
-        "mae_north_m": a.mae_north.to_numpy(), "mae_east_m": a.mae_east.to_numpy(),
-        "mae_up_m": a.mae_up.to_numpy(),
-    }).sort_values("j3d_geodesic_m")
+    summary = summarise(results)
     summary.to_csv(out / "summary.csv", index=False)
     return summary

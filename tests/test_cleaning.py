@@ -1,9 +1,9 @@
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_traj
 
 from rlstm_utils import cleaning, sources
-from conftest import make_traj
 
 CFG = cleaning.CleaningConfig(min_points=5)
 

@@ -3,8 +3,11 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 from rlstm_utils import paths
+
+pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
 
 def cli(*args):
@@ -23,7 +26,7 @@ def test_simulate_then_evaluate(quick_report, tmp_path):
     assert r.returncode == 0, r.stderr
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.model) == {"rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"}
-    assert list(summary.columns) == ["model", "n_predictions", "j3d_geodesic_m", "mae_north_m", "mae_east_m",
+    assert list(summary.columns) == ["model", "kind", "n_predictions", "j3d_geodesic_m", "mae_north_m", "mae_east_m",
                                      "mae_up_m"]
     pred = pd.read_csv(out / "predictions.csv")
     # every predictor (and every repeat) on the same (trajectory, t, step) rows
@@ -49,7 +52,7 @@ def test_evaluate_with_column_mapping_and_missing_checkpoint(tmp_path):
     r = cli("evaluate", "--data", f, "--out", tmp_path / "o", "--checkpoint", tmp_path / "nothing",
             "--column", "icao24=flight_id", "--column", "time=t", "--column", "latitude=lat",
             "--column", "longitude=lon", "--column", "baroaltitude=alt")
-    assert r.returncode == 2 and "make report" in r.stderr
+    assert r.returncode == 3 and "make report" in r.stderr
 
 
 def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_report, tmp_path):

@@ -1,8 +1,7 @@
 """The hand-written backward passes agree with autograd on the reference cells."""
+import numpy as np
 import pytest
 import torch
-
-import numpy as np
 
 from rlstm_utils import fast, models, native
 

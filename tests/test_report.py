@@ -10,6 +10,8 @@ import pytest
 
 from rlstm_utils import paths, report
 
+pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
+
 FIGS = ["fig3a_T1_trajectory", "fig3b_T1_error", "fig4_mean_error", "fig5_per_trajectory"]
 
 

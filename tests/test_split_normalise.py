@@ -1,9 +1,10 @@
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_traj
 
 from rlstm_utils import cleaning, normalise, simulate, split
-from conftest import make_traj
+from rlstm_utils.errors import DataError
 
 
 def corpus():
@@ -35,7 +36,7 @@ def test_leak_check_catches_a_shared_flight():
     sp = split.split_by_flight(corpus(), n_train=40, seed=0)
     test_flight = sp.flight_id[sp.extended_test].iloc[0]
     sp.loc[sp.index[(sp.flight_id == test_flight)][0], "role"] = "train"
-    with pytest.raises(AssertionError, match="both"):
+    with pytest.raises(DataError, match="both"):
         split.check_no_leak(sp)
 
 

@@ -1,0 +1,54 @@
+"""Command line: ``python -m rlstm_utils COMMAND`` (or ``rlstm COMMAND``).
+
+One module per command, each with ``add_parser(subparsers)`` and ``run(args) -> int``;
+:func:`main` registers them in :data:`COMMANDS` order and maps the project's
+errors (:mod:`rlstm_utils.errors`) to one message on stderr and an exit code:
+2 bad data or settings, 3 checkpoints, 4 feed, 1 a failed report, 130 Ctrl-C.
+To add a command, write ``cli/<name>.py`` and add its name to :data:`COMMANDS`.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import signal
+import sys
+
+from ..errors import RLSTMError
+
+COMMANDS = ("report", "index", "simulate", "evaluate")
+
+log = logging.getLogger("rlstm_utils")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils", description=__doc__.splitlines()[0],
+                                epilog=f"commands: {', '.join(COMMANDS)}; "
+                                       "`python -m rlstm_utils COMMAND --help` for each")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug messages on stderr")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        module = importlib.import_module(f"{__name__}.{name}")
+        module.add_parser(sub).set_defaults(fn=module.run)
+    return p
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s: %(message)s", stream=sys.stderr)
+    previous = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        return args.fn(args)
+    except RLSTMError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)

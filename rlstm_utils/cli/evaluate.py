@@ -1,0 +1,60 @@
+"""``evaluate``: run every predictor on your own ADS-B CSV."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..config import EvalConfig
+from ..errors import ConfigError
+from ..predictors import registry
+
+
+def add_parser(sub):
+    e = sub.add_parser("evaluate", help=__doc__.split(": ", 1)[1])
+    e.add_argument("--data", required=True, type=Path, help="CSV with columns traj_id/flight_id, t, lat, lon, alt")
+    e.add_argument("--out", required=True, type=Path,
+                   help="folder for predictions.csv, summary.csv, cleaning_log.csv")
+    e.add_argument("--column", action="append", default=[], metavar="FILE_NAME=SCHEMA_NAME",
+                   help="rename a column, e.g. --column latitude=lat (repeatable)")
+    e.add_argument("--time-unit", default="s", choices=["s", "ms", "datetime"])
+    e.add_argument("--alt-unit", default="m", choices=["m", "ft"])
+    e.add_argument("--models", default=None, help=f"comma-separated subset of {','.join(registry.names())}")
+    e.add_argument("--checkpoint", type=Path, default=None,
+                   help="folder with scaler.json and models/ (default: the last adsb-real run, "
+                        "data/history/processed/adsb-real if it exists, else data/processed/adsb-real)")
+    e.add_argument("--online-iters", type=int, default=300, help="RLSTM iterations per point (paper: 300)")
+    e.add_argument("--repeats", type=int, default=None, help="pretrained copies to use (default: all)")
+    e.add_argument("--thin-every", type=int, default=1, help="keep every n-th report (2 for 1 s data)")
+    return e
+
+
+def parse_columns(items) -> dict:
+    out = {}
+    for kv in items:
+        if "=" not in kv or not all(kv.split("=", 1)):
+            raise ConfigError(f"--column {kv!r}: write FILE_NAME=SCHEMA_NAME, e.g. --column latitude=lat")
+        k, v = kv.split("=", 1)
+        out[k] = v
+    return out
+
+
+def parse_models(text: str | None) -> tuple:
+    if text is None:
+        return ()
+    names = tuple(m.strip() for m in text.split(",") if m.strip())
+    if not names:
+        raise ConfigError(f"--models is empty; choose from {','.join(registry.names())}")
+    for n in names:
+        registry.get(n)
+    return names
+
+
+def run(args) -> int:
+    from .. import user_data
+
+    cfg = EvalConfig(columns=parse_columns(args.column), time_unit=args.time_unit, alt_unit=args.alt_unit,
+                     models=parse_models(args.models), checkpoint=args.checkpoint,
+                     online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every)
+    summary = user_data.evaluate_file(args.data, args.out, cfg)
+    print(summary.to_string(index=False))
+    print(f"wrote {args.out / 'predictions.csv'} and {args.out / 'summary.csv'}")
+    return 0

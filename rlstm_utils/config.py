@@ -1,0 +1,112 @@
+"""Configuration objects: frozen dataclasses that travel into checkpoints and the manifest.
+
+:func:`rlstm_utils.profiles.resolve` builds a :class:`Settings` from a named
+profile; its parts go to the code that needs them:
+
+* :class:`TrainConfig` -- pretraining (Alg. 1, lines 2-7): :func:`rlstm_utils.training.pretrain`;
+* :class:`OnlineConfig` -- RLSTM's online loop (lines 8-18): :func:`rlstm_utils.online.run`;
+* :class:`EvalConfig` -- ``evaluate`` on a user's file: :func:`rlstm_utils.user_data.evaluate_file`.
+
+Every config checks its values when it is made (:class:`~rlstm_utils.errors.ConfigError`
+naming the setting), so a bad value never reaches the training loop.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from .errors import ConfigError
+
+
+def _check_positive(obj, *names) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ConfigError(f"{type(obj).__name__}.{name} must be > 0, not {value!r}")
+
+
+class _Config:
+    def to_dict(self) -> dict:
+        """Plain JSON-ready values (what checkpoints and the manifest store)."""
+        return {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        """The config from :meth:`to_dict` output; unknown keys are ignored (older files)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass(frozen=True)
+class TrainConfig(_Config):
+    epochs: int = 2             # e
+    iters_per_traj: int = 300   # k
+    lr: float = 0.01            # Adam learning rate
+    window: int = 15
+    horizon: int = 2
+
+    def __post_init__(self):
+        _check_positive(self, "epochs", "iters_per_traj", "lr", "window", "horizon")
+
+
+@dataclass(frozen=True)
+class OnlineConfig(_Config):
+    iters: int = 300       # k: Adam iterations per received point
+    lr: float = 0.01
+    window: int = 15
+    horizon: int = 2
+    carry: bool = True     # keep weights (and Adam state) between steps, as the paper does
+
+    def __post_init__(self):
+        _check_positive(self, "iters", "lr", "window", "horizon")
+
+
+@dataclass(frozen=True)
+class Settings(_Config):
+    """One profile's settings: the protocol of a whole report run."""
+
+    profile: str
+    train: TrainConfig
+    online: OnlineConfig
+    repeats: int = 10           # independent seeds, pretraining included
+    n_train: int = 67           # training trajectories
+    n_test: int = 7             # the paper's test trajectories T1..T7
+    sim_trajectories: int = 74  # uav-sim corpus size
+
+    def __post_init__(self):
+        _check_positive(self, "repeats", "n_train", "n_test", "sim_trajectories")
+
+    @property
+    def window(self) -> int:
+        return self.train.window
+
+    @property
+    def horizon(self) -> int:
+        return self.train.horizon
+
+    @property
+    def lr(self) -> float:
+        return self.train.lr
+
+
+@dataclass(frozen=True)
+class EvalConfig(_Config):
+    """What ``evaluate`` runs on a user's file, and how the file is read."""
+
+    columns: dict = field(default_factory=dict)   # file column -> schema column
+    time_unit: str = "s"                          # s, ms or datetime
+    alt_unit: str = "m"                           # m or ft
+    models: tuple = ()                            # registry names; () = every default predictor
+    checkpoint: Path | None = None                # None = the default checkpoint
+    online_iters: int = 300                       # RLSTM's k
+    repeats: int | None = None                    # pretrained copies to use; None = all
+    thin_every: int = 1                           # keep every n-th report
+
+    def __post_init__(self):
+        if self.time_unit not in ("s", "ms", "datetime"):
+            raise ConfigError(f"time_unit must be s, ms or datetime, not {self.time_unit!r}")
+        if self.alt_unit not in ("m", "ft"):
+            raise ConfigError(f"alt_unit must be m or ft, not {self.alt_unit!r}")
+        _check_positive(self, "online_iters", "thin_every")
+        if self.repeats is not None and self.repeats < 1:
+            raise ConfigError(f"repeats must be >= 1, not {self.repeats!r}")

@@ -1,0 +1,31 @@
+"""Motion models (:mod:`rlstm_utils.baselines`) behind the :class:`~.base.Predictor` interface."""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import baselines
+from ..windows import Windows
+from .base import future_times
+
+
+class MotionPredictor:
+    """A :class:`~rlstm_utils.baselines.MotionModel` as a predictor (one "repeat": it is deterministic)."""
+
+    def __init__(self, model: baselines.MotionModel):
+        self.model = model
+        self.name = model.name
+
+    @classmethod
+    def named(cls, name: str, horizon: int = 2, **params) -> MotionPredictor:
+        return cls(baselines.PHYSICS[name](horizon=horizon, **params))
+
+    def fit(self, train: Windows) -> MotionPredictor:
+        self.model.fit(train.X, train.T, train.Y)
+        return self
+
+    def predict(self, win: Windows, formulation: str = "next") -> np.ndarray:
+        if formulation == "next":   # the model's own rule: the window's mean interval (bit for bit as before)
+            return self.model.predict(win.X, win.T)[None]
+        P, tau, ref = baselines.to_local(np.asarray(win.X, float), np.asarray(win.T, float))
+        local = self.model._predict_local(P, tau, future_times(win, formulation))
+        return baselines.to_geodetic(local, ref)[None]
