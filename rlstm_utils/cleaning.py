@@ -7,12 +7,14 @@ the order :func:`clean` applies them:
 ================ ==============================================================
 rule             what it does
 ================ ==============================================================
-missing          drop reports with a missing t, lat, lon or alt
-out_of_range     drop reports with |lat| > 90, |lon| > 180 or alt < -500 m
+missing          drop reports with a missing (NaN) t, lat, lon or alt
+non_finite       drop reports with an infinite t, lat, lon or alt
+out_of_range     drop reports with |lat| > 90, |lon| > 180, alt < -500 m or alt > 100 km
 duplicate_time   drop a report whose time equals the previous report's
 backwards_time   drop a report older than one already received
 stale_position   drop a report repeating the previous position exactly
-spike            drop a report implying an impossible speed or vertical rate
+spike            drop a single report the track could not have reached
+spoof            drop a displaced run of reports the track could not have reached
 gap              split a trajectory where reports stop for > ``max_gap_s``
 thin             keep every ``thin_every``-th report (never interpolate)
 segment          cut trajectories longer than ``max_points`` into equal parts
@@ -20,6 +22,18 @@ too_short        drop trajectories with fewer than ``min_points`` points
 ================ ==============================================================
 
 Rows keep the order they were received in; nothing is sorted or interpolated.
+
+``spike`` and ``spoof`` come from one tracker (:func:`track_labels`): each
+report joins the most established track (most reports) that could have
+reached it from its last report at ``max_speed_ms`` / ``max_vrate_ms``, or
+starts a new track. The largest track is the trajectory; every other track is
+dropped (one report: ``spike``; more: ``spoof``) unless it is separated from
+everything kept by a silence longer than ``max_gap_s`` *and* holds at least
+``spoof_fraction`` of the largest track's reports -- then it is a genuine
+restart and the gap rule makes it its own trajectory. So a displaced segment,
+however long, that returns to the track or never connects is dropped, at the
+start of a trajectory too, and a short far-away segment after a silence is
+never adopted as the new truth.
 """
 from __future__ import annotations
 
@@ -42,6 +56,7 @@ class CleaningConfig:
     thin_every: int = 1           # keep every n-th report (2: 1 s -> 2 s)
     max_points: int = 120         # longer trajectories are cut into equal parts
     min_points: int = 21          # paper: training trajectories have > 20 points
+    spoof_fraction: float = 0.5   # an unreachable restart after a gap is kept only if this large
 
 
 class CleaningLog:
@@ -87,9 +102,18 @@ def drop_missing(df, clog):
     return _drop(df, mask, "missing", clog, "NaN in t/lat/lon/alt")
 
 
+def drop_non_finite(df, clog):
+    """+/-inf would become NaN in East-North-Up, where every comparison is false."""
+    mask = np.isinf(df[["t", "lat", "lon", "alt"]].to_numpy(float)).any(axis=1)
+    return _drop(df, pd.Series(mask, index=df.index), "non_finite", clog, "inf in t/lat/lon/alt")
+
+
+MAX_ALT_M = 100_000.0   # the Karman line: no ADS-B report comes from higher up
+
+
 def drop_out_of_range(df, clog):
-    mask = (df.lat.abs() > 90) | (df.lon.abs() > 180) | (df.alt < -500)
-    return _drop(df, mask, "out_of_range", clog, "|lat|>90, |lon|>180 or alt<-500 m")
+    mask = (df.lat.abs() > 90) | (df.lon.abs() > 180) | (df.alt < -500) | (df.alt > MAX_ALT_M)
+    return _drop(df, mask, "out_of_range", clog, "|lat|>90, |lon|>180, alt<-500 m or alt>100 km")
 
 
 def drop_bad_time(df, clog):
@@ -107,31 +131,67 @@ def drop_stale(df, clog):
     return _drop(df, same, "stale_position", clog, "position repeated unchanged")
 
 
-def _spike_mask(g, cfg):
+def _reachable(e, n, u, t, last, i, cfg):
+    """Which tracks (their last reports ``last``) could have reached report ``i``."""
+    dt = t[i] - t[last]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.hypot(e[i] - e[last], n[i] - n[last]) / dt
+        vrate = np.abs(u[i] - u[last]) / dt
+    return (dt > 0) & (speed <= cfg.max_speed_ms) & (vrate <= cfg.max_vrate_ms)   # NaN: unreachable
+
+
+def track_labels(e, n, u, t, cfg: CleaningConfig) -> np.ndarray:
+    """Track number of every report (see the module docstring); track 0 is the first one started."""
+    labels = np.zeros(len(t), int)
+    last, size = [0], [1]       # per track: its last report and its number of reports
+    for i in range(1, len(t)):
+        big = int(np.argmax(size))
+        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg)[0]:
+            k = big                           # the usual case: the established track goes on
+        else:
+            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg))
+            k = int(ok[np.argmax(np.array(size)[ok])]) if len(ok) else len(last)
+        if k == len(last):
+            last.append(i)
+            size.append(0)
+        labels[i], last[k], size[k] = k, i, size[k] + 1
+    return labels
+
+
+def _kept_tracks(labels, t, cfg):
+    """Tracks to keep: the largest, and any large one cut off from them by silences."""
+    sizes = np.bincount(labels)
+    order = np.argsort(-sizes, kind="stable")
+    keep, kept_t = [order[0]], t[labels == order[0]]
+    for k in order[1:]:
+        tk = t[labels == k]
+        apart = not ((kept_t >= tk.min() - cfg.max_gap_s) & (kept_t <= tk.max() + cfg.max_gap_s)).any()
+        if apart and sizes[k] >= cfg.spoof_fraction * sizes[order[0]]:
+            keep.append(k)
+            kept_t = np.concatenate([kept_t, tk])
+    return keep
+
+
+def _displaced(g, cfg):
+    """Per report of one trajectory: '' (kept), 'spike' or 'spoof'."""
     e, n, u = geo.geodetic_to_enu(g.lat.to_numpy(), g.lon.to_numpy(), g.alt.to_numpy(),
                                   g.lat.iloc[0], g.lon.iloc[0], 0.0)
-    t = g.t.to_numpy()
-    bad = np.zeros(len(g), bool)
-    k = 0  # last kept point
-    for i in range(1, len(g)):
-        dt = t[i] - t[k]
-        if dt > cfg.max_gap_s:  # after a silence, start afresh (the gap rule splits here)
-            k = i
-            continue
-        speed = np.hypot(e[i] - e[k], n[i] - n[k]) / dt
-        vrate = abs(u[i] - u[k]) / dt
-        if speed > cfg.max_speed_ms or vrate > cfg.max_vrate_ms:
-            bad[i] = True
-        else:
-            k = i
-    return pd.Series(bad, index=g.index)
+    t = g.t.to_numpy(float)
+    labels = track_labels(e, n, u, t, cfg)
+    sizes = np.bincount(labels)
+    verdict = np.where(sizes[labels] == 1, "spike", "spoof")
+    verdict[np.isin(labels, _kept_tracks(labels, t, cfg))] = ""
+    return pd.Series(verdict, index=g.index)
 
 
 def drop_spikes(df, clog, cfg):
-    parts = [_spike_mask(g, cfg) for _, g in _per_traj(df)]
-    mask = pd.concat(parts).reindex(df.index) if parts else pd.Series(False, index=df.index)
-    return _drop(df, mask, "spike", clog,
-                 f"speed > {cfg.max_speed_ms:g} m/s or vertical rate > {cfg.max_vrate_ms:g} m/s")
+    """Drop the reports no established track could have reached (rules ``spike`` and ``spoof``)."""
+    parts = [_displaced(g, cfg) for _, g in _per_traj(df)]
+    verdict = pd.concat(parts).reindex(df.index) if parts else pd.Series("", index=df.index)
+    limits = f"speed > {cfg.max_speed_ms:g} m/s or vertical rate > {cfg.max_vrate_ms:g} m/s"
+    df = _drop(df, verdict == "spike", "spike", clog, f"one report unreachable: {limits}")
+    return _drop(df, verdict.reindex(df.index) == "spoof", "spoof", clog,
+                 f"displaced run of reports, unreachable from the track: {limits}")
 
 
 def split_gaps(df, clog, cfg):
@@ -189,11 +249,12 @@ def clean(df: pd.DataFrame, config: CleaningConfig | None = None):
     clog = CleaningLog()
     out = df.copy()
     clog.stage("input", out)
-    for rule, fn in [("missing", drop_missing), ("out_of_range", drop_out_of_range),
+    for rule, fn in [("missing", drop_missing), ("non_finite", drop_non_finite),
+                     ("out_of_range", drop_out_of_range),
                      ("duplicate/backwards_time", drop_bad_time), ("stale_position", drop_stale)]:
         out = fn(out, clog)
         clog.stage(rule, out)
-    for rule, fn in [("spike", drop_spikes), ("gap", split_gaps), ("thin", thin),
+    for rule, fn in [("spike/spoof", drop_spikes), ("gap", split_gaps), ("thin", thin),
                      ("segment", segment), ("too_short", drop_short)]:
         out = fn(out, clog, cfg)
         clog.stage(rule, out)

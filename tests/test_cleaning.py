@@ -61,6 +61,78 @@ def test_spikes_are_dropped_and_the_track_continues():
     assert len(out) == 28
 
 
+@pytest.mark.parametrize("value", [np.inf, -np.inf])
+@pytest.mark.parametrize("column", ["t", "lat", "lon", "alt"])
+def test_non_finite_values_are_logged_drops(column, value):
+    df = make_traj(30)
+    df.loc[7, column] = value
+    out, clog = cleaning.clean(df, CFG)
+    assert rules(clog) == {"non_finite": 1}
+    assert len(out) == 29 and np.isfinite(out[["t", "lat", "lon", "alt"]].to_numpy()).all()
+
+
+def test_absurd_altitude_is_out_of_range():
+    df = make_traj(30)
+    df.loc[7, "alt"] = 1e300                   # finite, but overflows East-North-Up
+    _, clog = cleaning.clean(df, CFG)
+    assert rules(clog) == {"out_of_range": 1}
+
+
+def _spoofed(n=80, start=30, length=30, north_m=500_000.0, dt=2.0):
+    df = make_traj(n, dt=dt)
+    df.loc[start:start + length - 1, "lat"] += north_m / 111_000.0
+    return df
+
+
+def test_long_spoof_that_returns_is_dropped():
+    """30 reports (60 s, longer than max_gap_s) 500 km away: the old spike rule adopted them."""
+    out, clog = cleaning.clean(_spoofed(), CFG)
+    assert rules(clog) == {"spoof": 30, "gap": 1}          # the hole is split, never bridged
+    assert out.traj_id.nunique() == 2 and len(out) == 50
+    assert out.lat.max() < 37
+
+
+def test_spoof_that_never_returns_is_dropped():
+    out, clog = cleaning.clean(_spoofed(start=50, length=30), CFG)
+    assert rules(clog) == {"spoof": 30} and len(out) == 50 and out.lat.max() < 37
+
+
+def test_spoof_at_the_first_point_drops_that_point():
+    df = make_traj(30)
+    df.loc[0, "lat"] += 1.0
+    out, clog = cleaning.clean(df, CFG)
+    assert rules(clog) == {"spike": 1}
+    assert out.t.tolist() == df.t.iloc[1:].tolist()
+
+
+def test_spoofed_run_at_the_start_is_dropped():
+    out, clog = cleaning.clean(_spoofed(start=0, length=10), CFG)
+    assert rules(clog) == {"spoof": 10} and len(out) == 70
+
+
+def test_restart_after_a_gap_does_not_adopt_a_far_spoof():
+    """Silence, then 25 reports 500 km away, then the real track again."""
+    df = _spoofed(n=120, start=40, length=25)
+    df.loc[40:, "t"] += 30                      # a real 30 s silence before the spoof
+    out, clog = cleaning.clean(df, CFG)
+    assert rules(clog)["spoof"] == 25 and out.lat.max() < 37
+
+
+def test_far_restart_after_a_gap_is_kept_when_large():
+    """Two genuine pieces that no aircraft could join: kept apart, not called a spoof."""
+    a, b = make_traj(40), make_traj(40, lat0=40.0)
+    b["t"] += a.t.max() + 60
+    out, clog = cleaning.clean(pd.concat([a, b], ignore_index=True), CFG)
+    assert rules(clog) == {"gap": 1} and out.traj_id.nunique() == 2 and len(out) == 80
+
+
+def test_jittered_time_drops_one_report_not_the_track():
+    df = make_traj(30)
+    df.loc[10, "t"] = df.loc[9, "t"] + 0.01     # 20 m in 0.01 s: one impossible report
+    out, clog = cleaning.clean(df, CFG)
+    assert rules(clog) == {"spike": 1} and len(out) == 29
+
+
 def test_gaps_split_never_bridge():
     df = make_traj(40)
     df.loc[20:, "t"] += 60
@@ -108,7 +180,8 @@ def test_noisy_traffic_samples(name):
     raw_speed = _max_speed(df.assign(traj_id="x"))
     out, clog = cleaning.clean(df, JET)
     assert raw_speed > 1000                        # the raw data hold impossible jumps...
-    assert rules(clog)["spike"] > 100              # ...the spike rule drops them, logged...
+    dropped = rules(clog)
+    assert dropped.get("spike", 0) + dropped.get("spoof", 0) > 100   # ...the tracker drops them, logged...
     assert _max_speed(out) <= JET.max_speed_ms * 1.01   # ...and none is left (1 %: local-frame approximation)
     assert out.groupby("traj_id").t.diff().dropna().gt(0).all()
     assert clog.summary.points.iloc[-1] == len(out)
