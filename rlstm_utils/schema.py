@@ -17,6 +17,8 @@ travel along untouched.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pandas as pd
 
@@ -27,23 +29,31 @@ NUMERIC = ("t", "lat", "lon", "alt")
 class DataError(ValueError):
     """Input that cannot be used, with the place it was found."""
 
-    def __init__(self, message: str, *, file=None, column=None, row=None):
+    def __init__(self, message: str, *, file=None, column=None, row=None, line=None):
         where = []
         if file is not None:
             where.append(f"file {file}")
         if column is not None:
             where.append(f"column '{column}'")
-        if row is not None:
+        if line is not None:
+            where.append(f"line {line}")
+        elif row is not None:
             where.append(f"row {row}")
-        self.file, self.column, self.row = file, column, row
+        self.file, self.column, self.row, self.line = file, column, row, line
         super().__init__(f"{message} ({', '.join(where)})" if where else message)
 
 
-def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0) -> pd.DataFrame:
+def _where(pos: int, row_offset: int, line_of) -> dict:
+    return {"line": line_of(pos)} if line_of is not None else {"row": pos + row_offset}
+
+
+def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
+             line_of: Callable[[int], int] | None = None) -> pd.DataFrame:
     """Check structure and types; return a copy with ``traj_id``/``flight_id`` as str.
 
-    Raises :class:`DataError` naming the file, the column and the first bad row
-    (``row_offset`` + position, so a CSV reader can pass line numbers). Values
+    Raises :class:`DataError` naming the file, the column and the first bad row:
+    its file line ``line_of(position)`` when a reader passes ``line_of``, else the
+    row ``row_offset`` + position. Duplicated column names are an error. Values
     that are present but implausible (NaN, out of range, backwards time) are
     *not* errors here: :mod:`rlstm_utils.cleaning` drops and logs them.
 
@@ -53,6 +63,11 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0) -> pd.DataFram
     """
     if df is None or len(df) == 0:
         raise DataError("no rows: the input is empty", file=file)
+    dup = df.columns[df.columns.duplicated()].unique().tolist()
+    if dup:
+        pos = [i + 1 for i, c in enumerate(df.columns) if c == dup[0]]
+        raise DataError(f"column name {dup[0]!r} appears more than once (columns {pos})",
+                        file=file, column=dup[0])
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
         raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}",
@@ -63,12 +78,12 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0) -> pd.DataFram
         bad = values.isna() & out[col].notna()
         if bad.any():
             pos = int(np.flatnonzero(bad.to_numpy())[0])
-            raise DataError(f"non-numeric value {out[col].iloc[pos]!r}",
-                            file=file, column=col, row=pos + row_offset)
+            raise DataError(f"non-numeric value {out[col].iloc[pos]!r}", file=file, column=col,
+                            **_where(pos, row_offset, line_of))
         out[col] = values.astype(float)
     for col in ("traj_id", "flight_id"):
         if out[col].isna().any():
             pos = int(np.flatnonzero(out[col].isna().to_numpy())[0])
-            raise DataError("missing identifier", file=file, column=col, row=pos + row_offset)
+            raise DataError("missing identifier", file=file, column=col, **_where(pos, row_offset, line_of))
         out[col] = out[col].astype(str)
     return out

@@ -9,14 +9,17 @@
 """
 from __future__ import annotations
 
+import csv
 import json
 import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from . import paths, simulate as sim
+from . import paths
+from . import simulate as sim
 from .schema import REQUIRED, DataError, validate
 
 log = logging.getLogger(__name__)
@@ -28,8 +31,6 @@ COLLECTIONS = ("quickstart",)                      # ~200 flights around Paris
 
 
 def _traffic_samples(names):
-    import warnings
-
     with warnings.catch_warnings():   # traffic imports tqdm.auto, which warns in a kernel without ipywidgets
         warnings.filterwarnings("ignore", message="IProgress not found")
         from traffic.data import samples  # heavy import: only when needed
@@ -97,6 +98,140 @@ def adsb_real(max_alt_m: float = 1524.0, max_gs_kt: float = 160.0,
     return pd.concat(frames, ignore_index=True)
 
 
+IDS = ("traj_id", "flight_id")
+TIME_UNITS, ALT_UNITS = ("s", "ms", "datetime"), ("m", "ft")
+NA_TEXT = ("", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN",
+           "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null")   # pandas' defaults
+
+
+def parse_column_mapping(items: list[str] | None) -> dict:
+    """``["latitude=lat", ...]`` (``--column`` options) to ``{"latitude": "lat", ...}``.
+
+    >>> parse_column_mapping(["icao24=flight_id", "latitude=lat"])
+    {'icao24': 'flight_id', 'latitude': 'lat'}
+    """
+    mapping: dict = {}
+    for item in items or []:
+        src, sep, dst = str(item).partition("=")
+        src, dst = src.strip(), dst.strip()
+        if not sep or not src or not dst:
+            raise DataError(f"--column {item!r}: expected FILE_COLUMN=SCHEMA_NAME, e.g. --column latitude=lat")
+        if src in mapping:
+            raise DataError(f"--column {item!r}: column {src!r} is mapped twice")
+        if dst in mapping.values():
+            raise DataError(f"--column {item!r}: two file columns would both become {dst!r}")
+        mapping[src] = dst
+    return mapping
+
+
+def _check_file(path: Path) -> None:
+    """A clean error for what is not a readable text file: missing, folder, binary, compressed."""
+    if not path.exists():
+        raise DataError("file not found", file=path)
+    if path.is_dir():
+        raise DataError("is a folder, not a CSV file", file=path)
+    try:
+        with path.open("rb") as f:
+            head = f.read(8192)
+    except OSError as exc:
+        raise DataError(f"cannot read the file: {exc.strerror or exc}", file=path) from None
+    if head[:2] == b"\x1f\x8b":
+        raise DataError("the file is gzip-compressed: decompress it first (gunzip)", file=path)
+    if head[:4] == b"PK\x03\x04":
+        raise DataError("the file is a zip archive: extract the CSV first", file=path)
+    if b"\0" in head:
+        raise DataError("the file is binary, not CSV text", file=path)
+
+
+def _header(path: Path) -> list[str]:
+    """The column names as written (pandas would rename a duplicate ``lat`` to ``lat.1``)."""
+    with path.open(encoding="utf-8-sig", newline="") as f:
+        return next(csv.reader(f), [])
+
+
+def _first_bad_utf8_line(path: Path) -> int:
+    with path.open("rb") as f:
+        for number, line in enumerate(f, 1):
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError:
+                return number
+    return 0
+
+
+def _first_long_line(path: Path, n_fields: int) -> int | None:
+    with path.open(encoding="utf-8-sig", newline="") as f:
+        reader = csv.reader(f)
+        for record in reader:
+            if len(record) > n_fields:
+                return reader.line_num
+    return None
+
+
+def _line_finder(path: Path):
+    """``line_of(row)``: the file line of data row ``row`` (header: line 1; blank lines skipped)."""
+    def line_of(row: int) -> int:
+        with path.open(encoding="utf-8-sig", newline="") as f:
+            reader = csv.reader(f)
+            next(reader, None)
+            k = -1
+            for record in reader:
+                if record and not (len(record) == 1 and not record[0].strip()):   # pandas skips blanks
+                    k += 1
+                if k == row:
+                    return reader.line_num
+        return row + 2
+    return line_of
+
+
+def _check_header(header: list[str], columns: dict, path: Path) -> None:
+    seen: dict = {}
+    for pos, name in enumerate(header, 1):
+        if name in seen:
+            raise DataError(f"column name {name!r} appears twice (columns {seen[name]} and {pos})",
+                            file=path, column=name)
+        seen[name] = pos
+    absent = [src for src in columns if src not in seen]
+    if absent:
+        raise DataError(f"mapped column(s) {absent} not in the file; its columns are {header}",
+                        file=path, column=absent[0])
+    renamed = [columns.get(c, c) for c in header]
+    twice = sorted({c for c in renamed if renamed.count(c) > 1})
+    if twice:
+        raise DataError(f"the column mapping gives two columns named {twice[0]!r}", file=path, column=twice[0])
+
+
+def _read_table(path: Path, header: list[str], columns: dict) -> pd.DataFrame:
+    """The CSV with identifier columns as text (``007`` stays ``007``, ``1e3`` stays ``1e3``)."""
+    ids = [c for c in header if columns.get(c, c) in IDS]
+    na = {c: ([""] if c in ids else list(NA_TEXT)) for c in header}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", pd.errors.ParserWarning)   # extra fields: no silent index
+            return pd.read_csv(path, dtype={c: str for c in ids}, keep_default_na=False, na_values=na,
+                               encoding="utf-8-sig", index_col=False)
+    except pd.errors.ParserWarning:
+        raise DataError(f"a row has more fields than the {len(header)} columns of the header", file=path,
+                        line=_first_long_line(path, len(header))) from None
+    except pd.errors.EmptyDataError:
+        raise DataError("the file is empty", file=path) from None
+    except pd.errors.ParserError as exc:
+        raise DataError(f"not a readable CSV: {exc}", file=path) from None
+    except UnicodeDecodeError:
+        raise DataError("the file is not UTF-8 text: save it as UTF-8", file=path,
+                        line=_first_bad_utf8_line(path)) from None
+
+
+def _check_ids(df: pd.DataFrame, path: Path, line_of) -> None:
+    """An empty identifier is named by the column it is missing from, before any is derived."""
+    for col in IDS:
+        if col in df:
+            empty = df[col].isna() | (df[col].astype(str).str.strip() == "")
+            if empty.any():
+                pos = int(np.flatnonzero(empty.to_numpy())[0])
+                raise DataError("missing identifier", file=path, column=col, line=line_of(pos))
+
+
 def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: str = "m",
              traj_id: str | None = None) -> pd.DataFrame:
     """Read a user's CSV into the tidy schema.
@@ -106,18 +241,26 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     "baroaltitude": "alt"}`` (an OpenSky state-vector export). ``time_unit`` is
     ``"s"``, ``"ms"`` or ``"datetime"`` (ISO strings); ``alt_unit`` is ``"m"`` or
     ``"ft"``. Without a ``traj_id`` column each ``flight_id`` is one trajectory.
-    Errors name the file, the column and the 1-based data row.
+    Identifiers are read as text. Every error is a :class:`DataError` naming the
+    file, the column and the file line (the header is line 1).
     """
-    path = Path(path)
-    if not path.exists():
-        raise DataError("file not found", file=path)
+    path, columns = Path(path), dict(columns or {})
+    if time_unit not in TIME_UNITS:
+        raise DataError(f"time_unit must be one of {list(TIME_UNITS)}, not {time_unit!r}", file=path)
+    if alt_unit not in ALT_UNITS:
+        raise DataError(f"alt_unit must be one of {list(ALT_UNITS)}, not {alt_unit!r}", file=path)
+    _check_file(path)
     try:
-        raw = pd.read_csv(path)
-    except pd.errors.EmptyDataError:
-        raise DataError("the file is empty", file=path) from None
-    except pd.errors.ParserError as exc:
-        raise DataError(f"not a readable CSV: {exc}", file=path) from None
-    df = raw.rename(columns=columns or {})
+        header = _header(path)
+    except UnicodeDecodeError:
+        raise DataError("the file is not UTF-8 text: save it as UTF-8", file=path,
+                        line=_first_bad_utf8_line(path)) from None
+    if not header:
+        raise DataError("the file is empty", file=path)
+    _check_header(header, columns, path)
+    line_of = _line_finder(path)
+    df = _read_table(path, header, columns).rename(columns=columns)
+    _check_ids(df, path, line_of)
     if "traj_id" not in df and "flight_id" in df:
         df["traj_id"] = df["flight_id"]
     if "flight_id" not in df and "traj_id" in df:
@@ -126,16 +269,15 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
         ts = pd.to_datetime(df["t"], errors="coerce", utc=True)
         bad = ts.isna() & df["t"].notna()
         if bad.any():
-            row = int(np.flatnonzero(bad.to_numpy())[0]) + 1
-            raise DataError(f"unreadable time {df['t'][bad].iloc[0]!r}", file=path, column="t", row=row)
+            pos = int(np.flatnonzero(bad.to_numpy())[0])
+            raise DataError(f"unreadable time {df['t'][bad].iloc[0]!r}", file=path, column="t",
+                            line=line_of(pos))
         df["t"] = (ts - ts.min()).dt.total_seconds()
-    out = validate(df, file=path, row_offset=1)
+    out = validate(df, file=path, line_of=line_of)
     if time_unit == "ms":
         out["t"] = out["t"] / 1000.0
     if alt_unit == "ft":
         out["alt"] = out["alt"] * FEET
-    elif alt_unit != "m":
-        raise DataError(f"alt_unit must be 'm' or 'ft', not {alt_unit!r}", file=path)
     out["source"] = path.name
     return out
 
@@ -159,29 +301,30 @@ def materialise(dataset: str, root: Path | None = None, **params) -> Path:
     Returns the path of the CSV.
     """
     folder = paths.raw_dir(dataset, root)
-    csv, meta = folder / "trajectories.csv", folder / "source.json"
+    table, meta = folder / "trajectories.csv", folder / "source.json"
     wanted = {"dataset": dataset, "params": {k: list(v) if isinstance(v, tuple) else v
                                              for k, v in params.items()}}
-    if csv.exists():
+    if table.exists():
         have = json.loads(meta.read_text()) if meta.exists() else None
         if have is not None and have != wanted:
             raise FileExistsError(
-                f"{csv} was written with {have['params']}, not {wanted['params']}; raw data is "
+                f"{table} was written with {have['params']}, not {wanted['params']}; raw data is "
                 f"never overwritten: delete the folder {folder} to regenerate it")
-        log.info("raw data %s exists: reusing it unchanged", csv)
-        return csv
+        log.info("raw data %s exists: reusing it unchanged", table)
+        return table
     folder.mkdir(parents=True, exist_ok=True)
     df = load(dataset, **params)
-    df.drop(columns=["timestamp"], errors="ignore").to_csv(csv, index=False)
+    df.drop(columns=["timestamp"], errors="ignore").to_csv(table, index=False)
     meta.write_text(json.dumps(wanted, indent=1))
-    return csv
+    return table
 
 
 def read_raw(dataset: str, root: Path | None = None) -> pd.DataFrame:
     """Read ``data/raw/<dataset>/trajectories.csv`` back (validated)."""
-    csv = paths.raw_dir(dataset, root) / "trajectories.csv"
-    df = pd.read_csv(csv, dtype={"traj_id": str, "flight_id": str})
-    return validate(df, file=csv, row_offset=1)
+    table = paths.raw_dir(dataset, root) / "trajectories.csv"
+    df = pd.read_csv(table, dtype={"traj_id": str, "flight_id": str})
+    return validate(df, file=table, line_of=_line_finder(table))
 
 
-__all__ = ["adsb_real", "read_csv", "load", "materialise", "read_raw", "from_traffic", "REQUIRED"]
+__all__ = ["REQUIRED", "adsb_real", "from_traffic", "load", "materialise", "parse_column_mapping", "read_csv",
+           "read_raw"]

@@ -1,9 +1,9 @@
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_traj
 
 from rlstm_utils import cleaning, sources
-from conftest import make_traj
 
 CFG = cleaning.CleaningConfig(min_points=5)
 
@@ -174,7 +174,7 @@ def _max_speed(out):
 @pytest.mark.parametrize("name", ["noisy_spoofing", "noisy_time_issue"])
 def test_noisy_traffic_samples(name):
     """traffic's noisy_* samples: real ADS-B with spoofed and time-inconsistent positions."""
-    import traffic.data.samples as samples
+    from traffic.data import samples
 
     df = sources.from_traffic(getattr(samples, name).data.assign(flight_id=name))
     raw_speed = _max_speed(df.assign(traj_id="x"))
