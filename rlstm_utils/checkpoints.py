@@ -15,7 +15,9 @@ import json
 import logging
 import math
 import os
+import pickle
 import subprocess
+import zipfile
 from pathlib import Path
 
 import torch
@@ -24,6 +26,8 @@ from . import models, paths
 
 log = logging.getLogger(__name__)
 
+LOAD_ERRORS = (RuntimeError, EOFError, OSError, ValueError, TypeError, KeyError, IndexError, AttributeError,
+               pickle.UnpicklingError, zipfile.BadZipFile)   # what torch.load raises on damaged files
 ARCH_KEYS = ("arch", "n_copies", "window", "horizon", "n_features", "hidden")
 
 
@@ -145,7 +149,7 @@ def _check_hash(cfg: dict, pt: Path, js: Path) -> None:
 def _read_state(pt: Path) -> dict:
     try:
         state = torch.load(pt, weights_only=True, map_location="cpu")
-    except Exception as exc:   # torch raises RuntimeError, EOFError, UnpicklingError, zipfile errors...
+    except LOAD_ERRORS as exc:
         raise CheckpointError(f"unreadable or damaged weights ({type(exc).__name__}: {exc})", file=pt) from None
     if not isinstance(state, dict):
         raise CheckpointError("not a state_dict", file=pt)

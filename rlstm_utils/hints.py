@@ -42,11 +42,11 @@ def _time_hints(steps: pd.DataFrame) -> list[str]:
         return []
     dt = float(steps.dt.median())
     if MS_AS_S[0] <= dt <= MS_AS_S[1]:
-        return [f"the median interval between reports is {dt:,.0f} s: if the times are in milliseconds, "
-                f"use --time-unit ms"]
+        return [(f"the median interval between reports is {dt:,.0f} s: if the times are in milliseconds, "
+                f"use --time-unit ms")]
     if dt < S_AS_MS:
-        return [f"the median interval between reports is {dt:.4f} s: if the times are in seconds "
-                f"(not milliseconds), use --time-unit s"]
+        return [(f"the median interval between reports is {dt:.4f} s: if the times are in seconds "
+                f"(not milliseconds), use --time-unit s")]
     return []
 
 

@@ -1,0 +1,67 @@
+"""Unit hints on generated flights: right units say nothing, each wrong unit names its option."""
+import logging
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import make_traj
+
+from rlstm_utils import cleaning, hints
+
+SEEDS = range(8)
+
+
+def _flights(rng, dt):
+    parts = []
+    for k in range(3):
+        df = make_traj(40, f"f{k}", dt=dt * float(rng.uniform(0.8, 1.2)), v_north=float(rng.uniform(5, 30)))
+        df["alt"] = 100 + np.cumsum(rng.normal(0, 3.0, len(df))) + float(rng.uniform(0, 300))
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_right_units_give_no_hint(seed):
+    rng = np.random.default_rng(seed)
+    assert hints.unit_hints(_flights(rng, dt=float(rng.uniform(0.5, 5)))) == []
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_milliseconds_given_as_seconds(seed, caplog):
+    rng = np.random.default_rng(seed)
+    df = _flights(rng, dt=float(rng.uniform(0.5, 5)))
+    with caplog.at_level(logging.WARNING, logger="rlstm_utils.hints"):
+        got = hints.unit_hints(df.assign(t=df.t * 1000))
+    assert any("--time-unit ms" in h for h in got) and "--time-unit ms" in caplog.text
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_seconds_given_as_milliseconds(seed):
+    rng = np.random.default_rng(seed)
+    df = _flights(rng, dt=float(rng.uniform(0.5, 5)))
+    got = hints.unit_hints(df.assign(t=df.t / 1000))
+    assert got and "--time-unit s" in got[0]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_feet_levels_given_as_metres(seed):
+    rng = np.random.default_rng(seed)
+    df = _flights(rng, dt=2.0)
+    ft = np.round(df.alt / 0.3048 / 25) * 25                 # barometric altitude, 25 ft steps
+    assert any("--alt-unit ft" in h for h in hints.unit_hints(df.assign(alt=ft)))
+    assert hints.unit_hints(df.assign(alt=ft * 0.3048)) == []  # the same, converted: no hint
+
+
+def test_absurd_climb_rates_hint_feet():
+    df = make_traj(40)
+    df["alt"] = 100 + 150 * np.sin(np.arange(40))            # +-150 "m" every 2 s
+    assert any("vertical rates" in h and "--alt-unit ft" in h for h in hints.unit_hints(df))
+
+
+def test_empty_result_hint_names_rules_and_units():
+    df = make_traj(40)
+    raw = df.assign(t=df.t * 1000)                              # ms as s: every report is its own piece
+    out, clog = cleaning.clean(raw, cleaning.CleaningConfig(min_points=18))
+    assert out.empty
+    msg = hints.no_trajectory_hint(raw, clog, 18)
+    assert "at least 18 points" in msg and "too_short" in msg and "--time-unit ms" in msg
