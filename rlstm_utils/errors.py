@@ -31,11 +31,11 @@ class DataError(RLSTMError, ValueError):
         where = []
         if file is not None:
             where.append(f"file {file}")
-        if line is not None:
-            where.append(f"line {line}")
         if column is not None:
             where.append(f"column '{column}'")
-        if row is not None:
+        if line is not None:          # the file line (header = line 1) when the reader knows it
+            where.append(f"line {line}")
+        elif row is not None:
             where.append(f"row {row}")
         self.file, self.column, self.row, self.line = file, column, row, line
         super().__init__(f"{message} ({', '.join(where)})" if where else message)

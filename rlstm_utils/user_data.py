@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import baselines, checkpoints, cleaning, evaluate, metrics, normalise, sources
+from . import baselines, checkpoints, cleaning, evaluate, hints, metrics, sources
 from .config import EvalConfig, OnlineConfig
 from .errors import CheckpointError, DataError
 from .normalise import COORDS
@@ -96,14 +96,14 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
         raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
                               f"or pass --checkpoint data/processed/<dataset>")
     raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
+    hints.unit_hints(raw)                      # logged: feet declared as metres, ms as s, ...
     clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     clog.table.to_csv(out / "cleaning_log.csv", index=False)
     if clean.empty:
-        raise DataError(f"no trajectory of at least 18 points is left after cleaning "
-                        f"(see {out / 'cleaning_log.csv'})", file=data)
-    frame = normalise.load(checkpoint / "scaler.json")
+        raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
+    frame = checkpoints.load_scaler(checkpoint / "scaler.json")
     _warn_far_from_training(frame, clean)
     predictors = build_predictors(checkpoint, wanted, cfg, frame)
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")

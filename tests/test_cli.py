@@ -42,7 +42,7 @@ def test_evaluate_reports_bad_input_clearly(quick_report, tmp_path):
     r = cli("evaluate", "--data", bad, "--out", tmp_path / "o",
             "--checkpoint", quick_report["data"] / "processed" / "uav-sim")
     assert r.returncode == 2
-    assert "column 'lat'" in r.stderr and "row 2" in r.stderr and str(bad) in r.stderr
+    assert "column 'lat'" in r.stderr and "line 3" in r.stderr and str(bad) in r.stderr
     assert "Traceback" not in r.stderr
 
 

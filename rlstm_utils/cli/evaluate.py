@@ -27,16 +27,6 @@ def add_parser(sub):
     return e
 
 
-def parse_columns(items) -> dict:
-    out = {}
-    for kv in items:
-        if "=" not in kv or not all(kv.split("=", 1)):
-            raise ConfigError(f"--column {kv!r}: write FILE_NAME=SCHEMA_NAME, e.g. --column latitude=lat")
-        k, v = kv.split("=", 1)
-        out[k] = v
-    return out
-
-
 def parse_models(text: str | None) -> tuple:
     if text is None:
         return ()
@@ -49,9 +39,9 @@ def parse_models(text: str | None) -> tuple:
 
 
 def run(args) -> int:
-    from .. import user_data
+    from .. import sources, user_data
 
-    cfg = EvalConfig(columns=parse_columns(args.column), time_unit=args.time_unit, alt_unit=args.alt_unit,
+    cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit, alt_unit=args.alt_unit,
                      models=parse_models(args.models), checkpoint=args.checkpoint,
                      online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every)
     summary = user_data.evaluate_file(args.data, args.out, cfg)
