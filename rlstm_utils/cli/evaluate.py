@@ -41,8 +41,8 @@ def parse_models(text: str | None) -> tuple:
 def run(args) -> int:
     from .. import sources, user_data
 
-    cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit, alt_unit=args.alt_unit,
-                     models=parse_models(args.models), checkpoint=args.checkpoint,
+    cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
+                     alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
                      online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every)
     summary = user_data.evaluate_file(args.data, args.out, cfg)
     print(summary.to_string(index=False))
