@@ -304,9 +304,30 @@ static void adam(float *p, float *m, float *v, const float *g, int P, float lr, 
 }
 
 /* The exported entry point. Returns 0 on success. */
+/* Finite without relying on isfinite(): -ffast-math lets the compiler assume it is always true. */
+static inline int finite_bits(float x) {
+    uint32_t u;
+    memcpy(&u, &x, sizeof u);
+    return (u & 0x7f800000u) != 0x7f800000u;
+}
+
+/* Guards (clip > 0): the gradient of a copy is scaled to norm <= clip before Adam; a copy whose
+ * loss or gradient is not finite skips its update from then on and is flagged in bad[e], for the
+ * caller to reset. clip <= 0 runs the unguarded loop, bit for bit as before. */
+static int guard_step(float *g, int P, float loss, float clip) {
+    float ss = 0.0f;
+    for (int k = 0; k < P; k++) ss += g[k] * g[k];
+    if (!finite_bits(loss) || !finite_bits(ss)) return 1;
+    if (ss > clip * clip) {
+        float scale = clip / sqrtf(ss);
+        for (int k = 0; k < P; k++) g[k] *= scale;
+    }
+    return 0;
+}
+
 int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long step0,
                 const float *data, const int64_t *starts, int n_steps, int I, int H, int W, int HZ,
-                float lr, float b1, float b2, float eps, float *losses, int n_threads) {
+                float lr, float b1, float b2, float eps, float *losses, int n_threads, float clip, int *bad) {
     int O = HZ * I;
     size_t buf_size = 64 * 2 + 256 * 4 + (H + 2 * I + 2) * 4 * H + 2 * (W * 4 * H + 3 * (W + 1) * H + W * I) +
                       4 * H + 1024;
@@ -321,7 +342,12 @@ int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long 
             float *pe = params + (size_t)e * P, *me = m + (size_t)e * P, *ve = v + (size_t)e * P;
             for (int s = 0; s < n_steps; s++) {
                 const float *x = data + (size_t)starts[(size_t)s * E + e] * I;
-                losses[(size_t)s * E + e] = loss_grad(arch, pe, g, P, x, x + (size_t)W * I, I, H, W, O, buf);
+                float loss = loss_grad(arch, pe, g, P, x, x + (size_t)W * I, I, H, W, O, buf);
+                losses[(size_t)s * E + e] = loss;
+                if (clip > 0.0f && (bad[e] || guard_step(g, P, loss, clip))) {
+                    bad[e] = 1;
+                    continue;
+                }
                 adam(pe, me, ve, g, P, lr, b1, b2, eps, step0 + s + 1);
             }
         }

@@ -44,9 +44,13 @@ class TrainConfig(_Config):
     lr: float = 0.01            # Adam learning rate
     window: int = 15
     horizon: int = 2
+    order: str = "blocks"       # blocks: k iterations per trajectory in a row (Alg. 1); shuffled: windows mixed
+    clip: float = 0.0           # > 0: guards on (gradient-norm clip, reset of a diverged copy); 0: the paper
 
     def __post_init__(self):
         _check_positive(self, "epochs", "iters_per_traj", "lr", "window", "horizon")
+        if self.order not in ("blocks", "shuffled"):
+            raise ConfigError(f"TrainConfig.order must be 'blocks' or 'shuffled', not {self.order!r}")
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,7 @@ class OnlineConfig(_Config):
     window: int = 15
     horizon: int = 2
     carry: bool = True     # keep weights (and Adam state) between steps, as the paper does
+    clip: float = 0.0      # > 0: guards on (gradient-norm clip, reset of a diverged copy); 0: the paper
 
     def __post_init__(self):
         _check_positive(self, "iters", "lr", "window", "horizon")

@@ -221,3 +221,34 @@ class FlatAdam:
         idx = torch.as_tensor(idx)
         new.m, new.v, new.steps = self.m[idx].clone(), self.v[idx].clone(), self.steps
         return new
+
+
+LOSS_LIMIT = 1e4   # a copy whose loss (normalised units) exceeds this has exploded: guards reset it
+
+
+@torch.no_grad()
+def guarded_step(opt: FlatAdam, loss: torch.Tensor, clip: float, bad: torch.Tensor) -> None:
+    """:meth:`FlatAdam.step` with the guards of the native kernels, per copy.
+
+    Each copy's gradient is scaled to norm <= ``clip``; a copy whose loss or gradient
+    is not finite is flagged in ``bad`` (E,) bool and keeps its weights and Adam state
+    (the caller resets it). Matches ``rlstm_train(..., clip, bad)`` in ``_kernels.c``.
+    """
+    g = opt.param.grad
+    ss = (g * g).sum(1)
+    bad |= ~torch.isfinite(loss) | ~torch.isfinite(ss)
+    g.mul_(torch.where(ss > clip * clip, clip / ss.clamp_min(1e-30).sqrt(), torch.ones_like(ss))[:, None])
+    g[bad] = 0.0
+    keep = [t[bad].clone() for t in (opt.param.data, opt.m, opt.v)]
+    opt.step()
+    for t, saved in zip((opt.param.data, opt.m, opt.v), keep):
+        t[bad] = saved
+
+
+@torch.no_grad()
+def reset_copies(param: torch.Tensor, opt: FlatAdam, init: torch.Tensor, which) -> None:
+    """Copies ``which`` back to their weights ``init`` (same rows), with fresh Adam state."""
+    idx = torch.as_tensor(which)
+    param[idx] = init[idx]
+    opt.m[idx] = 0.0
+    opt.v[idx] = 0.0

@@ -63,7 +63,8 @@ def library():
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     lib = ctypes.CDLL(str(target))
     f, i, i64, fl = ctypes.POINTER(ctypes.c_float), ctypes.c_int, ctypes.POINTER(ctypes.c_int64), ctypes.c_float
-    lib.rlstm_train.argtypes = [i, i, i, f, f, f, ctypes.c_long, f, i64, i, i, i, i, i, fl, fl, fl, fl, f, i]
+    lib.rlstm_train.argtypes = [i, i, i, f, f, f, ctypes.c_long, f, i64, i, i, i, i, i, fl, fl, fl, fl, f, i, fl,
+                                ctypes.POINTER(i)]
     lib.rlstm_train.restype = i
     lib.rlstm_grad.argtypes = [i, i, i, f, f, f, i64, i, i, i, i, f]
     lib.rlstm_grad.restype = i
@@ -79,13 +80,16 @@ def _ptr(a: np.ndarray, kind=ctypes.c_float):
     return a.ctypes.data_as(ctypes.POINTER(kind))
 
 
-def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None = None) -> np.ndarray:
+def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None = None,
+          clip: float = 0.0, bad: np.ndarray | None = None) -> np.ndarray:
     """Run ``len(starts)`` Adam iterations on every copy, in place.
 
     ``model``: an Ensemble; ``opt``: its :class:`fast.FlatAdam` (state is
     updated); ``data`` (N, 3) float32 rows; ``starts`` (n_steps, E) int64 row
     index of each window's first point; ``threads`` defaults to every core.
-    Returns the losses (n_steps, E).
+    Returns the losses (n_steps, E). ``clip > 0`` turns the guards on: each copy's
+    gradient is clipped to that norm, and a copy whose loss or gradient is not finite
+    stops updating and is flagged in ``bad`` (E,) int32, which the caller resets.
     """
     lib = library()
     params = model.flat.detach().numpy()
@@ -98,10 +102,14 @@ def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None 
     if starts.size and (starts.min() < 0 or starts.max() + model.window + model.horizon > len(data)):
         raise IndexError("a window runs past the end of the data")
     losses = np.empty((n_steps, E), np.float32)
+    flags = bad if bad is not None else np.zeros(E, np.int32)
+    if flags.dtype != np.int32 or not flags.flags.c_contiguous or len(flags) != E:
+        raise ValueError("bad must be a contiguous int32 array with one entry per copy")
     rc = lib.rlstm_train(ARCH_CODES[model.arch], E, params.shape[1], _ptr(params), _ptr(m), _ptr(v),
                          opt.steps, _ptr(data), _ptr(starts, ctypes.c_int64), n_steps, model.n_features,
                          model.hidden, model.window, model.horizon, opt.lr, opt.betas[0], opt.betas[1],
-                         opt.eps, _ptr(losses), max(1, int(threads or os.cpu_count() or 1)))
+                         opt.eps, _ptr(losses), max(1, int(threads or os.cpu_count() or 1)),
+                         float(clip), _ptr(flags, ctypes.c_int))
     if rc:
         raise MemoryError("native kernels could not allocate their buffers")
     opt.steps += n_steps

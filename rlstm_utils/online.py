@@ -48,6 +48,7 @@ class OnlineResult:
     active: np.ndarray
     final: models.Ensemble | None = None
     copies: list | None = None
+    resets: np.ndarray | None = None      # (n_copies,) guard resets per copy
 
 
 def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
@@ -87,6 +88,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     before = {c: [] for c in copies}
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
+    resets = np.zeros(len(copies), np.int64)          # guard resets per copy (cfg.clip > 0)
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
     for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0, file=sys.stdout):
         done = last_t[traj[alive].numpy()] < t
@@ -109,14 +111,26 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         n_windows = t - span + 1
         u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
         starts = np.floor(u * n_windows).astype(np.int64)
-        if backend == "native":
+        if backend == "native" and cfg.clip <= 0:          # the paper's loop, unguarded
             native.train(model, opt, flat_data, (starts + wid) * span, threads)
+        elif backend == "native":
+            bad = np.zeros(len(alive), np.int32)
+            losses = native.train(model, opt, flat_data, (starts + wid) * span, threads, cfg.clip, bad)
+            resets[alive] += _reset_broken(model, opt, init.flat[torch.as_tensor(alive)], bad > 0, losses)
         else:
             ids = torch.as_tensor(starts + wid)
+            bad_t, worst = torch.zeros(len(alive), dtype=torch.bool), torch.zeros(len(alive))
             for i in range(cfg.iters):
                 win = windows_t[ids[i]].unsqueeze(1)
-                step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
-                opt.step()
+                loss = step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
+                if cfg.clip > 0:
+                    fast.guarded_step(opt, loss, cfg.clip, bad_t)
+                    worst = torch.maximum(worst, torch.nan_to_num(loss, nan=0.0))
+                else:
+                    opt.step()
+            if cfg.clip > 0:
+                resets[alive] += _reset_broken(model, opt, init.flat[torch.as_tensor(alive)], bad_t.numpy(),
+                                               worst.numpy()[None])
         y = models.predict(model, last)[:, 0]
         secs.append(time.perf_counter() - tic)
         active.append(len(alive))
@@ -132,4 +146,15 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             out_final.flat.copy_(final)
     stack = lambda d: {c: np.array(v) for c, v in d.items()}  # noqa: E731
     return OnlineResult(stack(preds), stack(before) if record_before else {}, steps,
-                        np.array(secs), np.array(active), out_final, copies)
+                        np.array(secs), np.array(active), out_final, copies, resets)
+
+
+def _reset_broken(model, opt, init_flat, bad, losses) -> np.ndarray:
+    """Reset every copy flagged ``bad``, with a non-finite weight, or whose loss exploded,
+    to ``init_flat`` (its pretrained weights) with fresh Adam state; 1 per reset copy."""
+    with torch.no_grad():
+        finite = torch.isfinite(model.flat).all(1).numpy()
+    broken = np.asarray(bad, bool) | ~finite | (np.nan_to_num(losses, nan=np.inf).max(0) > fast.LOSS_LIMIT)
+    if broken.any():
+        fast.reset_copies(model.flat.data, opt, init_flat, np.flatnonzero(broken))
+    return broken.astype(np.int64)

@@ -57,9 +57,13 @@ def schedule(n_windows, seed: int, cfg: TrainConfig) -> np.ndarray:
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(cfg.epochs):
+        epoch = []
         for j in rng.permutation(len(n_windows)):
             starts = np.floor(rng.random(cfg.iters_per_traj) * n_windows[j]).astype(np.int64)
-            out.append(offsets[j] + starts)
+            epoch.append(offsets[j] + starts)
+        if cfg.order == "shuffled":       # the same windows, no trajectory's block last
+            epoch = [rng.permutation(np.concatenate(epoch))]
+        out += epoch
     return np.concatenate(out)
 
 
@@ -79,21 +83,42 @@ def pretrain(model: models.Ensemble, trajectories, seeds, cfg: TrainConfig = Tra
     rows, windows_t = full.reshape(-1, full.shape[-1]), torch.as_tensor(full)
     opt = fast.FlatAdam(model.flat, cfg.lr)
     losses = np.empty((len(ids), model.n_copies), np.float32)
+    resets = np.zeros(model.n_copies, np.int64)
     t0 = time.perf_counter()
     chunk = cfg.iters_per_traj if backend == "native" else 1
     bar = tqdm(total=len(ids), desc=desc or f"pretrain {model.arch}", disable=not progress,
                mininterval=10.0, file=sys.stdout)
+    guarded, bad = cfg.clip > 0, torch.zeros(model.n_copies, dtype=torch.bool)
+    snapshot = model.flat.detach().clone() if guarded else None
     for s in range(0, len(ids), chunk):
         if backend == "native":
-            losses[s:s + chunk] = native.train(model, opt, rows, ids[s:s + chunk] * span, threads)
+            flags = np.zeros(model.n_copies, np.int32)
+            losses[s:s + chunk] = native.train(model, opt, rows, ids[s:s + chunk] * span, threads, cfg.clip, flags)
+            bad |= torch.as_tensor(flags > 0)
         else:
             step = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
             win = windows_t[torch.as_tensor(ids[s])].unsqueeze(1)          # (E, 1, w + h, 3)
-            losses[s] = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:]).numpy()
-            opt.step()
+            loss = step(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
+            losses[s] = loss.numpy()
+            fast.guarded_step(opt, loss, cfg.clip, bad) if guarded else opt.step()
+        if guarded and (s + chunk) % cfg.iters_per_traj == 0:           # after each trajectory's block
+            resets += _rollback(model, opt, snapshot, bad, losses[max(0, s + chunk - cfg.iters_per_traj):s + chunk])
+            snapshot = model.flat.detach().clone()
         bar.update(min(chunk, len(ids) - s))
     bar.close()
+    model.resets = resets        # guard rollbacks per copy (all 0 unless cfg.clip > 0)
     return losses, time.perf_counter() - t0
+
+
+def _rollback(model, opt, snapshot, bad: torch.Tensor, losses: np.ndarray) -> np.ndarray:
+    """Copies that diverged since ``snapshot`` go back to it, with fresh Adam state."""
+    with torch.no_grad():
+        finite = torch.isfinite(model.flat).all(1)
+    broken = (bad | ~finite).numpy() | (np.nan_to_num(losses, nan=np.inf).max(0) > fast.LOSS_LIMIT)
+    if broken.any():
+        fast.reset_copies(model.flat.data, opt, snapshot, np.flatnonzero(broken))
+    bad[:] = False
+    return broken.astype(np.int64)
 
 
 def smooth(losses: np.ndarray, n: int = 300) -> np.ndarray:
