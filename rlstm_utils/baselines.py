@@ -171,3 +171,6 @@ def load(path, names=None) -> dict:
     saved = json.loads(Path(path).read_text())
     return {n: PHYSICS[n](horizon=d["horizon"], **d["params"]) for n, d in saved.items()
             if names is None or n in names}
+
+
+from . import imm  # noqa: F401  -- last: imm.IMM subclasses MotionModel and adds itself to PHYSICS
