@@ -28,9 +28,16 @@ Each report :math:`k` (interval :math:`\Delta_k`, irregular) is one cycle of
 Prediction ahead: each mode's last posterior is propagated without further
 mixing, and weighted by the mode probabilities the chain gives ``h`` reports
 later, :math:`\hat p(\tau_h) = \sum_j (\mu M^h)_j \, [F_j(\tau_h) x_j]_{e,n}`.
-The vertical axis is the constant-velocity Kalman filter
-:func:`rlstm_utils.baselines.kalman_cv`. The filter starts at the first report
-at rest (velocity std ``v0_std``) with equal mode probabilities.
+(``IMMEstimator.predict`` would instead mix again at every future report and
+combine with :math:`\mu`, not :math:`\mu M^h`.) The vertical axis is the
+constant-velocity Kalman filter :func:`rlstm_utils.baselines.kalman_cv`. The
+filter starts at the first report at rest (velocity std ``v0_std``) with equal
+mode probabilities. ``tests/test_imm.py`` checks every step against
+``IMMEstimator`` with ``KalmanFilter`` members (which update in Joseph form and
+floor a likelihood at the smallest float; here mode probabilities are kept in logs).
+
+Cost: one IMM run over 50,000 windows of 15 reports takes ~2.5 s on this
+machine's 2 cores; :meth:`IMM.fit` runs it at most 14 times.
 """
 from __future__ import annotations
 
@@ -57,7 +64,10 @@ def turn_rates(omega: float) -> np.ndarray:
 
 
 def markov(p_switch: float, n_modes: int = 3) -> np.ndarray:
-    """Transition matrix M[i, j] = P(mode j next | mode i now): stay 1 - p, else p spread evenly."""
+    """Transition matrix M[i, j] = P(mode j next | mode i now): stay 1 - p, else p spread evenly.
+
+    As ``IMMEstimator`` uses it (``cbar = mu @ M``; its docstring states the transpose).
+    """
     trans = np.full((n_modes, n_modes), p_switch / (n_modes - 1))
     np.fill_diagonal(trans, 1 - p_switch)
     return trans
@@ -148,7 +158,8 @@ def imm_predict(s: IMMState, tau_f: np.ndarray, omega: float, p_switch: float) -
     return out
 
 
-def imm_ct(z, tau, tau_f, omega: float, q: float, r: float, p_switch: float, v0_std: float = 30.0) -> np.ndarray:
+def imm_ct(z: np.ndarray, tau: np.ndarray, tau_f: np.ndarray, omega: float, q: float, r: float,
+           p_switch: float, v0_std: float = 30.0) -> np.ndarray:
     """Filter each window (M, W, 2) and predict at ``tau_f`` (M, H): (M, H, 2)."""
     return imm_predict(imm_filter(z, tau, omega, q, r, p_switch, v0_std), tau_f, omega, p_switch)
 
@@ -157,21 +168,23 @@ class IMM(baselines.MotionModel):
     """IMM of CV and CT(+-omega) horizontally, a CV Kalman filter vertically."""
 
     name = "imm"
-    # each search starts from the first value of every list (the others held there)
-    grid: ClassVar[dict] = {"q_h": [0.5, 0.1, 2.0, 10.0], "r_h": [3.0, 10.0, 30.0],
-            "omega": [0.1, 0.03, 0.3], "p_switch": [0.05, 0.01, 0.2],
-            "q_v": [0.01, 0.1, 1.0], "r_v": [1.0, 3.0, 10.0]}
-    # noise first (turn model at its first values), then the turn model, then the vertical
+    grid: ClassVar[dict] = {"q_h": [0.1, 0.5, 2.0, 10.0], "r_h": [3.0, 10.0],
+                            "omega": [0.05, 0.1, 0.2], "p_switch": [0.05, 0.2],
+                            "q_v": [0.01, 0.1, 1.0], "r_v": [1.0, 3.0, 10.0]}
+    # horizontal noise (turn model at its first values), then the turn model, then the vertical:
+    # at most 14 runs of the IMM and 9 of the vertical filter
     groups = (("q_h", "r_h"), ("omega", "p_switch"), ("q_v", "r_v"))
 
-    def fit(self, X, T, Y):
-        self._memo = {}   # each axis' predictions per setting, only while fitting (same windows)
+    def fit(self, X: np.ndarray, T: np.ndarray, Y: np.ndarray) -> IMM:
+        """:meth:`MotionModel.fit`, each axis computed once per setting of that axis."""
+        self._memo = {}   # only while fitting: every call sees the same windows
         try:
             return super().fit(X, T, Y)
         finally:
             del self._memo
 
     def _axis(self, key, compute):
+        """``compute()``, memoised under ``key`` while fitting."""
         memo = getattr(self, "_memo", None)
         if memo is None:
             return compute()
