@@ -5,7 +5,7 @@ import sys
 import pandas as pd
 import pytest
 
-from rlstm_utils import paths
+from rlstm_utils import paths, user_data
 
 pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
@@ -25,7 +25,7 @@ def test_simulate_then_evaluate(quick_report, tmp_path):
             "--online-iters", 5)
     assert r.returncode == 0, r.stderr
     summary = pd.read_csv(out / "summary.csv")
-    assert set(summary.model) == {"rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"}
+    assert set(summary.model) == set(user_data.default_models())
     assert list(summary.columns) == ["model", "kind", "n_predictions", "j3d_geodesic_m", "mae_north_m", "mae_east_m",
                                      "mae_up_m"]
     pred = pd.read_csv(out / "predictions.csv")

@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from rlstm_utils import paths, report
+from rlstm_utils.predictors import registry
 
 pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
@@ -32,7 +33,7 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
             assert (out / "figures" / f"{fig}_{ds}.png").stat().st_size > 10_000
             assert f"figures/{fig}_{ds}.png" in index
         table = pd.read_csv(out / "results" / ds / "table_T1-T7.csv", index_col=0)
-        assert {"rlstm", "lstm", "bilstm", "rnn", "mlp", "kf", "cv", "ca"} == set(table.index)
+        assert set(registry.names(family="paper") + registry.names(family="motion")) == set(table.index)
         # the index shows the same numbers as the results table
         assert f"{table.loc['rlstm', 'J3d mean (m)']:.2f}" in index
         results = pd.concat([pd.read_parquet(out / "results" / ds / f"{n}.parquet") for n in ("frozen", "rlstm")])

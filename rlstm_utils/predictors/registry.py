@@ -45,6 +45,7 @@ for _e in (
     Entry("bilstm", "Bi-LSTM", "#9467bd", "learned", "paper"),
     Entry("rnn", "RNN", "#ff7f0e", "learned", "paper"),
     Entry("mlp", "MLP", "#8c564b", "learned", "paper"),
+    Entry("imm", "IMM (CV + turns)", "#bcbd22", "motion", "motion"),
     Entry("kf", "Kalman (CV)", "#2ca02c", "motion", "motion"),
     Entry("cv", "Const. velocity", "#17becf", "motion", "motion"),
     Entry("ca", "Const. accel.", "#7f7f7f", "motion", "motion"),
