@@ -173,4 +173,4 @@ def load(path, names=None) -> dict:
             if names is None or n in names}
 
 
-from . import imm  # noqa: F401  -- last: imm.IMM subclasses MotionModel and adds itself to PHYSICS
+from . import imm  # noqa: E402, F401  -- last: imm.IMM subclasses MotionModel and adds itself to PHYSICS
