@@ -1,0 +1,194 @@
+"""Command line: ``follow`` (the data processing centre), the encounter scenario and SBS writers.
+
+``add_parser(subparsers)`` registers ``follow``; ``add_sbs_parser(subparsers)``
+registers ``sbs`` (a tidy CSV to SBS text); :func:`write_scenario` is the body
+of ``simulate --scenario encounters``. Each ``run*`` returns an exit status.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+from .. import baselines, simulate, sources
+from ..schema import DataError
+from . import feed, predict, sbs, scenario
+from .conflicts import AlertConfig, Radius, calibrate
+from .service import Service, ServiceConfig
+from .tracks import TrackConfig
+
+log = logging.getLogger(__name__)
+
+CALIBRATION_SEED, CALIBRATION_TRAJECTORIES = 1000, 40
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds, not {text!r}") from None
+    if not values or min(values) <= 0:
+        raise argparse.ArgumentTypeError(f"horizons must be positive seconds, not {text!r}")
+    return values
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``follow`` on an ``argparse`` sub-parsers object; returns its parser."""
+    f = subparsers.add_parser("follow", help="follow an ADS-B feed (SBS), predict every UAV, raise conflict alerts",
+                              description=__doc__)
+    src = f.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP feed (dump1090/readsb port 30003)")
+    src.add_argument("--replay", type=Path, metavar="FILE", help="SBS text file or a CSV in the tidy schema")
+    f.add_argument("--speed", type=float, default=None, help="replay N times real time (default: as fast as possible)")
+    f.add_argument("--reconnect", type=int, default=0, help="failed reconnection attempts before giving up")
+    f.add_argument("--backoff", type=float, default=1.0, help="first wait before reconnecting, seconds (doubles)")
+    f.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
+    f.add_argument("--alerts", type=Path, default=None, help="write alerts as JSON lines here ('-': stdout)")
+    f.add_argument("--status", type=Path, default=None, help="write the summary JSON here at exit")
+    f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr")
+    f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
+    f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
+    f.add_argument("--min-h", type=float, default=50.0, help="horizontal separation minimum, metres")
+    f.add_argument("--min-v", type=float, default=15.0, help="vertical separation minimum, metres")
+    f.add_argument("--horizons", type=_floats, default=predict.LOOKAHEAD_S,
+                   help="look-ahead seconds after the next two reports (default 10,20,30)")
+    f.add_argument("--predictor", default="cv", choices=sorted(baselines.PHYSICS), help="motion model")
+    f.add_argument("--motion-params", type=Path, default=None,
+                   help="fitted motion-model settings (baselines.save JSON, e.g. a run's physics.json)")
+    f.add_argument("--level", type=float, default=0.9, help="conformal level of the error radius (0: none)")
+    f.add_argument("--calibration", type=Path, default=None,
+                   help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
+    f.set_defaults(fn=run)
+    return f
+
+
+def _motion(args) -> predict.MotionPredictor:
+    if args.motion_params is not None:
+        return predict.MotionPredictor(baselines.load(args.motion_params, [args.predictor])[args.predictor])
+    return predict.motion(args.predictor)
+
+
+def radius_for(predictor, level: float, path: Path | None = None, seed: int = CALIBRATION_SEED,
+               n_trajectories: int = CALIBRATION_TRAJECTORIES) -> Radius:
+    """The error radius of ``predictor`` at ``level``: read from ``path`` if it holds one for this
+    predictor and level, else calibrated on ``simulate(n_trajectories, seed)`` (and written there)."""
+    if level <= 0:
+        return Radius.zero()
+    if path is not None and path.exists():
+        saved = json.loads(path.read_text())
+        if saved.get("predictor") == predictor.name and saved.get("level") == level:
+            saved["lags"], saved["horizontal"], saved["vertical"] = (tuple(saved[k]) for k in
+                                                                     ("lags", "horizontal", "vertical"))
+            return Radius(**saved)
+        log.warning("%s holds radii for %s at %s: recalibrating", path, saved.get("predictor"), saved.get("level"))
+    t0 = time.perf_counter()
+    radius = calibrate(predictor, simulate.simulate(n_trajectories, seed=seed), level=level)
+    log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
+             100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
+    if path is not None:
+        path.write_text(json.dumps(radius.to_dict(), indent=1))
+    return radius
+
+
+def build_service(args, alerts_out=None, learned=None) -> Service:
+    """A :class:`Service` configured from ``follow``'s arguments."""
+    config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
+                           alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v),
+                           lookahead_s=tuple(args.horizons), status_every_s=args.status_every)
+    motion = _motion(args)
+    radius = {motion.name: radius_for(motion, args.level, args.calibration)}
+    return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out)
+
+
+def run(args, learned=None) -> int:
+    """``follow``: 0 at the end of the input, 2 if the feed cannot be opened."""
+    with ExitStack() as stack:
+        out = None
+        if args.alerts is not None:
+            out = sys.stdout if str(args.alerts) == "-" else stack.enter_context(open(args.alerts, "w"))
+        service = build_service(args, out, learned)
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        if args.replay is not None:
+            if not args.replay.exists():
+                print(f"error: {args.replay} not found", file=sys.stderr)
+                return 2
+            messages = feed.replay(args.replay, args.speed, service.skipped)
+        else:
+            host, port = feed.parse_hostport(args.sbs)
+            messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
+                                      deadline=deadline, events=service.stats)
+        try:
+            summary = service.run(messages, duration=args.duration)
+        except (ConnectionError, DataError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    if args.status is not None:
+        args.status.write_text(json.dumps(summary, indent=1, default=str))
+    return 0
+
+
+def write_scenario(out_csv, seed: int = 0, sbs_path=None, n_pairs: int = 8, n_distractors: int = 8) -> dict:
+    """``simulate --scenario encounters``: the trajectories CSV, ``<stem>_truth.csv`` beside it and,
+    optionally, SBS text. Returns the paths written and the counts."""
+    out_csv = Path(out_csv)
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    df, truth = scenario.encounters(seed, n_pairs, n_distractors)
+    df.to_csv(out_csv, index=False)
+    truth_csv = out_csv.with_name(out_csv.stem + "_truth.csv")
+    truth.to_csv(truth_csv, index=False)
+    info = {"csv": str(out_csv), "truth": str(truth_csv), "reports": len(df), "uavs": int(df.traj_id.nunique()),
+                "losses": int(truth.los.sum())}
+    if sbs_path is not None:
+        info["sbs"], info["sbs_lines"] = str(sbs_path), sbs.write_sbs(df, sbs_path)
+    return info
+
+
+def add_sbs_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``sbs``: a tidy trajectory CSV to SBS text."""
+    s = subparsers.add_parser("sbs", help="write a tidy trajectory CSV as SBS-1/BaseStation text")
+    s.add_argument("--data", required=True, type=Path, help="CSV with traj_id, flight_id, t, lat, lon, alt")
+    s.add_argument("--out", required=True, type=Path, help="SBS text file to write")
+    s.set_defaults(fn=run_sbs)
+    return s
+
+
+def run_sbs(args) -> int:
+    try:
+        df = sources.read_csv(args.data)
+    except DataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    n = sbs.write_sbs(df, args.out)
+    print(f"wrote {n:,} SBS lines for {df.traj_id.nunique()} trajectories to {args.out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry point (the package CLI wires ``add_parser`` itself)."""
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils.surveillance.cli")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    add_parser(sub)
+    add_sbs_parser(sub)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
+    return args.fn(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = [
+    "add_parser",
+    "add_sbs_parser",
+    "build_service",
+    "main",
+    "radius_for",
+    "run",
+    "run_sbs",
+    "write_scenario",
+]

@@ -1,0 +1,251 @@
+"""Conflict detection: closest-approach geometry over all pairs, and the alert book.
+
+Geometry (after BlueSky's ``asas/statebased.py`` ``detect``, generalised from
+one straight line per aircraft to a piecewise-linear predicted path): on each
+segment between common look-ahead times the relative motion of a pair is
+linear, so the times at which the horizontal distance is below ``R`` and the
+vertical distance below ``V`` are intervals found in closed form. A pair is in
+conflict when both intervals overlap somewhere within the look-ahead. ``R`` and
+``V`` are the separation minima inflated by both UAVs' error radii at that
+look-ahead: the split-conformal quantile (:func:`calibrate_radius`) of the
+predictor's errors on training data, so an alert means "loss of separation
+possible at the stated level".
+
+:class:`AlertBook` turns conflicts into one alert per pair per encounter:
+``new`` when it first appears, ``update`` (at most every ``update_s``) while
+it lasts, ``closed`` after ``close_after_s`` without conflict (or when a track
+expires). Each is one JSON line.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import TextIO
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def calibrate_radius(errors_by_horizon: np.ndarray, level: float = 0.9) -> np.ndarray:
+    """Split-conformal radius per horizon: the ceil((n+1) level)-th smallest of n errors.
+
+    ``errors_by_horizon`` (n, H), NaN where a horizon has no target. With too few
+    errors for the level the radius is infinite (no finite guarantee).
+
+    >>> calibrate_radius(np.arange(1.0, 11.0)[:, None], 0.8).tolist()
+    [9.0]
+    """
+    E = np.asarray(errors_by_horizon, float)
+    E = E[:, None] if E.ndim == 1 else E
+    out = np.full(E.shape[1], np.inf)
+    for h in range(E.shape[1]):
+        e = np.sort(E[np.isfinite(E[:, h]), h])
+        k = math.ceil((len(e) + 1) * level)
+        if 1 <= k <= len(e):
+            out[h] = e[k - 1]
+    return out
+
+
+@dataclass(frozen=True)
+class Radius:
+    """Error radii (m) at ``lags`` seconds after a track's last report; 0 at lag 0, held beyond."""
+    lags: tuple
+    horizontal: tuple
+    vertical: tuple
+    level: float = 0.9
+    predictor: str = ""
+
+    def at(self, lag) -> tuple[np.ndarray, np.ndarray]:
+        xp = np.concatenate([[0.0], self.lags])
+        return (np.interp(lag, xp, np.concatenate([[0.0], self.horizontal])),
+                np.interp(lag, xp, np.concatenate([[0.0], self.vertical])))
+
+    def to_dict(self) -> dict:
+        return {"lags": list(self.lags), "horizontal": list(self.horizontal), "vertical": list(self.vertical),
+                    "level": self.level, "predictor": self.predictor}
+
+    @classmethod
+    def zero(cls) -> Radius:
+        return cls(lags=(1.0,), horizontal=(0.0,), vertical=(0.0,), level=0.0)
+
+
+def path_at(tau_f: np.ndarray, pred: np.ndarray, last: np.ndarray, lag: np.ndarray) -> np.ndarray:
+    """Positions (N, S, 3) at ``lag`` (N, S) seconds after each last report, on the piecewise-linear
+    path through ``last`` (N, 3) at lag 0 and ``pred`` (N, H, 3) at ``tau_f`` (N, H); the last
+    segment is extended beyond the furthest horizon."""
+    order = np.argsort(tau_f, axis=1)
+    knots = np.concatenate([np.zeros((len(tau_f), 1)), np.take_along_axis(tau_f, order, 1)], 1)
+    pts = np.concatenate([last[:, None], np.take_along_axis(pred, order[..., None], 1)], 1)
+    k = np.clip((knots[:, None, :] <= lag[..., None]).sum(-1) - 1, 0, knots.shape[1] - 2)   # (N, S)
+    t0, t1 = np.take_along_axis(knots, k, 1), np.take_along_axis(knots, k + 1, 1)
+    w = ((lag - t0) / np.maximum(t1 - t0, 1e-9))[..., None]
+    p0 = np.take_along_axis(pts, k[..., None], 1)
+    p1 = np.take_along_axis(pts, k[..., None] + 1, 1)
+    return p0 + w * (p1 - p0)
+
+
+def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``."""
+    if len(xy) < 2:
+        return np.zeros((0, 2), int)
+    pairs = cKDTree(xy).query_pairs(2 * float(reach.max()), output_type="ndarray")
+    d = np.hypot(*(xy[pairs[:, 0]] - xy[pairs[:, 1]]).T)
+    return pairs[d < reach[pairs[:, 0]] + reach[pairs[:, 1]]]
+
+
+def _interval_h(d0, dd, R):
+    """u in [0, 1] where |d0 + u dd| < R (2-D), per row: (lo, hi), empty when lo >= hi."""
+    a = (dd ** 2).sum(-1)
+    b = 2 * (d0 * dd).sum(-1)
+    c = (d0 ** 2).sum(-1) - R ** 2
+    disc = b ** 2 - 4 * a * c
+    still = a < 1e-12
+    root = np.sqrt(np.maximum(disc, 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(still, np.where(c < 0, 0.0, 1.0), (-b - root) / (2 * a))
+        hi = np.where(still, np.where(c < 0, 1.0, 0.0), (-b + root) / (2 * a))
+    empty = ~still & (disc < 0)
+    return np.where(empty, 1.0, lo), np.where(empty, 0.0, hi)
+
+
+def _interval_v(z0, dz, V):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u1, u2 = (-V - z0) / dz, (V - z0) / dz
+    still = np.abs(dz) < 1e-9
+    lo = np.where(still, np.where(np.abs(z0) < V, 0.0, 1.0), np.minimum(u1, u2))
+    hi = np.where(still, np.where(np.abs(z0) < V, 1.0, 0.0), np.maximum(u1, u2))
+    return lo, hi
+
+
+def detect(pos: np.ndarray, s: np.ndarray, rh: np.ndarray, rv: np.ndarray, pairs: np.ndarray,
+           min_h: float = 50.0, min_v: float = 15.0) -> dict[str, np.ndarray]:
+    """Conflicts of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
+    ``s`` (S,) seconds from now, with error radii ``rh``, ``rv`` (N, S).
+
+    Returns arrays (P,): ``conflict``; ``t_in`` (first time both inflated minima are
+    infringed, s, NaN if never); ``t_cpa``, ``h_cpa`` (closest horizontal approach of
+    the predicted centres within the look-ahead, its time and distance) and
+    ``v_cpa`` (vertical distance then).
+    """
+    a, b = pairs[:, 0], pairs[:, 1]
+    d = pos[a] - pos[b]                                          # (P, S, 3)
+    d0, dd = d[:, :-1], d[:, 1:] - d[:, :-1]                     # per segment
+    R = min_h + np.maximum(rh[a, :-1], rh[a, 1:]) + np.maximum(rh[b, :-1], rh[b, 1:])
+    V = min_v + np.maximum(rv[a, :-1], rv[a, 1:]) + np.maximum(rv[b, :-1], rv[b, 1:])
+    hlo, hhi = _interval_h(d0[..., :2], dd[..., :2], R)
+    vlo, vhi = _interval_v(d0[..., 2], dd[..., 2], V)
+    lo = np.maximum(np.maximum(hlo, vlo), 0.0)
+    hi = np.minimum(np.minimum(hhi, vhi), 1.0)
+    hit = lo < hi                                                # (P, S-1)
+    seg_t = s[:-1] + lo * np.diff(s)
+    conflict = hit.any(1)
+    first = np.argmax(hit, 1)
+    t_in = np.where(conflict, seg_t[np.arange(len(pairs)), first], np.nan)
+    # closest horizontal approach of the centres, per segment then overall
+    a2 = (dd[..., :2] ** 2).sum(-1)
+    u = np.clip(-(d0[..., :2] * dd[..., :2]).sum(-1) / np.maximum(a2, 1e-12), 0.0, 1.0)
+    close = d0 + u[..., None] * dd
+    h = np.hypot(close[..., 0], close[..., 1])
+    k = np.argmin(h, 1)
+    rows = np.arange(len(pairs))
+    return {"conflict": conflict, "t_in": t_in, "t_cpa": s[k] + u[rows, k] * np.diff(s)[k],
+                "h_cpa": h[rows, k], "v_cpa": np.abs(close[rows, k, 2])}
+
+
+def iso(t: float) -> str:
+    """UNIX seconds as ISO 8601 UTC with milliseconds."""
+    return datetime.fromtimestamp(t, tz=UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+@dataclass(frozen=True)
+class AlertConfig:
+    min_h_m: float = 50.0        # horizontal separation minimum, metres
+    min_v_m: float = 15.0        # vertical separation minimum, metres
+    update_s: float = 5.0        # at most one update line per alert per this many feed seconds
+    close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
+
+
+FIELDS = ("t", "a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m",
+          "predicted_vertical_m", "predictor", "state")
+
+
+class AlertBook:
+    """Open alerts by pair; writes each new / update / closed alert as a JSON line to ``out``."""
+
+    def __init__(self, config: AlertConfig | None = None, out: TextIO | None = None):
+        self.config = config or AlertConfig()
+        self.out = out
+        self.open: dict[tuple[str, str], dict] = {}
+        self.next_id = 0
+        self.written: list[dict] = []     # every record emitted (kept for callers and tests)
+
+    def _emit(self, alert: dict, state: str, t: float) -> dict:
+        rec = {k: alert[k] for k in FIELDS if k in alert} | {"t": iso(t), "state": state, "id": alert["id"]}
+        rec = {k: rec[k] for k in (*FIELDS, "id")}
+        self.written.append(rec)
+        if self.out is not None:
+            self.out.write(json.dumps(rec) + "\n")
+        return rec
+
+    def observe(self, now: float, found: list[dict]) -> list[dict]:
+        """Record the conflicts ``found`` at feed time ``now``: dicts with ``a``, ``b``, ``t`` (UNIX s of
+        the report that raised it) and the geometry fields; close alerts not seen for a while."""
+        emitted, seen = [], set()
+        for c in found:
+            key = tuple(sorted((c["a"], c["b"])))
+            seen.add(key)
+            alert = self.open.get(key)
+            if alert is None:
+                alert = self.open[key] = dict(c, a=key[0], b=key[1], id=self.next_id, last_emit=c["t"],
+                                              last_seen=now)
+                self.next_id += 1
+                emitted.append(self._emit(alert, "new", c["t"]))
+                continue
+            alert.update({k: v for k, v in c.items() if k not in ("a", "b")}, last_seen=now)
+            if c["t"] - alert["last_emit"] >= self.config.update_s:
+                alert["last_emit"] = c["t"]
+                emitted.append(self._emit(alert, "update", c["t"]))
+        for key in [k for k, al in self.open.items() if k not in seen
+                    and now - al["last_seen"] >= self.config.close_after_s]:
+            emitted.append(self._emit(self.open.pop(key), "closed", now))
+        return emitted
+
+    def drop(self, idents, now: float) -> list[dict]:
+        """Close the alerts of tracks that are gone."""
+        gone = set(idents)
+        return [self._emit(self.open.pop(k), "closed", now) for k in list(self.open)
+                if k[0] in gone or k[1] in gone]
+
+    def close_all(self, now: float) -> list[dict]:
+        return [self._emit(self.open.pop(k), "closed", now) for k in list(self.open)]
+
+
+__all__ = [
+    "CAL_LAGS",
+    "FIELDS",
+    "AlertBook",
+    "AlertConfig",
+    "Radius",
+    "calibrate",
+    "calibrate_radius",
+    "candidate_pairs",
+    "detect",
+    "iso",
+    "path_at",
+]
+
+
+CAL_LAGS = (2.0, 4.0, 6.0, 8.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+
+
+def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
+    """``predictor``'s error radii at ``lags`` seconds after a report, calibrated on the tidy
+    table ``df`` (training data: true positions where it has them) over every window the
+    service would see (:func:`.predict.errors_at`)."""
+    from .predict import errors_at
+
+    eh, ev = errors_at(predictor, df, lags)
+    return Radius(lags=tuple(float(v) for v in lags), horizontal=tuple(calibrate_radius(eh, level).tolist()),
+                  vertical=tuple(calibrate_radius(ev, level).tolist()), level=level, predictor=predictor.name)

@@ -1,0 +1,187 @@
+"""Prediction for all active tracks at once, at given future times.
+
+A predictor is any object with ``name``, ``kind`` (``"learned"`` or
+``"motion"``) and ``predict_at(X, T, tau_f)``: windows ``X`` (N, W, 3)
+lat/lon/alt, their times ``T`` (N, W) in seconds, and future times ``tau_f``
+(N, H) in seconds after each window's last report; it returns (N, H, 3)
+lat/lon/alt. A learned online predictor may also have ``update(track_ids, X, T)``
+(called with every track's newest window before predicting) and ``window``
+(the points it needs). :func:`predict_tracks` runs the learned predictor on
+tracks long enough for it and the motion model on the rest.
+
+The motion models are those of :mod:`rlstm_utils.baselines`; they assume the
+next reports come at the window's mean interval, so :func:`predict_at` asks
+their ``_predict_local`` for the given times instead.
+"""
+from __future__ import annotations
+
+import itertools
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .. import baselines, geo
+
+WINDOW, HORIZON = 15, 2              # the paper's window and horizon
+LOOKAHEAD_S = (10.0, 20.0, 30.0)     # extra horizons long enough for conflict probing
+
+
+@runtime_checkable
+class Predictor(Protocol):
+    name: str
+    kind: str
+
+    def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray: ...
+
+
+def predict_at(model: baselines.MotionModel, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray,
+               **params) -> np.ndarray:
+    """``model``'s positions (N, H, 3) at ``tau_f`` (N, H) seconds after each window's last report."""
+    P, tau, ref = baselines.to_local(np.asarray(X, float), np.asarray(T, float))
+    return baselines.to_geodetic(model._predict_local(P, tau, np.asarray(tau_f, float), **params), ref)
+
+
+class MotionPredictor:
+    """A :class:`~rlstm_utils.baselines.MotionModel` behind the predictor interface."""
+
+    kind = "motion"
+
+    def __init__(self, model: baselines.MotionModel):
+        self.model = model
+        self.name = model.name
+
+    def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+        return predict_at(self.model, X, T, tau_f)
+
+
+def motion(name: str, **params) -> MotionPredictor:
+    """The motion model called ``name`` (``cv``, ``ca``, ``kf``) as a predictor."""
+    if name not in baselines.PHYSICS:
+        raise ValueError(f"unknown motion model {name!r}: choose from {sorted(baselines.PHYSICS)}")
+    return MotionPredictor(baselines.PHYSICS[name](**params))
+
+
+def horizons(T: np.ndarray, next_reports: int = HORIZON, lookahead=LOOKAHEAD_S) -> np.ndarray:
+    """Future times (N, next_reports + len(lookahead)): the next reports at each window's mean
+    interval, then the fixed look-ahead times (seconds after the last report)."""
+    T = np.asarray(T, float)
+    mean_dt = (T[:, -1] - T[:, 0]) / max(T.shape[1] - 1, 1)
+    nxt = mean_dt[:, None] * np.arange(1, next_reports + 1)
+    return np.concatenate([nxt, np.broadcast_to(np.asarray(lookahead, float), (len(T), len(lookahead)))], 1)
+
+
+def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
+                   learned: Predictor | None = None, min_learned: int = WINDOW + HORIZON,
+                   window: int = WINDOW) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Predict every slot in ``slots`` (each with >= 2 points), grouped by window length.
+
+    ``tau_of(T)`` gives the future times for windows ``T``. Tracks with at least
+    ``min_learned`` points go to ``learned`` (when given) with ``window`` points;
+    the others to ``motion_model`` with all their points up to ``window``.
+    Returns tau_f (n, H), positions (n, H, 3) lat/lon/alt, and the predictor name per slot.
+    """
+    slots = np.asarray(slots, int)
+    n_pts = np.minimum(tracks.points(slots), window)
+    use_learned = np.zeros(len(slots), bool) if learned is None else tracks.points(slots) >= min_learned
+    taus, preds, names = [None] * len(slots), [None] * len(slots), [""] * len(slots)
+    groups = [(learned, use_learned, window)] if learned is not None else []
+    groups += [(motion_model, ~use_learned & (n_pts == w), w) for w in np.unique(n_pts[~use_learned])]
+    for model, mask, w in groups:
+        idx = np.flatnonzero(mask)
+        if not len(idx):
+            continue
+        X, T = tracks.windows(slots[idx], int(w))
+        if model is learned and hasattr(learned, "update"):
+            learned.update([tracks.hex_of[s] for s in slots[idx]], X, T)
+        tau = tau_of(T)
+        out = model.predict_at(X, T, tau)
+        for k, i in enumerate(idx):
+            taus[i], preds[i], names[i] = tau[k], out[k], model.name
+    H = len(taus[0]) if len(slots) else 0
+    return (np.array(taus).reshape(len(slots), H), np.array(preds).reshape(len(slots), H, 3), names)
+
+
+def online_windows(df, window: int = WINDOW, min_points: int = 2):
+    """Every window the service sees along each trajectory of a tidy table, grouped by length.
+
+    Yields (w, X, T, rows): windows of the ``w`` latest points ending at each report
+    (w = min(points so far, ``window``), at least ``min_points``) and the table row
+    index of each window's last report.
+    """
+    for w in range(min_points, window + 1):
+        Xs, Ts, rows = [], [], []
+        for _, g in df.groupby("traj_id", sort=False):
+            n = len(g)
+            ends = np.arange(w - 1, n) if w == window else np.array([w - 1]) if n >= w else np.array([], int)
+            if not len(ends):
+                continue
+            idx = ends[:, None] - w + 1 + np.arange(w)
+            pts = g[["lat", "lon", "alt"]].to_numpy(float)
+            Xs.append(pts[idx])
+            Ts.append(g.t.to_numpy(float)[idx])
+            rows.append(g.index.to_numpy()[ends])
+        if Xs:
+            yield w, np.concatenate(Xs), np.concatenate(Ts), np.concatenate(rows)
+
+
+def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
+              truth: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal and vertical errors (n, len(lags)) of ``predictor`` on a tidy table,
+    at ``lags`` seconds after each report, over every window the service would see.
+
+    The target is the true position (``*_true`` columns, when ``truth`` and present;
+    otherwise the reports) linearly interpolated at the future time; futures past a
+    trajectory's end are NaN.
+    """
+    cols = ["lat_true", "lon_true", "alt_true"] if truth and "lat_true" in df else ["lat", "lon", "alt"]
+    df = df.reset_index(drop=True)
+    lags = np.asarray(lags, float)
+    eh, ev = [], []
+    for _, X, T, rows in online_windows(df, window):
+        tau = np.broadcast_to(lags, (len(T), len(lags)))
+        pred = predictor.predict_at(X, T, tau)
+        target = np.full(pred.shape, np.nan)
+        traj = df.traj_id.to_numpy()[rows]
+        for tid in np.unique(traj):
+            g = df[df.traj_id == tid]
+            k = traj == tid
+            tf = T[k, -1:] + lags
+            inside = tf <= g.t.iloc[-1]
+            for c, col in enumerate(cols):
+                v = np.interp(tf, g.t.to_numpy(float), g[col].to_numpy(float))
+                target[k, :, c] = np.where(inside, v, np.nan)
+        e, n, _u = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
+                                      target[..., 0], target[..., 1], target[..., 2])
+        eh.append(np.hypot(e, n))
+        ev.append(np.abs(pred[..., 2] - target[..., 2]))
+    return np.concatenate(eh), np.concatenate(ev)
+
+
+def fit_at(model: baselines.MotionModel, df, lags, window: int = WINDOW) -> baselines.MotionModel:
+    """Grid-search ``model``'s settings for the least mean 3D error at ``lags`` (training data only)."""
+    model.params = {k: v[0] for k, v in model.grid.items()}
+    for group in model.groups or (tuple(model.grid),):
+        scores = {}
+        for values in itertools.product(*(model.grid[k] for k in group)):
+            params = {**model.params, **dict(zip(group, values))}
+            trial = type(model)(horizon=model.horizon, **params)
+            eh, ev = errors_at(MotionPredictor(trial), df, lags, window, truth=False)
+            scores[values] = float(np.nanmean(np.hypot(eh, ev)))
+        model.params.update(zip(group, min(scores, key=scores.get)))
+    return model
+
+
+__all__ = [
+    "HORIZON",
+    "LOOKAHEAD_S",
+    "WINDOW",
+    "MotionPredictor",
+    "Predictor",
+    "errors_at",
+    "fit_at",
+    "horizons",
+    "motion",
+    "online_windows",
+    "predict_at",
+    "predict_tracks",
+]

@@ -1,0 +1,274 @@
+"""The data processing centre: a :class:`Service` that owns tracks, predictors and alerts.
+
+It is advanced one message at a time (:meth:`Service.step`, a parsed record or
+a raw SBS line) and driven by the messages' own timestamps, never the wall
+clock. Reports are gathered into batches of ``tick_s`` feed seconds; at the end
+of each batch, in a fixed order:
+
+1. tracks silent for ``expire_s`` are dropped (their alerts closed);
+2. every track that received a report is predicted, all together
+   (:func:`.predict.predict_tracks`);
+3. every pair of recently reported tracks is probed for conflicts over the
+   look-ahead (:func:`.conflicts.detect`) and the alert book updated.
+
+Latency per report is measured from the moment :meth:`step` received it to the
+end of the batch that published its prediction and conflict probe
+(``time.perf_counter``). A status line goes to the log every
+``status_every_s`` wall seconds; :meth:`summary` is the final account.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter, deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from . import predict
+from .conflicts import AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
+from .sbs import Callsign, Parser, Position
+from .tracks import TrackConfig, Tracks
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    tracks: TrackConfig = field(default_factory=TrackConfig)
+    alerts: AlertConfig = field(default_factory=AlertConfig)
+    lookahead_s: tuple = predict.LOOKAHEAD_S   # horizons after the next reports, seconds
+    next_reports: int = predict.HORIZON       # the paper's next reports, at each track's mean interval
+    window: int = predict.WINDOW              # points per prediction window
+    tick_s: float = 1.0                       # feed seconds gathered into one batch
+    probe_step_s: float = 2.0                 # spacing of the common look-ahead times
+    max_age_s: float = 10.0                   # tracks silent longer are not probed
+    future_s: float = 600.0                   # reports this far ahead of the feed clock are suspect
+    status_every_s: float = 10.0              # wall seconds between status lines (0: none)
+
+
+def _ms(values) -> dict:
+    if not len(values):
+        return {"p50": None, "p95": None, "p99": None}
+    p = np.percentile(np.asarray(values) * 1e3, [50, 95, 99])
+    return {"p50": round(float(p[0]), 3), "p95": round(float(p[1]), 3), "p99": round(float(p[2]), 3)}
+
+
+class Service:
+    """Tracks, predictors and alerts for one feed. ``motion``: the motion model (default ``cv``);
+    ``learned``: an optional learned predictor for long-enough tracks; ``radius``: error radii
+    per predictor name; ``alerts_out``: where alert JSON lines go."""
+
+    def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
+                 learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
+                 alerts_out: TextIO | None = None, origin: tuple[float, float] | None = None):
+        self.config = cfg = config or ServiceConfig()
+        self.skipped: Counter = Counter()        # lines and reports refused, by kind
+        self.stats: Counter = Counter()          # messages, reports, batches, predictions
+        self.parser = Parser(self.skipped)
+        self.tracks = Tracks(cfg.tracks, origin, self.skipped)
+        self.motion = motion or predict.motion("cv")
+        self.learned = learned
+        self.radius = dict(radius or {})
+        self.alerts = AlertBook(cfg.alerts, alerts_out)
+        self.s = np.arange(0.0, max(cfg.lookahead_s) + 1e-6, cfg.probe_step_s)
+        if self.s[-1] < max(cfg.lookahead_s):
+            self.s = np.append(self.s, max(cfg.lookahead_s))
+        self.now = -np.inf                       # feed clock: latest accepted report time
+        self.batch_end: float | None = None
+        self.batch_wall: float | None = None
+        self.dirty: set[int] = set()
+        self.arrivals: list[float] = []
+        self.latency: deque = deque(maxlen=200_000)
+        self.batch_latency: deque = deque(maxlen=20_000)
+        self.names: list[str] = []
+        self._suspect = 0
+        self._size = 0
+        self._resize()
+        self.started = self._last_status = time.perf_counter()
+        self._status_reports = 0
+
+    # -- per-slot prediction state, grown with the track pool
+    def _resize(self) -> None:
+        n, H = len(self.tracks.buf), self.config.next_reports + len(self.config.lookahead_s)
+        if n == self._size:
+            return
+        grow = n - self._size
+        for name, shape, fill in (("pred_tau", (H,), 0.0), ("pred_xyz", (H, 3), 0.0), ("pred_last", (3,), 0.0),
+                                  ("pred_t", (), -np.inf), ("pred_version", (), -1), ("pred_name", (), 0),
+                                  ("pred_ok", (), False)):
+            old = getattr(self, name, None)
+            dtype = type(fill) if not isinstance(fill, float) else float
+            new = np.full((grow, *shape), fill, dtype)
+            setattr(self, name, new if old is None else np.concatenate([old, new]))
+        self._size = n
+
+    def _tau_of(self, T: np.ndarray) -> np.ndarray:
+        return predict.horizons(T, self.config.next_reports, self.config.lookahead_s)
+
+    def _radius(self, name: str) -> Radius:
+        if name not in self.radius:
+            log.warning("no error radius for predictor %r: conflicts use the bare minima", name)
+            self.radius[name] = Radius.zero()
+        return self.radius[name]
+
+    def step(self, message) -> list[dict]:
+        """Take one message (a :class:`.sbs.Position` / :class:`.sbs.Callsign`, or a raw SBS line);
+        returns the alert records it caused."""
+        arrival = time.perf_counter()
+        emitted: list[dict] = []
+        if not isinstance(message, (Position, Callsign)):
+            message = self.parser.line(message)
+            if message is None:      # skipped or heartbeat: a chance to publish a waiting batch
+                if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
+                    emitted = self._process()
+                self._status(arrival)
+                return emitted
+        self.stats["messages"] += 1
+        if isinstance(message, Callsign):
+            self.tracks.set_callsign(message.hex, message.callsign)
+            return emitted
+        if message.t > self.now + self.config.future_s:
+            self._suspect += 1
+            if self._suspect < 5 and np.isfinite(self.now):   # five in a row: the feed clock jumped
+                self.skipped["future_time"] += 1
+                return emitted
+        self._suspect = 0
+        if self.batch_end is not None and message.t >= self.batch_end:
+            emitted = self._process()
+        slot = self.tracks.add(message)
+        if slot is not None:
+            self.stats["reports"] += 1
+            self.now = max(self.now, message.t)
+            if self.batch_end is None:
+                self.batch_end, self.batch_wall = message.t + self.config.tick_s, arrival
+            self.dirty.add(slot)
+            self.arrivals.append(arrival)
+        self._status(arrival)
+        return emitted
+
+    def _process(self) -> list[dict]:
+        t0 = time.perf_counter()
+        now = self.now
+        emitted = self.alerts.drop(self.tracks.expire(now), now)
+        self._resize()
+        tr = self.tracks
+        slots = np.array(sorted(s for s in self.dirty if tr.count[s] > 0), int)
+        ok = slots[tr.points(slots) >= 2]
+        self.pred_ok[slots] = False
+        if len(ok):
+            tau, pred, names = predict.predict_tracks(tr, ok, self._tau_of, self.motion, self.learned,
+                                                      window=self.config.window)
+            x, y = tr.grid.xy(pred[..., 0], pred[..., 1])
+            self.pred_xyz[ok] = np.stack([x, y, pred[..., 2]], -1)
+            self.pred_tau[ok] = tau
+            last = tr.last(ok)
+            self.pred_last[ok] = np.stack([*tr.grid.xy(last[:, 1], last[:, 2]), last[:, 3]], -1)
+            self.pred_t[ok] = last[:, 0]
+            self.pred_version[ok] = tr.version[ok]
+            for name in set(names):
+                if name not in self.names:
+                    self.names.append(name)
+            self.pred_name[ok] = [self.names.index(n) for n in names]
+            self.pred_ok[ok] = True
+            self.stats["predictions"] += len(ok)
+            self.stats.update(f"predicted_by_{n}" for n in names)
+        self.dirty.clear()
+        emitted += self._probe(now)
+        t1 = time.perf_counter()
+        self.latency.extend(t1 - a for a in self.arrivals)
+        self.arrivals.clear()
+        self.batch_latency.append(t1 - t0)
+        self.stats["batches"] += 1
+        self.batch_end = self.batch_wall = None
+        return emitted
+
+    def _probe(self, now: float) -> list[dict]:
+        """Conflict probe of every recently reported, predicted track against the others."""
+        cfg, tr = self.config, self.tracks
+        n = self._size
+        act = np.flatnonzero(self.pred_ok & (self.pred_version == tr.version[:n]) & (tr.count[:n] > 0)
+                             & (now - self.pred_t <= cfg.max_age_s))
+        found = []
+        if len(act) >= 2:
+            lag = (now - self.pred_t[act])[:, None] + self.s
+            pos = path_at(self.pred_tau[act], self.pred_xyz[act], self.pred_last[act], lag)
+            rh, rv = np.zeros(lag.shape), np.zeros(lag.shape)
+            for k in np.unique(self.pred_name[act]):
+                m = self.pred_name[act] == k
+                rh[m], rv[m] = self._radius(self.names[k]).at(lag[m])
+            move = np.hypot(*(pos[..., :2] - pos[:, :1, :2]).transpose(2, 0, 1)).max(1)
+            reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
+            pairs = candidate_pairs(pos[:, 0, :2], reach)
+            res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
+            for k in np.flatnonzero(res["conflict"]):
+                i, j = act[pairs[k]]
+                t_rep = float(max(self.pred_t[i], self.pred_t[j]))
+                mid = 0.5 * (pos[pairs[k, 0], 0, :2] + pos[pairs[k, 1], 0, :2])
+                ni, nj = self.names[self.pred_name[i]], self.names[self.pred_name[j]]
+                found.append({
+                    "a": tr.hex_of[i], "b": tr.hex_of[j], "t": t_rep, "sub_airspace": tr.grid.cells_xy(*mid)[0],
+                    "time_to_conflict_s": round(float(res["t_in"][k] + now - t_rep), 1),
+                    "predicted_horizontal_m": round(float(res["h_cpa"][k]), 1),
+                    "predicted_vertical_m": round(float(res["v_cpa"][k]), 1),
+                    "predictor": ni if ni == nj else f"{ni}+{nj}"})
+        self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
+        return self.alerts.observe(now, found)
+
+    def finish(self) -> list[dict]:
+        """Publish the batch still open and close every alert (end of input)."""
+        emitted = self._process() if self.arrivals or self.dirty else []
+        if np.isfinite(self.now):
+            emitted += self.alerts.close_all(self.now)
+        return emitted
+
+    def run(self, messages: Iterable, duration: float | None = None) -> dict:
+        """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary."""
+        deadline = None if duration is None else time.perf_counter() + duration
+        for message in messages:
+            self.step(message)
+            if deadline is not None and time.perf_counter() >= deadline:
+                log.info("stopping after %.0f s (--duration)", duration)
+                break
+        self.finish()
+        summary = self.summary()
+        log.info("finished: %s", self._line(summary))
+        return summary
+
+    def summary(self) -> dict:
+        """Everything counted so far, as a JSON-ready dict."""
+        wall = time.perf_counter() - self.started
+        tr = self.tracks
+        return {
+            "wall_s": round(wall, 3), "feed_time": None if not np.isfinite(self.now) else self.now,
+            "messages": self.stats["messages"], "reports": self.stats["reports"],
+            "reports_per_s": round(self.stats["reports"] / wall, 1) if wall > 0 else None,
+            "uavs_followed": len(tr), "tracks_started": tr.events["new"], "track_events": dict(tr.events),
+            "skipped": dict(sorted(self.skipped.items())), "skipped_total": sum(self.skipped.values()),
+            "batches": self.stats["batches"], "predictions": self.stats["predictions"],
+            "predicted_by": {k.removeprefix("predicted_by_"): v for k, v in self.stats.items()
+                          if k.startswith("predicted_by_")},
+            "probed_pairs": self.stats["probed_pairs"],
+            "latency_ms": _ms(self.latency), "batch_ms": _ms(self.batch_latency),
+            "alerts": dict(Counter(r["state"] for r in self.alerts.written)), "alerts_open": len(self.alerts.open),
+            "radius": {k: r.to_dict() for k, r in self.radius.items()}}
+
+    @staticmethod
+    def _line(s: dict) -> str:
+        lat = s["latency_ms"]
+        p = "n/a" if lat["p50"] is None else f"{lat['p50']:.2f}/{lat['p95']:.2f}/{lat['p99']:.2f} ms"
+        return (f"{s['uavs_followed']} UAVs followed, {s['reports']} reports, latency p50/p95/p99 {p}, "
+                f"{s['skipped_total']} skipped {s['skipped']}, alerts {s['alerts']}")
+
+    def _status(self, wall: float) -> None:
+        every = self.config.status_every_s
+        if not every or wall - self._last_status < every:
+            return
+        rate = (self.stats["reports"] - self._status_reports) / (wall - self._last_status)
+        self._last_status, self._status_reports = wall, self.stats["reports"]
+        log.info("%.0f reports/s; %s", rate, self._line(self.summary()))
+
+
+__all__ = ["Service", "ServiceConfig"]

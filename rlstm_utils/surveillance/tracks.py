@@ -1,0 +1,241 @@
+"""Tracks: one per hex ident, cleaned online, kept in fixed-size numpy ring buffers.
+
+Each incoming report is judged against its track with the rules of
+:mod:`rlstm_utils.cleaning` and the thresholds of its ``CleaningConfig``:
+
+================ ===============================================================
+rule             online form
+================ ===============================================================
+missing          NaN time or position: skipped
+out_of_range     \\|lat\\| > 90, \\|lon\\| > 180 or alt < -500 m: skipped
+duplicate_time   same time as the latest report received for the ident: skipped
+backwards_time   older than the latest report received: skipped
+stale_position   position repeated unchanged: skipped
+spike            speed > ``max_speed_ms`` or vertical rate > ``max_vrate_ms``
+                 from the last kept point: skipped (after 3 in a row the track
+                 restarts from the new point, so one bad first fix cannot
+                 block a track until the next gap)
+gap              silence > ``max_gap_s``: the track restarts (its window never
+                 spans a gap), as ``split_gaps`` cuts a trajectory
+================ ===============================================================
+
+Memory is bounded: a track silent for ``expire_s`` of feed time is dropped,
+and at most ``max_tracks`` exist (the longest-silent one makes room).
+
+Sub-airspaces (the paper's g): square cells of ``grid_m`` metres on a local
+plane around an origin (the first report unless given), each with its ADS-B
+ground station at the cell centre. The plane uses the local WGS84 metres per
+degree at each point's latitude, so separations between nearby UAVs are exact
+to well under a metre within about 100 km of the origin.
+"""
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..cleaning import CleaningConfig
+from .sbs import Position
+
+log = logging.getLogger(__name__)
+
+
+def metres_per_degree(lat):
+    """WGS84 metres per degree of latitude and of longitude at ``lat`` (series form).
+
+    >>> [round(float(v)) for v in metres_per_degree(36.0)]
+    [110959, 90164]
+    """
+    p = np.radians(np.asarray(lat, float))
+    north = 111132.92 - 559.82 * np.cos(2 * p) + 1.175 * np.cos(4 * p) - 0.0023 * np.cos(6 * p)
+    east = 111412.84 * np.cos(p) - 93.5 * np.cos(3 * p) + 0.118 * np.cos(5 * p)
+    return north, east
+
+
+class Grid:
+    """Sub-airspaces: cells of ``g_m`` metres on the local plane at ``origin`` (lat, lon)."""
+
+    def __init__(self, g_m: float = 2000.0, origin: tuple[float, float] | None = None):
+        if g_m <= 0:
+            raise ValueError(f"grid size must be positive, not {g_m}")
+        self.g_m = float(g_m)
+        self.origin = origin
+
+    def xy(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """Metres east and north of the origin."""
+        lat0, lon0 = self.origin
+        ky, _ = metres_per_degree(lat0)
+        _, kx = metres_per_degree(lat)
+        dlon = (np.asarray(lon, float) - lon0 + 180.0) % 360.0 - 180.0
+        return dlon * kx, (np.asarray(lat, float) - lat0) * ky
+
+    def latlon(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """Inverse of :meth:`xy`."""
+        lat0, lon0 = self.origin
+        ky, _ = metres_per_degree(lat0)
+        lat = lat0 + np.asarray(y, float) / ky
+        return lat, lon0 + np.asarray(x, float) / metres_per_degree(lat)[1]
+
+    def cells(self, lat, lon) -> list[str]:
+        """Cell ids ``"<column>,<row>"`` (integers, east and north of the origin's cell)."""
+        return self.cells_xy(*self.xy(lat, lon))
+
+    def cells_xy(self, x, y) -> list[str]:
+        """Cell ids of plane coordinates (metres east and north of the origin)."""
+        i = np.floor(np.atleast_1d(x) / self.g_m + 0.5).astype(int)
+        j = np.floor(np.atleast_1d(y) / self.g_m + 0.5).astype(int)
+        return [f"{a},{b}" for a, b in zip(i.tolist(), j.tolist())]
+
+    def station(self, cell: str) -> tuple[float, float]:
+        """Latitude and longitude of the ground station at the centre of ``cell``."""
+        i, j = (int(v) for v in cell.split(","))
+        lat, lon = self.latlon(i * self.g_m, j * self.g_m)
+        return float(lat), float(lon)
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    capacity: int = 32           # points kept per track (>= window + horizon)
+    expire_s: float = 60.0       # feed seconds of silence after which a track is dropped
+    max_tracks: int = 50_000     # hard bound on tracks held at once
+    grid_m: float = 2000.0       # sub-airspace size g, metres
+    spike_reset: int = 3         # consecutive spikes after which the track restarts
+    cleaning: CleaningConfig = field(default_factory=CleaningConfig)
+
+
+class Tracks:
+    """All tracks in one pool of slots: ``buf[slot, k] = (t, lat, lon, alt)``, a ring per slot."""
+
+    def __init__(self, config: TrackConfig | None = None, origin: tuple[float, float] | None = None,
+                 skipped: Counter | None = None):
+        self.config = config or TrackConfig()
+        self.grid = Grid(self.config.grid_m, origin)
+        self.skipped = Counter() if skipped is None else skipped   # reports refused, by rule
+        self.events: Counter = Counter()                           # new, gap, expired, evicted
+        self.slot_of: dict[str, int] = {}
+        self._grow(min(256, self.config.max_tracks))
+
+    def _grow(self, size: int) -> None:
+        old = getattr(self, "buf", np.zeros((0, self.config.capacity, 4)))
+        n = len(old)
+        self.buf = np.concatenate([old, np.zeros((size - n, self.config.capacity, 4))])
+        for name, fill, dtype in (("head", 0, int), ("count", 0, int), ("t_last", -np.inf, float),
+                                  ("t_seen", -np.inf, float), ("spikes", 0, int), ("version", 0, int)):
+            arr = getattr(self, name, np.zeros(0, dtype))
+            setattr(self, name, np.concatenate([arr, np.full(size - n, fill, dtype)]))
+        self.hex_of: list[str | None] = getattr(self, "hex_of", []) + [None] * (size - n)
+        self.callsign: list[str] = getattr(self, "callsign", []) + [""] * (size - n)
+        self.free = getattr(self, "free", []) + list(range(size - 1, n - 1, -1))
+
+    def __len__(self) -> int:
+        return len(self.slot_of)
+
+    def _slot(self, ident: str) -> int:
+        slot = self.slot_of.get(ident)
+        if slot is not None:
+            return slot
+        if not self.free:
+            if len(self.buf) < self.config.max_tracks:
+                self._grow(min(2 * len(self.buf), self.config.max_tracks))
+            else:   # full: the longest-silent track makes room
+                self._release(int(np.argmin(np.where(self.count > 0, self.t_seen, np.inf))), "evicted")
+        slot = self.free.pop()
+        self.slot_of[ident] = slot
+        self.hex_of[slot] = ident
+        self.events["new"] += 1
+        return slot
+
+    def _release(self, slot: int, why: str) -> None:
+        del self.slot_of[self.hex_of[slot]]
+        self.hex_of[slot], self.callsign[slot] = None, ""
+        self.count[slot] = self.head[slot] = self.spikes[slot] = 0
+        self.t_last[slot] = self.t_seen[slot] = -np.inf
+        self.version[slot] += 1
+        self.free.append(slot)
+        self.events[why] += 1
+
+    def _refuse(self, rule: str) -> None:
+        self.skipped[rule] += 1
+
+    def add(self, p: Position) -> int | None:
+        """Clean ``p`` against its track and append it; the slot, or None if refused (counted)."""
+        if not (np.isfinite(p.t) and np.isfinite(p.lat) and np.isfinite(p.lon) and np.isfinite(p.alt)):
+            return self._refuse("missing")
+        if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
+            return self._refuse("out_of_range")
+        if self.grid.origin is None:
+            self.grid.origin = (p.lat, p.lon)
+        slot = self._slot(p.hex)
+        if p.t == self.t_seen[slot]:
+            return self._refuse("duplicate_time")
+        if p.t < self.t_seen[slot]:
+            return self._refuse("backwards_time")
+        self.t_seen[slot] = p.t
+        cfg = self.config.cleaning
+        if self.count[slot]:
+            t0, lat0, lon0, alt0 = self.buf[slot, (self.head[slot] - 1) % self.config.capacity]
+            dt = p.t - t0
+            if dt > cfg.max_gap_s:
+                self.count[slot] = 0
+                self.events["gap"] += 1
+            elif lat0 == p.lat and lon0 == p.lon and alt0 == p.alt:
+                return self._refuse("stale_position")
+            else:
+                ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
+                dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
+                speed = float(np.hypot((p.lat - lat0) * ky, dlon * kx)) / dt
+                if speed > cfg.max_speed_ms or abs(p.alt - alt0) / dt > cfg.max_vrate_ms:
+                    self.spikes[slot] += 1
+                    if self.spikes[slot] < self.config.spike_reset:
+                        return self._refuse("spike")
+                    self.count[slot] = 0
+                    self.events["spike_reset"] += 1
+        self.spikes[slot] = 0
+        self.buf[slot, self.head[slot]] = (p.t, p.lat, p.lon, p.alt)
+        self.head[slot] = (self.head[slot] + 1) % self.config.capacity
+        self.count[slot] += 1
+        self.t_last[slot] = p.t
+        return slot
+
+    def set_callsign(self, ident: str, call: str) -> None:
+        slot = self.slot_of.get(ident)
+        if slot is not None:
+            self.callsign[slot] = call
+
+    def expire(self, now: float) -> list[str]:
+        """Drop tracks silent since ``now - expire_s`` (feed time); their hex idents."""
+        old = np.flatnonzero(self.t_seen < now - self.config.expire_s)
+        gone = [self.hex_of[s] for s in old if self.hex_of[s] is not None]
+        for ident in gone:
+            self._release(self.slot_of[ident], "expired")
+        return gone
+
+    def points(self, slots) -> np.ndarray:
+        """Points kept for each slot, min(count, capacity)."""
+        return np.minimum(self.count[np.asarray(slots, int)], self.config.capacity)
+
+    def windows(self, slots, w: int) -> tuple[np.ndarray, np.ndarray]:
+        """The last ``w`` points of each slot (each must have >= w): X (n, w, 3) lat/lon/alt, T (n, w)."""
+        slots = np.asarray(slots, int)
+        idx = (self.head[slots, None] - w + np.arange(w)) % self.config.capacity
+        pts = self.buf[slots[:, None], idx]
+        return pts[..., 1:], pts[..., 0]
+
+    def last(self, slots) -> np.ndarray:
+        """Latest kept point per slot, (n, 4): t, lat, lon, alt."""
+        slots = np.asarray(slots, int)
+        return self.buf[slots, (self.head[slots] - 1) % self.config.capacity]
+
+    def active(self) -> np.ndarray:
+        """Slots holding a track with at least one kept point."""
+        return np.flatnonzero(self.count > 0)
+
+    def sub_airspace(self, slots) -> list[str]:
+        """Grid cell of each slot's latest point."""
+        p = self.last(slots)
+        return self.grid.cells(p[:, 1], p[:, 2]) if len(p) else []
+
+
+__all__ = ["Grid", "TrackConfig", "Tracks", "metres_per_degree"]
