@@ -50,6 +50,11 @@ class MotionPredictor:
         self.model = model
         self.name = model.name
 
+    @property
+    def window(self) -> int:
+        """Points it looks at: the fitted ``m`` of a polynomial fit, else the whole window."""
+        return int(self.model.params.get("m", WINDOW))
+
     def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
         return predict_at(self.model, X, T, tau_f)
 
@@ -77,11 +82,12 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
 
     ``tau_of(T)`` gives the future times for windows ``T``. Tracks with at least
     ``min_learned`` points go to ``learned`` (when given) with ``window`` points;
-    the others to ``motion_model`` with all their points up to ``window``.
+    the others to ``motion_model`` with all their points up to ``window`` (or the
+    motion model's own ``window``, the points it looks at, if smaller).
     Returns tau_f (n, H), positions (n, H, 3) lat/lon/alt, and the predictor name per slot.
     """
     slots = np.asarray(slots, int)
-    n_pts = np.minimum(tracks.points(slots), window)
+    n_pts = np.minimum(tracks.points(slots), min(window, getattr(motion_model, "window", window)))
     use_learned = np.zeros(len(slots), bool) if learned is None else tracks.points(slots) >= min_learned
     taus, preds, names = [None] * len(slots), [None] * len(slots), [""] * len(slots)
     groups = [(learned, use_learned, window)] if learned is not None else []

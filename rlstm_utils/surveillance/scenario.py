@@ -12,8 +12,8 @@ messages, correlated GNSS noise, barometric noise). Each planned pair is either
 * a **near miss**: a horizontal miss of 90-160 m at the same level, or a crossing
   with 35-55 m of vertical separation;
 
-and the distractors fly in formation (parallel 200-300 m apart, or stacked
-50-70 m apart), turning together, never close. Sites lie ``spacing_m`` apart and
+and the distractors fly in formation (side by side 350-500 m apart, or stacked
+80-100 m apart), turning together, never close. Sites lie ``spacing_m`` apart and
 encounters are staggered in time.
 
 The truth is computed from the true positions (0.2 s) of every pair, planned
@@ -44,6 +44,8 @@ class EncounterConfig:
     stagger_s: float = 25.0          # between successive encounters
     approach_s: tuple = (80.0, 120.0)
     depart_s: tuple = (40.0, 70.0)
+    formation_m: tuple = (350.0, 500.0)  # distractors side by side, this far apart
+    stacked_m: tuple = (80.0, 100.0)     # or one above the other
     min_h_m: float = 50.0
     min_v_m: float = 15.0
 
@@ -143,8 +145,8 @@ def encounters(seed: int = 0, n_pairs: int = 8, n_distractors: int = 8,
             v = _speed(rng, "multirotor") * np.array([np.cos(heading), np.sin(heading)])
             side = np.array([-v[1], v[0]]) / np.linalg.norm(v)
             stacked = rng.random() < 0.5
-            off = side * (0.0 if stacked else rng.uniform(200, 300))
-            dz = rng.uniform(50, 70) if stacked else 0.0
+            off = side * (0.0 if stacked else rng.uniform(*cfg.formation_m))
+            dz = rng.uniform(*cfg.stacked_m) if stacked else 0.0
             veh = ["multirotor", "multirotor"]
             specs = [(v, off / 2, z, None), (v, -off / 2, z + dz, None)]
             j = k - n_pairs
