@@ -27,7 +27,7 @@ def world(tmp_path_factory):
     lines = [line.encode() for line in sbs.to_sbs(df)]
     for k, g in enumerate(GARBAGE):
         lines.insert(50 + 97 * k, g)
-    return dict(root=root, df=df, truth=truth, lines=lines, calibration=root / "radius.json")
+    return {"root": root, "df": df, "truth": truth, "lines": lines, "calibration": root / "radius.json"}
 
 
 class LineServer:
@@ -58,7 +58,7 @@ def follow(*argv):
 
 
 def _seconds(iso):
-    return datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp() - sbs.DEFAULT_BASE.timestamp()
+    return datetime.fromisoformat(iso).timestamp() - sbs.DEFAULT_BASE.timestamp()
 
 
 def _check_alerts(alerts, truth):

@@ -80,8 +80,8 @@ def test_calibrate_radius_is_the_conformal_quantile():
 def test_alert_life_cycle():
     out = io.StringIO()
     book = conflicts.AlertBook(conflicts.AlertConfig(update_s=4, close_after_s=6), out)
-    c = dict(a="B", b="A", sub_airspace="0,0", time_to_conflict_s=20.0, predicted_horizontal_m=10.0,
-             predicted_vertical_m=2.0, predictor="cv")
+    c = {"a": "B", "b": "A", "sub_airspace": "0,0", "time_to_conflict_s": 20.0, "predicted_horizontal_m": 10.0,
+             "predicted_vertical_m": 2.0, "predictor": "cv"}
     states = []
     for t in range(0, 10, 2):
         states += [r["state"] for r in book.observe(float(t), [dict(c, t=float(t))])]

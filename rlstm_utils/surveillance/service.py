@@ -203,17 +203,20 @@ class Service:
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             pairs = candidate_pairs(pos[:, 0, :2], reach)
             res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
-            for k in np.flatnonzero(res["conflict"]):
-                i, j = act[pairs[k]]
-                t_rep = float(max(self.pred_t[i], self.pred_t[j]))
-                mid = 0.5 * (pos[pairs[k, 0], 0, :2] + pos[pairs[k, 1], 0, :2])
-                ni, nj = self.names[self.pred_name[i]], self.names[self.pred_name[j]]
-                found.append({
-                    "a": tr.hex_of[i], "b": tr.hex_of[j], "t": t_rep, "sub_airspace": tr.grid.cells_xy(*mid)[0],
-                    "time_to_conflict_s": round(float(res["t_in"][k] + now - t_rep), 1),
-                    "predicted_horizontal_m": round(float(res["h_cpa"][k]), 1),
-                    "predicted_vertical_m": round(float(res["v_cpa"][k]), 1),
-                    "predictor": ni if ni == nj else f"{ni}+{nj}"})
+            hit = np.flatnonzero(res["conflict"])
+            pi, pj = pairs[hit, 0], pairs[hit, 1]
+            i, j = act[pi], act[pj]
+            t_rep = np.maximum(self.pred_t[i], self.pred_t[j])
+            mid = 0.5 * (pos[pi, 0, :2] + pos[pj, 0, :2])
+            cells = tr.grid.cells_xy(mid[:, 0], mid[:, 1])
+            ttc = np.round(res["t_in"][hit] + now - t_rep, 1).tolist()
+            h, v = np.round(res["h_cpa"][hit], 1).tolist(), np.round(res["v_cpa"][hit], 1).tolist()
+            for k, (si, sj) in enumerate(zip(i.tolist(), j.tolist())):
+                ni, nj = self.names[self.pred_name[si]], self.names[self.pred_name[sj]]
+                found.append({"a": tr.hex_of[si], "b": tr.hex_of[sj], "t": float(t_rep[k]),
+                              "sub_airspace": cells[k], "time_to_conflict_s": ttc[k],
+                              "predicted_horizontal_m": h[k], "predicted_vertical_m": v[k],
+                              "predictor": ni if ni == nj else f"{ni}+{nj}"})
         self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
         return self.alerts.observe(now, found)
 
