@@ -74,7 +74,8 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     traj = torch.tensor([j for _, j in copies])
     all_windows = np.ascontiguousarray(np.concatenate([w.Z for w in wins]), np.float32)
     woff = np.concatenate([[0], np.cumsum([len(w.Z) for w in wins])[:-1]]).astype(np.int64)
-    flat_data = all_windows.reshape(-1, all_windows.shape[-1])       # window k of trajectory j: rows (woff[j] + k) * span
+    # window k of trajectory j: rows (woff[j] + k) * span
+    flat_data = all_windows.reshape(-1, all_windows.shape[-1])
     windows_t = torch.as_tensor(all_windows)
     keys = list(range(J)) if traj_keys is None else [int(k) for k in traj_keys]
     rngs = [np.random.default_rng([int(seeds[r]), keys[j]]) for r, j in copies]

@@ -154,7 +154,8 @@ def endless(n_lines, life=5, dt=2.0, start=1_767_225_600.0):
             stamp = datetime.fromtimestamp(t, tz=sbs.DEFAULT_BASE.tzinfo)
             d, c = stamp.strftime("%Y/%m/%d"), stamp.strftime("%H:%M:%S.000")
             lat = 36.0 + (ident % 100) * 0.01 + j * 1e-4
-            yield f"MSG,3,1,1,{ident % 0xFFFFFF:06X},1,{d},{c},{d},{c},,300,,,{lat:.6f},{120 + ident % 7 * 0.01:.6f},,,,,,"
+            lon = 120 + ident % 7 * 0.01
+            yield f"MSG,3,1,1,{ident % 0xFFFFFF:06X},1,{d},{c},{d},{c},,300,,,{lat:.6f},{lon:.6f},,,,,,"
             k += 1
 
 

@@ -16,7 +16,7 @@ import sys
 
 from ..errors import RLSTMError
 
-COMMANDS = ("report", "index", "simulate", "evaluate")
+COMMANDS = ("report", "index", "simulate", "evaluate", "follow", "sbs")
 
 log = logging.getLogger("rlstm_utils")
 

@@ -11,6 +11,10 @@ def add_parser(sub):
     s.add_argument("--out", required=True, type=Path)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--n-trajectories", type=int, default=74)
+    s.add_argument("--scenario", default="missions", choices=["missions", "encounters"],
+                   help="missions: the uav-sim corpus; encounters: planned close encounters and near misses "
+                        "(writes <out>_truth.csv beside --out)")
+    s.add_argument("--sbs", type=Path, default=None, help="also write the reports as SBS text (for follow --replay)")
     return s
 
 
@@ -19,8 +23,18 @@ def run(args) -> int:
 
     if args.n_trajectories < 1:
         raise ConfigError(f"--n-trajectories must be >= 1, not {args.n_trajectories}")
-    df = simulate.simulate(n_trajectories=args.n_trajectories, seed=args.seed)
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.scenario == "encounters":
+        from ..surveillance import cli
+
+        info = cli.write_scenario(args.out, seed=args.seed, sbs_path=args.sbs)
+        print(f"wrote the encounter scenario: {info}")
+        return 0
+    df = simulate.simulate(n_trajectories=args.n_trajectories, seed=args.seed)
     df.to_csv(args.out, index=False)
+    if args.sbs is not None:
+        from ..surveillance import sbs
+
+        sbs.write_sbs(df, args.sbs)
     print(f"wrote {len(df):,} reports of {df.traj_id.nunique()} trajectories to {args.out}")
     return 0

@@ -15,6 +15,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from .. import baselines, simulate, sources
+from ..errors import FeedError
 from ..schema import DataError
 from . import feed, predict, sbs, scenario
 from .conflicts import AlertConfig, Radius, calibrate
@@ -105,7 +106,8 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
 
 
 def run(args, learned=None) -> int:
-    """``follow``: 0 at the end of the input, 2 if the feed cannot be opened."""
+    """``follow``: 0 at the end of the input; a missing replay file is a DataError (exit 2),
+    a feed that cannot be reached a FeedError (exit 4)."""
     with ExitStack() as stack:
         out = None
         if args.alerts is not None:
@@ -114,8 +116,7 @@ def run(args, learned=None) -> int:
         deadline = None if args.duration is None else time.monotonic() + args.duration
         if args.replay is not None:
             if not args.replay.exists():
-                print(f"error: {args.replay} not found", file=sys.stderr)
-                return 2
+                raise DataError("replay file not found", file=args.replay)
             messages = feed.replay(args.replay, args.speed, service.skipped)
         else:
             host, port = feed.parse_hostport(args.sbs)
@@ -123,9 +124,8 @@ def run(args, learned=None) -> int:
                                       deadline=deadline, events=service.stats)
         try:
             summary = service.run(messages, duration=args.duration)
-        except (ConnectionError, DataError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        except ConnectionError as exc:
+            raise FeedError(f"feed {args.sbs}: {exc}") from None
     if args.status is not None:
         args.status.write_text(json.dumps(summary, indent=1, default=str))
     return 0

@@ -96,7 +96,8 @@ def _table(tid, role, vehicle, t, truth, cfg, rng):
     lat0, lon0, alt0 = CENTRE
     lat, lon, _ = geo.enu_to_geodetic(meas[:, 0], meas[:, 1], 0.0, lat0, lon0, alt0)
     lat_t, lon_t, _ = geo.enu_to_geodetic(true[:, 0], true[:, 1], 0.0, lat0, lon0, alt0)
-    return pd.DataFrame({"traj_id": tid, "flight_id": tid, "t": times + t0, "lat": lat, "lon": lon, "alt": alt0 + meas[:, 2],
+    return pd.DataFrame({"traj_id": tid, "flight_id": tid, "t": times + t0, "lat": lat, "lon": lon,
+                         "alt": alt0 + meas[:, 2],
                              "source": "encounters", "vehicle": vehicle, "mission": role,
                              "lat_true": lat_t, "lon_true": lon_t, "alt_true": alt0 + true[:, 2]})
 
@@ -195,7 +196,8 @@ def truth(truths: dict, planned: dict, min_h: float = 50.0, min_v: float = 15.0)
                 continue
             los = sev < 1
             t = ta[ia]
-            rows.append({"a": a, "b": b, "a_hex": idents[a], "b_hex": idents[b], "planned": role, "los": bool(los.any()),
+            rows.append({"a": a, "b": b, "a_hex": idents[a], "b_hex": idents[b], "planned": role,
+                         "los": bool(los.any()),
                              "los_start": float(t[los][0]) if los.any() else np.nan,
                              "los_end": float(t[los][-1]) if los.any() else np.nan,
                              "t_cpa": float(t[k]), "h_cpa_m": float(h[k]), "v_cpa_m": float(v[k])})
