@@ -1,5 +1,4 @@
 """The surveillance system end to end: loopback TCP feed, alerts against the truth, bounded memory."""
-import argparse
 import json
 import socket
 import threading
@@ -10,6 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from rlstm_utils.cli import main
+from rlstm_utils.errors import FeedError
 from rlstm_utils.surveillance import cli, feed, sbs, scenario
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
@@ -52,9 +53,8 @@ class LineServer:
 
 
 def follow(*argv):
-    p = argparse.ArgumentParser()
-    cli.add_parser(p.add_subparsers())
-    return cli.run(p.parse_args(["follow", *map(str, argv)]))
+    """``python -m rlstm_utils follow ...`` in-process, through the main dispatcher; the exit status."""
+    return main(["follow", *map(str, argv)])
 
 
 def _seconds(iso):
@@ -120,7 +120,7 @@ def test_no_server_is_an_error(world):
     s = socket.create_server(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    assert follow("--sbs", f"127.0.0.1:{port}", "--level", 0) == 2
+    assert follow("--sbs", f"127.0.0.1:{port}", "--level", 0) == FeedError.exit_code
 
 
 def test_replay_of_sbs_and_csv(world):

@@ -61,8 +61,13 @@ class LocalFrame:
     def encode(self, win: Windows):
         """Network inputs (N, W, F) float32, the prior's prediction (N, H, 3) ENU, and the
         references (ENU origin (N, 3), track heading (N,))."""
-        P, tau, ref = baselines.to_local(np.asarray(win.X, float), np.asarray(win.T, float))
-        prior = self.prior._predict_local(P, tau, future_times(win, self.formulation))
+        return self.encode_at(win.X, win.T, future_times(win, self.formulation))
+
+    def encode_at(self, X, T, tau_f):
+        """:meth:`encode` for windows ``X`` (N, W, 3), times ``T`` (N, W) and future times
+        ``tau_f`` (N, H) in seconds after each window's last report."""
+        P, tau, ref = baselines.to_local(np.asarray(X, float), np.asarray(T, float))
+        prior = self.prior._predict_local(P, tau, np.asarray(tau_f, float))
         heading = _heading(P, tau)
         z = rotate(P, -heading) / np.asarray(self.scale_in)
         if self.n_features == 4:
@@ -174,6 +179,23 @@ class ResidualPredictor:
         self.fallback_mask = ~ok
         self.fallbacks = (~ok).sum(1)
         return self.frame.decode(z, prior, ref)
+
+    def predict_at(self, X, T, tau_f) -> np.ndarray:
+        """Frozen prediction (R, N, H, 3) geodetic at future times ``tau_f`` (N, H) seconds after
+        the last of the reports ``X`` (N, W, 3), ``T`` (N, W) -- for a live service. Horizons
+        beyond those the network was trained for (``model.horizon``) use the prior alone."""
+        X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
+        H = self.model.horizon
+        z_in, prior, refs = self.frame.encode_at(X, T, tau_f)
+        z = np.zeros((self.model.n_copies,) + prior.shape[:2] + (self.model.n_features,), np.float32)
+        if tau_f.shape[1] >= H:
+            z[:, :, :H] = models.predict(self.model, z_in)
+        win = Windows(np.zeros(len(X)), np.zeros(len(X)), X, T, np.zeros(prior.shape), np.zeros((len(X), 3)),
+                      np.ones((len(X), 3)), T[:, -1:] + tau_f)
+        self._heading = refs[1]
+        ok = self._plausible(win, z, prior)
+        self.fallbacks = (~ok).sum(1)
+        return self.frame.decode(np.where(ok[..., None, None], z, 0.0), prior, refs)
 
     def _plausible(self, win: Windows, z, prior) -> np.ndarray:
         """(R, N): the correction is within ``gate_sigma`` and the implied speed within the gate."""
