@@ -193,16 +193,16 @@ class ResidualPredictor:
         win = Windows(np.zeros(len(X)), np.zeros(len(X)), X, T, np.zeros(prior.shape), np.zeros((len(X), 3)),
                       np.ones((len(X), 3)), T[:, -1:] + tau_f)
         self._heading = refs[1]
-        ok = self._plausible(win, z, prior)
+        ok = self._plausible(win, z, prior, tau_f)
         self.fallbacks = (~ok).sum(1)
         return self.frame.decode(np.where(ok[..., None, None], z, 0.0), prior, refs)
 
-    def _plausible(self, win: Windows, z, prior) -> np.ndarray:
+    def _plausible(self, win: Windows, z, prior, tau_f=None) -> np.ndarray:
         """(R, N): the correction is within ``gate_sigma`` and the implied speed within the gate."""
         P, tau, _ = baselines.to_local(np.asarray(win.X, float), np.asarray(win.T, float))
         legs = np.linalg.norm(np.diff(P[..., :2], axis=1), axis=-1) / np.maximum(np.diff(tau, axis=1), 1e-3)
         vmax = self.gate_speed * legs.max(1) + 10.0                   # (N,) m/s
-        tau_f = future_times(win, self.frame.formulation)
+        tau_f = future_times(win, self.frame.formulation) if tau_f is None else tau_f
         local = prior + self.frame.correction(np.nan_to_num(z, posinf=1e9), (None, self._heading))
         speed = np.linalg.norm(local[..., 0, :2], axis=-1) / np.maximum(tau_f[:, 0], 1e-3)
         small = (np.abs(z[..., :3]) <= self.gate_sigma).all((-1, -2))
