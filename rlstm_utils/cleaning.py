@@ -69,7 +69,7 @@ class CleaningLog:
     def record(self, rule, traj_id, n_rows, detail=""):
         if n_rows:
             self.rows.append({"rule": rule, "traj_id": traj_id, "rows": int(n_rows), "detail": detail})
-            log.info("%s: %s -> %d rows %s", rule, traj_id, n_rows, detail)
+            log.debug("%s: %s -> %d rows %s", rule, traj_id, n_rows, detail)
 
     def stage(self, rule, df):
         self.stages.append({"rule": rule, "trajectories": int(df.traj_id.nunique()),

@@ -102,12 +102,15 @@ class EvalConfig(_Config):
     time_unit: str = "s"                          # s, ms or datetime
     alt_unit: str = "m"                           # m or ft
     models: tuple = ()                            # registry names; () = every default predictor
-    checkpoint: Path | None = None                # None = the default checkpoint
+    checkpoint: Path | None = None                # a paper checkpoint; None = no paper networks
     online_iters: int = 300                       # RLSTM's k
     repeats: int | None = None                    # pretrained copies to use; None = all
     thin_every: int = 1                           # keep every n-th report
+    formulation: str = "next"                     # next (times unknown, the paper's) or at (times given)
 
     def __post_init__(self):
+        if self.formulation not in ("next", "at"):
+            raise ConfigError(f"formulation must be next or at, not {self.formulation!r}")
         if self.time_unit not in ("s", "ms", "datetime"):
             raise ConfigError(f"time_unit must be s, ms or datetime, not {self.time_unit!r}")
         if self.alt_unit not in ("m", "ft"):
@@ -115,3 +118,29 @@ class EvalConfig(_Config):
         _check_positive(self, "online_iters", "thin_every")
         if self.repeats is not None and self.repeats < 1:
             raise ConfigError(f"repeats must be >= 1, not {self.repeats!r}")
+
+
+@dataclass(frozen=True)
+class BeyondConfig(_Config):
+    """The residual predictor of chapter 6: what is tried on validation, and how it trains."""
+
+    priors: tuple = ("kf", "imm")     # motion models tried as the prior (chosen on validation)
+    n_features: int = 4               # 3: positions; 4: and the report times
+    epochs: int = 4                   # pretraining passes (windows shuffled across trajectories)
+    iters_per_traj: int = 300
+    lr: float = 0.01
+    online_iters: tuple = (0, 20)     # k per received point tried on validation; 0 = frozen
+    online_lr: float = 0.001
+    clip: float = 1.0                 # guards: gradient-norm clip and reset of diverged copies
+    repeats: int = 5
+    val_fraction: float = 0.25        # training flights held out for validation
+    seed: int = 0
+
+    def __post_init__(self):
+        _check_positive(self, "n_features", "epochs", "iters_per_traj", "lr", "online_lr", "clip", "repeats")
+        if self.n_features not in (3, 4):
+            raise ConfigError(f"BeyondConfig.n_features must be 3 or 4, not {self.n_features}")
+        if not 0 < self.val_fraction < 1:
+            raise ConfigError(f"BeyondConfig.val_fraction must be in (0, 1), not {self.val_fraction}")
+        if any(k < 0 for k in self.online_iters):
+            raise ConfigError(f"BeyondConfig.online_iters must be >= 0, not {self.online_iters}")

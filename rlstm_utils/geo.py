@@ -70,3 +70,14 @@ def ground_speed(lat, lon, t):
         with np.errstate(divide="ignore", invalid="ignore"):
             out[1:] = np.hypot(e, n) / np.diff(t)
     return out
+
+
+def haversine_m(lat, lon, lat0, lon0) -> np.ndarray:
+    """Great-circle distance (m, spherical Earth of radius 6,371 km) from (lat0, lon0).
+
+    >>> round(float(haversine_m(0.0, 179.5, 0.0, -179.5)))   # across the antimeridian: 1 degree
+    111195
+    """
+    p, p0 = np.radians(lat), np.radians(lat0)
+    a = np.sin((p - p0) / 2) ** 2 + np.cos(p) * np.cos(p0) * np.sin(np.radians(np.asarray(lon) - lon0) / 2) ** 2
+    return 2 * 6_371_000.0 * np.arcsin(np.sqrt(np.clip(a, 0, 1)))

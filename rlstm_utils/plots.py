@@ -197,3 +197,30 @@ def latency(step_seconds: np.ndarray, active: np.ndarray, interval_s: float = 2.
     ax2.set_ylabel("copies in the ensemble", color="tab:gray")
     ax.legend(fontsize=8)
     return fig
+
+
+def lookahead(res: pd.DataFrame, bins=(0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 36), title=""):
+    """Mean 3D error against look-ahead time (s), one line per predictor (chapter 6)."""
+    b = pd.cut(res.lookahead_s, list(bins))
+    curve = res.groupby(["model", b], observed=True).j3d_geodesic_m.mean().unstack(0)
+    x = [iv.mid for iv in curve.index]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for m in registry.ordered(curve.columns):
+        ax.plot(x, curve[m], "o-", ms=3, color=registry.colour(m), label=registry.label(m))
+    ax.set(xlabel="look-ahead time (s)", ylabel="mean 3D error (m)", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def ablation(table: pd.DataFrame, title=""):
+    """Horizontal bars of mean 3D error per predictor and formulation (chapter 6's ablation)."""
+    fig, ax = plt.subplots(figsize=(7, 0.32 * len(table) + 1.2))
+    labels = [f"{registry.label(m)} [{f}]" for m, f in zip(table.model, table.formulation)]
+    colours = [registry.colour(m) for m in table.model]
+    ax.barh(range(len(table)), table["mean"], xerr=table["std"], color=colours, alpha=0.85, capsize=2)
+    ax.set_yticks(range(len(table)), labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set(xlabel="mean 3D error (m), ± std over repeats", title=title)
+    ax.grid(axis="x", alpha=0.3)
+    return fig

@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import baselines, checkpoints, cleaning, evaluate, hints, metrics, sources
+from . import baselines, checkpoints, cleaning, evaluate, geo, hints, metrics, sources
 from .config import EvalConfig, OnlineConfig
 from .errors import CheckpointError, DataError
-from .normalise import COORDS
 from .predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, registry
 
 log = logging.getLogger(__name__)
@@ -32,29 +31,47 @@ def default_checkpoint() -> Path:
     return history if (history / "scaler.json").exists() else paths.processed_dir("adsb-real")
 
 
-def default_models() -> tuple:
-    """What ``evaluate`` runs without ``--models``: the paper's networks and the motion models."""
-    return tuple(registry.names(family="paper") + registry.names(family="motion"))
+def default_models(checkpoint: bool = True) -> tuple:
+    """What ``evaluate`` runs without ``--models``: this project's learned predictor and the motion
+    models, plus -- with a paper checkpoint -- the paper's networks."""
+    paper = registry.names(family="paper") if checkpoint else []
+    return tuple(["res-rlstm"] + paper + registry.names(family="motion"))
 
 
 def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
-    if frame.kind != "train":
-        return
-    z = np.abs(frame.transform(clean[list(COORDS)].to_numpy()).mean(0))
-    if z.max() > 5:
-        log.warning(
-            "the data lie %.0f standard deviations from this checkpoint's training data (normalisation "
-            "'train', fitted on another region): its networks cannot be expected to work here. Use a "
-            "checkpoint trained with normalisation 'history' (`make report-history`, then "
-            "--checkpoint data/history/processed/adsb-real).", z.max())
+    """A real check for the frames that need one: distance from a ``train`` frame's region;
+    the antimeridian and the poles for frames that work in degrees."""
+    lat, lon = clean.lat.to_numpy(), clean.lon.to_numpy()
+    if frame.kind == "train":
+        d = geo.haversine_m(lat, lon, frame.mean[0], frame.mean[1])
+        radius = max(50_000.0, 3 * frame.std[0] * 111_000.0)
+        far = d > radius
+        if far.any():
+            log.warning("%.0f%% of the reports lie more than %.0f km from the centre of this checkpoint's training "
+                        "data (normalisation 'train'): its paper networks cannot be expected to work there. The "
+                        "learned predictor res-rlstm works in a local frame and is not affected.",
+                        100 * far.mean(), radius / 1000)
+    if frame.kind in ("train", "history"):
+        crosses = bool(clean.groupby("traj_id").lon.agg(lambda v: v.max() - v.min() > 180).any())
+        if crosses or (np.abs(lat) > 85).any():
+            log.warning("some trajectories %s: the paper networks work in degrees and fail there; use res-rlstm "
+                        "or a motion model", "cross the antimeridian" if crosses else "come within 5 deg of a pole")
 
 
-def build_predictors(checkpoint: Path, wanted, cfg: EvalConfig, frame) -> list:
-    """The predictors of ``wanted`` (registry names) from the models saved in ``checkpoint``."""
-    nets = [n for n in wanted if registry.get(n).kind == "learned"]
-    take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
+def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, formulation: str = "next") -> list:
+    """The predictors of ``wanted`` (registry names): the paper's from the models saved in
+    ``checkpoint``; ``res-rlstm`` and -- without a checkpoint -- the motion models from the default
+    learned model (:func:`rlstm_utils.beyond.load_default`)."""
+    from . import beyond
+
     out, loaded = [], {}
-    for name in nets:
+    if "res-rlstm" in wanted:
+        out.append(beyond.load_default(formulation))
+    take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
+    for name in [n for n in wanted if registry.get(n).family == "paper"]:
+        if checkpoint is None:
+            raise CheckpointError(f"{name} is one of the paper's networks: pass --checkpoint "
+                                  f"data/processed/<dataset> (made by `make report`)")
         arch = "lstm" if name == "rlstm" else name
         if arch not in loaded:
             loaded[arch] = checkpoints.load(checkpoint / "models" / arch)
@@ -64,8 +81,9 @@ def build_predictors(checkpoint: Path, wanted, cfg: EvalConfig, frame) -> list:
             out.append(OnlineRLSTM(take(model), ck["seeds"], online_cfg, frame))
         else:
             out.append(FrozenNetwork(take(model), name))
-    motion = baselines.load(checkpoint / "models" / "physics.json", [n for n in wanted if n not in nets])
-    out += [MotionPredictor(m) for m in motion.values()]
+    folder = checkpoint / "models" if checkpoint else beyond.default_dir(formulation)
+    motion = [n for n in wanted if registry.get(n).kind == "motion"]
+    out += [MotionPredictor(m) for m in baselines.load(folder / "physics.json", motion).values()]
     order = {n: k for k, n in enumerate(registry.ordered(wanted))}
     return sorted(out, key=lambda p: (p.name == "rlstm", order[p.name]))   # RLSTM last, as before
 
@@ -86,15 +104,20 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
 
 def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
     """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``
-    and ``cleaning_log.csv`` into ``out``. Returns the summary."""
-    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
-    log.info("checkpoint: %s", checkpoint)
-    wanted = list(cfg.models or default_models())
-    for name in wanted:
-        registry.get(name)                     # unknown names: a ConfigError listing the known ones
-    if not (checkpoint / "scaler.json").exists():
+    and ``cleaning_log.csv`` into ``out``. Returns the summary.
+
+    Without ``cfg.checkpoint`` it runs this project's learned predictor and the motion models
+    (trained on first use on the bundled data, :func:`rlstm_utils.beyond.load_default`); a paper
+    checkpoint (``data/processed/<dataset>``, made by ``make report``) adds the paper's networks.
+    """
+    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
+    if checkpoint is not None and not (checkpoint / "scaler.json").exists():
         raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
                               f"or pass --checkpoint data/processed/<dataset>")
+    log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
+    wanted = list(cfg.models or default_models(checkpoint is not None))
+    for name in wanted:
+        registry.get(name)                     # unknown names: a ConfigError listing the known ones
     raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
     hints.unit_hints(raw)                      # logged: feet declared as metres, ms as s, ...
     clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
@@ -103,13 +126,17 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
     clog.table.to_csv(out / "cleaning_log.csv", index=False)
     if clean.empty:
         raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
-    frame = checkpoints.load_scaler(checkpoint / "scaler.json")
-    _warn_far_from_training(frame, clean)
-    predictors = build_predictors(checkpoint, wanted, cfg, frame)
-    _, ck = checkpoints.load(checkpoint / "models" / "lstm")
-    win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
-    results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
+    frame, window, horizon = None, 15, 2
+    if checkpoint is not None:
+        frame = checkpoints.load_scaler(checkpoint / "scaler.json")
+        _, ck = checkpoints.load(checkpoint / "models" / "lstm")
+        window, horizon = ck["window"], ck["horizon"]
+        _warn_far_from_training(frame, clean)
+    predictors = build_predictors(checkpoint, wanted, cfg, frame, cfg.formulation)
+    win = evaluate.make_windows(clean, window, horizon, frame)
+    results = evaluate.score_predictors(predictors, win, formulation=cfg.formulation)
+    results = results.drop(columns=["dataset", "test_name"], errors="ignore")
     results.to_csv(out / "predictions.csv", index=False)
-    summary = summarise(results)
+    summary = summarise(results).assign(formulation=cfg.formulation)
     summary.to_csv(out / "summary.csv", index=False)
     return summary

@@ -39,8 +39,8 @@ def _sigterm(signum, frame):
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s", stream=sys.stderr)
+    log.setLevel(logging.DEBUG if args.verbose else logging.INFO)     # ours at INFO, other libraries' warnings
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         return args.fn(args)

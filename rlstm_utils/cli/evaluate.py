@@ -19,8 +19,11 @@ def add_parser(sub):
     e.add_argument("--alt-unit", default="m", choices=["m", "ft"])
     e.add_argument("--models", default=None, help=f"comma-separated subset of {','.join(registry.names())}")
     e.add_argument("--checkpoint", type=Path, default=None,
-                   help="folder with scaler.json and models/ (default: the last adsb-real run, "
-                        "data/history/processed/adsb-real if it exists, else data/processed/adsb-real)")
+                   help="a paper checkpoint (data/processed/<dataset>, made by `make report`): adds the paper's "
+                        "networks; default: this project's learned predictor and the motion models only")
+    e.add_argument("--formulation", default="next", choices=["next", "at"],
+                   help="next: predict the next reports, times unknown (the paper's); at: positions at the "
+                        "given times of those reports")
     e.add_argument("--online-iters", type=int, default=300, help="RLSTM iterations per point (paper: 300)")
     e.add_argument("--repeats", type=int, default=None, help="pretrained copies to use (default: all)")
     e.add_argument("--thin-every", type=int, default=1, help="keep every n-th report (2 for 1 s data)")
@@ -43,7 +46,8 @@ def run(args) -> int:
 
     cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
                      alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
-                     online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every)
+                     online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every,
+                     formulation=args.formulation)
     summary = user_data.evaluate_file(args.data, args.out, cfg)
     print(summary.to_string(index=False))
     print(f"wrote {args.out / 'predictions.csv'} and {args.out / 'summary.csv'}")

@@ -35,6 +35,18 @@ from ..windows import Windows
 from .base import check_formulation, future_times
 
 
+class Hold(baselines.MotionModel):
+    """The "prior" of a network that predicts absolute positions in the local frame: stay put."""
+
+    name = "hold"
+
+    def _predict_local(self, P, tau, tau_f, **kw):
+        return np.zeros(tau_f.shape + (3,))
+
+
+PRIORS = {**baselines.PHYSICS, "hold": Hold}
+
+
 @dataclass
 class LocalFrame:
     """Local ENU windows and residual targets around a fitted ``prior``."""
@@ -118,7 +130,7 @@ class LocalFrame:
 
     @classmethod
     def from_dict(cls, d: dict) -> LocalFrame:
-        prior = baselines.PHYSICS[d["prior"]](horizon=d["horizon"], **d["prior_params"])
+        prior = PRIORS[d["prior"]](horizon=d["horizon"], **d["prior_params"])
         return cls(prior, d["formulation"], tuple(d["scale_in"]), tuple(d["scale_out"]), d.get("n_features", 3))
 
 
