@@ -240,3 +240,14 @@ def lookahead(train: pd.DataFrame, test: pd.DataFrame, choice: dict, cfg: Beyond
     res = evaluate.score_predictors(list(motion.values()) + [net], win, formulation="at")
     tau = (win.T_f - win.T[:, -1:]).ravel()                 # every (predictor, repeat) block: N x H rows
     return res.assign(lookahead_s=np.tile(tau, len(res) // len(tau)))
+
+
+def config_for(profile: str, repeats: int = 0) -> BeyondConfig:
+    """Chapter 6's settings per profile: ``paper`` the full ones, ``quick`` seconds (tests)."""
+    from .errors import ConfigError
+
+    if profile not in ("paper", "quick"):
+        raise ConfigError(f"profile must be paper or quick, not {profile!r}")
+    cfg = BeyondConfig() if profile == "paper" else BeyondConfig(epochs=1, iters_per_traj=20, repeats=2,
+                                                                   online_iters=(0, 3))
+    return cfg if not repeats else BeyondConfig(**{**cfg.to_dict(), "repeats": repeats})
