@@ -30,7 +30,6 @@ from .predictors.residual import LocalFrame, ResidualPredictor
 log = logging.getLogger(__name__)
 
 WINDOW = 15
-MOTION = ("cv", "kf", "imm")
 
 
 def validation_split(train: pd.DataFrame, fraction: float = 0.25, seed: int = 0):
@@ -78,7 +77,7 @@ def tune(train: pd.DataFrame, cfg: BeyondConfig = BeyondConfig(), formulation: s
     fw = evaluate.train_windows(fit, WINDOW, horizon)
     vw = evaluate.make_windows(val, WINDOW, horizon)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
-    motion = {n: MotionPredictor.named(n, horizon).fit(fw) for n in MOTION}
+    motion = {n: MotionPredictor.named(n, horizon).fit(fw) for n in cfg.motion}
     rows = [dict(candidate=n, kind="motion", prior="", online_iters=0, val_j3d_m=_mean_error(m, vw, formulation))
             for n, m in motion.items()]
     for prior in cfg.priors:
@@ -180,7 +179,7 @@ def ablation(train: pd.DataFrame, choice: dict, cfg: BeyondConfig, formulation: 
     the motion models; the local frame with an absolute target (prior "hold") and with a residual
     target over the chosen prior; each frozen and retrained online (k of ``choice``)."""
     tw = evaluate.train_windows(train, WINDOW, horizon)
-    motion = {n: MotionPredictor.named(n, horizon).fit(tw) for n in MOTION}
+    motion = {n: MotionPredictor.named(n, horizon).fit(tw) for n in cfg.motion}
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     k = choice["online_iters"] or max(cfg.online_iters)
     out = list(motion.values())
@@ -232,7 +231,7 @@ def lookahead(train: pd.DataFrame, test: pd.DataFrame, choice: dict, cfg: Beyond
     frozen residual network over the chosen prior trained for ``horizon`` reports ahead.
     Returns the tidy results with a column ``lookahead_s``."""
     tw = evaluate.train_windows(train, WINDOW, horizon)
-    motion = {n: MotionPredictor.named(n, horizon).fit(tw) for n in MOTION}
+    motion = {n: MotionPredictor.named(n, horizon).fit(tw) for n in cfg.motion}
     frame = LocalFrame.fit(motion[choice["prior"]].model, tw, "at", cfg.n_features)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     net = predictor("res-lstm", pretrain(frame, train, cfg, seeds, horizon), frame, 0, cfg, seeds)
@@ -248,6 +247,6 @@ def config_for(profile: str, repeats: int = 0) -> BeyondConfig:
 
     if profile not in ("paper", "quick"):
         raise ConfigError(f"profile must be paper or quick, not {profile!r}")
-    cfg = BeyondConfig() if profile == "paper" else BeyondConfig(epochs=1, iters_per_traj=20, repeats=2,
-                                                                   online_iters=(0, 3))
+    cfg = BeyondConfig() if profile == "paper" else BeyondConfig(
+        motion=("cv", "kf"), priors=("kf",), epochs=1, iters_per_traj=20, repeats=2, online_iters=(0, 3))
     return cfg if not repeats else BeyondConfig(**{**cfg.to_dict(), "repeats": repeats})

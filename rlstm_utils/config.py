@@ -124,6 +124,7 @@ class EvalConfig(_Config):
 class BeyondConfig(_Config):
     """The residual predictor of chapter 6: what is tried on validation, and how it trains."""
 
+    motion: tuple = ("cv", "kf", "imm")   # motion models scored beside it
     priors: tuple = ("kf", "imm")     # motion models tried as the prior (chosen on validation)
     n_features: int = 4               # 3: positions; 4: and the report times
     epochs: int = 4                   # pretraining passes (windows shuffled across trajectories)
