@@ -20,7 +20,7 @@ group         median p90          what flies
 ============= ====== ============ ========================================
 calibration   5 s    5 s          navaid/ILS calibration (nice: 10 s)
 gliders       9 s    24 s         sailplanes, irregular (FLARM-like gaps)
-surveys       10 s   36 s         photo/lidar survey lines (some 20-31 s)
+surveys       10 s   32 s         photo/lidar survey lines (some 20-31 s)
 tv_relay      5 s    5 s          TV-relay aircraft (vasaloppet: 10 s)
 firefighting  28 s   194 s        many CAL FIRE aircraft, sparse coverage
 ============= ====== ============ ========================================
