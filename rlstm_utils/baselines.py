@@ -167,8 +167,16 @@ def save(physics: dict, path, horizon: int) -> None:
 
 
 def load(path, names=None) -> dict:
-    """Motion models with the settings :func:`save` wrote (optionally only ``names``)."""
+    """Motion models with the settings :func:`save` wrote (optionally only ``names``; a name the
+    file does not hold is a :class:`~rlstm_utils.errors.CheckpointError`, never silently skipped)."""
+    from .errors import CheckpointError
+
     saved = json.loads(Path(path).read_text())
+    missing = sorted(set(names or ()) - set(saved))
+    if missing:
+        raise CheckpointError(f"motion model(s) {missing} were not fitted for this checkpoint (it has "
+                              f"{sorted(saved)}); regenerate it with `make report` or leave them out of --models",
+                              file=path)
     return {n: PHYSICS[n](horizon=d["horizon"], **d["params"]) for n, d in saved.items()
             if names is None or n in names}
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import html
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -21,6 +22,8 @@ td:first-child,th:first-child{text-align:left}
 """
 
 FIGURES = [("fig3a_T1_trajectory", "Fig. 3a — predicted trajectory of T1 (RLSTM)"),
+           ("fig_beyond_ablation", "Chapter 6 — the ablation: frame x target x formulation x frozen/online"),
+           ("fig_beyond_lookahead", "Chapter 6 — error against look-ahead time"),
            ("fig3b_T1_error", "Fig. 3b — average 3D error of T1 at each step"),
            ("fig4_mean_error", "Fig. 4 — mean 3D error of each predictor (T1..T7)"),
            ("fig5_per_trajectory", "Fig. 5 — mean 3D error per test trajectory")]
@@ -88,6 +91,24 @@ def _variant(out: Path, datasets) -> str:
             f"<th>history μ, σ (m)</th></tr>{''.join(rows)}</table>")
 
 
+def _beyond(out: Path, ds: str) -> str:
+    """Chapter 6 side by side with the reproduction: the ablation table and the verdict."""
+    f = out / "results" / ds / "table_beyond.csv"
+    if not f.exists():
+        return ""
+    t = pd.read_csv(f)
+    t = pd.DataFrame({"predictor": [registry.label(m) for m in t.model], "kind": [registry.kind(m) for m in t.model],
+                      "formulation": t.formulation, "3D error, mean (m)": t["mean"].map("{:.2f}".format),
+                      "± std": t["std"].map("{:.2f}".format), "repeats": t.repeats})
+    verdict = out / "results" / ds / "beyond_verdict.json"
+    lines = "".join(f"<li>{html.escape(x)}</li>" for x in
+                    (json.loads(verdict.read_text())["lines"] if verdict.exists() else []))
+    return ("<h3>Beyond the paper (chapter 6): the ablation on the extended test set</h3>"
+            "<p>Formulation <i>next</i>: predict the next reports, their times unknown (the paper's); "
+            "<i>at</i>: the positions at the given report times. The paper's LSTM and RLSTM are listed for "
+            f"reference.</p><ul class=note>{lines}</ul>" + t.to_html(index=False, escape=True))
+
+
 def render(out: Path, manifest: dict) -> str:
     sections = []
     for ds in manifest["datasets"]:
@@ -99,7 +120,7 @@ def render(out: Path, manifest: dict) -> str:
             f"<td><a href='{ds}/{nb}.html'>with code</a></td><td><a href='{ds}/{nb}.ipynb'>.ipynb</a></td>"
             f"<td>{manifest['wall_s'][ds][nb]:.1f} s</td></tr>" for nb in manifest["wall_s"][ds])
         sections.append(
-            f"<h2>Dataset <code>{ds}</code></h2>{_headline(out, ds)}{_claims(out, ds)}"
+            f"<h2>Dataset <code>{ds}</code></h2>{_headline(out, ds)}{_claims(out, ds)}{_beyond(out, ds)}"
             f"<div class=figs>{figs}</div><h3>Notebooks</h3><table><tr><th>chapter</th><th>without code</th>"
             f"<th>with code</th><th>notebook</th><th>wall time</th></tr>{links}</table>")
     m = manifest

@@ -31,7 +31,7 @@ from . import paths, profiles
 from .checkpoints import git_commit
 from .errors import ReportError
 
-NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis")
+NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond")
 PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pyproj", "filterpy",
             "papermill", "nbconvert", "rlstm-utils")
 
