@@ -126,7 +126,7 @@ class BeyondConfig(_Config):
 
     motion: tuple = ("cv", "kf", "imm")   # motion models scored beside it
     priors: tuple = ("kf", "imm")     # motion models tried as the prior (chosen on validation)
-    n_features: int = 4               # 3: positions; 4: and the report times
+    n_features: int = 4               # 3: positions; 4: and the report times; 7: and velocities
     epochs: int = 4                   # pretraining passes (windows shuffled across trajectories)
     iters_per_traj: int = 300
     lr: float = 0.01
@@ -139,8 +139,8 @@ class BeyondConfig(_Config):
 
     def __post_init__(self):
         _check_positive(self, "n_features", "epochs", "iters_per_traj", "lr", "online_lr", "clip", "repeats")
-        if self.n_features not in (3, 4):
-            raise ConfigError(f"BeyondConfig.n_features must be 3 or 4, not {self.n_features}")
+        if self.n_features not in (3, 4, 7):
+            raise ConfigError(f"BeyondConfig.n_features must be 3, 4 or 7, not {self.n_features}")
         if not 0 < self.val_fraction < 1:
             raise ConfigError(f"BeyondConfig.val_fraction must be in (0, 1), not {self.val_fraction}")
         if any(k < 0 for k in self.online_iters):

@@ -78,7 +78,7 @@ def _variant(out: Path, datasets) -> str:
         if not (a.exists() and b.exists()):
             continue
         ta, tb = pd.read_csv(a, index_col=0), pd.read_csv(b, index_col=0)
-        for m in ta.index:
+        for m in [m for m in ta.index if m in tb.index]:      # a predictor new since the other run: skipped
             rows.append(f"<tr><td>{ds}</td><td>{html.escape(registry.label(m))}</td>"
                         f"<td>{ta.loc[m, 'J3d mean (m)']:.2f} ± {ta.loc[m, 'std']:.2f}</td>"
                         f"<td>{tb.loc[m, 'J3d mean (m)']:.2f} ± {tb.loc[m, 'std']:.2f}</td></tr>")

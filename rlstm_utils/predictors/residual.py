@@ -55,7 +55,8 @@ class LocalFrame:
     formulation: str = "next"           # which future times the prior and targets use
     scale_in: tuple = (1.0, 1.0, 1.0)   # metres per unit of the inputs (e, n, u)
     scale_out: tuple = (1.0, 1.0, 1.0)  # metres per unit of the correction
-    n_features: int = 3                 # 3: positions; 4: and each report's time offset
+    n_features: int = 3                 # 3: positions; 4: and each report's time offset; 7: and velocities
+    scale_v: float = 1.0                # m/s per unit of the velocity features (n_features 7)
     kind = "local"
 
     # -- fitting ------------------------------------------------------------
@@ -67,7 +68,8 @@ class LocalFrame:
         P, tau, ref = baselines.to_local(train.X, train.T)
         res = _enu(train.Y, ref) - prior._predict_local(P, tau, future_times(train, formulation))
         pooled = lambda a: (max(np.sqrt((a[..., :2] ** 2).mean()), 1.0),) * 2 + (max(a[..., 2].std(), 0.5),)  # noqa: E731
-        return cls(prior, formulation, pooled(P), pooled(res), n_features)
+        speed = float(max(np.sqrt((_velocities(P, tau)[..., :2] ** 2).mean()), 0.5))
+        return cls(prior, formulation, pooled(P), pooled(res), n_features, speed)
 
     # -- windows ------------------------------------------------------------
     def encode(self, win: Windows):
@@ -81,9 +83,12 @@ class LocalFrame:
         P, tau, ref = baselines.to_local(np.asarray(X, float), np.asarray(T, float))
         prior = self.prior._predict_local(P, tau, np.asarray(tau_f, float))
         heading = _heading(P, tau)
-        z = rotate(P, -heading) / np.asarray(self.scale_in)
-        if self.n_features == 4:
-            z = np.concatenate([z, tau[..., None] / TIME_SCALE_S], -1)
+        parts = [rotate(P, -heading) / np.asarray(self.scale_in)]
+        if self.n_features == 7:
+            parts.append(rotate(_velocities(P, tau), -heading) / self.scale_v)
+        if self.n_features in (4, 7):
+            parts.append(tau[..., None] / TIME_SCALE_S)
+        z = np.concatenate(parts, -1)
         return z.astype(np.float32), prior, (ref, heading)
 
     def decode(self, z, prior, refs) -> np.ndarray:
@@ -113,8 +118,8 @@ class LocalFrame:
             win.T_f = np.where(exists[:, window:], win.T_f, guess)
         z_in, prior, refs = self.encode(win)
         target = rotate(_enu(win.Y, refs[0]) - prior, -refs[1]) / np.asarray(self.scale_out)
-        if self.n_features == 4:                     # the time column is an input only: target 0
-            target = np.concatenate([target, np.zeros(target.shape[:-1] + (1,))], -1)
+        if self.n_features > 3:                      # the extra columns are inputs only: target 0
+            target = np.concatenate([target, np.zeros(target.shape[:-1] + (self.n_features - 3,))], -1)
         target[~exists[:, window:]] = 0.0
         Z = np.concatenate([z_in, target.astype(np.float32)], 1)
         return TrajectoryWindows(Z, np.zeros((K, 3)), np.ones((K, 3)), n, window, horizon)
@@ -126,15 +131,23 @@ class LocalFrame:
     def to_dict(self) -> dict:
         return dict(kind=self.kind, prior=self.prior.name, prior_params=self.prior.params,
                     horizon=self.prior.horizon, formulation=self.formulation,
-                    scale_in=list(self.scale_in), scale_out=list(self.scale_out), n_features=self.n_features)
+                    scale_in=list(self.scale_in), scale_out=list(self.scale_out), n_features=self.n_features,
+                    scale_v=self.scale_v)
 
     @classmethod
     def from_dict(cls, d: dict) -> LocalFrame:
         prior = PRIORS[d["prior"]](horizon=d["horizon"], **d["prior_params"])
-        return cls(prior, d["formulation"], tuple(d["scale_in"]), tuple(d["scale_out"]), d.get("n_features", 3))
+        return cls(prior, d["formulation"], tuple(d["scale_in"]), tuple(d["scale_out"]), d.get("n_features", 3),
+                   d.get("scale_v", 1.0))
 
 
 TIME_SCALE_S = 30.0     # time offsets enter as seconds / 30 (a window spans ~30 s at 2 s)
+
+
+def _velocities(P, tau) -> np.ndarray:
+    """Finite-difference velocities (N, W, 3) m/s between consecutive reports (the first repeats the second)."""
+    v = np.diff(P, axis=1) / np.maximum(np.diff(tau, axis=1), 1e-3)[..., None]
+    return np.concatenate([v[:, :1], v], 1)
 
 
 def _heading(P, tau, m: int = 4) -> np.ndarray:
