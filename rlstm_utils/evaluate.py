@@ -87,10 +87,12 @@ def frozen_results(networks: dict, physics: dict, win: Windows, dataset: str = "
 
 
 def trajectory_summary(results: pd.DataFrame) -> pd.DataFrame:
-    """One row per (model, repeat, trajectory): predictions, mean 3D error, per-axis MAE (m)."""
+    """One row per (model, repeat, trajectory): predictions, invalid ones (non-finite or off the
+    globe, left out of the means), mean 3D error and per-axis MAE (m) of the valid ones."""
     keys = [k for k in ("model", "repeat", "traj_id", "test_name") if k in results]
-    return (results.groupby(keys)
-            .agg(predictions=("j3d_geodesic_m", "size"), j3d_geodesic_m=("j3d_geodesic_m", "mean"),
+    return (results.assign(_invalid=~metrics.valid(results)).groupby(keys)
+            .agg(predictions=("j3d_geodesic_m", "size"), invalid=("_invalid", "sum"),
+                 j3d_geodesic_m=("j3d_geodesic_m", "mean"),
                  mae_north_m=("north_m", lambda v: v.abs().mean()), mae_east_m=("east_m", lambda v: v.abs().mean()),
                  mae_up_m=("jz_m", lambda v: v.abs().mean())).reset_index())
 

@@ -71,13 +71,17 @@ def build_predictors(checkpoint: Path, wanted, cfg: EvalConfig, frame) -> list:
 
 
 def summarise(results: pd.DataFrame) -> pd.DataFrame:
-    """``summary.csv``: one row per model, sorted by mean geodesic 3D error."""
+    """``summary.csv``: one row per model, sorted by mean geodesic 3D error.
+
+    ``n_invalid`` counts the predictions that were non-finite or off the globe; they are in
+    ``n_predictions`` but left out of every mean (never scored as a placeholder error)."""
     a = metrics.axis_summary(results).set_index("model")
     by = results.groupby("model")
     return pd.DataFrame({
         "model": a.index,
         "kind": [registry.kind(m) if m in registry.names() else "" for m in a.index],
         "n_predictions": by.size().reindex(a.index).to_numpy(),
+        "n_invalid": a["invalid"].to_numpy(),
         "j3d_geodesic_m": by.j3d_geodesic_m.mean().reindex(a.index).to_numpy(),
         "mae_north_m": a.mae_north.to_numpy(), "mae_east_m": a.mae_east.to_numpy(),
         "mae_up_m": a.mae_up.to_numpy(),

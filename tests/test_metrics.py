@@ -50,8 +50,35 @@ def test_axis_summary_mae_rmse_bias():
     assert a.median_3d == 5.0
 
 
-def test_predictions_off_the_globe_still_count():
-    e = metrics.point_errors([[2007.0, 293.0, -2e5], [36.0, 120.0, 100.0]], [[47.0, 9.0, 800.0]] * 2)
-    assert e["on_globe"].tolist() == [False, True]
-    assert np.isfinite(e["j3d_geodesic_m"]).all()
-    assert e["j3d_geodesic_m"][0] > 4.0e6            # ~ from 47 N to the pole, and 200 km down
+def test_invalid_predictions_are_nan_and_counted_not_averaged():
+    e = metrics.point_errors([[2007.0, 293.0, -2e5], [36.0, 120.0, 100.0], [np.nan, 8.0, 1.0],
+                              [47.0, np.inf, 800.0], [47.0, 9.0, 1e300]], [[47.0, 9.0, 800.0]] * 5)
+    assert e["on_globe"].tolist() == [False, True, False, False, False]
+    for k, v in e.items():
+        if k != "on_globe":
+            assert np.isnan(v[[0, 2, 3, 4]]).all() and np.isfinite(v[1]), k
+    t = table()
+    bad = t.copy()
+    bad.loc[0, ["j3d_geodesic_m", "north_m", "east_m", "up_m", "jz_m"]] = np.nan
+    a = metrics.axis_summary(bad).iloc[0]
+    assert a.invalid == 1 and np.isfinite(a.mae_north) and a.mae_north == np.abs(t.north_m[1:]).mean()
+    s = metrics.summary_table(bad).iloc[0]
+    assert s.invalid == 1 and np.isfinite(s["J3d mean (m)"])
+    assert metrics.repeat_summary(bad).iloc[0].invalid == 1
+    assert metrics.two_step_mean(bad).invalid.tolist() == [1, 0, 0, 0]
+
+
+def test_valid_predictions_score_exactly_as_before():
+    """For on-globe predictions the errors are those of the plain formulas (no placeholder path)."""
+    rng = np.random.default_rng(0)
+    true = np.column_stack([rng.uniform(-80, 80, 50), rng.uniform(-180, 180, 50), rng.uniform(0, 3000, 50)])
+    pred = true + rng.normal(0, [0.01, 0.01, 20], (50, 3))
+    e = metrics.point_errors(pred, true)
+    from rlstm_utils import geo
+    lon = (pred[:, 1] + 180) % 360 - 180
+    east, north, up = geo.geodetic_to_enu(pred[:, 0], lon, pred[:, 2], true[:, 0], true[:, 1], true[:, 2])
+    assert e["on_globe"].all()
+    np.testing.assert_array_equal(e["j3d_geodesic_m"], np.sqrt(east ** 2 + north ** 2 + up ** 2))
+    t = table()
+    assert metrics.axis_summary(t).iloc[0].invalid == 0
+    assert metrics.summary_table(t).iloc[0]["J3d mean (m)"] == 5.0
