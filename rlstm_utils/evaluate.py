@@ -24,7 +24,9 @@ def network_predictions(model: models.Ensemble, win: Windows) -> np.ndarray:
 
 
 def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "") -> pd.DataFrame:
-    """Tidy results of one predictor and repeat: ``pred`` (N, horizon, 3) geodetic."""
+    """Tidy results of one predictor and repeat: ``pred`` (N, horizon, 3) geodetic.
+
+    Targets that do not exist (NaN in ``win.Y``: the last steps of partial windows) are not rows."""
     N, H = pred.shape[:2]
     err = metrics.point_errors(pred, win.Y)
     out = pd.DataFrame({
@@ -35,7 +37,8 @@ def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str 
         **{c: win.Y[..., k].ravel() for k, c in enumerate(COORDS)},
         **{k: v.ravel() for k, v in err.items()},
     })
-    return out
+    known = np.isfinite(np.asarray(win.Y, float)).all(-1).ravel()
+    return out if known.all() else out[known].reset_index(drop=True)
 
 
 def online_predictions(result, trajectories_ids, win: Windows):

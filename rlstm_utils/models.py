@@ -220,4 +220,6 @@ def predict(model: Ensemble, X, chunk: int = 4096) -> np.ndarray:
         X = X.expand(model.n_copies, *X.shape)
     with torch.no_grad():
         outs = [model(X[:, i:i + chunk]) for i in range(0, X.shape[1], chunk)]
+        if not outs:                          # no windows (a flight too short): an empty answer
+            outs = [model(X[:, :0].new_zeros((X.shape[0], 1) + tuple(X.shape[2:])))[:, :0]]
     return torch.cat(outs, 1).numpy()

@@ -53,7 +53,8 @@ class OnlineResult:
 
 def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
         record_before: bool = False, keep_final: bool = False, progress: bool = True,
-        backend: str = "auto", traj_keys=None, threads: int | None = None) -> OnlineResult:
+        backend: str = "auto", traj_keys=None, threads: int | None = None,
+        partial: bool = False) -> OnlineResult:
     """RLSTM on every (repeat r, trajectory j) pair in lockstep.
 
     ``pretrained``: LSTM ensemble with one copy per repeat; ``trajectories``:
@@ -61,17 +62,22 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     normalised arrays); ``seeds[r]`` seeds repeat r. Predictions are in each
     window's normalised units (undo with ``mu``/``sigma`` of window t - window);
     ``traj_keys[j]`` (default j) names trajectory j in the random streams;
-    ``backend``: see :func:`rlstm_utils.training.resolve_backend`.
+    ``backend``: see :func:`rlstm_utils.training.resolve_backend`. ``partial``: also predict
+    at the last steps whose later targets lie past the end (t up to n - 1; training at t
+    only ever uses points 1..t), as :func:`rlstm_utils.windows.make_windows` does with ``partial``.
     """
     backend = resolve_backend(backend)
     R, J = pretrained.n_copies, len(trajectories)
     span = first_step(cfg.window, cfg.horizon)
     wins = [as_windows(t, cfg.window, cfg.horizon) for t in trajectories]
     lengths = np.array([w.n_points for w in wins])
-    last_t = lengths - cfg.horizon                                  # last step with known targets
+    last_t = lengths - (1 if partial else cfg.horizon)              # last step with known target(s)
     copies = [(r, j) for r in range(R) for j in range(J) if last_t[j] >= span]
     rep = torch.tensor([r for r, _ in copies])
     traj = torch.tensor([j for _, j in copies])
+    if not copies:                            # no trajectory long enough: nothing to run
+        return OnlineResult({}, {}, np.array([], int), np.array([]), np.array([], int), None, [],
+                            np.zeros(0, np.int64))
     all_windows = np.ascontiguousarray(np.concatenate([w.Z for w in wins]), np.float32)
     woff = np.concatenate([[0], np.cumsum([len(w.Z) for w in wins])[:-1]]).astype(np.int64)
     # window k of trajectory j: rows (woff[j] + k) * span

@@ -111,7 +111,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
     _warn_far_from_training(frame, clean)
     predictors = build_predictors(checkpoint, wanted, cfg, frame)
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")
-    win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame)
+    win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame, partial=True)  # 18 points suffice
     results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
     results.to_csv(out / "predictions.csv", index=False)
     summary = summarise(results)

@@ -8,6 +8,7 @@ prediction is made at t = 17, for points 18 and 19 (paper Sec. III).
 """
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,25 +22,39 @@ def first_step(window: int = 15, horizon: int = 2) -> int:
     return window + horizon
 
 
-def prediction_steps(n_points: int, window: int = 15, horizon: int = 2) -> np.ndarray:
-    """Every t (1-based) with t >= window + horizon whose targets t+1..t+horizon exist.
+def stream_key(traj_id) -> int:
+    """A trajectory's random stream is keyed by its id, not its position in the file.
 
-    >>> prediction_steps(20).tolist()
-    [17, 18]
+    >>> stream_key("sim-000") == stream_key("sim-000") != stream_key("sim-001")
+    True
     """
-    return np.arange(first_step(window, horizon), n_points - horizon + 1)
+    return zlib.crc32(str(traj_id).encode())
 
 
-def eval_windows(points: np.ndarray, window: int = 15, horizon: int = 2):
+def prediction_steps(n_points: int, window: int = 15, horizon: int = 2, partial: bool = False) -> np.ndarray:
+    """Every t (1-based) with t >= window + horizon whose targets t+1..t+horizon exist
+    (``partial``: whose first target t+1 exists; the later ones may lie past the end).
+
+    >>> prediction_steps(20).tolist(), prediction_steps(20, partial=True).tolist()
+    ([17, 18], [17, 18, 19])
+    >>> prediction_steps(18).tolist(), prediction_steps(18, partial=True).tolist()
+    ([], [17])
+    """
+    return np.arange(first_step(window, horizon), n_points - (1 if partial else horizon) + 1)
+
+
+def eval_windows(points: np.ndarray, window: int = 15, horizon: int = 2, partial: bool = False):
     """Inputs and targets for every prediction step of one trajectory.
 
     ``points`` (n, d). Returns ``steps`` (N,), ``X`` (N, window, d) -- points
-    t-window+1..t -- and ``y`` (N, horizon, d) -- points t+1..t+horizon.
+    t-window+1..t -- and ``y`` (N, horizon, d) -- points t+1..t+horizon
+    (``partial``: NaN for targets past the last point).
     """
-    steps = prediction_steps(len(points), window, horizon)
+    steps = prediction_steps(len(points), window, horizon, partial)
     idx = steps[:, None] - window + np.arange(window)          # 0-based: t-window .. t-1
     tgt = steps[:, None] + np.arange(horizon)                    # 0-based: t .. t+horizon-1
-    return steps, points[idx], points[tgt]
+    padded = np.vstack([np.asarray(points, float), np.full((horizon, points.shape[1]), np.nan)])
+    return steps, points[idx], padded[tgt]
 
 
 @dataclass
@@ -74,17 +89,23 @@ class Windows:
                        self.mu[keep], self.sigma[keep], T_f, {k: v for k, v in self.points.items() if k in ids})
 
 
-def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, frame=None) -> Windows:
+def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, frame=None,
+                 partial: bool = False) -> Windows:
     """Evaluation windows of every trajectory in ``df`` (tidy schema), in file order.
 
     ``frame`` (a :mod:`~rlstm_utils.normalise` frame) supplies each window's
-    normalisation; without one, mu = 0 and sigma = 1.
+    normalisation; without one, mu = 0 and sigma = 1. ``partial`` (what
+    ``evaluate`` uses) adds the last steps whose later targets lie past the
+    trajectory's end: their missing targets are NaN and are not scored
+    (:func:`rlstm_utils.evaluate.score`), so a flight of ``window + horizon + 1``
+    points (18) is scored at t = 17 for point 18. The chapters use the paper's
+    protocol (``partial=False``).
     """
     parts, points = [], {}
     for tid, g in df.groupby("traj_id", sort=False):
         pts = g[["lat", "lon", "alt", "t"]].to_numpy(float)
         points[tid] = pts
-        steps, X, Y = eval_windows(pts, window, horizon)
+        steps, X, Y = eval_windows(pts, window, horizon, partial)
         if frame is not None:
             tw = frame.windows(pts[:, :3], window, horizon)
             mu, sigma = tw.mu[steps - window], tw.sigma[steps - window]
@@ -92,8 +113,9 @@ def make_windows(df: pd.DataFrame, window: int = 15, horizon: int = 2, frame=Non
             mu, sigma = np.zeros((len(steps), 3)), np.ones((len(steps), 3))
         parts.append((np.full(len(steps), tid, dtype=object), steps, X[..., :3], X[..., 3], Y[..., :3], mu, sigma,
                       Y[..., 3]))
-    if not parts:
-        raise DataError(f"no trajectory is long enough to evaluate (each needs > {window + horizon} points)")
+    if not parts or not sum(len(p[1]) for p in parts):
+        need = window + horizon + (1 if partial else horizon)
+        raise DataError(f"no trajectory is long enough to evaluate (each needs at least {need} points)")
     return Windows(*(np.concatenate(p) for p in zip(*parts)), points=points)
 
 

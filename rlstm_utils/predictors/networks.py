@@ -14,7 +14,7 @@ import numpy as np
 from .. import models, online
 from ..config import OnlineConfig
 from ..normalise import COORDS
-from ..windows import Windows
+from ..windows import Windows, stream_key
 from .base import check_formulation
 
 
@@ -52,12 +52,17 @@ class OnlineRLSTM:
         ids = list(dict.fromkeys(win.traj_id))
         arrays = [self.frame.windows(win.points[i][:, :len(COORDS)], self.cfg.window, self.cfg.horizon)
                   for i in ids]
+        # random streams keyed by the trajectory's id (not its position): row order never matters;
+        # partial windows (evaluate) ask for the last steps whose later targets lie past the end
+        partial = bool(np.isnan(win.Y).any())
         res = online.run(self.pretrained, arrays, self.seeds[:self.pretrained.n_copies], self.cfg,
-                         progress=self.progress)
+                         progress=self.progress, traj_keys=[stream_key(i) for i in ids], partial=partial)
         self.last_run = res
         out = np.full((self.pretrained.n_copies, len(win), self.cfg.horizon, 3), np.nan)
         index = {(tid, t): i for i, (tid, t) in enumerate(zip(win.traj_id, win.t))}
         for (r, j), p in res.predictions.items():
-            rows = [index[(ids[j], int(t))] for t in res.steps[:len(p)]]
-            out[r, rows] = p * win.sigma[rows][:, None] + win.mu[rows][:, None]
+            pairs = [(k, index.get((ids[j], int(t)))) for k, t in enumerate(res.steps[:len(p)])]
+            pairs = [(k, i) for k, i in pairs if i is not None]
+            ks, rows = [k for k, _ in pairs], [i for _, i in pairs]
+            out[r, rows] = p[ks] * win.sigma[rows][:, None] + win.mu[rows][:, None]
         return out

@@ -31,7 +31,7 @@ import numpy as np
 from .. import baselines, geo, models, online
 from ..config import OnlineConfig
 from ..normalise import TrajectoryWindows
-from ..windows import Windows
+from ..windows import Windows, stream_key
 from .base import check_formulation, future_times
 
 
@@ -213,7 +213,7 @@ class ResidualPredictor:
         ids = list(dict.fromkeys(win.traj_id))
         arrays = [self.frame.windows(win.points[i], cfg.window, cfg.horizon) for i in ids]
         res = online.run(self.model, arrays, self.seeds[:self.model.n_copies], cfg, progress=self.progress,
-                         traj_keys=[_key(i) for i in ids])
+                         traj_keys=[stream_key(i) for i in ids])
         out = np.full((self.model.n_copies, len(win), cfg.horizon, self.model.n_features), np.nan, np.float32)
         index = {(tid, t): i for i, (tid, t) in enumerate(zip(win.traj_id, win.t))}
         for (r, j), p in res.predictions.items():
@@ -221,10 +221,3 @@ class ResidualPredictor:
             out[r, rows] = p
         self.resets = {(r, ids[j]): int(n) for (r, j), n in zip(res.copies, res.resets)}
         return out
-
-
-def _key(traj_id) -> int:
-    """A trajectory's random stream is keyed by its id, not its position in the file."""
-    import zlib
-
-    return zlib.crc32(str(traj_id).encode())
