@@ -8,7 +8,13 @@ test trajectories of chapters 3-4. What runs is one
 """
 from __future__ import annotations
 
+import datetime
+import json
 import logging
+import os
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +22,7 @@ import pandas as pd
 
 from . import baselines, checkpoints, cleaning, evaluate, hints, metrics, sources
 from .config import EvalConfig, OnlineConfig
-from .errors import CheckpointError, DataError
+from .errors import CheckpointError, ConfigError, DataError
 from .normalise import COORDS
 from .predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, registry
 
@@ -88,10 +94,125 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     }).sort_values("j3d_geodesic_m")
 
 
-def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
-    """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``
-    and ``cleaning_log.csv`` into ``out``. Returns the summary."""
+RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", "run.json")   # what evaluate writes
+
+
+def check_out(out, overwrite: bool = False) -> Path:
+    """Refuse an ``--out`` that cannot hold results: a file, a folder under a file, one that
+    cannot be written, or one holding earlier results (unless ``overwrite``). Makes its parent."""
+    out = Path(out)
+    for p in (out, *out.parents):
+        if p.exists() and not p.is_dir():
+            where = "is a file" if p == out else f"is under {p}, which is a file"
+            raise ConfigError(f"--out {out} {where}; give a folder")
+    if out.is_dir():
+        earlier = [f for f in RESULTS if (out / f).exists()]
+        if earlier and not overwrite:
+            raise ConfigError(f"--out {out} holds earlier results ({', '.join(earlier)}); "
+                              f"pass --overwrite to replace them, or choose another folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot create its folder ({exc.strerror or exc})") from None
+    for p in (out, out.parent):
+        if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+            raise ConfigError(f"--out {out}: {p} is not writable")
+    return out
+
+
+def _sha256(path) -> str | None:
+    try:
+        return checkpoints.sha256(path)
+    except OSError:
+        return None
+
+
+def _checkpoint_files(checkpoint: Path) -> dict:
+    files = [checkpoint / "scaler.json"]
+    if (checkpoint / "models").is_dir():
+        files += sorted(f for f in (checkpoint / "models").iterdir() if f.is_file())
+    return {str(f.relative_to(checkpoint)): _sha256(f) for f in files if f.exists()}
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _write_json(path: Path, record: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _move_into_place(tmp: Path, out: Path, names) -> None:
+    """Move ``names`` from ``tmp`` into ``out``: the whole folder at once when ``out`` is new or
+    empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first)."""
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    for stale in ("run.json", "summary.csv"):
+        (out / stale).unlink(missing_ok=True)
+    for name in sorted(names, key=lambda n: (n in ("summary.csv", "run.json"), n == "run.json")):
+        os.replace(tmp / name, out / name)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = False,
+                  command=None) -> pd.DataFrame:
+    """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``,
+    ``cleaning_log.csv`` and ``run.json`` into ``out``. Returns the summary.
+
+    The files are written into a temporary folder beside ``out`` and moved into place only when
+    all are complete. ``out`` holding earlier results is refused unless ``overwrite``. A run that
+    fails or is interrupted leaves no ``summary.csv`` or ``predictions.csv`` in ``out`` (earlier
+    ones are removed), only ``run.json`` with the outcome and, when cleaning ran, its
+    ``cleaning_log.csv``. ``run.json`` records the command, the checkpoint and data (paths and
+    sha256), the settings, the package version, the start and end times and the outcome.
+    """
+    from . import __version__
+
+    out = check_out(out, overwrite)
     checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
+    record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
+                  data=dict(path=str(Path(data).resolve()), sha256=_sha256(data) if Path(data).is_file() else None),
+                  checkpoint=dict(path=str(checkpoint.resolve()), files=_checkpoint_files(checkpoint)),
+                  config=cfg.to_dict(), started=_now(), ended=None, outcome=None)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    try:
+        summary = _evaluate_into(data, tmp, out, checkpoint, cfg)
+        record.update(ended=_now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
+                      n_invalid=int(summary.n_invalid.sum()))
+        _write_json(tmp / "run.json", record)
+        _move_into_place(tmp, out, RESULTS)
+        return summary
+    except BaseException as exc:
+        outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
+        record.update(ended=_now(), outcome=outcome)
+        try:
+            _record_failure(tmp, out, record)
+        except OSError as write_error:
+            log.debug("could not record the failure in %s: %s", out, write_error)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _record_failure(tmp: Path, out: Path, record: dict) -> None:
+    """A failed run: no results that look current in ``out``; its cleaning log and run.json."""
+    out.mkdir(exist_ok=True)
+    for stale in ("summary.csv", "predictions.csv", "cleaning_log.csv", "run.json"):
+        (out / stale).unlink(missing_ok=True)
+    if (tmp / "cleaning_log.csv").exists():
+        os.replace(tmp / "cleaning_log.csv", out / "cleaning_log.csv")
+    _write_json(out / "run.json", record)
+
+
+def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path, cfg: EvalConfig) -> pd.DataFrame:
     log.info("checkpoint: %s", checkpoint)
     wanted = list(cfg.models or default_models())
     for name in wanted:
@@ -102,9 +223,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
     raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
     hints.unit_hints(raw)                      # logged: feet declared as metres, ms as s, ...
     clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    clog.table.to_csv(out / "cleaning_log.csv", index=False)
+    clog.table.to_csv(tmp / "cleaning_log.csv", index=False)
     if clean.empty:
         raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
     frame = checkpoints.load_scaler(checkpoint / "scaler.json")
@@ -113,7 +232,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig()) -> pd.DataFrame:
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame, partial=True)  # 18 points suffice
     results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
-    results.to_csv(out / "predictions.csv", index=False)
+    results.to_csv(tmp / "predictions.csv", index=False)
     summary = summarise(results)
-    summary.to_csv(out / "summary.csv", index=False)
+    summary.to_csv(tmp / "summary.csv", index=False)
     return summary

@@ -24,6 +24,8 @@ def add_parser(sub):
     e.add_argument("--online-iters", type=int, default=300, help="RLSTM iterations per point (paper: 300)")
     e.add_argument("--repeats", type=int, default=None, help="pretrained copies to use (default: all)")
     e.add_argument("--thin-every", type=int, default=1, help="keep every n-th report (2 for 1 s data)")
+    e.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier run in --out (otherwise refused)")
     return e
 
 
@@ -44,7 +46,7 @@ def run(args) -> int:
     cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
                      alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
                      online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every)
-    summary = user_data.evaluate_file(args.data, args.out, cfg)
+    summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite)
     print(summary.to_string(index=False))
-    print(f"wrote {args.out / 'predictions.csv'} and {args.out / 'summary.csv'}")
+    print(f"wrote {args.out / 'predictions.csv'}, {args.out / 'summary.csv'} and {args.out / 'run.json'}")
     return 0
