@@ -228,8 +228,11 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path, cfg: EvalConfig
         raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
     frame = checkpoints.load_scaler(checkpoint / "scaler.json")
     _warn_far_from_training(frame, clean)
-    predictors = build_predictors(checkpoint, wanted, cfg, frame)
     _, ck = checkpoints.load(checkpoint / "models" / "lstm")
+    if cfg.repeats is not None and cfg.repeats > ck["n_copies"]:
+        raise ConfigError(f"--repeats {cfg.repeats}: the checkpoint {checkpoint} holds {ck['n_copies']} "
+                          f"pretrained copies; choose 1..{ck['n_copies']} or leave it out for all")
+    predictors = build_predictors(checkpoint, wanted, cfg, frame)
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame, partial=True)  # 18 points suffice
     results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
     results.to_csv(tmp / "predictions.csv", index=False)

@@ -43,6 +43,9 @@ def main(argv=None) -> int:
                         format="%(levelname)s: %(message)s", stream=sys.stderr)
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
+        from .. import validate
+
+        validate.check_options(args.cmd, vars(args))   # every option's range, in one place
         return args.fn(args)
     except RLSTMError as exc:
         print(f"error: {exc}", file=sys.stderr)
