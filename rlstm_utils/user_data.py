@@ -135,7 +135,7 @@ def _checkpoint_files(checkpoint: Path) -> dict:
 
 
 def _now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def _write_json(path: Path, record: dict) -> None:
@@ -235,6 +235,11 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path, cfg: EvalConfig
     predictors = build_predictors(checkpoint, wanted, cfg, frame)
     win = evaluate.make_windows(clean, ck["window"], ck["horizon"], frame, partial=True)  # 18 points suffice
     results = evaluate.score_predictors(predictors, win).drop(columns=["dataset", "test_name"], errors="ignore")
+    # rows by trajectory id, not file order: the same data in any row order give the same files
+    first = {m: k for k, m in enumerate(dict.fromkeys(results.model))}
+    results = (results.assign(_m=results.model.map(first), _id=results.traj_id.astype(str))
+               .sort_values(["_m", "repeat", "_id", "t", "step"], kind="stable")
+               .drop(columns=["_m", "_id"]).reset_index(drop=True))
     results.to_csv(tmp / "predictions.csv", index=False)
     summary = summarise(results)
     summary.to_csv(tmp / "summary.csv", index=False)

@@ -26,8 +26,8 @@ def test_simulate_then_evaluate(quick_report, tmp_path):
     assert r.returncode == 0, r.stderr
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.model) == set(user_data.default_models())
-    assert list(summary.columns) == ["model", "kind", "n_predictions", "j3d_geodesic_m", "mae_north_m", "mae_east_m",
-                                     "mae_up_m"]
+    assert list(summary.columns) == ["model", "kind", "n_predictions", "n_invalid", "j3d_geodesic_m", "mae_north_m",
+                                     "mae_east_m", "mae_up_m"]
     pred = pd.read_csv(out / "predictions.csv")
     # every predictor (and every repeat) on the same (trajectory, t, step) rows
     per = pred.groupby(["model", "repeat"]).size()
