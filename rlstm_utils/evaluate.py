@@ -24,7 +24,9 @@ def network_predictions(model: models.Ensemble, win: Windows) -> np.ndarray:
 
 
 def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str = "") -> pd.DataFrame:
-    """Tidy results of one predictor and repeat: ``pred`` (N, horizon, 3) geodetic."""
+    """Tidy results of one predictor and repeat: ``pred`` (N, horizon, 3) geodetic.
+
+    Targets that do not exist (NaN in ``win.Y``: the last steps of partial windows) are not rows."""
     N, H = pred.shape[:2]
     err = metrics.point_errors(pred, win.Y)
     out = pd.DataFrame({
@@ -35,7 +37,8 @@ def score(pred: np.ndarray, win: Windows, model: str, repeat: int, dataset: str 
         **{c: win.Y[..., k].ravel() for k, c in enumerate(COORDS)},
         **{k: v.ravel() for k, v in err.items()},
     })
-    return out
+    known = np.isfinite(np.asarray(win.Y, float)).all(-1).ravel()
+    return out if known.all() else out[known].reset_index(drop=True)
 
 
 def online_predictions(result, trajectories_ids, win: Windows):
@@ -87,10 +90,12 @@ def frozen_results(networks: dict, physics: dict, win: Windows, dataset: str = "
 
 
 def trajectory_summary(results: pd.DataFrame) -> pd.DataFrame:
-    """One row per (model, repeat, trajectory): predictions, mean 3D error, per-axis MAE (m)."""
+    """One row per (model, repeat, trajectory): predictions, invalid ones (non-finite or off the
+    globe, left out of the means), mean 3D error and per-axis MAE (m) of the valid ones."""
     keys = [k for k in ("model", "repeat", "traj_id", "test_name") if k in results]
-    return (results.groupby(keys)
-            .agg(predictions=("j3d_geodesic_m", "size"), j3d_geodesic_m=("j3d_geodesic_m", "mean"),
+    return (results.assign(_invalid=~metrics.valid(results)).groupby(keys)
+            .agg(predictions=("j3d_geodesic_m", "size"), invalid=("_invalid", "sum"),
+                 j3d_geodesic_m=("j3d_geodesic_m", "mean"),
                  mae_north_m=("north_m", lambda v: v.abs().mean()), mae_east_m=("east_m", lambda v: v.abs().mean()),
                  mae_up_m=("jz_m", lambda v: v.abs().mean())).reset_index())
 

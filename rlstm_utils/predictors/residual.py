@@ -31,7 +31,7 @@ import numpy as np
 from .. import baselines, geo, models, online
 from ..config import OnlineConfig
 from ..normalise import TrajectoryWindows
-from ..windows import Windows
+from ..windows import Windows, stream_key
 from .base import check_formulation, future_times
 
 
@@ -237,19 +237,14 @@ class ResidualPredictor:
         cfg = self.online_cfg
         ids = list(dict.fromkeys(win.traj_id))
         arrays = [self.frame.windows(win.points[i], cfg.window, cfg.horizon) for i in ids]
+        partial = bool(np.isnan(win.Y).any())      # evaluate's partial windows: the last step of each flight
         res = online.run(self.model, arrays, self.seeds[:self.model.n_copies], cfg, progress=self.progress,
-                         traj_keys=[_key(i) for i in ids])
+                         traj_keys=[stream_key(i) for i in ids], partial=partial)
         out = np.full((self.model.n_copies, len(win), cfg.horizon, self.model.n_features), np.nan, np.float32)
         index = {(tid, t): i for i, (tid, t) in enumerate(zip(win.traj_id, win.t))}
         for (r, j), p in res.predictions.items():
-            rows = [index[(ids[j], int(t))] for t in res.steps[:len(p)]]
-            out[r, rows] = p
+            pairs = [(k, index.get((ids[j], int(t)))) for k, t in enumerate(res.steps[:len(p)])]
+            ks, rows = [k for k, i in pairs if i is not None], [i for _, i in pairs if i is not None]
+            out[r, rows] = p[ks]
         self.resets = {(r, ids[j]): int(n) for (r, j), n in zip(res.copies, res.resets)}
         return out
-
-
-def _key(traj_id) -> int:
-    """A trajectory's random stream is keyed by its id, not its position in the file."""
-    import zlib
-
-    return zlib.crc32(str(traj_id).encode())
