@@ -7,5 +7,7 @@
 * :mod:`.conflicts` -- closest-approach geometry over all pairs, error radii, the alert book;
 * :mod:`.service`   -- the service loop owning tracks, predictors and alerts, with status and summary;
 * :mod:`.scenario`  -- missions with planned encounters and near misses, and their ground truth;
-* :mod:`.cli`       -- the ``follow`` command and the scenario / SBS writers.
+* :mod:`.cli`       -- the ``follow`` command and the scenario / SBS writers;
+* :mod:`.study`     -- chapter 7's experiments: the scenario through ``follow``, scores, throughput;
+* :mod:`.plots`     -- chapter 7's figures: Fig. 1, the alert map and timeline, scores, latency.
 """

@@ -96,12 +96,17 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
 
 
 def build_service(args, alerts_out=None, learned=None) -> Service:
-    """A :class:`Service` configured from ``follow``'s arguments."""
+    """A :class:`Service` configured from ``follow``'s arguments; ``learned`` (a predictor with
+    ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
                            alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every)
     motion = _motion(args)
     radius = {motion.name: radius_for(motion, args.level, args.calibration)}
+    if learned is not None:       # its own radii, cached beside the motion model's
+        cache = None if args.calibration is None else args.calibration.with_name(
+            f"{args.calibration.stem}_{learned.name}{args.calibration.suffix}")
+        radius[learned.name] = radius_for(learned, args.level, cache)
     return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out)
 
 

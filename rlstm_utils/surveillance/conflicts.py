@@ -243,9 +243,15 @@ CAL_LAGS = (2.0, 4.0, 6.0, 8.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
 def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
     """``predictor``'s error radii at ``lags`` seconds after a report, calibrated on the tidy
     table ``df`` (training data: true positions where it has them) over every window the
-    service would see (:func:`.predict.errors_at`)."""
-    from .predict import errors_at
+    service would show it (:func:`.predict.errors_at`): a motion model sees windows of any
+    length from 2 points, a learned predictor (``kind == "learned"``) only full windows of
+    its ``window`` points."""
+    from .predict import WINDOW, errors_at
 
-    eh, ev = errors_at(predictor, df, lags)
+    if getattr(predictor, "kind", "motion") == "learned":
+        w = int(getattr(predictor, "window", WINDOW))
+        eh, ev = errors_at(predictor, df, lags, window=w, min_points=w)
+    else:
+        eh, ev = errors_at(predictor, df, lags)
     return Radius(lags=tuple(float(v) for v in lags), horizontal=tuple(calibrate_radius(eh, level).tolist()),
                   vertical=tuple(calibrate_radius(ev, level).tolist()), level=level, predictor=predictor.name)

@@ -7,7 +7,9 @@ lat/lon/alt, their times ``T`` (N, W) in seconds, and future times ``tau_f``
 lat/lon/alt. A learned online predictor may also have ``update(track_ids, X, T)``
 (called with every track's newest window before predicting) and ``window``
 (the points it needs). :func:`predict_tracks` runs the learned predictor on
-tracks long enough for it and the motion model on the rest.
+tracks long enough for it and the motion model on the rest. :class:`LearnedAdapter`
+puts a :class:`~rlstm_utils.predictors.residual.ResidualPredictor` (chapter 6's
+network over a motion prior) behind this interface.
 
 The motion models are those of :mod:`rlstm_utils.baselines`; they assume the
 next reports come at the window's mean interval, so :func:`predict_at` asks
@@ -57,6 +59,29 @@ class MotionPredictor:
 
     def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
         return predict_at(self.model, X, T, tau_f)
+
+
+class LearnedAdapter:
+    """A predictor with ``predict_at(X, T, tau_f) -> (R, N, H, 3)`` (one prediction per repeat, as
+    :meth:`~rlstm_utils.predictors.residual.ResidualPredictor.predict_at` returns) behind the
+    service's interface: ``predict_at`` returns (N, H, 3), the mean over the repeats (``repeat=None``)
+    or one repeat. The service only asks it for full windows of ``window`` points (tracks with
+    ``window + HORIZON`` points); :func:`.conflicts.calibrate` calibrates it on those windows only.
+    """
+
+    kind = "learned"
+
+    def __init__(self, predictor, repeat: int | None = None, name: str | None = None):
+        self.predictor, self.repeat = predictor, repeat
+        self.name = name or getattr(predictor, "name", type(predictor).__name__.lower())
+        model = getattr(predictor, "model", None)
+        self.window = int(getattr(model, "window", WINDOW))
+
+    def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+        out = np.asarray(self.predictor.predict_at(X, T, tau_f), float)
+        if out.ndim == 3:                  # already one prediction per window
+            return out
+        return out.mean(0) if self.repeat is None else out[self.repeat]
 
 
 def motion(name: str, **params) -> MotionPredictor:
@@ -131,9 +156,10 @@ def online_windows(df, window: int = WINDOW, min_points: int = 2):
 
 
 def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
-              truth: bool = True) -> tuple[np.ndarray, np.ndarray]:
+              truth: bool = True, min_points: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal and vertical errors (n, len(lags)) of ``predictor`` on a tidy table,
-    at ``lags`` seconds after each report, over every window the service would see.
+    at ``lags`` seconds after each report, over every window the service would see
+    (windows of at least ``min_points`` points).
 
     The target is the true position (``*_true`` columns, when ``truth`` and present;
     otherwise the reports) linearly interpolated at the future time; futures past a
@@ -143,7 +169,7 @@ def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
     df = df.reset_index(drop=True)
     lags = np.asarray(lags, float)
     eh, ev = [], []
-    for _, X, T, rows in online_windows(df, window):
+    for _, X, T, rows in online_windows(df, window, min_points):
         tau = np.broadcast_to(lags, (len(T), len(lags)))
         pred = predictor.predict_at(X, T, tau)
         target = np.full(pred.shape, np.nan)
@@ -181,6 +207,7 @@ __all__ = [
     "HORIZON",
     "LOOKAHEAD_S",
     "WINDOW",
+    "LearnedAdapter",
     "MotionPredictor",
     "Predictor",
     "errors_at",

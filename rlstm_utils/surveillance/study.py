@@ -1,0 +1,163 @@
+"""The chapter's experiments: the encounter scenario through ``follow``, scored against the truth, and throughput.
+
+* :func:`follow` runs the ``follow`` command itself (the package's own argument
+  parser and :func:`.cli.run`) on an SBS file and returns its alerts and summary;
+* :func:`score_table` puts :func:`.scenario.score` of many runs side by side,
+  :func:`aggregate` sums them over scenario seeds;
+* :func:`traffic` and :func:`measure` are the load of ``benchmarks/follow_throughput.py``
+  (straight-flying UAVs reporting every 2 s) and one measurement of the whole chain;
+* :data:`PROFILES` says how much of each the chapter does.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import simulate
+from . import feed, sbs, scenario
+from .service import Service, ServiceConfig
+
+PROFILES = {
+    "paper": dict(scenarios=5,                       # encounter scenarios (seeds seed, seed+1, ...)
+                  uavs=(50, 200, 800, 1600),         # traffic sizes for the latency measurement
+                  feed_s=40.0),                      # feed seconds per size
+    "quick": dict(scenarios=1, uavs=(50, 200, 800), feed_s=10.0),
+}
+
+
+def settings(profile: str) -> dict:
+    """The chapter's settings for ``profile`` (``paper`` or ``quick``)."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
+    return dict(PROFILES[profile])
+
+
+@dataclass
+class Run:
+    """One ``follow`` run: its detector label, level, alert records and summary JSON."""
+    label: str
+    level: float
+    alerts: list = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+
+def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned=None, label: str | None = None,
+           extra: tuple = ()) -> Run:
+    """``python -m rlstm_utils follow --replay sbs_path --predictor P --level L`` (alerts, summary and
+    the calibrated radii written to ``out_dir``), with ``learned`` plugged in as :func:`.cli.run` allows."""
+    from ..cli import parser
+    from . import cli
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    label = label or (predictor if learned is None else f"{learned.name}+{predictor}")
+    stem = f"{label}_{level:g}"
+    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--level", str(level),
+            "--alerts", str(out / f"alerts_{stem}.jsonl"), "--status", str(out / f"status_{stem}.json"),
+            "--calibration", str(out / f"radius_{predictor}_{level:g}.json"), "--status-every", "0", *extra]
+    args = parser().parse_args(argv)
+    code = cli.run(args, learned=learned)
+    if code != 0:
+        raise RuntimeError(f"follow exited {code}: {' '.join(argv)}")
+    alerts = [json.loads(line) for line in (out / f"alerts_{stem}.jsonl").read_text().splitlines() if line]
+    return Run(label, level, alerts, json.loads((out / f"status_{stem}.json").read_text()))
+
+
+def origin_of(sbs_path) -> tuple[float, float]:
+    """Latitude and longitude of the first report of an SBS file: the origin of the service's grid."""
+    first = next(r for r in feed.replay(sbs_path) if isinstance(r, sbs.Position))
+    return first.lat, first.lon
+
+
+def alerts_frame(alerts, truth: pd.DataFrame | None = None, before_s: float = 120.0) -> pd.DataFrame:
+    """Alert records as a table: ``t_s`` (seconds from the scenario start), ``pair`` (sorted hex idents),
+    and, with ``truth``, ``true`` -- the pair really loses separation and the record lies between
+    ``before_s`` before that loss and its end (how :func:`.scenario.score` matches a ``new`` alert)."""
+    al = pd.DataFrame(list(alerts), columns=["t", "a", "b", "state", "sub_airspace", "time_to_conflict_s",
+                                             "predictor", "id"])
+    al["t_s"] = (pd.to_datetime(al.t, utc=True) - pd.Timestamp(sbs.DEFAULT_BASE)).dt.total_seconds()
+    al["pair"] = [tuple(sorted(p)) for p in zip(al.a, al.b)]
+    if truth is not None:
+        los = truth[truth.los]
+        spans = {tuple(sorted(p)): (s - before_s, e) for p, s, e in
+                 zip(zip(los.a_hex, los.b_hex), los.los_start, los.los_end)}
+        al["true"] = [p in spans and spans[p][0] <= t <= spans[p][1] for p, t in zip(al.pair, al.t_s)]
+    return al
+
+
+def score_table(runs, truth: pd.DataFrame, warning_s: float = 15.0, seed=None) -> pd.DataFrame:
+    """One row per run: :func:`.scenario.score`'s totals, the latency per report (p50, p99) and the
+    error radius at 10 and 30 s of each predictor it used."""
+    rows = []
+    for r in runs:
+        totals, _ = scenario.score(r.alerts, truth, warning_s=warning_s)
+        radius = {name: dict(zip(rad["lags"], rad["horizontal"])) for name, rad in r.summary["radius"].items()}
+        rows.append({"detector": r.label, "level": r.level, **({} if seed is None else {"seed": seed}), **totals,
+                     "latency_p50_ms": r.summary["latency_ms"]["p50"], "latency_p99_ms": r.summary["latency_ms"]["p99"],
+                     "radius_10s_m": max((v.get(10.0, 0.0) for v in radius.values()), default=0.0),
+                     "radius_30s_m": max((v.get(30.0, 0.0) for v in radius.values()), default=0.0)})
+    return pd.DataFrame(rows)
+
+
+def aggregate(scores: pd.DataFrame) -> pd.DataFrame:
+    """Per (detector, level), summed over scenario seeds: losses, alerted, alerted with the warning,
+    alert encounters and false alerts; recall over all losses; the least and the median warning."""
+    g = scores.groupby(["detector", "level"], sort=False)
+    out = g[["losses", "alerted", "alerted_by_warning", "alert_encounters", "false_alerts"]].sum()
+    out.insert(2, "recall", out.alerted / out.losses)
+    out["warning_s_min"] = g.warning_s_min.min()
+    out["warning_s_median"] = g.warning_s_median.median()
+    out["scenarios"] = g.size()
+    return out.reset_index()
+
+
+INTERVAL_S = 2.0
+
+
+def traffic(n: int, feed_s: float, seed: int = 0) -> pd.DataFrame:
+    """``n`` straight-flying UAVs reporting every ~2 s for ``feed_s`` seconds, in the tidy schema
+    (about one UAV per 0.25 km^2, 8-25 m/s, 2.5 m GNSS noise)."""
+    rng = np.random.default_rng(seed)
+    half = 250.0 * np.sqrt(n)                          # ~ one UAV per 0.25 km^2
+    k = int(feed_s / INTERVAL_S)
+    t = rng.uniform(0, INTERVAL_S, (n, 1)) + INTERVAL_S * np.arange(k) + rng.uniform(-0.2, 0.2, (n, k))
+    heading, speed = rng.uniform(0, 2 * np.pi, n), rng.uniform(8, 25, n)
+    x = rng.uniform(-half, half, (n, 1)) + (speed * np.cos(heading))[:, None] * t + rng.normal(0, 2.5, (n, k))
+    y = rng.uniform(-half, half, (n, 1)) + (speed * np.sin(heading))[:, None] * t + rng.normal(0, 2.5, (n, k))
+    z = rng.uniform(40, 150, (n, 1)) + rng.normal(0, 1.0, (n, k))
+    mpd_n, mpd_e = 110_959.0, 90_164.0                 # metres per degree at 36 N
+    lat0, lon0, _ = simulate.CENTRE
+    ids = np.repeat([f"u{i:05d}" for i in range(n)], k)
+    return pd.DataFrame({"traj_id": ids, "flight_id": ids, "t": t.ravel(), "lat": lat0 + y.ravel() / mpd_n,
+                         "lon": lon0 + x.ravel() / mpd_e, "alt": z.ravel()})
+
+
+def measure(n: int, feed_s: float, motion, radius, learned=None) -> dict:
+    """Feed :func:`traffic` (``n`` UAVs, ``feed_s`` seconds) as SBS lines through :meth:`Service.step`
+    as fast as possible: the realtime factor (feed seconds per wall second; >= 1 keeps up), reports
+    per second, latency per report and per batch (ms), pairs probed per batch, alerts raised.
+    ``radius``: error radii per predictor name."""
+    lines = list(sbs.to_sbs(traffic(n, feed_s), callsign_every=10 ** 9))
+    service = Service(ServiceConfig(status_every_s=0), motion=motion, learned=learned, radius=radius)
+    t0 = time.perf_counter()
+    for line in lines:
+        service.step(line)
+    service.finish()
+    wall = time.perf_counter() - t0
+    s = service.summary()
+    return {"uavs": n, "reports": s["reports"], "wall_s": round(wall, 2), "realtime_factor": round(feed_s / wall, 2),
+            "keeps_up": feed_s / wall >= 1.0, "reports_per_s": round(s["reports"] / wall),
+            "latency_p50_ms": s["latency_ms"]["p50"], "latency_p95_ms": s["latency_ms"]["p95"],
+            "latency_p99_ms": s["latency_ms"]["p99"], "batch_p50_ms": s["batch_ms"]["p50"],
+            "batch_p99_ms": s["batch_ms"]["p99"],
+            "pairs_probed_per_batch": round(s["probed_pairs"] / max(s["batches"], 1)),
+            "alerts": s["alerts"].get("new", 0)}
+
+
+__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "follow", "measure", "origin_of",
+           "score_table", "settings", "traffic"]
