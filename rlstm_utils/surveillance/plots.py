@@ -228,7 +228,8 @@ def scores(table: pd.DataFrame, title: str = ""):
     for ax, lab in zip(axes, ("false alerts (alert encounters with no loss)", "warning before closest approach (s)")):
         ax.set_xticks(np.arange(len(dets)), dets)
         ax.set_ylabel(lab)
-        ax.legend(fontsize=7)
+        ax.set_ylim(0, 1.35 * max(ax.get_ylim()[1], 1.0))      # room for the legend above the bars
+        ax.legend(fontsize=7, ncol=2, loc="upper left")
     fig.suptitle(title or "Detectors against the truth", fontsize=11)
     fig.tight_layout()
     return fig
@@ -247,6 +248,10 @@ def latency(table: pd.DataFrame, interval_s: float = 2.0, title: str = ""):
     b.axhline(1.0, ls="--", color="tab:red", lw=1, label="keeps up (= 1)")
     a.set(xscale="log", yscale="log", xlabel="UAVs followed", ylabel="latency per report (ms)")
     b.set(xscale="log", yscale="log", xlabel="UAVs followed", ylabel="feed seconds per wall second")
+    counts = sorted(table.uavs.unique())
+    for ax in (a, b):
+        ax.set_xticks(counts, [f"{n:,}" for n in counts])
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
     a.legend(fontsize=7, ncol=2)
     b.legend(fontsize=7)
     fig.suptitle(title or "Latency against the number of UAVs", fontsize=11)

@@ -116,6 +116,18 @@ def aggregate(scores: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def findings(scores: pd.DataFrame, warning_s: float = 15.0) -> str:
+    """The :func:`aggregate` table in words (Markdown): per detector and level the recall, the warning
+    and the false alerts; then the detector with the fewest false alerts at the best recall."""
+    lines = [f"* **{r.detector}** at level {r.level:g}: {r.alerted}/{r.losses} losses alerted, "
+             f"{r.alerted_by_warning} of them >= {warning_s:g} s ahead (least {r.warning_s_min:.1f} s, median "
+             f"{r.warning_s_median:.1f} s); {r.false_alerts} false of {r.alert_encounters} alert encounters"
+             for r in scores.itertuples()]
+    best = scores[scores.recall == scores.recall.max()].sort_values("false_alerts").iloc[0]
+    return "\n".join(lines) + (f"\n\nFewest false alerts at the best recall ({best.recall:.0%}): **{best.detector}** "
+                               f"at level {best.level:g}, {best.false_alerts}.")
+
+
 INTERVAL_S = 2.0
 
 
@@ -159,5 +171,5 @@ def measure(n: int, feed_s: float, motion, radius, learned=None) -> dict:
             "alerts": s["alerts"].get("new", 0)}
 
 
-__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "follow", "measure", "origin_of",
+__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "findings", "follow", "measure", "origin_of",
            "score_table", "settings", "traffic"]
