@@ -71,6 +71,12 @@ def library():
     return lib
 
 
+def default_threads(threads: int | None = None) -> int:
+    """``threads``, else ``RLSTM_THREADS`` (the report sets it for datasets run side by side, so two
+    processes do not oversubscribe the cores), else every core."""
+    return max(1, int(threads or os.environ.get("RLSTM_THREADS") or os.cpu_count() or 1))
+
+
 def available() -> bool:
     return library() is not None
 
@@ -108,7 +114,7 @@ def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None 
     rc = lib.rlstm_train(ARCH_CODES[model.arch], E, params.shape[1], _ptr(params), _ptr(m), _ptr(v),
                          opt.steps, _ptr(data), _ptr(starts, ctypes.c_int64), n_steps, model.n_features,
                          model.hidden, model.window, model.horizon, opt.lr, opt.betas[0], opt.betas[1],
-                         opt.eps, _ptr(losses), max(1, int(threads or os.cpu_count() or 1)),
+                         opt.eps, _ptr(losses), default_threads(threads),
                          float(clip), _ptr(flags, ctypes.c_int))
     if rc:
         raise MemoryError("native kernels could not allocate their buffers")

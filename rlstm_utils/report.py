@@ -31,7 +31,14 @@ from . import paths, profiles
 from .checkpoints import git_commit
 from .errors import ReportError
 
-NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond")
+NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond",
+             "07_surveillance")
+ONCE = {"07_surveillance": "uav-sim"}     # chapters that do not depend on the dataset: run with this one only
+
+
+def notebooks_for(dataset: str, notebooks=NOTEBOOKS) -> tuple:
+    """The chapters a dataset's run executes (a dataset-independent chapter runs once)."""
+    return tuple(n for n in notebooks if ONCE.get(n, dataset) == dataset)
 PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pyproj", "filterpy",
             "papermill", "nbconvert", "rlstm-utils")
 
@@ -50,6 +57,7 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
     parameters = dict(dataset=dataset, profile=profile, reports_root=str(out),
                       data_root=str(data_root) if data_root else "", **(params or {}))
     timings = {}
+    notebooks = notebooks_for(dataset, notebooks)
     for k, name in enumerate(notebooks):
         target = folder / f"{name}.ipynb"
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
@@ -118,7 +126,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
     for ds in datasets:
-        for name in NOTEBOOKS:
+        for name in notebooks_for(ds):
             _convert(out / ds / f"{name}.ipynb")
     total = time.perf_counter() - started
     manifest = dict(
@@ -166,7 +174,8 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
                     cmd += ["--params", json.dumps(params)]
                 if source:
                     cmd += ["--notebooks", str(source)]
-                running[ds] = subprocess.Popen(cmd, start_new_session=True)
+                env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // min(jobs, len(datasets))))}
+                running[ds] = subprocess.Popen(cmd, start_new_session=True, env=env)
             time.sleep(0.5)
             for ds, proc in list(running.items()):
                 if proc.poll() is None:

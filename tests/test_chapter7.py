@@ -1,13 +1,9 @@
 """Chapter 7 (the surveillance system): the notebook headless, Fig. 2's diagram, the learned-predictor adapter."""
-import json
-import os
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
-from rlstm_utils import baselines, diagrams, models, paths
+from rlstm_utils import baselines, diagrams, models
 from rlstm_utils.predictors.residual import LocalFrame, ResidualPredictor
 from rlstm_utils.surveillance import conflicts, predict, scenario, study
 from rlstm_utils.surveillance.service import Service, ServiceConfig
@@ -90,25 +86,4 @@ def test_study_scores_and_aggregate(tmp_path):
     assert "**cv** at level 0" in study.findings(agg)
 
 
-@pytest.mark.slow
-def test_notebook_07_runs_in_the_quick_profile(tmp_path):
-    import papermill as pm
-
-    out = tmp_path / "07.ipynb"
-    env_path = os.environ.get("PYTHONPATH", "")
-    os.environ["PYTHONPATH"] = str(paths.PROJECT_ROOT) + (os.pathsep + env_path if env_path else "")
-    try:
-        pm.execute_notebook(str(Path(paths.NOTEBOOKS) / "07_surveillance.ipynb"), str(out),
-                            parameters=dict(profile="quick", data_root=str(tmp_path / "data"),
-                                            reports_root=str(tmp_path / "reports")),
-                            cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3")
-    finally:
-        os.environ["PYTHONPATH"] = env_path
-    results = tmp_path / "reports" / "results" / "uav-sim"
-    scores = pd.read_csv(results / "surveillance_scores.csv")
-    assert set(scores.detector) >= {"cv", "kf"} and set(scores.level) == {0.0, 0.9}
-    assert (scores.recall == 1.0).all()
-    assert (results / "surveillance_latency.csv").exists()
-    assert json.loads((results / "surveillance_07.json").read_text())["profile"] == "quick"
-    for name in ("fig1_surveillance_system", "fig_surveillance_alert_timeline", "fig_surveillance_latency"):
-        assert (tmp_path / "reports" / "figures" / f"{name}_uav-sim.png").exists()
+# The chapter itself runs headless in the quick report (tests/test_report.py), like every chapter.

@@ -25,8 +25,8 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
     assert (out / "static" / "mathjax-tex-svg.js").stat().st_size > 1_000_000      # equations render offline
     assert '<script src="../static/mathjax-tex-svg.js">' in (out / "uav-sim" / "03_baselines.html").read_text()
     for ds in paths.DATASETS:
-        assert list(manifest["wall_s"][ds]) == list(report.NOTEBOOKS)
-        for nb in report.NOTEBOOKS:
+        assert list(manifest["wall_s"][ds]) == list(report.notebooks_for(ds))
+        for nb in report.notebooks_for(ds):
             assert (out / ds / f"{nb}.ipynb").exists() and (out / ds / f"{nb}.nocode.html").exists()
             assert f"{ds}/{nb}.nocode.html" in index
         for fig in FIGS:
@@ -44,7 +44,7 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
 
 def test_executed_notebooks_have_no_errors_and_the_sources_no_outputs(quick_report):
     for ds in paths.DATASETS:
-        for nb in report.NOTEBOOKS:
+        for nb in report.notebooks_for(ds):
             executed = nbformat.read(quick_report["out"] / ds / f"{nb}.ipynb", as_version=4)
             errors = [o for c in executed.cells if c.cell_type == "code" for o in c.get("outputs", [])
                       if o.get("output_type") == "error"]
@@ -53,7 +53,8 @@ def test_executed_notebooks_have_no_errors_and_the_sources_no_outputs(quick_repo
         source = nbformat.read(paths.NOTEBOOKS / f"{nb}.ipynb", as_version=4)
         assert all(not c.get("outputs") for c in source.cells if c.cell_type == "code"), nb
         tagged = [c for c in source.cells if "parameters" in c.metadata.get("tags", [])]
-        assert len(tagged) == 1 and "dataset: str" in tagged[0].source and "profile: str" in tagged[0].source
+        assert len(tagged) == 1 and "profile: str" in tagged[0].source
+        assert nb in report.ONCE or "dataset: str" in tagged[0].source
 
 
 def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):

@@ -5,10 +5,20 @@ from __future__ import annotations
 def add_parser(sub):
     from ..surveillance import cli
 
-    return cli.add_parser(sub)
+    p = cli.add_parser(sub)
+    p.add_argument("--learned", action="store_true",
+                   help="also run this project's learned predictor (res-rlstm, frozen, formulation 'at'; trained "
+                        "on first use and cached) on tracks with enough points; the motion model covers the rest")
+    return p
 
 
 def run(args) -> int:
     from ..surveillance import cli
 
-    return cli.run(args, learned=None)
+    learned = None
+    if args.learned:
+        from ..beyond import load_default
+        from ..surveillance.predict import LearnedAdapter
+
+        learned = LearnedAdapter(load_default("at"))
+    return cli.run(args, learned=learned)

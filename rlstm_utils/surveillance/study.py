@@ -23,9 +23,9 @@ from . import feed, sbs, scenario
 from .service import Service, ServiceConfig
 
 PROFILES = {
-    "paper": dict(scenarios=5,                       # encounter scenarios (seeds seed, seed+1, ...)
+    "paper": dict(scenarios=3,                       # encounter scenarios (seeds seed, seed+1, ...)
                   uavs=(50, 200, 800, 1600),         # traffic sizes for the latency measurement
-                  feed_s=40.0),                      # feed seconds per size
+                  feed_s=20.0),                      # feed seconds per size (longer: benchmarks/follow_throughput.py)
     "quick": dict(scenarios=1, uavs=(50, 200, 800), feed_s=10.0),
 }
 
