@@ -10,9 +10,9 @@ from rlstm_utils import paths, user_data
 pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
 
-def cli(*args):
+def cli(*args, env=None):
     return subprocess.run([sys.executable, "-m", "rlstm_utils", *map(str, args)], capture_output=True,
-                          text=True, cwd=paths.PROJECT_ROOT)
+                          text=True, cwd=paths.PROJECT_ROOT, env=env)
 
 
 def test_simulate_then_evaluate(quick_report, tmp_path):
@@ -27,7 +27,7 @@ def test_simulate_then_evaluate(quick_report, tmp_path):
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.model) == set(user_data.default_models())
     assert list(summary.columns) == ["model", "kind", "n_predictions", "n_invalid", "j3d_geodesic_m", "mae_north_m",
-                                     "mae_east_m", "mae_up_m"]
+                                     "mae_east_m", "mae_up_m", "formulation"]
     pred = pd.read_csv(out / "predictions.csv")
     # every predictor (and every repeat) on the same (trajectory, t, step) rows
     per = pred.groupby(["model", "repeat"]).size()
@@ -60,4 +60,22 @@ def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_rep
     cli("simulate", "--out", csv, "--n-trajectories", 2)
     r = cli("evaluate", "--data", csv, "--out", tmp_path / "o", "--models", "cv",
             "--checkpoint", quick_report["data"] / "processed" / "adsb-real")
-    assert r.returncode == 0 and "standard deviations" in r.stderr
+    assert r.returncode == 0 and "km from the centre" in r.stderr
+
+
+def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
+    """No data/processed, no cache: the learned predictor trains on first use on the bundled data."""
+    import os
+
+    csv = tmp_path / "uavs.csv"
+    assert cli("simulate", "--out", csv, "--seed", 4, "--n-trajectories", 3).returncode == 0
+    env = {**os.environ, "RLSTM_CACHE": str(tmp_path / "cache")}
+    for formulation in ("next", "at"):
+        out = tmp_path / formulation
+        r = cli("evaluate", "--data", csv, "--out", out, "--formulation", formulation, env=env)
+        assert r.returncode == 0, r.stderr
+        summary = pd.read_csv(out / "summary.csv")
+        assert set(summary.model) == set(user_data.default_models(checkpoint=False))
+        assert set(summary.kind) == {"learned", "motion"} and set(summary.formulation) == {formulation}
+        assert summary.n_invalid.sum() == 0
+    assert (tmp_path / "cache" / "rlstm_utils").is_dir()

@@ -26,7 +26,7 @@ PROFILES = {
     "paper": dict(scenarios=3,                       # encounter scenarios (seeds seed, seed+1, ...)
                   uavs=(50, 200, 800, 1600),         # traffic sizes for the latency measurement
                   feed_s=20.0),                      # feed seconds per size (longer: benchmarks/follow_throughput.py)
-    "quick": dict(scenarios=1, uavs=(50, 200, 800), feed_s=10.0),
+    "quick": dict(scenarios=1, uavs=(50, 200), feed_s=6.0),
 }
 
 
