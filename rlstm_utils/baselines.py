@@ -1,8 +1,11 @@
 r"""Motion-model predictors: what surveillance trackers in service use.
 
-Each sees exactly what the networks see -- the last ``window`` reports
-(lat, lon, alt and their times) -- and predicts the next ``horizon`` reports.
-The time of a future report is not known in advance; every predictor
+Each reads the same last ``window`` reports as the networks, but not the same
+inputs: the paper's networks get the positions only (lat, lon, alt), while the
+motion models also use the **report times** (to estimate velocities in m/s and
+place the next reports) -- information the networks do not have (chapter 6
+gives it to a network too). Each predicts the next ``horizon`` reports.
+The time of a future report is not known in advance; every motion model
 assumes the next reports come at the window's mean interval
 :math:`\bar{\Delta}`, i.e. at :math:`\tau_h = h \bar{\Delta}` after the last.
 Positions are handled in the local East-North-Up frame of the last report.

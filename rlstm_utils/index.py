@@ -58,10 +58,19 @@ def _claims(out: Path, ds: str) -> str:
     f = out / "results" / ds / "paper_claims.csv"
     if not f.exists():
         return ""
-    c = pd.read_csv(f)
+    c = pd.read_csv(f, keep_default_na=False)
+    css = {"supported": "yes", "not supported": "no", "not testable": "na"}
+
+    def verdict(r) -> str:      # older files have only the boolean ``supported``
+        v = getattr(r, "verdict", "") or ("supported" if str(r.supported) == "True" else "not supported")
+        note = getattr(r, "note", "")
+        cls = css.get(v, "na")
+        return (f"<td class={cls}{' style=color:#777' if cls == 'na' else ''}>{html.escape(v)}"
+                + (f"<br><small>{html.escape(str(note))}</small>" if note else "") + "</td>")
+
     rows = "".join(
         f"<tr><td>{html.escape(r.claim)}</td><td>{html.escape(str(r.paper))}</td><td>{html.escape(str(r.ours))}</td>"
-        f"<td class={'yes' if r.supported else 'no'}>{'supported' if r.supported else 'not supported'}</td></tr>"
+        f"{verdict(r)}</tr>"
         for r in c.itertuples())
     return ("<h3>The paper's claims against these runs</h3><table><tr><th>claim</th><th>paper</th>"
             f"<th>ours (T1..T7)</th><th>verdict</th></tr>{rows}</table>")
