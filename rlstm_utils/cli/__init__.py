@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
-import signal
 import sys
 
 from ..errors import RLSTMError
@@ -33,7 +32,9 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _sigterm(signum, frame):
+def on_sigterm(signum, frame):
+    """SIGTERM ends a run like Ctrl-C: one message, exit 130, no results that look complete.
+    Installed by ``python -m rlstm_utils`` before anything else is imported."""
     raise KeyboardInterrupt
 
 
@@ -41,7 +42,6 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s", stream=sys.stderr)
     log.setLevel(logging.DEBUG if args.verbose else logging.INFO)     # ours at INFO, other libraries' warnings
-    previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         from .. import validate
 
@@ -53,5 +53,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+
+
+def console() -> int:
+    """The ``rlstm`` command (``[project.scripts]``): :func:`main` with SIGTERM handled."""
+    import signal
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    return main()
