@@ -233,7 +233,7 @@ def _check_ids(df: pd.DataFrame, path: Path, line_of) -> None:
 
 
 def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: str = "m",
-             traj_id: str | None = None) -> pd.DataFrame:
+             traj_id: str | None = None, time_origin=None) -> pd.DataFrame:
     """Read a user's CSV into the tidy schema.
 
     ``columns`` maps *file* column names to schema names, e.g.
@@ -242,7 +242,9 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     ``"s"``, ``"ms"`` or ``"datetime"`` (ISO strings); ``alt_unit`` is ``"m"`` or
     ``"ft"``. Without a ``traj_id`` column each ``flight_id`` is one trajectory.
     Identifiers are read as text. Every error is a :class:`DataError` naming the
-    file, the column and the file line (the header is line 1).
+    file, the column and the file line (the header is line 1). With ``"datetime"``,
+    ``t`` counts seconds from ``time_origin`` (a UTC timestamp; default: the file's
+    earliest report -- :mod:`rlstm_utils.scale` passes one origin for all files of an archive).
     """
     path, columns = Path(path), dict(columns or {})
     if time_unit not in TIME_UNITS:
@@ -272,7 +274,7 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
             pos = int(np.flatnonzero(bad.to_numpy())[0])
             raise DataError(f"unreadable time {df['t'][bad].iloc[0]!r}", file=path, column="t",
                             line=line_of(pos))
-        df["t"] = (ts - ts.min()).dt.total_seconds()
+        df["t"] = (ts - (ts.min() if time_origin is None else pd.Timestamp(time_origin))).dt.total_seconds()
     out = validate(df, file=path, line_of=line_of)
     if time_unit == "ms":
         out["t"] = out["t"] / 1000.0

@@ -133,6 +133,8 @@ def _option_rules() -> dict:
         "evaluate": {
             "online_iters": _int(1), "repeats": _int(1, "an integer >= 1 (left out: every copy)", special=_GIVEN),
             "thin_every": _int(1),
+            "partition_flights": _int(1, "an integer >= 1 (left out: 50)", special=_GIVEN),
+            "workers": _int(1, "an integer >= 1 (left out: 2)", special=_GIVEN, hi=256),
         },
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
         "report": {"jobs": _int(1, hi=64)},

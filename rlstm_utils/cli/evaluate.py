@@ -10,7 +10,9 @@ from ..predictors import registry
 
 def add_parser(sub):
     e = sub.add_parser("evaluate", help=__doc__.split(": ", 1)[1])
-    e.add_argument("--data", required=True, type=Path, help="CSV with columns traj_id/flight_id, t, lat, lon, alt")
+    e.add_argument("--data", required=True, type=Path,
+                   help="CSV with columns traj_id/flight_id, t, lat, lon, alt; or a folder or a glob "
+                        "('archive/*.parquet') of CSV/Parquet files, evaluated in partitions of whole flights")
     e.add_argument("--out", required=True, type=Path,
                    help="folder for predictions.csv, summary.csv, cleaning_log.csv")
     e.add_argument("--column", action="append", default=[], metavar="FILE_NAME=SCHEMA_NAME",
@@ -27,6 +29,12 @@ def add_parser(sub):
     e.add_argument("--online-iters", type=int, default=300, help="RLSTM iterations per point (paper: 300)")
     e.add_argument("--repeats", type=int, default=None, help="pretrained copies to use (default: all)")
     e.add_argument("--thin-every", type=int, default=1, help="keep every n-th report (2 for 1 s data)")
+    e.add_argument("--scheduler", default=None, metavar="local|tcp://HOST:PORT",
+                   help="run the partitions on Dask: local (a LocalCluster here) or a running scheduler's "
+                        "address; default: in this process (docs/scale.md)")
+    e.add_argument("--partition-flights", type=int, default=None, metavar="N",
+                   help="whole flights per partition (one task each; default 50); writes predictions/part-*.parquet")
+    e.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local (default 2)")
     e.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier run in --out (otherwise refused)")
     return e
@@ -50,7 +58,28 @@ def run(args) -> int:
                      alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
                      online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every,
                      formulation=args.formulation)
+    if scale_requested(args):
+        from .. import scale
+        from ..scale import cost
+
+        summary, record = scale.evaluate_partitioned(args.data, args.out, cfg, overwrite=args.overwrite,
+                                                     scheduler=args.scheduler, workers=args.workers,
+                                                     partition_flights=args.partition_flights)
+        print(summary.to_string(index=False))
+        print("\n".join(cost.lines(record["scale"]["cost"], record["scale"]["estimate"])))
+        print(f"wrote {args.out / 'predictions'}/part-*.parquet, {args.out / 'summary.csv'} and "
+              f"{args.out / 'run.json'}")
+        return 0
     summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite)
     print(summary.to_string(index=False))
     print(f"wrote {args.out / 'predictions.csv'}, {args.out / 'summary.csv'} and {args.out / 'run.json'}")
     return 0
+
+
+def scale_requested(args) -> bool:
+    """The partitioned path (rlstm_utils.scale): --scheduler, --partition-flights, or a folder/glob."""
+    if args.workers is not None and args.scheduler is None:
+        raise ConfigError("--workers sizes a --scheduler local cluster; add --scheduler local")
+    from ..scale import wants_scale
+
+    return wants_scale(args.data, args.scheduler, args.partition_flights)

@@ -1,0 +1,15 @@
+"""Beyond one machine: ``evaluate`` over partitions of whole flights, in-process or on Dask.
+
+* :mod:`.inputs` -- a file, a folder or a glob of CSV/Parquet files, indexed and split into
+  partitions of whole flights (a new Parquet reader beside :func:`rlstm_utils.sources.read_csv`);
+* :mod:`.task` -- one partition: cleaning and every predictor in lockstep, as ``evaluate`` does;
+* :mod:`.cluster` -- ``--scheduler``: none, ``local`` (a ``LocalCluster``) or ``tcp://HOST:PORT``;
+* :mod:`.run` -- the orchestration: models shipped once, a progress bar, atomic outputs
+  (``predictions/part-*.parquet``, ``summary.csv``, ``cleaning_log.csv``, ``run.json``);
+* :mod:`.cost` -- model-iterations per second and the cluster size an archive needs.
+
+Results do not depend on where or in how many partitions they ran (``docs/scale.md``).
+"""
+from .run import evaluate_partitioned, read_predictions, wants_scale
+
+__all__ = ["evaluate_partitioned", "read_predictions", "wants_scale"]

@@ -1,0 +1,235 @@
+"""``evaluate`` over partitions of flights, in-process or on Dask, with the outputs of ``user_data`` made atomic."""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import pickle
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from .. import user_data
+from ..errors import CheckpointError, ConfigError, DataError
+from ..predictors import registry
+from . import cluster, cost, inputs, task
+
+log = logging.getLogger(__name__)
+
+RESULTS = ("predictions", "summary.csv", "cleaning_log.csv", "run.json")   # predictions/part-*.parquet
+
+
+def wants_scale(data, scheduler=None, partition_flights=None) -> bool:
+    """Whether ``evaluate`` takes the partitioned path: a scheduler or a partition size was given,
+    or ``data`` is a folder or a glob (a single file with neither runs in-process as before)."""
+    return scheduler is not None or partition_flights is not None or not Path(str(data)).is_file()
+
+
+def _check_out(out, overwrite: bool) -> Path:
+    out = user_data.check_out(out, overwrite)
+    if (out / "predictions").exists() and not overwrite:
+        raise ConfigError(f"--out {out} holds earlier results (predictions/); pass --overwrite to replace them, "
+                          f"or choose another folder")
+    return out
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """As :func:`rlstm_utils.user_data._move_into_place`, with the ``predictions/`` folder; an earlier
+    in-process run's ``predictions.csv`` is removed so no stale result is left beside the new ones."""
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    for stale in ("run.json", "summary.csv", "predictions.csv"):
+        (out / stale).unlink(missing_ok=True)
+    shutil.rmtree(out / "predictions", ignore_errors=True)
+    for name in ("predictions", "cleaning_log.csv", "summary.csv", "run.json"):
+        os.replace(tmp / name, out / name)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _record_failure(tmp: Path, out: Path, record: dict) -> None:
+    out.mkdir(exist_ok=True)
+    shutil.rmtree(out / "predictions", ignore_errors=True)
+    (out / "predictions.csv").unlink(missing_ok=True)
+    user_data._record_failure(tmp, out, record)
+
+
+def _setup(checkpoint: Path | None, cfg):
+    """The predictors (built once, in the client) and the checkpoint's frame, window and horizon."""
+    from .. import checkpoints
+
+    wanted = list(cfg.models or user_data.default_models(checkpoint is not None))
+    for name in wanted:
+        registry.get(name)
+    frame, window, horizon = None, 15, 2
+    if checkpoint is not None:
+        frame = checkpoints.load_scaler(checkpoint / "scaler.json")
+        _, ck = checkpoints.load(checkpoint / "models" / "lstm")
+        window, horizon = ck["window"], ck["horizon"]
+        if cfg.repeats is not None and cfg.repeats > ck["n_copies"]:
+            raise ConfigError(f"--repeats {cfg.repeats}: the checkpoint {checkpoint} holds {ck['n_copies']} "
+                              f"pretrained copies; choose 1..{ck['n_copies']} or leave it out for all")
+    predictors = user_data.build_predictors(checkpoint, wanted, cfg, frame, cfg.formulation)
+    for p in predictors:
+        if hasattr(p, "progress"):
+            p.progress = False                 # one bar over partitions, not one per predictor and task
+    return predictors, frame, window, horizon
+
+
+def _progress(iterable, total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc="partitions", unit="part", disable=not enabled, file=sys.stderr,
+                mininterval=1.0)
+
+
+def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result):
+    """Run every partition; ``on_result(stats)`` as each finishes (in any order)."""
+    if client is None:
+        for part in _progress(parts, len(parts), progress):
+            on_result(task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin))
+        return
+    from dask.distributed import as_completed
+
+    blob = pickle.dumps(predictors)
+    # the models travel once: a task holds their pickle; each worker unpickles them once and keeps
+    # them (task.load_models); a worker that dies gets them again with its recomputed partitions
+    models = client.submit(lambda b: b, blob, key=f"rlstm-models-{hashlib.sha256(blob).hexdigest()[:16]}")
+    futures = [client.submit(task.evaluate_partition, part, models, cfg, window, horizon, frame, origin,
+                             key=f"rlstm-partition-{part.number:05d}-{hashlib.sha256(repr(part.flights).encode()).hexdigest()[:12]}",
+                             pure=False) for part in parts]
+    try:
+        for fut in _progress(as_completed(futures), len(futures), progress):
+            on_result(fut.result())
+            fut.release()
+    except BaseException:
+        client.cancel(futures + [models], force=True)
+        raise
+
+
+def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=None, scheduler: str | None = None,
+                         workers: int | None = None, partition_flights: int | None = None, progress: bool = True,
+                         client=None) -> tuple[pd.DataFrame, dict]:
+    """``evaluate`` on a file, a folder or a glob of CSV/Parquet files, in partitions of
+    ``partition_flights`` whole flights, in-process (``scheduler`` None) or on Dask.
+
+    Writes ``predictions/part-NNNNN.parquet`` (one per partition with results, rows sorted as
+    ``predictions.csv`` is), ``summary.csv``, ``cleaning_log.csv`` and ``run.json`` (with the
+    partitions, the measured cost and the cluster-size estimate) into ``out``, atomically as
+    :func:`rlstm_utils.user_data.evaluate_file` does. ``client``: an existing
+    ``dask.distributed.Client`` (then ``scheduler`` only names it in ``run.json``).
+    Returns ``(summary, run record)``."""
+    from .. import __version__, beyond
+    from ..config import EvalConfig
+
+    cfg = cfg or EvalConfig()
+    cluster.check_scheduler(scheduler)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, not {workers}")
+    if workers is not None and scheduler != "local" and client is None:
+        raise ConfigError("--workers sizes a --scheduler local cluster; a running cluster has the workers it has")
+    partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
+    files = inputs.discover(data)
+    out = _check_out(out, overwrite)
+    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
+    if checkpoint is not None and not (checkpoint / "scaler.json").exists():
+        raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
+                              f"or pass --checkpoint data/processed/<dataset>")
+    record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
+                  default_model=str(beyond.default_dir(cfg.formulation)),
+                  data=dict(path=str(data), files=[]),
+                  checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
+                                  files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),
+                  config=cfg.to_dict(), started=user_data._now(), ended=None, outcome=None,
+                  scale=dict(scheduler=scheduler, partition_flights=partition_flights))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    try:
+        log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
+        predictors, frame, window, horizon = _setup(checkpoint, cfg)
+        start = time.perf_counter()
+        with contextlib.nullcontext(client) if client is not None else cluster.connect(scheduler, workers) as cl:
+            if cl is not None:
+                cl.run(cluster.warm_up)        # imports on every worker, so the first partitions are not charged
+            tic = time.perf_counter()
+            record["scale"]["startup_s"] = round(tic - start, 3)
+            if cl is None:
+                indexes = [inputs.index_file(f, cfg.columns, cfg.time_unit) for f in files]
+            else:
+                indexes = cl.gather(cl.map(inputs.index_file, [str(f) for f in files], columns=cfg.columns,
+                                           time_unit=cfg.time_unit, pure=False))
+            record["data"]["files"] = [dict(path=str(Path(ix["path"]).resolve()), sha256=ix["sha256"], rows=ix["rows"])
+                                       for ix in indexes]
+            if len(files) == 1:
+                record["data"]["sha256"] = indexes[0]["sha256"]
+            origin = inputs.time_origin(indexes) if cfg.time_unit == "datetime" else None
+            parts = inputs.plan(indexes, partition_flights)
+            if not parts:
+                raise DataError("no flight in the input", file=data)
+            n_workers = cluster.n_workers(cl)
+            log.info("%d flights in %d files: %d partitions of up to %d flights on %s",
+                     sum(len(p.flights) for p in parts), len(files), len(parts), partition_flights,
+                     "this process" if cl is None else f"{n_workers} worker(s) at {cl.scheduler.address}")
+            (tmp / "predictions").mkdir()
+            stats, logs, kept, warned = [], [], {}, set()
+            order = [p.name for p in predictors]
+
+            def on_result(res):
+                for w in res.pop("warnings"):
+                    if w not in warned:
+                        warned.add(w)
+                        log.warning("%s", w)
+                logs.append((res["number"], res.pop("cleaning_log")))
+                results = res.pop("results")
+                if results is not None and len(results):
+                    name = tmp / "predictions" / f"part-{res['number']:05d}.parquet"
+                    results.to_parquet(name, index=False)
+                    kept[res["number"]] = results
+                stats.append(res)
+
+            _gather(parts, predictors, cfg, frame, window, horizon, origin, cl, progress, on_result)
+            wall = time.perf_counter() - tic
+        clog = task.sort_log(pd.concat([t for _, t in sorted(logs, key=lambda x: x[0])], ignore_index=True))
+        clog.to_csv(tmp / "cleaning_log.csv", index=False)
+        if not kept:
+            raise DataError(f"no trajectory of at least 18 points after cleaning (see {out / 'cleaning_log.csv'})",
+                            file=data)
+        results = task.sort_results(pd.concat([kept[k] for k in sorted(kept)], ignore_index=True), order)
+        summary = user_data.summarise(results).assign(formulation=cfg.formulation)
+        summary.to_csv(tmp / "summary.csv", index=False)
+        measured = cost.measure(sorted(stats, key=lambda s: s["number"]), wall, n_workers)
+        table = cost.estimate(measured)
+        record["scale"].update(workers=n_workers, partitions=len(parts), cost=measured, estimate=table,
+                               per_partition=[{k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items()}
+                                              for s in sorted(stats, key=lambda s: s["number"])])
+        record.update(ended=user_data._now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
+                      n_invalid=int(summary.n_invalid.sum()))
+        user_data._write_json(tmp / "run.json", record)
+        _move_into_place(tmp, out)
+        return summary, record
+    except BaseException as exc:
+        outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
+        record.update(ended=user_data._now(), outcome=outcome)
+        try:
+            _record_failure(tmp, out, record)
+        except OSError as write_error:
+            log.debug("could not record the failure in %s: %s", out, write_error)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_predictions(out) -> pd.DataFrame:
+    """Every partition's predictions of a partitioned run, in one table sorted as ``predictions.csv``."""
+    parts = sorted(Path(out, "predictions").glob("part-*.parquet"))
+    df = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    return task.sort_results(df, list(dict.fromkeys(df.model)))

@@ -1,0 +1,218 @@
+"""Issue 15: evaluate in partitions of whole flights, in-process and on Dask, with identical results.
+
+The cluster tests start a ``LocalCluster`` of 2 worker processes x 1 thread. ``res-rlstm`` is the
+default learned model, trained on first use into the cache (``RLSTM_CACHE``) like ``evaluate`` does.
+"""
+import json
+import os
+import signal
+import threading
+import time
+
+import pandas as pd
+import pytest
+
+from rlstm_utils import beyond, cli, simulate, user_data
+from rlstm_utils.config import EvalConfig
+from rlstm_utils.scale import evaluate_partitioned, inputs, read_predictions
+
+MODELS = ("cv", "kf", "res-rlstm")
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scale")
+    df = simulate.simulate(n_trajectories=12, seed=5)
+    df.to_csv(root / "sim.csv", index=False)
+    return dict(root=root, df=df, csv=root / "sim.csv")
+
+
+@pytest.fixture(scope="module")
+def default_model():
+    return beyond.load_default("next")     # once per cache, as evaluate's first use would
+
+
+@pytest.fixture
+def local_client():
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"RLSTM_THREADS": "1"}) as cluster, Client(cluster) as client:
+        yield client
+
+
+def exact_csv(path) -> pd.DataFrame:
+    return pd.read_csv(path, dtype={"traj_id": str}, float_precision="round_trip")
+
+
+def split_files(df: pd.DataFrame, folder, spread: str, second: str = "b.parquet") -> None:
+    """The flights over two files (``a.csv`` and ``second``); flight ``spread`` has rows in both."""
+    folder.mkdir()
+    ids = sorted(df.flight_id.unique())
+    a = df[df.flight_id.isin(ids[::2])]
+    b = df[~df.flight_id.isin(ids[::2])]
+    g = df[df.flight_id == spread]
+    half = g.index[: len(g) // 2]
+    a = pd.concat([a.drop(index=g.index, errors="ignore"), g.loc[half]])
+    b = pd.concat([g.drop(index=half), b.drop(index=g.index, errors="ignore")])
+    a.to_csv(folder / "a.csv", index=False)
+    if second.endswith(".parquet"):
+        b.to_parquet(folder / second, index=False)
+    else:
+        b.to_csv(folder / second, index=False)
+
+
+# -- input: files, folders, globs, Parquet, partitions of whole flights ------------------------------
+
+def test_partitions_hold_whole_flights_across_files(sim, tmp_path):
+    df = sim["df"]
+    spread = sorted(df.flight_id.unique())[1]
+    split_files(df, tmp_path / "arch", spread)
+    files = inputs.discover(tmp_path / "arch")
+    assert [f.name for f in files] == ["a.csv", "b.parquet"]
+    assert inputs.discover(str(tmp_path / "arch" / "*.parquet")) == [tmp_path / "arch" / "b.parquet"]
+    indexes = [inputs.index_file(f) for f in files]
+    parts = inputs.plan(indexes, 5)
+    flights = [f for p in parts for f in p.flights]
+    assert sorted(flights) == sorted(df.flight_id.unique()) and len(flights) == len(set(flights))
+    holder = next(p for p in parts if spread in p.flights)
+    assert len(holder.files) == 2
+    got = inputs.load_partition(holder)
+    for f in holder.flights:                       # every row of each flight, in its own order
+        want = df[df.flight_id == f]               # (a CSV parses to within 1 ulp of what was written)
+        pd.testing.assert_series_equal(got[got.flight_id == f].t.reset_index(drop=True),
+                                       want.t.reset_index(drop=True), check_exact=False, rtol=1e-15)
+
+
+def test_parquet_reads_like_csv_with_the_column_mapping(tmp_path):
+    df = simulate.simulate(n_trajectories=2, seed=1)[["flight_id", "t", "lat", "lon", "alt"]]
+    opensky = df.rename(columns={"flight_id": "icao24", "lat": "latitude", "lon": "longitude", "alt": "baroaltitude"})
+    opensky = opensky.assign(time=pd.Timestamp("2024-05-01", tz="UTC") + pd.to_timedelta(opensky.pop("t"), "s"))
+    opensky.to_csv(tmp_path / "s.csv", index=False)
+    opensky.to_parquet(tmp_path / "s.parquet", index=False)
+    cols = {"icao24": "flight_id", "time": "t", "latitude": "lat", "longitude": "lon", "baroaltitude": "alt"}
+    a = inputs.read_file(tmp_path / "s.csv", cols, "datetime").drop(columns="source")
+    b = inputs.read_file(tmp_path / "s.parquet", cols, "datetime").drop(columns="source")
+    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-15)   # pandas' CSV parser: within 1 ulp
+    # one time origin for the whole archive: a flight split over two files keeps its clock
+    half = len(opensky) // 2
+    opensky.iloc[:half].to_parquet(tmp_path / "p1.parquet", index=False)
+    opensky.iloc[half:].to_parquet(tmp_path / "p2.parquet", index=False)
+    ix = [inputs.index_file(tmp_path / f"p{k}.parquet", cols, "datetime") for k in (1, 2)]
+    part = inputs.plan(ix, 10)[0]
+    c = inputs.load_partition(part, cols, "datetime", origin=inputs.time_origin(ix))
+    pd.testing.assert_series_equal(c.t, b.t, check_exact=True)
+
+
+def test_a_bad_cell_in_a_parquet_file_names_file_column_and_row(tmp_path):
+    df = simulate.simulate(n_trajectories=1, seed=1)[["traj_id", "t", "lat", "lon", "alt"]]
+    df["lat"] = df.lat.astype(str)                 # a text column, as exports of mixed sources have
+    df.loc[3, "lat"] = "north"
+    df.to_parquet(tmp_path / "bad.parquet", index=False)
+    with pytest.raises(Exception, match=r"non-numeric value 'north' \(file .*bad.parquet, column 'lat', row 3\)"):
+        inputs.read_parquet(tmp_path / "bad.parquet")
+
+
+# -- identical results in-process, on a cluster, with any partition size ---------------------------
+
+@pytest.mark.slow
+def test_identical_results_in_process_on_a_cluster_and_any_partition_size(sim, default_model, local_client, tmp_path):
+    cfg = EvalConfig(models=MODELS, online_iters=3)
+    base = user_data.evaluate_file(sim["csv"], tmp_path / "base", cfg)       # today's in-process path
+    want = exact_csv(tmp_path / "base" / "predictions.csv")
+    want_log = pd.read_csv(tmp_path / "base" / "cleaning_log.csv")
+    spread = sorted(sim["df"].flight_id.unique())[3]
+    split_files(sim["df"], tmp_path / "arch", spread, "b.csv")   # CSV: parses exactly like sim.csv
+    runs = {"in-process, 5 flights": dict(data=sim["csv"], partition_flights=5),
+            "cluster, 2 flights": dict(data=sim["csv"], partition_flights=2, client=local_client, scheduler="local"),
+            "cluster, folder of 2 CSV, 4": dict(data=tmp_path / "arch", partition_flights=4,
+                                                      client=local_client, scheduler="local")}
+    for k, (name, kw) in enumerate(runs.items()):
+        out = tmp_path / f"run{k}"
+        summary, record = evaluate_partitioned(kw.pop("data"), out, cfg, progress=False, **kw)
+        pd.testing.assert_frame_equal(read_predictions(out), want, check_exact=True, obj=name)
+        pd.testing.assert_frame_equal(summary.reset_index(drop=True), base.reset_index(drop=True), check_exact=True)
+        pd.testing.assert_frame_equal(pd.read_csv(out / "summary.csv"), pd.read_csv(tmp_path / "base" / "summary.csv"),
+                                      check_exact=True)
+        log = pd.read_csv(out / "cleaning_log.csv")
+        assert sorted(map(tuple, log.astype(str).to_numpy())) == sorted(map(tuple, want_log.astype(str).to_numpy()))
+        run = json.loads((out / "run.json").read_text())
+        assert run["outcome"] == "ok" and run["scale"]["partitions"] == len(list((out / "predictions").iterdir()))
+        assert run["scale"]["cost"]["flights"] == sim["df"].flight_id.nunique()
+
+
+@pytest.mark.slow
+def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
+    cfg = EvalConfig(models=("cv", "kf", "imm"))
+    df = simulate.simulate(n_trajectories=20, seed=7)
+    df.to_csv(tmp_path / "sim20.csv", index=False)
+    evaluate_partitioned(tmp_path / "sim20.csv", tmp_path / "ref", cfg, partition_flights=3, progress=False)
+    pids = local_client.run(os.getpid)
+    done, errors = threading.Event(), []
+
+    def run():
+        try:
+            evaluate_partitioned(tmp_path / "sim20.csv", tmp_path / "killed", cfg, partition_flights=3,
+                                 progress=False, client=local_client, scheduler="local")
+        except BaseException as exc:   # noqa: BLE001  (reported by the assertion below)
+            errors.append(exc)
+        finally:
+            done.set()
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    victim, deadline = None, time.time() + 60
+    while victim is None and time.time() < deadline and not done.is_set():
+        busy = {w: ks for w, ks in local_client.processing().items()
+                if any(str(k).startswith("rlstm-partition-") for k in ks)}
+        victim = next(iter(busy), None)
+        time.sleep(0.05)
+    assert victim is not None, "no partition ran on a worker"
+    lost = [k for k in busy[victim] if str(k).startswith("rlstm-partition-")]
+    os.kill(pids[victim], signal.SIGKILL)           # mid-run: that worker holds a partition
+    thread.join(120)
+    assert not errors, errors
+    assert victim not in local_client.nthreads()      # that worker is gone (its nanny started another)
+    story = local_client.run_on_scheduler(lambda dask_scheduler: [s[:3] for s in dask_scheduler.story(*lost)])
+    for key in lost:                                  # sent to a worker twice: the partition was recomputed
+        assert sum(1 for k, _, finish in story if k == key and finish == "processing") >= 2, story
+    pd.testing.assert_frame_equal(read_predictions(tmp_path / "killed"), read_predictions(tmp_path / "ref"),
+                                  check_exact=True)
+
+
+# -- the command line --------------------------------------------------------------------------------
+
+def test_partitioned_run_from_the_command_line(sim, default_model, tmp_path, capsys):
+    out = tmp_path / "o"
+    (tmp_path / "o").mkdir()
+    (out / "predictions.csv").write_text("stale\n")
+    argv = ["evaluate", "--data", sim["csv"], "--out", out, "--models", "cv,kf", "--partition-flights", 5]
+    assert cli.main([str(a) for a in argv]) == 2                      # earlier results: refused
+    assert "holds earlier results" in capsys.readouterr().err
+    assert cli.main([str(a) for a in argv + ["--overwrite"]]) == 0
+    printed = capsys.readouterr().out
+    assert "model-iterations" in printed and "flights like these in 1 h" in printed
+    assert sorted(p.name for p in out.iterdir()) == ["cleaning_log.csv", "predictions", "run.json", "summary.csv"]
+    assert len(list((out / "predictions").glob("part-*.parquet"))) == 3
+    run = json.loads((out / "run.json").read_text())
+    assert run["scale"]["scheduler"] is None and run["scale"]["workers"] == 1
+    assert {"model_iterations_per_s", "worker_s_per_flight", "wall_s"} <= set(run["scale"]["cost"])
+    assert [r["flights"] for r in run["scale"]["estimate"]] == [1_000, 10_000, 100_000]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--scheduler", "nowhere"], "--scheduler must be local or an address"),
+    (["--workers", "2"], "--workers sizes a --scheduler local cluster"),
+    (["--partition-flights", "0"], "--partition-flights must be an integer >= 1"),
+    (["--scheduler", "local", "--workers", "0"], "--workers must be an integer >= 1"),
+])
+def test_bad_scale_options_are_one_line(sim, tmp_path, capsys, extra, message):
+    rc = cli.main(["evaluate", "--data", str(sim["csv"]), "--out", str(tmp_path / "o"), "--models", "cv"] + extra)
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_folder_without_csv_or_parquet_is_a_data_error(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("x")
+    assert cli.main(["evaluate", "--data", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "holds no CSV or Parquet file" in capsys.readouterr().err
