@@ -29,9 +29,11 @@ def connect(scheduler: str | None, workers: int | None = None):
     if scheduler is None:
         yield None
         return
-    for name in ("distributed", "distributed.worker", "distributed.nanny", "distributed.scheduler"):
-        logging.getLogger(name).setLevel(logging.ERROR)
     from dask.distributed import Client, LocalCluster
+
+    for name in ("distributed", "distributed.core", "distributed.http.proxy", "distributed.worker",
+                 "distributed.nanny", "distributed.scheduler"):
+        logging.getLogger(name).setLevel(logging.ERROR)   # after the import: it sets them to INFO
 
     cluster = None
     try:
