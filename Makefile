@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report report-history test benchmark lab clean
+.PHONY: report report-history test test-no-native benchmark lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,9 +23,14 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 		--out reports/history --data-root data/history
 	$(BIN)/python -m rlstm_utils index --out reports
 
-test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile)
+test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), then training without a compiler
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
+	$(MAKE) test-no-native
+
+test-no-native: $(STAMP)  ## training and the online loop as on a machine without `cc` (PyTorch fast path)
+	RLSTM_NATIVE=0 $(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" \
+		tests/test_online.py tests/test_training.py tests/test_guards.py tests/test_fast.py
 
 benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer
 	$(BIN)/python benchmarks/online_throughput.py

@@ -4,9 +4,14 @@ The workload is RLSTM's: one Adam iteration = one random window (15 points in,
 2 out) per model copy, LSTM hidden 16, batch of one per copy. Reported:
 model-iterations per second, the ratio to the naive reference measured in
 this same run, and how many UAVs that follows in real time
-(throughput / (300 iterations / 2 s broadcast interval)).
+(throughput / (300 iterations / 2 s broadcast interval)), and a roofline line:
+the achieved GFLOP/s of each trainer (model-iterations/s x the FLOPs of one
+model-iteration, counted from the shapes by :func:`flops_per_iteration`) against
+the machine's single-precision peak measured in the same run (a large
+``torch.mm``, :func:`measured_peak`). The native rows are run for each build
+(``portable``, the default, and ``fast``, opt-in) with ``--builds``.
 
-    python benchmarks/online_throughput.py [--seconds 3] [--threads 2]
+    python benchmarks/online_throughput.py [--seconds 3] [--threads 2] [--builds portable fast]
 """
 from __future__ import annotations
 
@@ -19,6 +24,40 @@ import torch
 from rlstm_utils import fast, models, native
 
 ITERS_PER_POINT, INTERVAL_S = 300, 2.0
+
+
+def flops_per_iteration(I=3, H=16, W=15, HZ=2) -> dict:
+    """FLOPs of one model-iteration (one window, batch of one) of the LSTM + linear head + Adam.
+
+    Convention: a multiply-add is 2 FLOPs; every other +, -, *, / and sqrt is 1; exp and tanh count
+    1 each (so a sigmoid 1/(1 + exp(-x)) is 3). Per time step of the forward pass: the gate
+    pre-activations 2 * 4H (I + H) (biases folded in), 3H sigmoids and H tanh, c = f c' + i g (3H),
+    tanh(c) and h = o tanh(c) (2H). Head: y = W h + b (2 O H), loss and its derivative (5 O).
+    Per time step of the backward pass: the gate derivatives (22 H: the chain rule through
+    h = o tanh(c), c = f c' + i g and the nonlinearities), the bias gradient (4H), the input-weight
+    gradient 2 * 4H I, and for the recurrent weights gradient plus dh_{t-1} 2 * 2 * 4H H; head backward
+    2 O H (dW) + O (db) + 2 O H (dh). Adam: 13 per parameter (m: 3, v: 4, the update: 6).
+    """
+    G, O = 4 * H, HZ * I
+    P = G * I + G * H + 2 * G + O * H + O
+    fwd = W * (2 * G * (I + H) + 3 * 3 * H + H + 3 * H + 2 * H)
+    head = 2 * O * H + 5 * O + 2 * O * H + O + 2 * O * H
+    bwd = W * (22 * H + G + 2 * G * I + 4 * G * H) + 2 * G + G * I
+    adam = 13 * P
+    return dict(forward=fwd, head=head, backward=bwd, adam=adam, total=fwd + head + bwd + adam, params=P)
+
+
+def measured_peak(threads, n=2048, seconds=1.0):
+    """Single-precision GFLOP/s of a large matrix product (torch.mm, n x n), the best of a few runs."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    best, t_end = 0.0, time.perf_counter() + seconds
+    while time.perf_counter() < t_end or best == 0.0:
+        t0 = time.perf_counter()
+        torch.mm(a, b)
+        best = max(best, 2 * n ** 3 / (time.perf_counter() - t0) / 1e9)
+    return best
 
 
 def windows(rng, n_rows=20_000):
@@ -45,7 +84,7 @@ def naive(data, rng, seconds):
     return n / (time.perf_counter() - t0)
 
 
-def lockstep(data, rng, E, seconds, backend, threads):
+def lockstep(data, rng, E, seconds, backend, threads, build=None):
     """E copies, each on its own window, ITERS_PER_POINT iterations per call (one RLSTM step)."""
     model = models.build("lstm", E, seeds=range(E))
     opt = fast.FlatAdam(model.flat, lr=0.01)
@@ -56,7 +95,7 @@ def lockstep(data, rng, E, seconds, backend, threads):
     while time.perf_counter() - t0 < seconds or n == 0:
         starts = rng.integers(0, len(data) - 17, (iters, E))
         if backend == "native":
-            native.train(model, opt, data, starts, threads=threads)
+            native.train(model, opt, data, starts, threads=threads, build=build)
         else:
             for i in range(iters):
                 win = X[torch.as_tensor(starts[i])[:, None] + span].unsqueeze(1)
@@ -66,13 +105,13 @@ def lockstep(data, rng, E, seconds, backend, threads):
     return n / (time.perf_counter() - t0)
 
 
-def agreement(data, rng, n_steps=50):
+def agreement(data, rng, n_steps=50, build=None):
     """Largest loss difference between the native path and autograd on the reference cell."""
     E = 4
     a, b = models.build("lstm", E, seeds=range(E)), models.build("lstm", E, seeds=range(E))
     oa, ob = fast.FlatAdam(a.flat), fast.FlatAdam(b.flat)
     starts = rng.integers(0, len(data) - 17, (n_steps, E))
-    la = native.train(a, oa, data, starts) if native.available() else None
+    la = native.train(a, oa, data, starts, build=build) if native.available() else None
     X, span, lb = torch.as_tensor(data), torch.arange(17), []
     for i in range(n_steps):
         win = X[torch.as_tensor(starts[i])[:, None] + span].unsqueeze(1)
@@ -88,32 +127,49 @@ def main():
     p.add_argument("--seconds", type=float, default=3.0, help="measuring time per row")
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--copies", type=int, nargs="+", default=[1, 10, 100, 1000])
+    p.add_argument("--builds", nargs="+", default=list(native.BUILDS), choices=native.BUILDS,
+                   help="native builds to measure (default: both)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     data = windows(rng)
-    if native.available():
-        lockstep(data, rng, 10, 0.2, "native", args.threads)      # build and warm up
-    diff = agreement(data, rng)
-    print(f"threads: {args.threads}; native kernels: {'yes' if native.available() else 'no'}")
-    print(f"agreement, 50 Adam steps x 4 copies: max |loss(native) - loss(autograd reference)| = {diff:.2e}")
+    builds = args.builds if native.available() else []
+    for build in builds:
+        lockstep(data, rng, 10, 0.2, "native", args.threads, build)      # build and warm up
+    print(f"threads: {args.threads}; native kernels: {', '.join(builds) or 'no'}")
+    for build in builds:
+        diff = agreement(data, rng, build=build)
+        print(f"agreement ({build}), 50 Adam steps x 4 copies: "
+              f"max |loss(native) - loss(autograd reference)| = {diff:.2e}")
+    flops = flops_per_iteration()
+    peak = measured_peak(args.threads)
     ref = naive(data, rng, args.seconds)
     rows = [("naive torch.nn.LSTM + Adam, batch of one", 1, ref)]
     for E in args.copies:
         rows.append(("lockstep, PyTorch fast path", E, lockstep(data, rng, E, args.seconds, "torch", args.threads)))
-    if native.available():
+    for build in builds:
         for E in args.copies:
-            rows.append(("lockstep, native kernels", E, lockstep(data, rng, E, args.seconds, "native", args.threads)))
+            rows.append((f"lockstep, native kernels ({build})", E,
+                         lockstep(data, rng, E, args.seconds, "native", args.threads, build)))
+    peak_after = measured_peak(args.threads)
     print(f"\n| {'trainer':42s} | {'copies E':>8s} | {'model-iterations/s':>18s} | {'x naive':>8s} | "
-          f"{'UAVs in real time':>17s} |")
-    print(f"|{'-' * 44}|{'-' * 10}|{'-' * 20}|{'-' * 10}|{'-' * 19}|")
+          f"{'UAVs in real time':>17s} | {'GFLOP/s':>8s} | {'% of peak':>9s} |")
+    print(f"|{'-' * 44}|{'-' * 10}|{'-' * 20}|{'-' * 10}|{'-' * 19}|{'-' * 10}|{'-' * 11}|")
     for name, E, r in rows:
+        gf = r * flops["total"] / 1e9
         print(f"| {name:42s} | {E:8d} | {r:18,.0f} | {r / ref:8.1f} | "
-              f"{r / (ITERS_PER_POINT / INTERVAL_S):17,.0f} |")
-    if native.available() and 1000 in args.copies:
-        best = rows[-1][2] if rows[-1][1] == 1000 else max(r for _, E, r in rows if E == 1000)
-        print(f"\nE = 1000: {best:,.0f} model-iterations/s, {best / ref:.0f}x the naive reference "
-              f"({'meets' if best >= 150_000 and best / ref >= 100 else 'below'} the 150,000/s and 100x target)")
+              f"{r / (ITERS_PER_POINT / INTERVAL_S):17,.0f} | {gf:8.2f} | {100 * gf / peak:8.1f}% |")
+    print(f"\nroofline: one model-iteration = {flops['total'] / 1e3:.1f} kFLOP (forward {flops['forward']:,}, "
+          f"head {flops['head']:,}, backward {flops['backward']:,}, Adam {flops['adam']:,} on "
+          f"{flops['params']:,} parameters); measured single-precision peak, torch.mm 2048 x 2048 on "
+          f"{args.threads} threads: {peak:.1f} GFLOP/s before the rows, {peak_after:.1f} after")
+    for build in builds:
+        best = max((r for name, E, r in rows if E == max(args.copies) and build in name), default=0.0)
+        gf = best * flops["total"] / 1e9
+        print(f"roofline ({build}): best native row {gf:.1f} GFLOP/s = {100 * gf / peak:.1f}% of the measured "
+              f"peak, {best / ref:.0f}x the naive reference"
+              + (f" ({'meets' if best >= 600_000 and best / ref >= 500 else 'below'} the 600,000/s and 500x "
+                 "target of issue 14)" if max(args.copies) == 1000 else ""))
 
 
 if __name__ == "__main__":

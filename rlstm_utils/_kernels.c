@@ -23,14 +23,57 @@
 
 enum { MLP = 0, RNN = 1, LSTM = 2, BILSTM = 3 };
 
-static inline float sigm(float x) { return 1.0f / (1.0f + expf(-x)); }
+/* Two builds (rlstm_utils/native.py). The default, portable one (no -ffast-math, -ffp-contract=off) gives
+ * the same bits on any x86-64 machine for any thread count: every float operation is IEEE-rounded in
+ * source order, the only reductions run sequentially, and exp/tanh are written out below with +, -, *, /
+ * only (no libm, whose expf differs between versions and CPUs). RLSTM_FAST (opt-in, -ffast-math
+ * -march=native) uses libm and lets the compiler reassociate sums: faster, results depend on the machine. */
+#ifdef RLSTM_FAST
+#define EXPF expf
+#define TANHF tanhf
+#define SIMD_SUM _Pragma("omp simd reduction(+ : s)")
+#else
+#define SIMD_SUM
+/* exp(x) = 2^n exp(r), x = n ln2 + r, |r| <= ln2 / 2 (Cody-Waite split of ln2), exp(r) by its Taylor
+ * series to r^7 (truncation < 6e-9 relative). About 1 ulp; NaN stays NaN (the guards rely on it). */
+static inline float rl_exp(float x) {
+    x = x < -87.0f ? -87.0f : x;
+    x = x > 88.0f ? 88.0f : x;
+    float t = x * 1.44269504088896341f + 12582912.0f; /* 1.5 * 2^23: rounds x / ln2 to an integer n */
+    float n = t - 12582912.0f;
+    float r = x - n * 0.693145751953125f;             /* ln2, high part (exact product) */
+    r = r - n * 1.428606765330187e-06f;                /* ln2, low part */
+    float p = 1.0f / 5040.0f;
+    p = p * r + 1.0f / 720.0f;
+    p = p * r + 1.0f / 120.0f;
+    p = p * r + 1.0f / 24.0f;
+    p = p * r + 1.0f / 6.0f;
+    p = p * r + 0.5f;
+    p = p * r + 1.0f;
+    p = p * r + 1.0f;
+    uint32_t u, e;
+    memcpy(&u, &t, sizeof u);
+    e = (u + (127u - 0x4B400000u)) << 23;            /* the bits of t are 0x4B400000 + n: 2^n */
+    float scale;
+    memcpy(&scale, &e, sizeof scale);
+    return p * scale;
+}
+static inline float rl_tanh(float x) {
+    float ax = x < 0.0f ? -x : x, e = rl_exp(-2.0f * ax), t = (1.0f - e) / (1.0f + e);
+    return x < 0.0f ? -t : t;
+}
+#define EXPF rl_exp
+#define TANHF rl_tanh
+#endif
+
+static inline float sigm(float x) { return 1.0f / (1.0f + EXPF(-x)); }
 
 /* y[o] = b[o] + sum_k w[o*K + k] x[k]  (w: O x K, PyTorch layout) */
 static void dense(const float *w, const float *b, const float *x, int O, int K, float *y) {
     for (int o = 0; o < O; o++) {
         float s = 0.0f;
         const float *wo = w + (size_t)o * K;
-#pragma omp simd reduction(+ : s)
+        SIMD_SUM
         for (int k = 0; k < K; k++) s += wo[k] * x[k];
         y[o] = s + (b ? b[o] : 0.0f);
     }
@@ -94,14 +137,14 @@ static void lstm_fwd(const float *p, const float *x, core_ws *ws, int reverse, f
         for (int j = 0; j < H; j++) {
             a[j] = sigm(a[j]);
             a[H + j] = sigm(a[H + j]);
-            a[2 * H + j] = tanhf(a[2 * H + j]);
+            a[2 * H + j] = TANHF(a[2 * H + j]);
             a[3 * H + j] = sigm(a[3 * H + j]);
         }
         float *restrict c = ws->cs + (t + 1) * H, *restrict h = ws->hs + (t + 1) * H, *restrict tc = ws->tcs + t * H;
 #pragma omp simd
         for (int j = 0; j < H; j++) {
             c[j] = a[H + j] * cp[j] + a[j] * a[2 * H + j];
-            tc[j] = tanhf(c[j]);
+            tc[j] = TANHF(c[j]);
             h[j] = a[3 * H + j] * tc[j];
         }
     }
@@ -177,7 +220,7 @@ static void rnn_fwd(const float *p, const float *x, core_ws *ws, float *wT) {
 #pragma omp simd
             for (int g = 0; g < H; g++) h[g] += wT[k * H + g] * hk;
         }
-        for (int g = 0; g < H; g++) h[g] = tanhf(h[g]);
+        for (int g = 0; g < H; g++) h[g] = TANHF(h[g]);
     }
 }
 
@@ -291,9 +334,23 @@ static float loss_grad(int arch, const float *p, float *gp, int P, const float *
     return loss;
 }
 
+#ifndef RLSTM_FAST
+/* b^n by squaring in double, rounded once to float: the same everywhere (libm's powf is not). */
+static float pow_int(float b, long n) {
+    double r = 1.0, x = b;
+    for (; n > 0; n >>= 1, x *= x)
+        if (n & 1) r *= x;
+    return (float)r;
+}
+#endif
+
 static void adam(float *p, float *m, float *v, const float *g, int P, float lr, float b1, float b2,
                  float eps, long step) {
+#ifdef RLSTM_FAST
     float bc1 = 1.0f - powf(b1, (float)step), bc2 = sqrtf(1.0f - powf(b2, (float)step));
+#else
+    float bc1 = 1.0f - pow_int(b1, step), bc2 = sqrtf(1.0f - pow_int(b2, step));
+#endif
     float a = lr / bc1;
 #pragma omp simd
     for (int k = 0; k < P; k++) {

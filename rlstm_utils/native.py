@@ -2,7 +2,9 @@
 
 The C file is compiled with the system C compiler (``$CC``, default ``cc``)
 into a shared library cached under ``~/.cache/rlstm_utils/`` by a hash of the
-source, the flags and the CPU; loading it takes milliseconds afterwards. If
+source, the flags and the CPU; loading it takes milliseconds afterwards. Two
+builds: ``portable``, the default, gives the same bits on any x86-64 machine and
+thread count; ``fast`` (opt-in, ``RLSTM_BUILD=fast``) is the machine's fastest. If
 no compiler is available the project still works: :func:`available` returns
 False and training falls back to the PyTorch fast path (``fast.py``), which
 computes the same thing more slowly. ``RLSTM_NATIVE=0`` disables it.
@@ -15,7 +17,7 @@ import logging
 import os
 import platform
 import subprocess
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,15 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_kernels.c")
-FLAGS = ["-O3", "-march=native", "-mprefer-vector-width=512", "-ffast-math", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
+COMMON = ["-O3", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
+# portable (the default): IEEE arithmetic in source order, no fused multiply-adds, exp/tanh written in the
+# kernel, so a run gives the same bits on any x86-64 machine and any thread count (tests/test_portable.py);
+# AVX2 only changes how many lanes one instruction fills. -fno-math-errno / -fno-trapping-math change no value.
+PORTABLE = ["-ffp-contract=off", "-fno-fast-math", "-fno-math-errno", "-fno-trapping-math"]
+# fast (opt-in, RLSTM_BUILD=fast): the machine's widest vectors, reassociated sums and libm's approximations:
+# faster, but the last bits depend on the CPU and the compiler
+FAST = ["-march=native", "-mprefer-vector-width=512", "-ffast-math", "-DRLSTM_FAST"]
+BUILDS = ("portable", "fast")
 ARCH_CODES = {"mlp": 0, "rnn": 1, "lstm": 2, "bilstm": 3}
 
 
@@ -40,19 +50,40 @@ def _cache_dir() -> Path:
     return Path(base) / "rlstm_utils"
 
 
-@lru_cache(maxsize=1)
-def library():
-    """The loaded library, or None when it cannot be built."""
+def build_mode(build: str | None = None) -> str:
+    """``build``, else ``RLSTM_BUILD`` (``portable``, the default, or ``fast``)."""
+    build = build or os.environ.get("RLSTM_BUILD") or "portable"
+    if build not in BUILDS:
+        raise ValueError(f"RLSTM_BUILD={build!r}: choose from {', '.join(BUILDS)}")
+    return build
+
+
+def flags(build: str | None = None) -> list[str]:
+    """The compiler flags of a build."""
+    if build_mode(build) == "fast":
+        return COMMON + FAST
+    x86 = platform.machine().lower() in ("x86_64", "amd64")
+    return COMMON + PORTABLE + (["-mavx2"] if x86 and " avx2" in _cpu_id() else [])
+
+
+def library(build: str | None = None):
+    """The loaded library of ``build`` (see :func:`build_mode`), or None when it cannot be built."""
     if os.environ.get("RLSTM_NATIVE", "1") == "0":
         return None
+    return _library(build_mode(build))
+
+
+@cache
+def _library(build: str):
     cc = os.environ.get("CC", "cc")
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + FLAGS).encode() + _cpu_id().encode())
-    target = _cache_dir() / f"kernels-{key.hexdigest()[:16]}.so"
+    opts = flags(build)
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + opts).encode() + _cpu_id().encode())
+    target = _cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = target.with_suffix(f".{os.getpid()}.tmp")
         try:
-            subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(tmp), "-lm"], check=True,
+            subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"], check=True,
                            capture_output=True, text=True)
             tmp.replace(target)
         except (OSError, subprocess.CalledProcessError) as exc:
@@ -87,7 +118,7 @@ def _ptr(a: np.ndarray, kind=ctypes.c_float):
 
 
 def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None = None,
-          clip: float = 0.0, bad: np.ndarray | None = None) -> np.ndarray:
+          clip: float = 0.0, bad: np.ndarray | None = None, build: str | None = None) -> np.ndarray:
     """Run ``len(starts)`` Adam iterations on every copy, in place.
 
     ``model``: an Ensemble; ``opt``: its :class:`fast.FlatAdam` (state is
@@ -96,8 +127,9 @@ def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None 
     Returns the losses (n_steps, E). ``clip > 0`` turns the guards on: each copy's
     gradient is clipped to that norm, and a copy whose loss or gradient is not finite
     stops updating and is flagged in ``bad`` (E,) int32, which the caller resets.
+    ``build``: which compiled kernels (default :func:`build_mode`).
     """
-    lib = library()
+    lib = library(build)
     params = model.flat.detach().numpy()
     m, v = opt.m.numpy(), opt.v.numpy()
     data = np.ascontiguousarray(data, np.float32)
@@ -122,9 +154,9 @@ def train(model, opt, data: np.ndarray, starts: np.ndarray, threads: int | None 
     return losses
 
 
-def grad(model, data: np.ndarray, starts: np.ndarray):
+def grad(model, data: np.ndarray, starts: np.ndarray, build: str | None = None):
     """Loss and gradient of one window per copy (for the agreement tests)."""
-    lib = library()
+    lib = library(build)
     params = np.ascontiguousarray(model.flat.detach().numpy())
     grads = np.zeros_like(params)
     losses = np.empty(model.n_copies, np.float32)

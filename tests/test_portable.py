@@ -1,0 +1,58 @@
+"""The portable build (the default) reproduces stored losses bit for bit.
+
+``tests/data/portable_losses.npy``: the float32 losses of 50 Adam steps of 3 copies, for each case of
+CASES, computed by the portable build of ``_kernels.c``. Its arithmetic is IEEE in source order with exp
+and tanh written in the kernel, so any x86-64 machine (any vector width, any thread count) gives the same
+bits. The inputs are made from integers only (no libm, no random generator but torch's seeded one, which
+draws the initial weights). Regenerate (``python tests/test_portable.py``) only when the kernel's arithmetic
+changes on purpose, and say so in the commit.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlstm_utils import fast, models, native
+
+REFERENCE = Path(__file__).parent / "data" / "portable_losses.npy"
+# (arch, n_features, horizon, clip)
+CASES = [("lstm", 3, 2, 0.0), ("lstm", 3, 2, 0.05), ("lstm", 4, 3, 0.0), ("lstm", 7, 9, 0.0),
+         ("rnn", 3, 2, 0.0), ("bilstm", 3, 2, 0.0), ("mlp", 3, 2, 0.0)]
+E, STEPS, ROWS = 3, 50, 300
+
+
+def _data(n_features):
+    k = np.arange(ROWS * n_features, dtype=np.int64)
+    return (((k * 2654435761) % 65521) / 32760.0 - 1.0).astype(np.float32).reshape(ROWS, n_features)
+
+
+def _losses(arch, n_features, horizon, clip, threads=2):
+    model = models.build(arch, E, seeds=[11, 12, 13], n_features=n_features, horizon=horizon)
+    opt = fast.FlatAdam(model.flat, lr=0.01)
+    n_starts = ROWS - model.window - horizon
+    starts = (np.arange(STEPS * E, dtype=np.int64).reshape(STEPS, E) * 7919) % n_starts
+    bad = np.zeros(E, np.int32)
+    return native.train(model, opt, _data(n_features), starts, threads, clip, bad, build="portable")
+
+
+needs_native = pytest.mark.skipif(not native.available(), reason="no C compiler (or RLSTM_NATIVE=0)")
+
+
+@needs_native
+def test_portable_build_reproduces_the_stored_losses():
+    ref = np.load(REFERENCE)
+    for case, expected in zip(CASES, ref):
+        got = _losses(*case)
+        assert got.dtype == np.float32 and np.isfinite(got).all()
+        assert np.array_equal(got, expected), f"{case}: max diff {np.abs(got - expected).max():.3e}"
+
+
+@needs_native
+def test_portable_results_do_not_depend_on_the_thread_count():
+    assert np.array_equal(_losses("lstm", 3, 2, 0.0, threads=1), _losses("lstm", 3, 2, 0.0, threads=2))
+
+
+if __name__ == "__main__":
+    REFERENCE.parent.mkdir(exist_ok=True)
+    np.save(REFERENCE, np.stack([_losses(*case) for case in CASES]))
+    print(f"wrote {REFERENCE}")
