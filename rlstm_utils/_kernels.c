@@ -7,7 +7,9 @@
  * they run in parallel (OpenMP) and each keeps its weights in cache.
  *
  * Layouts follow rlstm_utils.models (PyTorch's): a copy's parameters are one
- * row of P floats, in the order of Ensemble.param_spec(). The Python side
+ * row of P floats, in the order of Ensemble.param_spec(). LSTM copies go in
+ * blocks of 16 across SIMD lanes (lanes_*, below): the same arithmetic per copy,
+ * each vector operation over 16 copies; the rest (E % 16, other archs) copy by copy. The Python side
  * (rlstm_utils/native.py) checks this against autograd in the tests.
  */
 #include <math.h>
@@ -382,6 +384,301 @@ static int guard_step(float *g, int P, float loss, float clip) {
     return 0;
 }
 
+/* ---- LSTM with copies across SIMD lanes -------------------------------------------------------------
+ * A block of LANES copies is trained together: every array holds LANES values per element, one per copy
+ * (params[k * LANES + l] is parameter k of copy l of the block), so each line below is one vector operation
+ * over copies, with no reduction across lanes. Each copy's arithmetic is the scalar path's (loss_grad
+ * with arch LSTM, guard_step, adam), operation for operation in the same order: the same bits (tested:
+ * a copy trained in a block equals the copy trained alone). Weights, Adam state and gradients stay in
+ * this layout for the whole call. */
+#define LANES 16
+
+typedef struct {
+    float *p, *m, *v, *g;                   /* P x LANES */
+    float *x, *y;                           /* window inputs W x I x LANES, targets O x LANES */
+    float *acts, *cs, *hs, *tcs;            /* saved forward state, x LANES */
+    float *bsum, *dc, *dh, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: W x G gate derivatives */
+    int *ok;
+} lanes_ws;
+
+static void lanes_step(lanes_ws *w, int P, int I, int H, int W, int O) {
+    int G = 4 * H;
+    const float *w_ih = w->p, *w_hh = w->p + (size_t)G * I * LANES, *b_ih = w_hh + (size_t)G * H * LANES,
+                *b_hh = b_ih + (size_t)G * LANES, *fw = b_hh + (size_t)G * LANES, *fb = fw + (size_t)O * H * LANES;
+    float *g = w->g, *gw_ih = g, *gw_hh = g + (size_t)G * I * LANES, *gb_ih = gw_hh + (size_t)G * H * LANES,
+          *gb_hh = gb_ih + (size_t)G * LANES, *gfw = gb_hh + (size_t)G * LANES, *gfb = gfw + (size_t)O * H * LANES;
+    for (int k = 0; k < G * LANES; k++) w->bsum[k] = b_ih[k] + b_hh[k];
+    memset(w->cs, 0, sizeof(float) * H * LANES);
+    memset(w->hs, 0, sizeof(float) * H * LANES);
+    /* forward: a = (b_ih + b_hh) + sum_k w_ih x_k + sum_k w_hh h_k, in the scalar path's order;
+     * four gates at a time, so each x_k / h_k vector loaded serves four products */
+    for (int t = 0; t < W; t++) {
+        const float *xt = w->x + (size_t)t * I * LANES, *hp = w->hs + (size_t)t * H * LANES, *cp = w->cs + (size_t)t * H * LANES;
+        float *a = w->acts + (size_t)t * G * LANES;
+        for (int q = 0; q < G; q += 4) {
+            float acc[4][LANES];
+            const float *wi = w_ih + (size_t)q * I * LANES, *wh = w_hh + (size_t)q * H * LANES;
+            for (int r = 0; r < 4; r++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) acc[r][l] = w->bsum[(q + r) * LANES + l];
+            for (int k = 0; k < I; k++)
+                for (int r = 0; r < 4; r++)
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++) acc[r][l] += wi[(r * I + k) * LANES + l] * xt[k * LANES + l];
+            for (int k = 0; k < H; k++)
+                for (int r = 0; r < 4; r++)
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++) acc[r][l] += wh[(r * H + k) * LANES + l] * hp[k * LANES + l];
+            for (int r = 0; r < 4; r++) {
+                if (q + r < 2 * H || q + r >= 3 * H) {
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++) a[(q + r) * LANES + l] = sigm(acc[r][l]);
+                } else {
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++) a[(q + r) * LANES + l] = TANHF(acc[r][l]);
+                }
+            }
+        }
+        float *c = w->cs + (size_t)(t + 1) * H * LANES, *h = w->hs + (size_t)(t + 1) * H * LANES,
+              *tc = w->tcs + (size_t)t * H * LANES;
+#pragma omp simd
+        for (int j = 0; j < H * LANES; j++) {
+            c[j] = a[H * LANES + j] * cp[j] + a[j] * a[2 * H * LANES + j];
+            tc[j] = TANHF(c[j]);
+            h[j] = a[3 * H * LANES + j] * tc[j];
+        }
+    }
+    /* head (dense + loss alpha + dense_back) */
+    const float *hW = w->hs + (size_t)W * H * LANES;
+    for (int o = 0; o < O; o++) {
+        float acc[LANES];
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
+        for (int k = 0; k < H; k++)
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) acc[l] += fw[(o * H + k) * LANES + l] * hW[k * LANES + l];
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) w->out[o * LANES + l] = acc[l] + fb[o * LANES + l];
+    }
+#pragma omp simd
+    for (int l = 0; l < LANES; l++) w->loss[l] = 0.0f;
+    for (int o = 0; o < O; o++)
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) {
+            float r = w->out[o * LANES + l] - w->y[o * LANES + l];
+            w->loss[l] += r * r;
+            w->dy[o * LANES + l] = 2.0f * r / O;
+        }
+#pragma omp simd
+    for (int l = 0; l < LANES; l++) w->loss[l] = w->loss[l] / O;
+    float *dh = w->dh;
+    memset(dh, 0, sizeof(float) * H * LANES);
+    for (int o = 0; o < O; o++) {
+        const float *d = w->dy + o * LANES;
+        for (int k = 0; k < H; k++)
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) {
+                gfw[(o * H + k) * LANES + l] = 0.0f + d[l] * hW[k * LANES + l];
+                dh[k * LANES + l] += d[l] * fw[(o * H + k) * LANES + l];
+            }
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) gfb[o * LANES + l] = 0.0f + d[l];
+    }
+    /* backward through time: the gate derivatives of every step (dgs, W x G x LANES), dh_{t-1} = sum_q dg_q w_hh[q]
+     * summed over q in the scalar path's order, four k at a time */
+    float *dc = w->dc;
+    memset(dc, 0, sizeof(float) * H * LANES);
+    for (int t = W - 1; t >= 0; t--) {
+        const float *a = w->acts + (size_t)t * G * LANES, *tc = w->tcs + (size_t)t * H * LANES,
+                    *cp = w->cs + (size_t)t * H * LANES;
+        float *dg = w->dgs + (size_t)t * G * LANES;
+#pragma omp simd
+        for (int j = 0; j < H * LANES; j++) {
+            float ai = a[j], af = a[H * LANES + j], ag = a[2 * H * LANES + j], ao = a[3 * H * LANES + j];
+            float dcj = dc[j] + dh[j] * ao * (1.0f - tc[j] * tc[j]);
+            dg[3 * H * LANES + j] = dh[j] * tc[j] * ao * (1.0f - ao);
+            dg[j] = dcj * ag * ai * (1.0f - ai);
+            dg[H * LANES + j] = dcj * cp[j] * af * (1.0f - af);
+            dg[2 * H * LANES + j] = dcj * ai * (1.0f - ag * ag);
+            dc[j] = dcj * af;
+        }
+        if (t == 0) break;                      /* dh_{-1} is not needed */
+        int k = 0;
+        for (; k + 4 <= H; k += 4) {
+            float acc[4][LANES];
+            for (int r = 0; r < 4; r++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) acc[r][l] = 0.0f;
+            for (int q = 0; q < G; q++)
+                for (int r = 0; r < 4; r++)
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++) acc[r][l] += dg[q * LANES + l] * w_hh[((size_t)q * H + k + r) * LANES + l];
+            for (int r = 0; r < 4; r++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) dh[(k + r) * LANES + l] = acc[r][l];
+        }
+        for (; k < H; k++) {
+            float acc[LANES];
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
+            for (int q = 0; q < G; q++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) acc[l] += dg[q * LANES + l] * w_hh[((size_t)q * H + k) * LANES + l];
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) dh[k * LANES + l] = acc[l];
+        }
+    }
+    /* weight gradients: sums over t = W-1 .. 0 (the scalar path's order), in registers */
+    for (int q = 0; q < G; q++) {
+        float acc[LANES];
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
+        for (int t = W - 1; t >= 0; t--)
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) acc[l] += w->dgs[((size_t)t * G + q) * LANES + l];
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) {
+            gb_ih[q * LANES + l] = 0.0f + acc[l];
+            gb_hh[q * LANES + l] = 0.0f + acc[l];
+        }
+        for (int k = 0; k < I; k++) {
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
+            for (int t = W - 1; t >= 0; t--)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++)
+                    acc[l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->x[((size_t)t * I + k) * LANES + l];
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) gw_ih[((size_t)q * I + k) * LANES + l] = 0.0f + acc[l];
+        }
+        int k = 0;
+        for (; k + 4 <= H; k += 4) {
+            float acc4[4][LANES];
+            for (int r = 0; r < 4; r++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) acc4[r][l] = 0.0f;
+            for (int t = W - 1; t >= 0; t--)
+                for (int r = 0; r < 4; r++)
+#pragma omp simd
+                    for (int l = 0; l < LANES; l++)
+                        acc4[r][l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->hs[((size_t)t * H + k + r) * LANES + l];
+            for (int r = 0; r < 4; r++)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++) gw_hh[((size_t)q * H + k + r) * LANES + l] = 0.0f + acc4[r][l];
+        }
+        for (; k < H; k++) {
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
+            for (int t = W - 1; t >= 0; t--)
+#pragma omp simd
+                for (int l = 0; l < LANES; l++)
+                    acc[l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->hs[((size_t)t * H + k) * LANES + l];
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) gw_hh[((size_t)q * H + k) * LANES + l] = 0.0f + acc[l];
+        }
+    }
+}
+
+/* guard_step and adam of the scalar path, per lane; lanes with ok[l] == 0 keep their state. */
+static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float eps, long step, float clip,
+                         int *bad) {
+    float *g = w->g, *ss = w->ss, *scale = w->scale;
+    int *ok = w->ok;
+    for (int l = 0; l < LANES; l++) ok[l] = 1;
+    if (clip > 0.0f) {
+        for (int l = 0; l < LANES; l++) ss[l] = 0.0f;
+        for (int k = 0; k < P; k++)
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) ss[l] += g[k * LANES + l] * g[k * LANES + l];
+        for (int l = 0; l < LANES; l++) {
+            if (bad[l] || !finite_bits(w->loss[l]) || !finite_bits(ss[l])) {
+                bad[l] = 1;
+                ok[l] = 0;
+            }
+            scale[l] = ss[l] > clip * clip ? clip / sqrtf(ss[l]) : 1.0f;   /* x 1.0f: exact */
+        }
+        for (int k = 0; k < P; k++)
+#pragma omp simd
+            for (int l = 0; l < LANES; l++) g[k * LANES + l] *= scale[l];
+    }
+#ifdef RLSTM_FAST
+    float bc1 = 1.0f - powf(b1, (float)step), bc2 = sqrtf(1.0f - powf(b2, (float)step));
+#else
+    float bc1 = 1.0f - pow_int(b1, step), bc2 = sqrtf(1.0f - pow_int(b2, step));
+#endif
+    float a = lr / bc1;
+    float *p = w->p, *m = w->m, *v = w->v;
+    for (int k = 0; k < P; k++)
+#pragma omp simd
+        for (int l = 0; l < LANES; l++) {
+            size_t i = (size_t)k * LANES + l;
+            float mk = m[i] + (g[i] - m[i]) * (1.0f - b1);
+            float vk = v[i] * b2 + (1.0f - b2) * g[i] * g[i];
+            float pk = p[i] - a * mk / (sqrtf(vk) / bc2 + eps);
+            m[i] = ok[l] ? mk : m[i];
+            v[i] = ok[l] ? vk : v[i];
+            p[i] = ok[l] ? pk : p[i];
+        }
+}
+
+/* n_steps iterations of the LANES copies e0 .. e0 + LANES - 1. Returns 1 when out of memory. */
+static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, long step0, const float *data,
+                       const int64_t *starts, int n_steps, int I, int H, int W, int HZ, float lr, float b1,
+                       float b2, float eps, float *losses, float clip, int *bad) {
+    int O = HZ * I, G = 4 * H;
+    size_t n = (size_t)LANES * (4 * (size_t)P + (size_t)W * I + O + (size_t)W * G + 2 * (size_t)(W + 1) * H + W * H +
+                            G + H + H + (size_t)W * G + O + O + 3) + LANES;
+    float *buf = (float *)malloc(sizeof(float) * n);
+    if (!buf) return 1;
+    lanes_ws w;
+    w.p = buf;
+    w.m = w.p + (size_t)P * LANES;
+    w.v = w.m + (size_t)P * LANES;
+    w.g = w.v + (size_t)P * LANES;
+    w.x = w.g + (size_t)P * LANES;
+    w.y = w.x + (size_t)W * I * LANES;
+    w.acts = w.y + (size_t)O * LANES;
+    w.cs = w.acts + (size_t)W * G * LANES;
+    w.hs = w.cs + (size_t)(W + 1) * H * LANES;
+    w.tcs = w.hs + (size_t)(W + 1) * H * LANES;
+    w.bsum = w.tcs + (size_t)W * H * LANES;
+    w.dc = w.bsum + (size_t)G * LANES;
+    w.dh = w.dc + (size_t)H * LANES;
+    w.dgs = w.dh + (size_t)H * LANES;
+    w.out = w.dgs + (size_t)W * G * LANES;
+    w.dy = w.out + (size_t)O * LANES;
+    w.loss = w.dy + (size_t)O * LANES;
+    w.ss = w.loss + LANES;
+    w.scale = w.ss + LANES;
+    w.ok = (int *)(w.scale + LANES);
+    for (int l = 0; l < LANES; l++)
+        for (int k = 0; k < P; k++) {
+            size_t src = (size_t)(e0 + l) * P + k, dst = (size_t)k * LANES + l;
+            w.p[dst] = params[src];
+            w.m[dst] = m[src];
+            w.v[dst] = v[src];
+        }
+    for (int s = 0; s < n_steps; s++) {
+        for (int l = 0; l < LANES; l++) {
+            const float *x = data + (size_t)starts[(size_t)s * E + e0 + l] * I;
+            for (int k = 0; k < W * I; k++) w.x[(size_t)k * LANES + l] = x[k];
+            for (int k = 0; k < O; k++) w.y[(size_t)k * LANES + l] = x[(size_t)W * I + k];
+        }
+        lanes_step(&w, P, I, H, W, O);
+        for (int l = 0; l < LANES; l++) losses[(size_t)s * E + e0 + l] = w.loss[l];
+        lanes_update(&w, P, lr, b1, b2, eps, step0 + s + 1, clip, bad ? bad + e0 : NULL);
+    }
+    for (int l = 0; l < LANES; l++)
+        for (int k = 0; k < P; k++) {
+            size_t dst = (size_t)(e0 + l) * P + k, src = (size_t)k * LANES + l;
+            params[dst] = w.p[src];
+            m[dst] = w.m[src];
+            v[dst] = w.v[src];
+        }
+    free(buf);
+    return 0;
+}
+
 int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long step0,
                 const float *data, const int64_t *starts, int n_steps, int I, int H, int W, int HZ,
                 float lr, float b1, float b2, float eps, float *losses, int n_threads, float clip, int *bad) {
@@ -389,8 +686,21 @@ int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long 
     size_t buf_size = 64 * 2 + 256 * 4 + (H + 2 * I + 2) * 4 * H + 2 * (W * 4 * H + 3 * (W + 1) * H + W * I) +
                       4 * H + 1024;
     int failed = 0;
+    /* LSTM: blocks of LANES copies across SIMD lanes, the remaining E % LANES copies one by one below */
+#ifdef RLSTM_NO_LANES   /* the copy-by-copy path only (for measurements) */
+    int n_blocks = 0, e_rest = 0;
+#else
+    int n_blocks = arch == LSTM ? E / LANES : 0, e_rest = n_blocks * LANES;
+#endif
 #pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)
-    for (int e = 0; e < E; e++) {
+    for (int b = 0; b < n_blocks; b++) {
+        FLUSH_DENORMALS();
+        if (lanes_block(b * LANES, E, P, params, m, v, step0, data, starts, n_steps, I, H, W, HZ, lr, b1, b2, eps,
+                        losses, clip, bad))
+            failed = 1;
+    }
+#pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)
+    for (int e = e_rest; e < E; e++) {
         FLUSH_DENORMALS();
         float *g = (float *)malloc(sizeof(float) * P), *buf = (float *)malloc(sizeof(float) * buf_size);
         if (!g || !buf) {

@@ -53,3 +53,24 @@ def test_native_rejects_windows_past_the_data():
     m = models.build("lstm", 1)
     with pytest.raises(IndexError):
         native.train(m, fast.FlatAdam(m.flat), np.zeros((20, 3), np.float32), np.array([[5]]))
+
+
+@pytest.mark.skipif(not native.available(), reason="no C compiler")
+@pytest.mark.parametrize("n_features, horizon", [(3, 2), (4, 2), (7, 9)])
+def test_native_lstm_lanes_train_like_autograd(n_features, horizon):
+    """E = 17: sixteen LSTM copies across SIMD lanes plus one alone; 20 Adam steps follow autograd."""
+    E, n = 17, 20
+    rng = np.random.default_rng(2)
+    data = rng.standard_normal((200, n_features)).astype(np.float32)
+    starts = rng.integers(0, 200 - 15 - horizon, (n, E))
+    a = models.build("lstm", E, seeds=range(E), n_features=n_features, horizon=horizon)
+    b = models.build("lstm", E, seeds=range(E), n_features=n_features, horizon=horizon)
+    oa, ob = fast.FlatAdam(a.flat), fast.FlatAdam(b.flat)
+    la = native.train(a, oa, data, starts)
+    X, span = torch.as_tensor(data), torch.arange(15 + horizon)
+    for i in range(n):
+        win = X[torch.as_tensor(starts[i])[:, None] + span].unsqueeze(1)
+        lb = fast.autograd_loss_and_grad(b, win[:, :, :15], win[:, :, 15:])
+        np.testing.assert_allclose(la[i], lb.numpy(), atol=2e-6, rtol=1e-4)
+        ob.step()
+    torch.testing.assert_close(a.flat, b.flat, atol=1e-4, rtol=0)
