@@ -28,8 +28,10 @@ test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), t
 	$(BIN)/python -m pytest
 	$(MAKE) test-no-native
 
+# one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads
+# make this subset take minutes instead of ~25 s
 test-no-native: $(STAMP)  ## training and the online loop as on a machine without `cc` (PyTorch fast path)
-	RLSTM_NATIVE=0 $(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" \
+	RLSTM_NATIVE=0 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" \
 		tests/test_online.py tests/test_training.py tests/test_guards.py tests/test_fast.py
 
 benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer

@@ -151,7 +151,8 @@ def main():
         for E in args.copies:
             rows.append((f"lockstep, native kernels ({build})", E,
                          lockstep(data, rng, E, args.seconds, "native", args.threads, build)))
-    peak_after = measured_peak(args.threads)
+    peak_before, peak_after = peak, measured_peak(args.threads)
+    peak = max(peak_before, peak_after)            # the machine's limit: the better of the two measurements
     print(f"\n| {'trainer':42s} | {'copies E':>8s} | {'model-iterations/s':>18s} | {'x naive':>8s} | "
           f"{'UAVs in real time':>17s} | {'GFLOP/s':>8s} | {'% of peak':>9s} |")
     print(f"|{'-' * 44}|{'-' * 10}|{'-' * 20}|{'-' * 10}|{'-' * 19}|{'-' * 10}|{'-' * 11}|")
@@ -162,7 +163,8 @@ def main():
     print(f"\nroofline: one model-iteration = {flops['total'] / 1e3:.1f} kFLOP (forward {flops['forward']:,}, "
           f"head {flops['head']:,}, backward {flops['backward']:,}, Adam {flops['adam']:,} on "
           f"{flops['params']:,} parameters); measured single-precision peak, torch.mm 2048 x 2048 on "
-          f"{args.threads} threads: {peak:.1f} GFLOP/s before the rows, {peak_after:.1f} after")
+          f"{args.threads} threads: {peak_before:.1f} GFLOP/s before the rows, {peak_after:.1f} after; "
+          f"% of peak uses {peak:.1f}")
     for build in builds:
         best = max((r for name, E, r in rows if E == max(args.copies) and build in name), default=0.0)
         gf = best * flops["total"] / 1e9
