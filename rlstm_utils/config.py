@@ -61,9 +61,15 @@ class OnlineConfig(_Config):
     horizon: int = 2
     carry: bool = True     # keep weights (and Adam state) between steps, as the paper does
     clip: float = 0.0      # > 0: guards on (gradient-norm clip, reset of a diverged copy); 0: the paper
+    # fewer iterations (both off by default: the paper's fixed k); see rlstm_utils.online.run
+    stop_patience: int = 0     # > 0: train in chunks of this many iterations, stop when a chunk's mean loss
+    stop_tol: float = 0.01     #      is not below the best chunk's by this fraction (early stopping)
+    skip_radius: float = 0.0   # > 0: no retraining when the new point was predicted this close (normalised units)
 
     def __post_init__(self):
         _check_positive(self, "iters", "lr", "window", "horizon")
+        if self.stop_patience < 0 or self.stop_tol < 0 or self.skip_radius < 0:
+            raise ConfigError("OnlineConfig.stop_patience, stop_tol and skip_radius must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ class OnlineResult:
     final: models.Ensemble | None = None
     copies: list | None = None
     resets: np.ndarray | None = None      # (n_copies,) guard resets per copy
+    iterations: np.ndarray | None = None  # (n_copies,) Adam iterations spent per copy
 
 
 def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
@@ -65,6 +66,12 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     ``backend``: see :func:`rlstm_utils.training.resolve_backend`. ``partial``: also predict
     at the last steps whose later targets lie past the end (t up to n - 1; training at t
     only ever uses points 1..t), as :func:`rlstm_utils.windows.make_windows` does with ``partial``.
+
+    Fewer iterations (``cfg``, both off by default): ``skip_radius > 0`` skips a copy's retraining at t
+    when its prediction of point t (made at t - 1) lies within that distance of the point (Euclidean,
+    normalised units of that window); ``stop_patience > 0`` runs the k iterations in chunks of that many
+    and stops a copy once a chunk's mean loss is not ``stop_tol`` below its best chunk's. Each copy keeps
+    its own Adam step count then, so it trains as it would alone. ``iterations`` counts what was spent.
     """
     backend = resolve_backend(backend)
     R, J = pretrained.n_copies, len(trajectories)
@@ -96,6 +103,9 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     steps = np.arange(span, last_t.max() + 1) if copies else np.array([], int)
     secs, active = [], []
     resets = np.zeros(len(copies), np.int64)          # guard resets per copy (cfg.clip > 0)
+    spent = np.zeros(len(copies), np.int64)           # Adam iterations per copy
+    adaptive = cfg.stop_patience > 0 or cfg.skip_radius > 0
+    copy_steps = np.zeros(len(copies), np.int64)      # Adam steps per copy (adaptive: they differ)
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
     for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0, file=sys.stdout):
         done = last_t[traj[alive].numpy()] < t
@@ -118,7 +128,18 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         n_windows = t - span + 1
         u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
         starts = np.floor(u * n_windows).astype(np.int64)
-        if backend == "native" and cfg.clip <= 0:          # the paper's loop, unguarded
+        if adaptive:
+            if not cfg.carry:
+                copy_steps[alive] = 0
+            train = np.ones(len(alive), bool)
+            if cfg.skip_radius > 0 and t > span:          # the point t against its prediction from t - 1
+                seen = windows_t[torch.as_tensor(wid + t - 1 - cfg.window), cfg.window].numpy()
+                prev = np.stack([preds[copies[c]][-1][0] for c in alive])
+                train = np.linalg.norm(prev - seen, axis=1) > cfg.skip_radius
+            spent[alive] += _adaptive_step(model, opt, copy_steps, alive, train, flat_data, windows_t, starts,
+                                           wid, span, cfg, backend, threads, step_fn, resets,
+                                           init.flat[torch.as_tensor(alive)])
+        elif backend == "native" and cfg.clip <= 0:          # the paper's loop, unguarded
             native.train(model, opt, flat_data, (starts + wid) * span, threads)
         elif backend == "native":
             bad = np.zeros(len(alive), np.int32)
@@ -138,6 +159,8 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             if cfg.clip > 0:
                 resets[alive] += _reset_broken(model, opt, init.flat[torch.as_tensor(alive)], bad_t.numpy(),
                                                worst.numpy()[None])
+        if not adaptive:
+            spent[alive] += cfg.iters
         y = models.predict(model, last)[:, 0]
         secs.append(time.perf_counter() - tic)
         active.append(len(alive))
@@ -153,7 +176,58 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             out_final.flat.copy_(final)
     stack = lambda d: {c: np.array(v) for c, v in d.items()}  # noqa: E731
     return OnlineResult(stack(preds), stack(before) if record_before else {}, steps,
-                        np.array(secs), np.array(active), out_final, copies, resets)
+                        np.array(secs), np.array(active), out_final, copies, resets, spent)
+
+
+def _adaptive_step(model, opt, copy_steps, alive, train, flat_data, windows_t, starts, wid, span, cfg, backend,
+                   threads, step_fn, resets, init_flat) -> np.ndarray:
+    """One online step with early stopping: chunks of ``cfg.stop_patience`` iterations (all k at once when
+    off) for the copies in ``train``, grouped by Adam step count so that each trains as it would alone.
+    Guards as in the fixed-k loop. Returns the iterations spent per member of ``alive``."""
+    E = len(alive)
+    chunk = cfg.stop_patience if cfg.stop_patience > 0 else cfg.iters
+    best = np.full(E, np.inf)
+    spent, worst = np.zeros(E, np.int64), np.zeros((1, E), np.float32)
+    bad = np.zeros(E, bool)
+    for s0 in range(0, cfg.iters, chunk):
+        idx_all = np.flatnonzero(train)
+        if not len(idx_all):
+            break
+        n = min(chunk, cfg.iters - s0)
+        losses = np.zeros((n, E), np.float32)
+        for steps in np.unique(copy_steps[alive[idx_all]]):
+            idx = idx_all[copy_steps[alive[idx_all]] == steps]
+            sub = model.select(idx)
+            sub_opt = opt.select(sub.flat, idx)
+            sub_opt.steps = int(steps)
+            st = starts[s0:s0 + n, idx] + wid[idx]
+            if backend == "native":
+                flags = np.zeros(len(idx), np.int32)
+                losses[:, idx] = native.train(sub, sub_opt, flat_data, st * span, threads, cfg.clip, flags)
+                bad[idx] |= flags > 0
+            else:
+                ids, bad_t = torch.as_tensor(st), torch.zeros(len(idx), dtype=torch.bool)
+                for i in range(n):
+                    win = windows_t[ids[i]].unsqueeze(1)
+                    loss = step_fn(sub, win[:, :, :cfg.window], win[:, :, cfg.window:])
+                    losses[i, idx] = loss.numpy()
+                    fast.guarded_step(sub_opt, loss, cfg.clip, bad_t) if cfg.clip > 0 else sub_opt.step()
+                bad[idx] |= bad_t.numpy()
+            with torch.no_grad():
+                ti = torch.as_tensor(idx)
+                model.flat[ti] = sub.flat.detach()
+                opt.m[ti], opt.v[ti] = sub_opt.m, sub_opt.v
+        copy_steps[alive[idx_all]] += n
+        spent[idx_all] += n
+        worst[0, idx_all] = np.maximum(worst[0, idx_all], np.nan_to_num(losses[:, idx_all], nan=0.0).max(0))
+        if cfg.stop_patience > 0:
+            mean = losses[:, idx_all].mean(0)
+            improved = mean < best[idx_all] * (1 - cfg.stop_tol)
+            best[idx_all] = np.where(improved, mean, best[idx_all])
+            train[idx_all[~improved]] = False
+    if cfg.clip > 0:
+        resets[alive] += _reset_broken(model, opt, init_flat, bad, worst)
+    return spent
 
 
 def _reset_broken(model, opt, init_flat, bad, losses) -> np.ndarray:

@@ -94,3 +94,36 @@ def test_history_frame_end_to_end():
         e_online = metrics.point_errors(preds[r], win.Y)["j3d_geodesic_m"].mean()
         e_frozen = metrics.point_errors(frozen[r], win.Y)["j3d_geodesic_m"].mean()
         assert e_online < e_frozen
+
+
+def test_fewer_iterations_options(setup):
+    """Early stopping and the warm-start skip (off by default) spend fewer iterations, copies stay
+    independent (each keeps its own Adam step count), and the turn is still learned."""
+    model, scaler, turn_norm, turn = setup
+    plain = online.run(model, [turn_norm], [0, 1], online.OnlineConfig(iters=40), progress=False)
+    assert (plain.iterations == 40 * len(plain.steps)).all()
+    cfg = online.OnlineConfig(iters=40, stop_patience=10, stop_tol=0.05)
+    res = online.run(model, [turn_norm, turn_norm[:30]], [0, 1], cfg, progress=False)
+    assert (res.iterations[:2] < 40 * len(res.steps)).all() and (res.iterations > 0).all()
+    alone = online.run(model.select([1]), [turn_norm[:30]], [1], cfg, progress=False, traj_keys=[1])
+    np.testing.assert_allclose(alone.predictions[(0, 0)], res.predictions[(1, 1)], atol=1e-6)
+    frozen = models.predict(model, np.stack([turn_norm[t - 15:t] for t in res.steps]))
+    for r in range(2):
+        assert errors(res.predictions[(r, 0)], scaler, turn, res.steps) < 0.5 * errors(frozen[r], scaler, turn,
+                                                                                        res.steps)
+    skip = online.run(model.select([0]), [turn_norm], [0], online.OnlineConfig(iters=40, skip_radius=1e9),
+                      progress=False)
+    assert skip.iterations.tolist() == [40]          # trains at the first point only: nothing to compare yet
+
+
+def test_fewer_iterations_backends_agree(setup):
+    from rlstm_utils import native
+
+    model, _, turn_norm, _ = setup
+    cfg = online.OnlineConfig(iters=10, stop_patience=3, skip_radius=0.05, clip=1.0)
+    ref = online.run(model, [turn_norm[:25]], [0, 1], cfg, backend="autograd", progress=False)
+    for backend in ["torch"] + (["native"] if native.available() else []):
+        res = online.run(model, [turn_norm[:25]], [0, 1], cfg, backend=backend, progress=False)
+        assert np.array_equal(res.iterations, ref.iterations)
+        for key in ref.predictions:
+            np.testing.assert_allclose(res.predictions[key], ref.predictions[key], atol=1e-4)
