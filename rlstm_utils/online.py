@@ -84,7 +84,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     traj = torch.tensor([j for _, j in copies])
     if not copies:                            # no trajectory long enough: nothing to run
         return OnlineResult({}, {}, np.array([], int), np.array([]), np.array([], int), None, [],
-                            np.zeros(0, np.int64))
+                            np.zeros(0, np.int64), np.zeros(0, np.int64))
     all_windows = np.ascontiguousarray(np.concatenate([w.Z for w in wins]), np.float32)
     woff = np.concatenate([[0], np.cumsum([len(w.Z) for w in wins])[:-1]]).astype(np.int64)
     # window k of trajectory j: rows (woff[j] + k) * span
