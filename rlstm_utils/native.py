@@ -28,7 +28,8 @@ SOURCE = Path(__file__).with_name("_kernels.c")
 COMMON = ["-O3", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
 # portable (the default): IEEE arithmetic in source order, no fused multiply-adds, exp/tanh written in the
 # kernel, so a run gives the same bits on any x86-64 machine and any thread count (tests/test_portable.py);
-# AVX2 only changes how many lanes one instruction fills. -fno-math-errno / -fno-trapping-math change no value.
+# AVX2 / AVX-512 (when the CPU has them) only change how many lanes one instruction fills (checked: SSE2,
+# AVX2 and AVX-512 builds give the same bits). -fno-math-errno / -fno-trapping-math change no value.
 PORTABLE = ["-ffp-contract=off", "-fno-fast-math", "-fno-math-errno", "-fno-trapping-math"]
 # fast (opt-in, RLSTM_BUILD=fast): the machine's widest vectors, reassociated sums and libm's approximations:
 # faster, but the last bits depend on the CPU and the compiler
@@ -62,8 +63,10 @@ def flags(build: str | None = None) -> list[str]:
     """The compiler flags of a build."""
     if build_mode(build) == "fast":
         return COMMON + FAST
-    x86 = platform.machine().lower() in ("x86_64", "amd64")
-    return COMMON + PORTABLE + (["-mavx2"] if x86 and " avx2" in _cpu_id() else [])
+    cpu = _cpu_id().split() if platform.machine().lower() in ("x86_64", "amd64") else []
+    if all(f in cpu for f in ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl")):
+        return COMMON + PORTABLE + ["-march=x86-64-v4", "-mprefer-vector-width=512"]   # 16 copies per register
+    return COMMON + PORTABLE + (["-mavx2"] if "avx2" in cpu else [])
 
 
 def library(build: str | None = None):
