@@ -22,11 +22,11 @@ td:first-child,th:first-child{text-align:left}
 """
 
 FIGURES = [("fig3a_T1_trajectory", "Fig. 3a — predicted trajectory of T1 (RLSTM)"),
-           ("fig_beyond_ablation", "Chapter 6 — the ablation: frame x target x formulation x frozen/online"),
-           ("fig_beyond_lookahead", "Chapter 6 — error against look-ahead time"),
            ("fig3b_T1_error", "Fig. 3b — average 3D error of T1 at each step"),
            ("fig4_mean_error", "Fig. 4 — mean 3D error of each predictor (T1..T7)"),
-           ("fig5_per_trajectory", "Fig. 5 — mean 3D error per test trajectory")]
+           ("fig5_per_trajectory", "Fig. 5 — mean 3D error per test trajectory"),
+           ("fig_beyond_ablation", "Chapter 6 — the ablation: frame x target x formulation x frozen/online"),
+           ("fig_beyond_lookahead", "Chapter 6 — error against look-ahead time")]
 
 
 def _headline(out: Path, ds: str) -> str:
@@ -143,8 +143,10 @@ total wall time {m['wall_s_total']:.0f} s on {m['machine']['cpus']} CPU cores ·
 <a href="manifest.json">manifest.json</a></p>
 <p>Regenerated from <i>Recurrent LSTM-based UAV Trajectory Prediction with ADS-B Information</i>:
 RLSTM (an LSTM retrained on each trajectory's own history at every new ADS-B point) against
-the frozen MLP, RNN, LSTM and Bi-LSTM of the paper and three motion models the paper leaves out
-(constant velocity, constant acceleration, Kalman filter). All predictors are scored on the
+the frozen MLP, RNN, LSTM and Bi-LSTM of the paper and four motion models the paper leaves out
+(constant velocity, constant acceleration, Kalman filter, IMM with turns); chapter 6 adds this
+project's learned predictor (a residual network over a motion prior, in a local frame), chapter 7
+the surveillance system of the paper's Fig. 1. All predictors are scored on the
 same (trajectory, t) pairs; networks over {html.escape(str(m['parameters'][m['datasets'][0]].get('profile')))}-profile
 repeats. The headline metric is the geodesic 3D error (WGS84 East-North-Up), not the
 printed eq. 4, which measures altitude only (chapter 3).</p>
