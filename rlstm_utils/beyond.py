@@ -128,10 +128,18 @@ def load(folder) -> ResidualPredictor:
 DEFAULT_SOURCES = ("adsb-real", "uav-sim")
 
 
-def default_dir(formulation: str = "next") -> Path:
+def default_dir(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) -> Path:
+    """Where the default model is cached: keyed by the version, the settings and the source of the
+    code that trains it, so a changed training path never reuses a stale model."""
+    import hashlib
+
     from . import __version__, native
 
-    return native._cache_dir() / f"beyond-{__version__}-{formulation}"
+    here = Path(__file__).parent
+    code = b"".join((here / f).read_bytes() for f in ("beyond.py", "training.py", "online.py", "_kernels.c",
+                                                       "predictors/residual.py", "imm.py", "baselines.py"))
+    key = hashlib.sha256(code + json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return native._cache_dir() / f"beyond-{__version__}-{formulation}-{key}"
 
 
 def default_training_data() -> tuple[pd.DataFrame, list]:
@@ -156,7 +164,7 @@ def default_training_data() -> tuple[pd.DataFrame, list]:
 def load_default(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) -> ResidualPredictor:
     """The default learned predictor: trained on first use on the bundled data's training flights
     (about a minute), then cached in ``~/.cache/rlstm_utils`` (``RLSTM_CACHE`` moves it)."""
-    folder = default_dir(formulation)
+    folder = default_dir(formulation, cfg)
     if (folder / "residual.json").exists() and (folder / "physics.json").exists():
         try:
             return load(folder)
