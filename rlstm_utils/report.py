@@ -43,7 +43,7 @@ PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pypro
             "papermill", "nbconvert", "rlstm-utils")
 
 
-def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=NOTEBOOKS,
+def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
                 params: dict | None = None, source: Path | None = None) -> dict:
     """Run the notebooks for one dataset in order; stop at the first failure.
 
@@ -57,7 +57,7 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
     parameters = dict(dataset=dataset, profile=profile, reports_root=str(out),
                       data_root=str(data_root) if data_root else "", **(params or {}))
     timings = {}
-    notebooks = notebooks_for(dataset, notebooks)
+    notebooks = notebooks_for(dataset, notebooks or paper_chapters(params))
     for k, name in enumerate(notebooks):
         target = folder / f"{name}.ipynb"
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
@@ -126,15 +126,16 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
     for ds in datasets:
-        for name in notebooks_for(ds):
+        for name in notebooks_for(ds, paper_chapters(params)):
             _convert(out / ds / f"{name}.ipynb")
     total = time.perf_counter() - started
     manifest = dict(
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         commit=git_commit(), dirty=_dirty(), profile=profile, datasets=list(datasets),
-        command=" ".join(sys.argv), wall_s_total=round(total, 1),
+        command=" ".join(["python -m rlstm_utils", *sys.argv[1:]]), wall_s_total=round(total, 1),
         wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
-        parameters={ds: runs[ds]["parameters"] for ds in datasets},
+        parameters={ds: {k: _relative(v) if k.endswith("_root") else v for k, v in runs[ds]["parameters"].items()}
+                    for ds in datasets},
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
     )
@@ -144,6 +145,24 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     print(f"report: {out / 'index.html'}  ({total:.0f} s)")
     return out / "index.html"
+
+
+def _relative(path: str) -> str:
+    """A path as the manifest records it: relative to the repository when inside it (a reader's
+    clone lives elsewhere), else as given; "" stays "" (the project default)."""
+    if not path:
+        return path
+    try:
+        return str(Path(path).resolve().relative_to(paths.PROJECT_ROOT))
+    except ValueError:
+        return str(path)
+
+
+def paper_chapters(params: dict | None) -> tuple:
+    """The chapters a run executes: all of them, or -- for a normalisation variant -- only those the
+    normalisation changes (01-05); chapters 6 and 7 do not depend on it."""
+    variant = (params or {}).get("normalisation", "train") != "train"
+    return NOTEBOOKS[:5] if variant else NOTEBOOKS
 
 
 def _dirty() -> bool:

@@ -92,3 +92,10 @@ def test_a_failing_notebook_stops_the_report(tmp_path):
     assert not (out / "index.html").exists() and not (out / "manifest.json").exists()
     assert (out / "uav-sim" / "02_normalisation.ipynb").exists()        # kept for inspection
     assert not (out / "uav-sim" / "03_baselines.ipynb").exists()        # stopped at the first failure
+
+
+def test_a_normalisation_variant_runs_the_chapters_it_changes_and_the_manifest_records_relative_paths():
+    assert report.paper_chapters(None) == report.NOTEBOOKS
+    assert report.paper_chapters({"normalisation": "history"}) == report.NOTEBOOKS[:5]
+    assert report._relative(str(paths.REPORTS / "history")) == "reports/history"
+    assert report._relative("") == "" and report._relative("/elsewhere/x") == "/elsewhere/x"
