@@ -28,15 +28,6 @@ from .predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, registry
 log = logging.getLogger(__name__)
 
 
-def default_checkpoint() -> Path:
-    """The last ``adsb-real`` run's models: the history-normalised ones when they exist
-    (they do not depend on where the training data were flown), else the default ones."""
-    from . import paths
-
-    history = paths.DATA / "history" / "processed" / "adsb-real"
-    return history if (history / "scaler.json").exists() else paths.processed_dir("adsb-real")
-
-
 def default_models(checkpoint: bool = True) -> tuple:
     """What ``evaluate`` runs without ``--models``: this project's learned predictor and the motion
     models, plus -- with a paper checkpoint -- the paper's networks."""

@@ -124,9 +124,6 @@ class LocalFrame:
         Z = np.concatenate([z_in, target.astype(np.float32)], 1)
         return TrajectoryWindows(Z, np.zeros((K, 3)), np.ones((K, 3)), n, window, horizon)
 
-    def model_features(self) -> int:
-        return self.n_features
-
     # -- saving -------------------------------------------------------------
     def to_dict(self) -> dict:
         return dict(kind=self.kind, prior=self.prior.name, prior_params=self.prior.params,
