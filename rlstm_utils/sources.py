@@ -211,7 +211,9 @@ def _read_table(path: Path, header: list[str], columns: dict) -> pd.DataFrame:
             return pd.read_csv(path, dtype={c: str for c in ids}, keep_default_na=False, na_values=na,
                                encoding="utf-8-sig", index_col=False)
     except pd.errors.ParserWarning:
-        raise DataError(f"a row has more fields than the {len(header)} columns of the header", file=path,
+        hint = next((f"; the header looks {name}-separated: save the file with commas"
+                     for sep, name in ((";", "semicolon"), ("\t", "tab")) if len(header) == 1 and sep in header[0]), "")
+        raise DataError(f"a row has more fields than the {len(header)} columns of the header{hint}", file=path,
                         line=_first_long_line(path, len(header))) from None
     except pd.errors.EmptyDataError:
         raise DataError("the file is empty", file=path) from None

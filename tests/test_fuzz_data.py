@@ -229,3 +229,10 @@ def test_weights_that_are_not_a_state_dict(tmp_path):
                                                      "n_features": 3, "hidden": 16}))
     with pytest.raises(CheckpointError, match="state_dict"):
         checkpoints.load(p)
+
+
+def test_a_semicolon_separated_file_is_named_as_such(tmp_path):
+    f = tmp_path / "excel.csv"
+    f.write_text("flight_id;t;lat;lon;alt\nA;0;47,1;8,2;500\nA;2;47,2;8,3;510\n")
+    with pytest.raises(DataError, match="semicolon-separated"):
+        sources.read_csv(f)
