@@ -253,13 +253,13 @@ def test_sigterm_during_evaluate(ck, tmp_path):
     big.to_csv(tmp_path / "big.csv", index=False)
     out = tmp_path / "out"
     proc = subprocess.Popen(PY + ["evaluate", "--data", str(tmp_path / "big.csv"), "--out", str(out),
-                                  "--checkpoint", str(ck["root"]), "--models", "cv,rlstm", "--online-iters", "400"],
+                                  "--checkpoint", str(ck["root"]), "--models", "cv,rlstm", "--online-iters", "20000"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=paths.PROJECT_ROOT,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not any(p.name.startswith(".out.tmp-") for p in tmp_path.iterdir()):
         time.sleep(0.1)
-    time.sleep(3.0)                                             # well inside RLSTM's online loop
+    time.sleep(2.0)              # inside RLSTM's online loop, which at 20,000 iterations a step runs ~100 s
     assert proc.poll() is None, "finished before it could be interrupted"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
