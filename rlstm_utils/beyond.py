@@ -22,9 +22,9 @@ import pandas as pd
 import torch
 
 from . import baselines, checkpoints, evaluate, models, training
+from .checkpoints import CheckpointError
 from .config import BeyondConfig, OnlineConfig, TrainConfig
-from .errors import CheckpointError
-from .predictors import MotionPredictor
+from .predictors import MotionPredictor, mixture
 from .predictors.residual import LocalFrame, ResidualPredictor
 
 log = logging.getLogger(__name__)
@@ -65,34 +65,67 @@ def predictor(name: str, model, frame: LocalFrame, k: int, cfg: BeyondConfig, se
     return ResidualPredictor(name, model, frame, seeds, online)
 
 
-def _mean_error(p, win, formulation) -> float:
-    res = evaluate.score_predictors([p], win, formulation=formulation)
+def _mean_error(pred, win) -> float:
+    """Mean geodesic 3D error (m) of predictions (R, N, H, 3) on ``win``, as ``evaluate`` scores it."""
+    res = pd.concat([evaluate.score(pred[r], win, "candidate", r) for r in range(len(pred))])
     return float(np.nanmean(res.j3d_geodesic_m))
 
 
 def tune(train: pd.DataFrame, cfg: BeyondConfig = BeyondConfig(), formulation: str = "next", horizon: int = 2):
     """Score every candidate on the validation flights. Returns ``(choice, table)``:
-    ``choice`` = dict(prior, online_iters) of the best learned candidate."""
+    ``choice`` = dict(prior, online_iters, mixture) of the best residual candidate and of the online
+    mixture over it and the motion models (``mixture``: its best settings, the experts' validation
+    errors -- the prior of its weights -- and whether it beat the residual network there)."""
     fit, val = validation_split(train, cfg.val_fraction, cfg.seed)
     fw = evaluate.train_windows(fit, WINDOW, horizon)
     vw = evaluate.make_windows(val, WINDOW, horizon)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     motion = {n: MotionPredictor.named(n, horizon).fit(fw) for n in cfg.motion}
-    rows = [dict(candidate=n, kind="motion", prior="", online_iters=0, val_j3d_m=_mean_error(m, vw, formulation))
-            for n, m in motion.items()]
+    preds = {n: m.predict(vw, formulation) for n, m in motion.items()}
+    rows = [dict(candidate=n, kind="motion", prior="", online_iters=0, val_j3d_m=_mean_error(preds[n], vw))
+            for n in motion]
+    learned = {}
     for prior in cfg.priors:
         frame = LocalFrame.fit(motion[prior].model, fw, formulation, cfg.n_features)
         model = pretrain(frame, fit, cfg, seeds, horizon)
         for k in cfg.online_iters:
-            p = predictor("candidate", model, frame, k, cfg, seeds)
+            learned[prior, k] = predictor("candidate", model, frame, k, cfg, seeds).predict(vw, formulation)
             rows.append(dict(candidate=f"residual over {prior}, " + (f"online k={k}" if k else "frozen"),
-                             kind="learned", prior=prior, online_iters=k, val_j3d_m=_mean_error(p, vw, formulation)))
+                             kind="learned", prior=prior, online_iters=k, val_j3d_m=_mean_error(learned[prior, k], vw)))
     table = pd.DataFrame(rows)
     best = table[table.kind == "learned"].sort_values("val_j3d_m").iloc[0]
+    experts = [learned[best.prior, int(best.online_iters)]] + [preds[n] for n in motion]
+    val_mse = mixture.expert_mse(experts, vw)
+    mixes = []
+    for forget in cfg.mix_forget:
+        for power in cfg.mix_power:
+            mix = mixture.OnlineMixture("candidate", [], val_mse, forget, cfg.mix_pseudo, power)
+            err = _mean_error(mix.combine(experts, vw), vw)
+            mixes.append(dict(forget=forget, power=power, err=err))
+            rows.append(dict(candidate=f"online mixture (residual + {', '.join(motion)}), forget {forget}, "
+                                       f"power {power}", kind="learned", prior=best.prior,
+                             online_iters=int(best.online_iters), val_j3d_m=err))
+    table = pd.DataFrame(rows)
+    top = min(mixes, key=lambda m: m["err"])
+    mix_choice = dict(experts=["residual", *motion], forget=top["forget"], power=top["power"],
+                      pseudo=cfg.mix_pseudo, val_mse=val_mse.round(3).tolist(),
+                      beats_residual=bool(top["err"] < best.val_j3d_m))
     choice = dict(prior=best.prior, online_iters=int(best.online_iters), formulation=formulation,
-                  val_flights=int(val.flight_id.nunique()), fit_flights=int(fit.flight_id.nunique()))
-    log.info("validation chose %s", best.candidate)
+                  val_flights=int(val.flight_id.nunique()), fit_flights=int(fit.flight_id.nunique()),
+                  mixture=mix_choice)
+    log.info("validation chose %s; the online mixture over it %s", best.candidate,
+             "is better" if mix_choice["beats_residual"] else "is not better")
     return choice, table
+
+
+def build_mixture(residual, motion: dict, choice: dict, name: str = "mix", with_residual: bool = True):
+    """The online mixture of ``choice["mixture"]`` over ``residual`` and the fitted ``motion``
+    predictors ({name: predictor}); ``with_residual=False``: of the motion models alone."""
+    m = choice["mixture"]
+    experts = [motion[n] for n in m["experts"][1:]]
+    mse = m["val_mse"] if with_residual else m["val_mse"][1:]
+    return mixture.OnlineMixture(name, [residual] + experts if with_residual else experts, mse, m["forget"],
+                                 m["pseudo"], m["power"])
 
 
 def build(train: pd.DataFrame, choice: dict, cfg: BeyondConfig = BeyondConfig(), horizon: int = 2,
@@ -103,7 +136,9 @@ def build(train: pd.DataFrame, choice: dict, cfg: BeyondConfig = BeyondConfig(),
     frame = LocalFrame.fit(prior, tw, choice["formulation"], cfg.n_features)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     model = pretrain(frame, train, cfg, seeds, horizon)
-    return predictor(name, model, frame, choice["online_iters"], cfg, seeds)
+    p = predictor(name, model, frame, choice["online_iters"], cfg, seeds)
+    p.choice = choice
+    return p
 
 
 def save(p: ResidualPredictor, folder, cfg: BeyondConfig, choice: dict, sources: list) -> Path:
@@ -115,13 +150,30 @@ def save(p: ResidualPredictor, folder, cfg: BeyondConfig, choice: dict, sources:
     return folder
 
 
+def load_mixture(folder, residual: ResidualPredictor | None = None, name: str = "mix"):
+    """The online mixture of a checkpoint folder saved by :func:`load_default` (``residual.json``
+    with its validation choice, ``physics.json`` with the motion models); ``residual``: the
+    folder's network, already loaded (shared, so it predicts once)."""
+    folder = Path(folder)
+    residual = residual or load(folder)
+    choice = residual.choice or {}
+    if not choice.get("mixture"):
+        raise CheckpointError("this checkpoint has no online-mixture settings (made by an older version); "
+                              "delete the folder to train it again", file=folder / "residual.json")
+    motion = {n: MotionPredictor(m) for n, m in
+              baselines.load(folder / "physics.json", choice["mixture"]["experts"][1:]).items()}
+    return build_mixture(residual, motion, choice, name)
+
+
 def load(folder) -> ResidualPredictor:
     """A predictor saved by :func:`save`."""
     model, ck = checkpoints.load(Path(folder) / "residual")
     if "frame" not in ck:
         raise CheckpointError("not a residual-predictor checkpoint (no frame)", file=Path(folder) / "residual.json")
     online = OnlineConfig.from_dict(ck["online"]) if ck.get("online") else None
-    return ResidualPredictor(ck.get("name", "res-rlstm"), model, LocalFrame.from_dict(ck["frame"]), ck["seeds"], online)
+    p = ResidualPredictor(ck.get("name", "res-rlstm"), model, LocalFrame.from_dict(ck["frame"]), ck["seeds"], online)
+    p.choice = ck.get("choice")             # what validation chose (prior, k, the online mixture's settings)
+    return p
 
 
 # -- the default model of `evaluate` -------------------------------------------------------------
@@ -185,7 +237,9 @@ def load_default(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) 
 def ablation(train: pd.DataFrame, choice: dict, cfg: BeyondConfig, formulation: str, horizon: int = 2) -> list:
     """Every predictor of chapter 6's ablation, built on the whole training set, for one formulation:
     the motion models; the local frame with an absolute target (prior "hold") and with a residual
-    target over the chosen prior; each frozen and retrained online (k of ``choice``)."""
+    target over the chosen prior; each frozen and retrained online (k of ``choice``); the online
+    mixture over the chosen residual network and the motion models (``mix``), and over the motion
+    models alone (``mix-motion``, to show what the network adds)."""
     tw = evaluate.train_windows(train, WINDOW, horizon)
     motion = {n: MotionPredictor.named(n, horizon).fit(tw) for n in cfg.motion}
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
@@ -198,7 +252,9 @@ def ablation(train: pd.DataFrame, choice: dict, cfg: BeyondConfig, formulation: 
         model = pretrain(frame, train, cfg, seeds, horizon)
         out += [predictor(f"{target}-lstm", model, frame, 0, cfg, seeds),
                 predictor(f"{target}-rlstm", model, frame, k, cfg, seeds)]
-    return out
+    residual = out[-1] if choice["online_iters"] else out[-2]          # the candidate validation chose
+    return out + [build_mixture(residual, motion, choice),
+                  build_mixture(residual, motion, choice, "mix-motion", with_residual=False)]
 
 
 def guard_counts(predictors) -> pd.DataFrame:

@@ -138,13 +138,20 @@ class BeyondConfig(_Config):
     lr: float = 0.01
     online_iters: tuple = (0, 20)     # k per received point tried on validation; 0 = frozen
     online_lr: float = 0.001
+    mix_forget: tuple = (0.8, 0.95)   # online mixture: discount per step, tried on validation
+    mix_power: tuple = (1.0, 4.0)     # ... weight exponent (large: follow the leader), tried on validation
+    mix_pseudo: float = 5.0           # ... weight of the validation errors, in reports
     clip: float = 1.0                 # guards: gradient-norm clip and reset of diverged copies
     repeats: int = 5
     val_fraction: float = 0.25        # training flights held out for validation
     seed: int = 0
 
     def __post_init__(self):
-        _check_positive(self, "n_features", "epochs", "iters_per_traj", "lr", "online_lr", "clip", "repeats")
+        _check_positive(self, "n_features", "epochs", "iters_per_traj", "lr", "online_lr", "clip", "repeats",
+                        "mix_pseudo")
+        if not all(0 < f <= 1 for f in self.mix_forget) or not all(p > 0 for p in self.mix_power):
+            raise ConfigError(f"BeyondConfig.mix_forget must lie in (0, 1] and mix_power be > 0, not "
+                              f"{self.mix_forget}, {self.mix_power}")
         if self.n_features not in (3, 4, 7):
             raise ConfigError(f"BeyondConfig.n_features must be 3, 4 or 7, not {self.n_features}")
         if not 0 < self.val_fraction < 1:

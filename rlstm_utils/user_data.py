@@ -29,10 +29,11 @@ log = logging.getLogger(__name__)
 
 
 def default_models(checkpoint: bool = True) -> tuple:
-    """What ``evaluate`` runs without ``--models``: this project's learned predictor and the motion
-    models, plus -- with a paper checkpoint -- the paper's networks."""
+    """What ``evaluate`` runs without ``--models``: this project's learned predictors (the online
+    mixture and the residual network alone) and the motion models, plus -- with a paper
+    checkpoint -- the paper's networks."""
     paper = registry.names(family="paper") if checkpoint else []
-    return tuple(["res-rlstm"] + paper + registry.names(family="motion"))
+    return tuple(["mix", "res-rlstm"] + paper + registry.names(family="motion"))
 
 
 def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
@@ -57,13 +58,18 @@ def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
 
 def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, formulation: str = "next") -> list:
     """The predictors of ``wanted`` (registry names): the paper's from the models saved in
-    ``checkpoint``; ``res-rlstm`` and -- without a checkpoint -- the motion models from the default
-    learned model (:func:`rlstm_utils.beyond.load_default`)."""
+    ``checkpoint``; ``mix``, ``mix-motion``, ``res-rlstm`` and -- without a checkpoint -- the motion
+    models from the default learned model (:func:`rlstm_utils.beyond.load_default`)."""
     from . import beyond
 
     out, loaded = [], {}
-    if "res-rlstm" in wanted:
-        out.append(beyond.load_default(formulation))
+    if {"res-rlstm", "mix", "mix-motion"} & set(wanted):
+        residual = beyond.load_default(formulation)
+        out += [residual] if "res-rlstm" in wanted else []
+        for name in {"mix", "mix-motion"} & set(wanted):
+            mix = beyond.load_mixture(beyond.default_dir(formulation), residual, name)
+            out.append(mix if name == "mix" else beyond.build_mixture(
+                residual, {e.name: e for e in mix.experts[1:]}, residual.choice, name, with_residual=False))
     take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
     for name in [n for n in wanted if registry.get(n).family == "paper"]:
         if checkpoint is None:
@@ -79,7 +85,7 @@ def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, fo
         else:
             out.append(FrozenNetwork(take(model), name))
     folder = checkpoint / "models" if checkpoint else beyond.default_dir(formulation)
-    motion = [n for n in wanted if registry.get(n).kind == "motion"]
+    motion = [n for n in wanted if registry.get(n).family == "motion"]
     out += [MotionPredictor(m) for m in baselines.load(folder / "physics.json", motion).values()]
     order = {n: k for k, n in enumerate(registry.ordered(wanted))}
     return sorted(out, key=lambda p: (p.name == "rlstm", order[p.name]))   # RLSTM last, as before

@@ -4,7 +4,8 @@ Tables, figures, ``evaluate`` and the chapters iterate over this registry
 instead of repeating model names. ``kind`` is ``learned`` (a network) or
 ``motion`` (a motion model); ``family`` says where a predictor comes from:
 ``paper`` (the paper's networks), ``motion`` (what trackers in service use)
-or ``beyond`` (this project's improvements, chapter 6).
+or ``beyond`` (this project's improvements, chapter 6 -- among them one motion
+model, ``mix-motion``, the online mixture of the motion models alone).
 
 >>> [e.name for e in entries(family="paper")]
 ['rlstm', 'lstm', 'bilstm', 'rnn', 'mlp']
@@ -45,10 +46,12 @@ for _e in (
     Entry("bilstm", "Bi-LSTM", "#9467bd", "learned", "paper"),
     Entry("rnn", "RNN", "#ff7f0e", "learned", "paper"),
     Entry("mlp", "MLP", "#8c564b", "learned", "paper"),
-    Entry("res-rlstm", "Residual RLSTM (ours)", "#e377c2", "learned", "beyond", online=True),
+    Entry("mix", "Online mixture (ours)", "#000000", "learned", "beyond", online=True),
+    Entry("res-rlstm", "Residual RLSTM", "#e377c2", "learned", "beyond", online=True),
     Entry("res-lstm", "Residual LSTM, frozen", "#f7b6d2", "learned", "beyond"),
     Entry("local-rlstm", "Local-frame RLSTM", "#aec7e8", "learned", "beyond", online=True),
     Entry("local-lstm", "Local-frame LSTM, frozen", "#c5b0d5", "learned", "beyond"),
+    Entry("mix-motion", "Mixture of motion models", "#393b79", "motion", "beyond", online=True),
     Entry("imm", "IMM (CV + turns)", "#bcbd22", "motion", "motion"),
     Entry("kf", "Kalman (CV)", "#2ca02c", "motion", "motion"),
     Entry("cv", "Const. velocity", "#17becf", "motion", "motion"),

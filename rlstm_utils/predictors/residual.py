@@ -184,6 +184,8 @@ class ResidualPredictor:
         self.online_cfg, self.gate_speed, self.gate_sigma, self.progress = online_cfg, gate_speed, gate_sigma, progress
         self.fallbacks = self.resets = None
         self.fallback_mask: np.ndarray | None = None
+        self.choice: dict | None = None       # set by beyond.load: what validation chose
+        self._last = (None, None, None)       # (windows, formulation, prediction): an online mixture reuses it
 
     def fit(self, train: Windows) -> ResidualPredictor:
         return self          # pretrained by rlstm_utils.training on frame.windows (chapter 6)
@@ -192,6 +194,8 @@ class ResidualPredictor:
         if check_formulation(formulation) != self.frame.formulation:
             raise ValueError(f"{self.name} was trained for formulation {self.frame.formulation!r}, "
                              f"not {formulation!r}")
+        if self._last[0] is win and self._last[1] == formulation:
+            return self._last[2]                # the same windows again (an online mixture over this network)
         z_in, prior, ref = self.frame.encode(win)
         self._heading = ref[1]
         z = self._online(win) if self.online_cfg else models.predict(self.model, z_in)
@@ -200,7 +204,9 @@ class ResidualPredictor:
         z = np.where(ok[..., None, None], z, 0.0)                     # fall back to the prior
         self.fallback_mask = ~ok
         self.fallbacks = (~ok).sum(1)
-        return self.frame.decode(z, prior, ref)
+        out = self.frame.decode(z, prior, ref)
+        self._last = (win, formulation, out)
+        return out
 
     def predict_at(self, X, T, tau_f) -> np.ndarray:
         """Frozen prediction (R, N, H, 3) geodetic at future times ``tau_f`` (N, H) seconds after
