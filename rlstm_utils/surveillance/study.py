@@ -24,8 +24,9 @@ from .service import Service, ServiceConfig
 
 PROFILES = {
     "paper": dict(scenarios=3,                       # encounter scenarios (seeds seed, seed+1, ...)
-                  uavs=(50, 200, 800, 1600),         # traffic sizes for the latency measurement
-                  feed_s=20.0),                      # feed seconds per size (longer: benchmarks/follow_throughput.py)
+                  uavs=(50, 200, 800),               # traffic sizes for the latency measurement (more:
+                  feed_s=40.0),                      # benchmarks/follow_throughput.py); 40 s: the learned
+                                                     # predictor takes over once a track has 17 reports (34 s)
     "quick": dict(scenarios=1, uavs=(50, 200), feed_s=6.0),
 }
 
