@@ -138,6 +138,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
                     for ds in datasets},
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
+        validation_choices=_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]]),
     )
     from . import index
 
@@ -145,6 +146,18 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     print(f"report: {out / 'index.html'}  ({total:.0f} s)")
     return out / "index.html"
+
+
+def _validation_choices(out: Path, datasets) -> dict:
+    """Chapter 6's settings chosen on validation flights, per dataset and formulation (issue: "record
+    the choice in the manifest"); from ``results/<dataset>/beyond_verdict.json`` of the datasets
+    whose chapter 6 ran in this report."""
+    found = {}
+    for ds in datasets:
+        f = out / "results" / ds / "beyond_verdict.json"
+        if f.exists():
+            found[ds] = json.loads(f.read_text()).get("choices", {})
+    return found
 
 
 def _relative(path: str) -> str:

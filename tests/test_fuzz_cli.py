@@ -209,7 +209,7 @@ def test_bad_options_through_the_real_command_line(ck, tmp_path):
     (dict(epochs=1.5), "'epochs'"), (dict(repeats=True), "'repeats'"), (dict(archs="lstm,gpt"), "'archs'"),
     (dict(archs=""), "'archs'"), (dict(thin_every=0), "'thin_every'"), (dict(carry="yes"), "'carry'"),
     (dict(min_points=30, max_points=20), "'max_points'"), (dict(max_speed_ms=0), "'max_speed_ms'"),
-    (dict(broadcast_interval_s=-2.0), "'broadcast_interval_s'"),
+    (dict(broadcast_interval_s=-2.0), "'broadcast_interval_s'"), (dict(level=1.0), "'level'"),
 ])
 def test_bad_notebook_parameters_name_themselves(params, match):
     with pytest.raises(ConfigError, match=match):
@@ -220,7 +220,7 @@ def test_good_notebook_parameters_and_the_notebooks_call_the_check():
     validate.check_parameters(dataset="adsb-real", profile="quick", epochs=0, lr=0.0, window=15, thin_every=-1,
                               archs="mlp,rnn,lstm,bilstm", carry=False, data_root="", seed=3)
     validate.check_notebook({"window": 0, "In": [], "get_ipython": print})      # the rest is ignored
-    for nb in sorted(paths.NOTEBOOKS.glob("0[1-5]_*.ipynb")):
+    for nb in sorted(paths.NOTEBOOKS.glob("0[1-7]_*.ipynb")):
         cells = json.loads(nb.read_text())["cells"]
         i = next(i for i, c in enumerate(cells) if "parameters" in c["metadata"].get("tags", []))
         nxt = next(c for c in cells[i + 1:] if c["cell_type"] == "code")

@@ -22,6 +22,9 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["profile"] == "quick" and manifest["datasets"] == list(paths.DATASETS)
     assert manifest["packages"]["torch"].startswith("2.13")
+    for ds in paths.DATASETS:                   # chapter 6's validation choices, per formulation
+        choices = manifest["validation_choices"][ds]
+        assert set(choices) == {"next", "at"} and all("mixture" in c and "prior" in c for c in choices.values())
     assert (out / "static" / "mathjax-tex-svg.js").stat().st_size > 1_000_000      # equations render offline
     assert '<script src="../static/mathjax-tex-svg.js">' in (out / "uav-sim" / "03_baselines.html").read_text()
     for ds in paths.DATASETS:

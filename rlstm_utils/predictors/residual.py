@@ -205,6 +205,7 @@ class ResidualPredictor:
         self.fallback_mask = ~ok
         self.fallbacks = (~ok).sum(1)
         out = self.frame.decode(z, prior, ref)
+        out.flags.writeable = False           # shared with whoever asks again for the same windows
         self._last = (win, formulation, out)
         return out
 
