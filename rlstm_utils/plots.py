@@ -31,7 +31,59 @@ def trajectory_map(df: pd.DataFrame, split: pd.DataFrame | None = None, ax=None,
         ax.plot([], [], color="tab:red", label="held-out test")
         ax.legend(loc="best", fontsize=8)
     ax.set_aspect(1 / np.cos(np.radians(df.lat.mean())))
+    ax.ticklabel_format(useOffset=False)          # degrees as they are, not "+1.2e2"
     return ax
+
+
+def regions(df: pd.DataFrame, gap_km: float = 100.0) -> list:
+    """The trajectories grouped into regions: two trajectories whose centres lie within
+    ``gap_km`` of each other (directly or through others) share one. Returns lists of
+    ``traj_id``, the most populous region first."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    centre = df.groupby("traj_id", sort=False)[["lat", "lon"]].mean()
+    if len(centre) < 2:
+        return [list(centre.index)]
+    lat0 = np.radians(centre.lat.mean())
+    xy = np.c_[centre.lon * np.cos(lat0), centre.lat] * 111.2          # km, equirectangular
+    label = fcluster(linkage(xy, "single"), gap_km, criterion="distance")
+    groups = [list(centre.index[label == k]) for k in np.unique(label)]
+    return sorted(groups, key=len, reverse=True)
+
+
+def region_maps(df: pd.DataFrame, split: pd.DataFrame | None = None, title="", gap_km: float = 100.0):
+    """:func:`trajectory_map` with one panel per region (see :func:`regions`), each at its own
+    scale: flights hundreds of km apart would otherwise shrink to specks on one map."""
+    groups = regions(df, gap_km)
+    n = len(groups)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    parts = [df[df.traj_id.isin(ids)] for ids in groups]
+    km = [((g.lon.max() - g.lon.min()) * 111.2 * np.cos(np.radians(g.lat.mean())),
+           (g.lat.max() - g.lat.min()) * 111.2) for g in parts]
+    # one row: each panel as wide as its region's shape asks (within limits), so none is a sliver
+    widths = [float(np.clip(e / max(nn, 1e-3), 0.7, 2.2)) for e, nn in km] if rows == 1 else [1.0] * cols
+    fig, axes = plt.subplots(rows, cols, squeeze=False, gridspec_kw=dict(width_ratios=widths),
+                             figsize=(6, 5) if n == 1 else (max(3.6 * sum(widths), 9), 4.4 * rows))
+    test = set(split.traj_id[split.extended_test.astype(str) == "True"]) if split is not None else set()
+    for k, (ax, ids, g, (km_e, km_n)) in enumerate(zip(axes.flat, groups, parts, km)):
+        trajectory_map(g, split if k == 0 else None, ax=ax)
+        if k > 0:                                   # the legend once, the colours everywhere
+            for line, tid in zip(ax.lines, g.traj_id.unique()):
+                line.set_color("tab:red" if tid in test else "tab:blue")
+        n_test = len(test & set(ids))
+        where = f"around {g.lat.mean():.1f}°N {g.lon.mean():.1f}°E\n" if n > 1 else ""
+        head = f"{title}\n" if n == 1 and title else ""
+        ax.set_title(f"{head}{where}{len(ids)} trajector{'y' if len(ids) == 1 else 'ies'}"
+                     + (f" ({n_test} held out)" if split is not None else "")
+                     + f", {km_e:.0f} × {km_n:.0f} km", fontsize=9 if n > 1 else None)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    if n > 1:
+        fig.suptitle(f"{title} — {n} regions, each at its own scale" if title else
+                     f"{n} regions, each at its own scale")
+    fig.tight_layout()
+    return fig
 
 
 def trajectories_3d(df: pd.DataFrame, n: int = 12, title=""):
@@ -147,16 +199,27 @@ def fig4(summary: pd.DataFrame, per_repeat: pd.DataFrame, title="Average predict
     ax.bar(x, s["mean"], color=[registry.colour(m) for m in order], alpha=0.8)
     ax.errorbar(x, s["mean"], yerr=[s["mean"] - s.ci_low, s.ci_high - s["mean"]], fmt="none",
                 ecolor="k", capsize=4, label="95 % CI of the mean over repeats (Student t)")
+    tops = []                        # the highest mark of each column: bar, CI whisker, dots
     for k, m in enumerate(order):
         v = per_repeat[per_repeat.model == m].iloc[:, -1].to_numpy()
         ax.plot(np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)), v, "k.", ms=4)
-    for k, v in enumerate(s["mean"]):
-        ax.text(k, v, f"{v:.1f}", ha="center", va="bottom", fontsize=8)
+        tops.append(np.nanmax([s["mean"].iloc[k], s.ci_high.iloc[k], *v]))
     ax.set_xticks(x, [registry.label(m) for m in order], rotation=20)
     ax.set(ylabel="mean 3D error (m, geodesic)", title=title)
     _log_if_wide(ax, s["mean"])
-    ax.legend(loc="upper left", fontsize=8)
+    for k, (v, top) in enumerate(zip(s["mean"], tops)):     # the value above everything in its column
+        ax.annotate(_value_label(v), (k, top), xytext=(0, 4), textcoords="offset points",
+                    ha="center", va="bottom", fontsize=8)
+    lo, hi = ax.get_ylim()
+    top = np.nanmax(tops)
+    ax.set_ylim(lo, max(hi, top * 12 if ax.get_yscale() == "log" else top * 1.25))   # room for the labels
+    ax.legend(loc="best", fontsize=8)
     return fig
+
+
+def _value_label(v: float) -> str:
+    """A bar's value, short enough not to run into its neighbours: 61.5, 671.8, 24,667."""
+    return f"{v:.1f}" if abs(v) < 1000 else f"{v:,.0f}"
 
 
 def _log_if_wide(ax, values, ratio=30.0):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import shutil
 import signal
 import subprocess
@@ -83,8 +84,72 @@ MATHJAX_CONFIG = ("<script>window.MathJax = {tex: {inlineMath: [['$', '$'], ['\\
                   "displayMath: [['$$', '$$'], ['\\\\[', '\\\\]']], processEscapes: true}};</script>")
 
 
+# a tqdm bar as it reaches a file: "desc:  42%|████      | 42/100 [00:10<00:14,  4.1it/s]", or,
+# without a total, "desc: 42it [00:10,  4.1it/s]"
+PROGRESS_BAR = re.compile(r"\d{1,3}%\|.*\|\s*\S+/\S+\s*\[.*\]|\d+(?:\.\d+)?[kMGT]?it \[\d+:\d\d")
+WIDGET = "application/vnd.jupyter.widget-view+json"
+
+
+def _is_bar(segment: str) -> bool:
+    return bool(PROGRESS_BAR.search(segment))
+
+
+def _strip_bars(text: str) -> str:
+    """``text`` without its progress bars. A bar redraws itself after a carriage return, so each
+    line is read as a terminal would show it: the last piece after a ``\\r`` that is not a bar."""
+    lines = []
+    for line in text.split("\n"):
+        pieces = line.split("\r")
+        kept = [p for p in pieces if p and not _is_bar(p)]
+        if kept:
+            lines.append(kept[-1])
+        elif not any(pieces):
+            lines.append("")                 # a line that was blank stays blank
+    return "\n".join(lines)
+
+
+def tidy_outputs(nb, stderr: bool = True):
+    """The executed notebook as a reader should see it, for the HTML export (the ``.ipynb`` keeps
+    everything): without progress bars (tqdm writes them to stdout or stderr, or as a widget),
+    without outputs left empty (a bar's final newline, a display with no data) and, with
+    ``stderr=False``, without any stderr stream. Consecutive streams are merged, so one
+    ``print`` after a bar is one block. Returns a new notebook; ``nb`` is left as it is."""
+    import copy
+
+    nb = copy.deepcopy(nb)
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        outputs = []
+        for out in cell.get("outputs", []):
+            kind = out.get("output_type")
+            if kind == "stream":
+                if out.get("name") == "stderr" and not stderr:
+                    continue
+                last = outputs[-1] if outputs else None
+                if last is not None and last.get("output_type") == "stream" and last.get("name") == out.get("name"):
+                    last["text"] += out.get("text", "")        # a bar and its closing newline: one line
+                    continue
+            elif kind in ("display_data", "execute_result"):
+                data = out.get("data", {})
+                plain = data.get("text/plain", "")
+                plain = "".join(plain) if isinstance(plain, list) else plain
+                if WIDGET in data and _is_bar(plain):
+                    continue                                   # tqdm.auto's widget bar
+                if not any(v for k, v in data.items() if k != "text/plain") and not plain.strip():
+                    continue                                   # nothing to show
+            outputs.append(out)
+        for out in outputs:
+            if out.get("output_type") == "stream":
+                out["text"] = _strip_bars(out.get("text", ""))
+        cell["outputs"] = [o for o in outputs if o.get("output_type") != "stream" or o["text"].strip()]
+    return nb
+
+
 def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
-    """HTML with and without code; equations typeset by the bundled MathJax (works offline)."""
+    """HTML with and without code; equations typeset by the bundled MathJax (works offline).
+    Both leave out progress bars and empty outputs (:func:`tidy_outputs`); the one without code,
+    written for readers, leaves out stderr too."""
     import nbformat
     from nbconvert import HTMLExporter
 
@@ -92,7 +157,7 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
     for exclude, suffix in ((False, ".html"), (True, ".nocode.html")):
         exporter = HTMLExporter(exclude_input=exclude, exclude_input_prompt=exclude,
                                 exclude_output_prompt=exclude, mathjax_url=mathjax_url)
-        body, _ = exporter.from_notebook_node(nb)
+        body, _ = exporter.from_notebook_node(tidy_outputs(nb, stderr=not exclude))
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         nb_path.with_suffix(suffix).write_text(body)
