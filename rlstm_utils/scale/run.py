@@ -90,6 +90,29 @@ def _progress(iterable, total: int, enabled: bool):
                 mininterval=1.0)
 
 
+def ship_models(client, predictors):
+    """The predictors' pickle as one Dask task: the models travel once; each worker unpickles them
+    once and keeps them (task.load_models); a worker that dies gets them again with its recomputed
+    partitions. The same predictors give the same key, so they are shipped once however often asked."""
+    blob = pickle.dumps(predictors)
+    return client.submit(lambda b: b, blob, key=f"rlstm-models-{hashlib.sha256(blob).hexdigest()[:16]}")
+
+
+def submit_partitions(client, parts, models, cfg, window, horizon, frame, origin, prefix: str = "rlstm-partition"):
+    """One task per partition (:func:`task.evaluate_partition`), keyed ``{prefix}-NNNNN-{flights hash}``."""
+    return [client.submit(task.evaluate_partition, part, models, cfg, window, horizon, frame, origin,
+                          key=f"{prefix}-{part.number:05d}-{hashlib.sha256(repr(part.flights).encode()).hexdigest()[:12]}",
+                          pure=False) for part in parts]
+
+
+def index_files(files, cfg, client) -> list[dict]:
+    """:func:`inputs.index_file` of every file, on the cluster when there is one."""
+    if client is None:
+        return [inputs.index_file(f, cfg.columns, cfg.time_unit) for f in files]
+    return client.gather(client.map(inputs.index_file, [str(f) for f in files], columns=cfg.columns,
+                                    time_unit=cfg.time_unit, pure=False))
+
+
 def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result):
     """Run every partition; ``on_result(stats)`` as each finishes (in any order)."""
     if client is None:
@@ -98,13 +121,8 @@ def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, prog
         return
     from dask.distributed import as_completed
 
-    blob = pickle.dumps(predictors)
-    # the models travel once: a task holds their pickle; each worker unpickles them once and keeps
-    # them (task.load_models); a worker that dies gets them again with its recomputed partitions
-    models = client.submit(lambda b: b, blob, key=f"rlstm-models-{hashlib.sha256(blob).hexdigest()[:16]}")
-    futures = [client.submit(task.evaluate_partition, part, models, cfg, window, horizon, frame, origin,
-                             key=f"rlstm-partition-{part.number:05d}-{hashlib.sha256(repr(part.flights).encode()).hexdigest()[:12]}",
-                             pure=False) for part in parts]
+    models = ship_models(client, predictors)
+    futures = submit_partitions(client, parts, models, cfg, window, horizon, frame, origin)
     try:
         for fut in _progress(as_completed(futures), len(futures), progress):
             on_result(fut.result())
@@ -162,11 +180,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
                 cl.run(cluster.warm_up)        # imports on every worker, so the first partitions are not charged
             tic = time.perf_counter()
             record["scale"]["startup_s"] = round(tic - start, 3)
-            if cl is None:
-                indexes = [inputs.index_file(f, cfg.columns, cfg.time_unit) for f in files]
-            else:
-                indexes = cl.gather(cl.map(inputs.index_file, [str(f) for f in files], columns=cfg.columns,
-                                           time_unit=cfg.time_unit, pure=False))
+            indexes = index_files(files, cfg, cl)
             record["data"]["files"] = [dict(path=str(Path(ix["path"]).resolve()), sha256=ix["sha256"], rows=ix["rows"])
                                        for ix in indexes]
             if len(files) == 1:

@@ -15,15 +15,19 @@ from .inputs import Partition, load_partition
 RULES = ("missing", "non_finite", "out_of_range", "duplicate_time", "backwards_time", "stale_position", "spike",
          "spoof", "gap", "thin", "segment", "too_short")
 
-_MODELS: dict = {}          # per worker process: the unpickled predictors, by content
+_MODELS: dict = {}          # per worker process: the unpickled predictors, by content, latest last
+KEEP_MODELS = 4             # sets kept per worker: a sweep interleaves a few settings' predictors
 
 
 def load_models(blob: bytes) -> list:
-    """The predictors from the client's pickle, unpickled once per worker process and kept."""
+    """The predictors from the client's pickle, unpickled once per worker process and kept
+    (the :data:`KEEP_MODELS` most recently used sets, so a sweep's settings do not evict each other)."""
     key = hash(blob)
     if key not in _MODELS:
-        _MODELS.clear()
+        while len(_MODELS) >= KEEP_MODELS:
+            _MODELS.pop(next(iter(_MODELS)))
         _MODELS[key] = pickle.loads(blob)
+    _MODELS[key] = _MODELS.pop(key)          # most recently used last
     return _MODELS[key]
 
 
