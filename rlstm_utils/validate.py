@@ -129,13 +129,15 @@ _GIVEN = (None,)        # an option left out
 
 def _option_rules() -> dict:
     """{command: {argparse dest: Rule}}: every option of every command with a range."""
+    evaluate = {
+        "online_iters": _int(1), "repeats": _int(1, "an integer >= 1 (left out: every copy)", special=_GIVEN),
+        "thin_every": _int(1),
+        "partition_flights": _int(1, "an integer >= 1 (left out: 50)", special=_GIVEN),
+        "workers": _int(1, "an integer >= 1 (left out: 2)", special=_GIVEN, hi=256),
+    }
     return {
-        "evaluate": {
-            "online_iters": _int(1), "repeats": _int(1, "an integer >= 1 (left out: every copy)", special=_GIVEN),
-            "thin_every": _int(1),
-            "partition_flights": _int(1, "an integer >= 1 (left out: 50)", special=_GIVEN),
-            "workers": _int(1, "an integer >= 1 (left out: 2)", special=_GIVEN, hi=256),
-        },
+        "evaluate": evaluate,
+        "sweep": evaluate,        # the base settings; each swept value is checked by option_rule
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
         "report": {"jobs": _int(1, hi=64)},
         "follow": {
@@ -150,6 +152,12 @@ def _option_rules() -> dict:
     }
 
 
+def option_rule(command: str, dest: str) -> Rule | None:
+    """The rule of option ``dest`` of ``command`` (None: no range to check); ``sweep`` checks each
+    value of its grid with ``evaluate``'s rules, so a swept value has the range of the option."""
+    return _option_rules().get(command, {}).get(dest)
+
+
 # output paths: (dest, "file" or "folder")
 _OUTPUTS = {
     "simulate": (("out", "file"), ("sbs", "file")),
@@ -157,7 +165,7 @@ _OUTPUTS = {
     "index": (("out", "folder"),),
     "sbs": (("out", "file"),),
     "follow": (("alerts", "file"), ("status", "file"), ("calibration", "file")),
-    # evaluate's --out is checked by rlstm_utils.user_data.check_out (it also refuses earlier results)
+    # evaluate's and sweep's --out are checked by rlstm_utils.user_data.check_out (it also refuses earlier results)
 }
 
 

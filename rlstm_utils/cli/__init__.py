@@ -15,7 +15,7 @@ import sys
 
 from ..errors import RLSTMError
 
-COMMANDS = ("report", "index", "simulate", "evaluate", "follow", "sbs")
+COMMANDS = ("report", "index", "simulate", "evaluate", "sweep", "follow", "sbs")
 
 log = logging.getLogger("rlstm_utils")
 

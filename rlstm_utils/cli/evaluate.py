@@ -15,6 +15,12 @@ def add_parser(sub):
                         "('archive/*.parquet') of CSV/Parquet files, evaluated in partitions of whole flights")
     e.add_argument("--out", required=True, type=Path,
                    help="folder for predictions.csv, summary.csv, cleaning_log.csv")
+    add_settings(e)
+    return e
+
+
+def add_settings(e) -> None:
+    """The options after ``--data`` and ``--out``: what runs and where (``sweep`` takes them too)."""
     e.add_argument("--column", action="append", default=[], metavar="FILE_NAME=SCHEMA_NAME",
                    help="rename a column, e.g. --column latitude=lat (repeatable)")
     e.add_argument("--time-unit", default="s", choices=["s", "ms", "datetime"])
@@ -37,7 +43,6 @@ def add_parser(sub):
     e.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local (default 2)")
     e.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier run in --out (otherwise refused)")
-    return e
 
 
 def parse_models(text: str | None) -> tuple:
@@ -51,13 +56,20 @@ def parse_models(text: str | None) -> tuple:
     return names
 
 
-def run(args) -> int:
-    from .. import sources, user_data
+def config(args) -> EvalConfig:
+    """The :class:`EvalConfig` of the parsed options."""
+    from .. import sources
 
-    cfg = EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
-                     alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
-                     online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every,
-                     formulation=args.formulation)
+    return EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
+                      alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
+                      online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every,
+                      formulation=args.formulation)
+
+
+def run(args) -> int:
+    from .. import user_data
+
+    cfg = config(args)
     if scale_requested(args):
         from .. import scale
         from ..scale import cost

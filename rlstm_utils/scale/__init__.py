@@ -6,7 +6,10 @@
 * :mod:`.cluster` -- ``--scheduler``: none, ``local`` (a ``LocalCluster``) or ``tcp://HOST:PORT``;
 * :mod:`.run` -- the orchestration: models shipped once, a progress bar, atomic outputs
   (``predictions/part-*.parquet``, ``summary.csv``, ``cleaning_log.csv``, ``run.json``);
-* :mod:`.cost` -- model-iterations per second and the cluster size an archive needs.
+* :mod:`.cost` -- model-iterations per second and the cluster size an archive needs;
+* :mod:`.sweep` -- the same protocol for a grid of settings on one scheduler
+  (``from rlstm_utils.scale.sweep import sweep, read_sweep``; not re-exported here, so the
+  module's name is not shadowed by its function).
 
 Results do not depend on where or in how many partitions they ran (``docs/scale.md``).
 """

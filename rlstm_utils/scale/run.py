@@ -83,10 +83,10 @@ def _setup(checkpoint: Path | None, cfg):
     return predictors, frame, window, horizon
 
 
-def _progress(iterable, total: int, enabled: bool):
+def _progress(iterable, total: int, enabled: bool, desc: str = "partitions"):
     from tqdm import tqdm
 
-    return tqdm(iterable, total=total, desc="partitions", unit="part", disable=not enabled, file=sys.stderr,
+    return tqdm(iterable, total=total, desc=desc, unit="task", disable=not enabled, file=sys.stderr,
                 mininterval=1.0)
 
 

@@ -1,0 +1,350 @@
+"""Sweeps (issue 15, item 4): ``evaluate``'s protocol for a grid of settings, on one scheduler.
+
+A grid maps :class:`~rlstm_utils.config.EvalConfig` settings to lists of values; every combination
+(the cartesian product, in the grid's order, the last setting changing fastest) is one *setting*.
+Each (setting, partition) pair is one task on the same client, so settings and flights both run in
+parallel, and each task is the function ``evaluate`` runs on a partition
+(:func:`rlstm_utils.scale.task.evaluate_partition`) with that setting's predictors. Hence a
+setting's rows are the same bits as ``evaluate`` with that setting alone (``docs/scale.md``).
+
+What :func:`sweep` writes into ``out``, atomically as ``evaluate`` does:
+
+* ``predictions/setting-SSS/part-NNNNN.parquet``: a ``setting`` number and one column per swept
+  setting, then the columns of ``predictions.csv`` (read back whole with :func:`read_sweep`);
+* ``sweep_summary.csv``: per setting and model, ``evaluate``'s ``summary.csv`` plus the spread of
+  the mean geodesic 3D error across repeats (``n_repeats``, ``j3d_geodesic_m_repeat_std``);
+* ``cleaning_log.csv`` (with the swept settings' columns) and ``run.json``.
+
+Memory: the client never holds the whole sweep. Each task's rows are written to Parquet as the task
+finishes and then released; the summary is computed at the end from the files, one setting at a time
+(so the client's peak is one setting's predictions, as for ``evaluate`` on the same data).
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import fields, replace
+from pathlib import Path
+
+import pandas as pd
+
+from .. import user_data, validate
+from ..config import EvalConfig
+from ..errors import CheckpointError, ConfigError, DataError
+from ..predictors import registry
+from . import cluster, cost, inputs, run, task
+
+log = logging.getLogger(__name__)
+
+SWEEPABLE = ("models", "checkpoint", "online_iters", "repeats", "thin_every", "formulation")
+READING = ("columns", "time_unit", "alt_unit")      # how the files are read: one value for the whole sweep
+RESULTS = ("predictions", "cleaning_log.csv", "sweep_summary.csv", "run.json")   # in the order they are moved
+HINTS = {"window": "the window and horizon are the checkpoint's (its networks were trained for them); "
+                   "sweep checkpoint over checkpoints trained with each window",
+         "horizon": "the window and horizon are the checkpoint's; sweep checkpoint instead"}
+
+
+# -- the grid ---------------------------------------------------------------------------------------
+
+def base_config(base) -> EvalConfig:
+    """``base`` as an :class:`EvalConfig`: one already, a dict of its fields, or None (the defaults)."""
+    if base is None or isinstance(base, EvalConfig):
+        return base or EvalConfig()
+    if not isinstance(base, dict):
+        raise ConfigError(f"the sweep's base must be an EvalConfig or a dict of settings, not {type(base).__name__}")
+    known = [f.name for f in fields(EvalConfig)]
+    unknown = [k for k in base if k not in known]
+    if unknown:
+        raise ConfigError(f"unknown setting {unknown[0]!r} in the sweep's base; EvalConfig has {', '.join(known)}")
+    return EvalConfig(**base)
+
+
+def _value(name: str, value):
+    """One grid value as the EvalConfig field wants it, checked with ``evaluate``'s option rules."""
+    if name == "models":
+        names = tuple(n.strip() for n in value.split(",")) if isinstance(value, str) else tuple(value)
+        if not names or not all(isinstance(n, str) and n for n in names):
+            raise ConfigError(f"sweep setting 'models': {value!r} is not a list of predictor names")
+        for n in names:
+            registry.get(n)                   # unknown: a ConfigError listing the known ones
+        return names
+    if name == "checkpoint":
+        return None if value is None else Path(value)
+    rule = validate.option_rule("evaluate", name)
+    if rule is not None and not rule.ok(value):
+        raise ConfigError(f"sweep setting {name!r} must be {rule.text}, not {value!r}")
+    return value
+
+
+def expand(grid: dict, base=None) -> list[tuple[dict, EvalConfig]]:
+    """Every combination of ``grid`` (setting name -> list of values) applied to ``base``:
+    ``[(values, config), ...]`` in product order, the last setting changing fastest.
+
+    A name that is not a sweepable EvalConfig setting, a value it does not allow, an empty list or
+    a value listed twice is a :class:`ConfigError` naming the setting.
+
+    >>> [v for v, _ in expand({"online_iters": [50, 100], "thin_every": [1, 2]})]   # doctest: +NORMALIZE_WHITESPACE
+    [{'online_iters': 50, 'thin_every': 1}, {'online_iters': 50, 'thin_every': 2},
+     {'online_iters': 100, 'thin_every': 1}, {'online_iters': 100, 'thin_every': 2}]
+    """
+    base = base_config(base)
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError("the sweep's grid must be a non-empty dict: setting name -> list of values")
+    values = {}
+    for name, options in grid.items():
+        if name in READING:
+            raise ConfigError(f"sweep setting {name!r} says how the files are read and is the same for every "
+                              f"setting; set it in the base config")
+        if name not in SWEEPABLE:
+            hint = HINTS.get(name, f"the sweepable settings are {', '.join(SWEEPABLE)}")
+            raise ConfigError(f"unknown sweep setting {name!r}: {hint}")
+        if isinstance(options, (str, bytes, dict)) or not hasattr(options, "__iter__"):
+            raise ConfigError(f"sweep setting {name!r}: give a list of values, not {options!r}")
+        options = [_value(name, v) for v in options]
+        if not options:
+            raise ConfigError(f"sweep setting {name!r} has no values")
+        twice = next((v for k, v in enumerate(options) if v in options[:k]), None)
+        if twice is not None or options.count(None) > 1:
+            raise ConfigError(f"sweep setting {name!r} lists {label(twice)!r} twice")
+        values[name] = options
+    out = []
+    for combo in itertools.product(*values.values()):
+        chosen = dict(zip(values, combo))
+        try:
+            out.append((chosen, replace(base, **chosen)))
+        except ConfigError as exc:
+            raise ConfigError(f"sweep setting {chosen}: {exc}") from None
+    return out
+
+
+def label(value):
+    """A swept value as a table cell: names joined by commas, paths as text."""
+    if isinstance(value, tuple):
+        return ",".join(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _columns(number: int, chosen: dict) -> dict:
+    return {"setting": number, **{k: label(v) for k, v in chosen.items()}}
+
+
+# -- running it -------------------------------------------------------------------------------------
+
+def _check_out(out, overwrite: bool) -> Path:
+    out = user_data.check_out(out, overwrite)
+    earlier = [n for n in RESULTS if (out / n).exists()]
+    if earlier and not overwrite:
+        raise ConfigError(f"--out {out} holds earlier results ({', '.join(earlier)}); pass --overwrite to replace "
+                          f"them, or choose another folder")
+    return out
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """The finished sweep into ``out``: the whole folder when ``out`` is new or empty, else the stale
+    results removed first and ``sweep_summary.csv`` and ``run.json`` moved last."""
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    if not out.exists():
+        tmp.replace(out)
+        return
+    _remove_results(out)
+    for name in RESULTS:
+        (tmp / name).replace(out / name)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _remove_results(out: Path) -> None:
+    for name in ("run.json", "sweep_summary.csv", "summary.csv", "predictions.csv", "cleaning_log.csv"):
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / "predictions", ignore_errors=True)
+
+
+def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
+    """Every (setting, partition) task; ``on_result(setting, stats)`` as each finishes (in any order).
+    ``jobs``: per setting, ``(config, predictors, frame, window, horizon)``."""
+    total = len(jobs) * len(parts)
+    if client is None:
+        with run._progress(None, total, progress, "sweep") as bar:
+            for s, (cfg, predictors, frame, window, horizon) in enumerate(jobs):
+                for part in parts:
+                    on_result(s, task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin))
+                    bar.update()
+        return
+    from dask.distributed import as_completed
+
+    owner, models, tasks = {}, [], []
+    for s, (cfg, predictors, frame, window, horizon) in enumerate(jobs):   # setting-major: the order they run
+        models.append(run.ship_models(client, predictors))
+        futs = run.submit_partitions(client, parts, models[-1], cfg, window, horizon, frame, origin,
+                                     prefix=f"rlstm-sweep-{s:03d}-partition")
+        owner.update((f.key, s) for f in futs)
+        tasks += futs
+    try:
+        for fut in run._progress(as_completed(tasks), total, progress, "sweep"):
+            on_result(owner[fut.key], fut.result())
+            fut.release()
+    except BaseException:
+        client.cancel(tasks + models, force=True)
+        raise
+
+
+def repeat_spread(results: pd.DataFrame) -> pd.DataFrame:
+    """Per model: the repeats and the standard deviation across them of the mean geodesic 3D
+    error (NaN with one repeat, as motion models have)."""
+    per = results.groupby(["model", "repeat"]).j3d_geodesic_m.mean().groupby("model")
+    return pd.DataFrame({"n_repeats": per.size(), "j3d_geodesic_m_repeat_std": per.std(ddof=1)})
+
+
+def summarise_setting(results: pd.DataFrame, cfg: EvalConfig, columns: dict) -> pd.DataFrame:
+    """``evaluate``'s ``summary.csv`` of one setting's rows, its repeat spread, and the setting's columns."""
+    summary = user_data.summarise(results).assign(formulation=cfg.formulation)
+    summary = summary.join(repeat_spread(results), on="model")
+    summary = summary.drop(columns=[c for c in columns if c in summary])
+    return pd.concat([pd.DataFrame(columns, index=summary.index), summary], axis=1)
+
+
+def _parts(folder: Path, setting: int) -> list[Path]:
+    return sorted((folder / f"setting-{setting:03d}").glob("part-*.parquet"))
+
+
+def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, workers: int | None = None,
+          partition_flights: int | None = None, client=None, overwrite: bool = False, progress: bool = True,
+          command=None) -> pd.DataFrame:
+    """``evaluate`` on ``data`` (a file, a folder or a glob, as ``evaluate --data`` takes) for every
+    setting of ``grid`` over ``base`` (an :class:`EvalConfig`, a dict of its settings, or None), in
+    partitions of ``partition_flights`` whole flights, on one scheduler for the whole sweep: none
+    (in this process), ``"local"`` (a LocalCluster of ``workers``) or an address; or an existing
+    ``client``. Writes the module's outputs into ``out`` and returns the summary table
+    (``sweep_summary.csv``); :func:`read_sweep` reads the predictions back."""
+    from .. import __version__, beyond
+
+    base = base_config(base)
+    settings = expand(grid, base)
+    cluster.check_scheduler(scheduler)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, not {workers}")
+    if workers is not None and scheduler != "local" and client is None:
+        raise ConfigError("--workers sizes a --scheduler local cluster; a running cluster has the workers it has")
+    partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
+    files = inputs.discover(data)
+    out = _check_out(out, overwrite)
+    for _, cfg in settings:
+        if cfg.checkpoint is not None and not (Path(cfg.checkpoint) / "scaler.json").exists():
+            raise CheckpointError(f"no trained models in {cfg.checkpoint}: run `make report` first, "
+                                  f"or pass --checkpoint data/processed/<dataset>")
+    columns = [_columns(s, chosen) for s, (chosen, _) in enumerate(settings)]
+    record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
+                  default_model=str(beyond.default_dir(base.formulation)), data=dict(path=str(data), files=[]),
+                  config=base.to_dict(), grid={k: list(dict.fromkeys(label(c[k]) for c, _ in settings)) for k in grid},
+                  settings=[dict(c, config=cfg.to_dict()) for c, (_, cfg) in zip(columns, settings)],
+                  started=user_data._now(), ended=None, outcome=None,
+                  scale=dict(scheduler=scheduler, partition_flights=partition_flights))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    try:
+        # every setting's predictors first: a bad checkpoint or --repeats fails before any work
+        jobs = [(cfg, *run._setup(Path(cfg.checkpoint) if cfg.checkpoint else None, cfg)) for _, cfg in settings]
+        start = time.perf_counter()
+        with contextlib.nullcontext(client) if client is not None else cluster.connect(scheduler, workers) as cl:
+            if cl is not None:
+                cl.run(cluster.warm_up)
+            tic = time.perf_counter()
+            record["scale"]["startup_s"] = round(tic - start, 3)
+            indexes = run.index_files(files, base, cl)
+            record["data"]["files"] = [dict(path=str(Path(ix["path"]).resolve()), sha256=ix["sha256"], rows=ix["rows"])
+                                       for ix in indexes]
+            origin = inputs.time_origin(indexes) if base.time_unit == "datetime" else None
+            parts = inputs.plan(indexes, partition_flights)
+            if not parts:
+                raise DataError("no flight in the input", file=data)
+            n_workers = cluster.n_workers(cl)
+            log.info("%d settings x %d partitions of up to %d flights = %d tasks on %s", len(jobs), len(parts),
+                     partition_flights, len(jobs) * len(parts),
+                     "this process" if cl is None else f"{n_workers} worker(s) at {cl.scheduler.address}")
+            stats, logs, warned = [], [], set()
+
+            def on_result(s, res):
+                for w in res.pop("warnings"):
+                    if w not in warned:
+                        warned.add(w)
+                        log.warning("%s", w)
+                logs.append((s, res["number"], res.pop("cleaning_log")))
+                results = res.pop("results")
+                if results is not None and len(results):     # written now, so the client keeps no rows
+                    folder = tmp / "predictions" / f"setting-{s:03d}"
+                    folder.mkdir(parents=True, exist_ok=True)
+                    tidy = pd.concat([pd.DataFrame(columns[s], index=results.index), results], axis=1)
+                    tidy.to_parquet(folder / f"part-{res['number']:05d}.parquet", index=False)
+                stats.append(dict(res, setting=s))
+
+            _run_tasks(jobs, parts, origin, cl, progress, on_result)
+            wall = time.perf_counter() - tic
+        clogs = []
+        for s in range(len(jobs)):                             # evaluate's log per setting, with its columns
+            t = task.sort_log(pd.concat([t for k, _, t in sorted(logs, key=lambda x: x[:2]) if k == s],
+                                        ignore_index=True))
+            clogs.append(pd.concat([pd.DataFrame(columns[s], index=t.index), t], axis=1))
+        pd.concat(clogs, ignore_index=True).to_csv(tmp / "cleaning_log.csv", index=False)
+        summaries = []
+        for s, (cfg, predictors, *_) in enumerate(jobs):     # one setting's rows in memory at a time
+            files_s = _parts(tmp / "predictions", s)
+            mine = [st for st in stats if st["setting"] == s]
+            record["settings"][s].update(n_predictions=0, model_iterations=sum(st["model_iterations"] for st in mine),
+                                         task_s=round(sum(st["seconds"] for st in mine), 3))
+            if not files_s:
+                log.warning("setting %s: no trajectory of at least 18 points after cleaning", columns[s])
+                continue
+            results = task.sort_results(pd.concat([pd.read_parquet(f) for f in files_s], ignore_index=True),
+                                        [p.name for p in predictors])
+            summaries.append(summarise_setting(results.drop(columns=list(columns[s])), cfg, columns[s]))
+            record["settings"][s]["n_predictions"] = int(len(results))
+            del results
+        if not summaries:
+            raise DataError(f"no trajectory of at least 18 points after cleaning in any setting "
+                            f"(see {out / 'cleaning_log.csv'})", file=data)
+        summary = pd.concat(summaries, ignore_index=True)
+        summary.to_csv(tmp / "sweep_summary.csv", index=False)
+        measured = cost.measure(sorted(stats, key=lambda st: (st["setting"], st["number"])), wall, n_workers)
+        record["scale"].update(workers=n_workers, partitions=len(parts), tasks=len(stats), cost=measured)
+        record.update(ended=user_data._now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()))
+        user_data._write_json(tmp / "run.json", record)
+        _move_into_place(tmp, out)
+        return summary
+    except BaseException as exc:
+        record.update(ended=user_data._now(),
+                      outcome="interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}")
+        try:
+            out.mkdir(exist_ok=True)
+            _remove_results(out)
+            user_data._write_json(out / "run.json", record)
+        except OSError as write_error:
+            log.debug("could not record the failure in %s: %s", out, write_error)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_sweep(out, setting: int | None = None) -> pd.DataFrame:
+    """The predictions of a sweep in ``out``: every setting's (in setting order, each sorted as
+    ``predictions.csv``), or only ``setting``'s. The whole table is in memory: for a large sweep,
+    read one setting at a time."""
+    folder = Path(out) / "predictions"
+    numbers = [setting] if setting is not None else sorted(int(p.name.split("-")[1]) for p in
+                                                          folder.glob("setting-*"))
+    tables = []
+    for s in numbers:
+        files = _parts(folder, s)
+        if not files:
+            raise DataError(f"no predictions of setting {s}", file=folder)
+        df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+        tables.append(task.sort_results(df, list(dict.fromkeys(df.model))))
+    return pd.concat(tables, ignore_index=True)
