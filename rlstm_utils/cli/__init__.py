@@ -43,7 +43,13 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s", stream=sys.stderr)
     log.setLevel(logging.DEBUG if args.verbose else logging.INFO)     # ours at INFO, other libraries' warnings
     try:
+        import torch
+
         from .. import validate
+
+        # the networks are tiny: more torch threads only spin (10x slower on a busy machine);
+        # the native kernels have their own threads (RLSTM_THREADS)
+        torch.set_num_threads(1)
 
         validate.check_options(args.cmd, vars(args))   # every option's range, in one place
         return args.fn(args)
