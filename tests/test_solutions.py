@@ -1,0 +1,62 @@
+"""The worked solutions (notebooks/solutions/): one per chapter, every exercise answered, and each runs
+headless against the quick report's folders."""
+import math
+import re
+
+import nbformat
+import pytest
+
+from rlstm_utils import paths, report
+
+SOLUTIONS = paths.NOTEBOOKS / "solutions"
+
+# one computed value per notebook, read from its printed output: (pattern, check of the captured group)
+SANITY = {
+    "01_data_cleaning": (r"median interval 2\.00 s -> ([\d.]+) s", lambda v: float(v) == 1.0),
+    "02_normalisation": (r"identical predictions under both frames: (\w+)", lambda v: v == "True"),
+    "03_baselines": (r"relative difference to geodesic median ([\d.e+-]+)", lambda v: 0 <= float(v) < 0.01),
+    "04_rlstm": (r"error x([\d.]+), capacity x([\d.]+)", lambda v: math.isfinite(float(v)) and float(v) > 0),
+    "05_error_analysis": (r"best network / best motion model: ([\d.]+)x by mean", lambda v: float(v) > 0),
+    "06_beyond": (r"without the report times x([\d.]+)", lambda v: math.isfinite(float(v)) and float(v) > 0),
+    "07_surveillance": (r"same alerts \(time, pair, state\): (\w+)", lambda v: v == "True"),
+}
+DATASET = {"01_data_cleaning": "adsb-real"}      # chapter 1's exercises are about recorded ADS-B
+
+
+def exercises(nb) -> int:
+    """The number of exercises in a chapter's last "Exercises" cell."""
+    cell = [c for c in nb.cells if c.cell_type == "markdown" and "Exercises" in c.source][-1]
+    return len(re.findall(r"^\d+\. ", cell.source.split("Exercises", 1)[1], flags=re.M))
+
+
+@pytest.mark.parametrize("chapter", report.NOTEBOOKS)
+def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chapter):
+    chap = nbformat.read(paths.NOTEBOOKS / f"{chapter}.ipynb", as_version=4)
+    sol = nbformat.read(SOLUTIONS / f"{chapter}_solutions.ipynb", as_version=4)
+    headers = [c for c in sol.cells if c.cell_type == "markdown" and c.source.startswith("## Exercise")]
+    assert len(headers) == exercises(chap), chapter
+    assert all(not c.get("outputs") and c.get("execution_count") is None for c in sol.cells if c.cell_type == "code")
+    tagged = [c for c in sol.cells if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1 and "profile: str" in tagged[0].source and "data_root: str" in tagged[0].source
+
+
+@pytest.mark.slow      # runs every solutions notebook after the quick report (~4 min, most of it the fixture)
+@pytest.mark.parametrize("chapter", report.NOTEBOOKS)
+def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path):
+    import papermill as pm
+
+    src = SOLUTIONS / f"{chapter}_solutions.ipynb"
+    given = dict(profile="quick", dataset=DATASET.get(chapter, "uav-sim"), data_root=str(quick_report["data"]),
+                 reports_root=str(quick_report["out"]))
+    declared = pm.inspect_notebook(str(src))
+    target = tmp_path / src.name
+    pm.execute_notebook(src, target, parameters={k: v for k, v in given.items() if k in declared},
+                        cwd=str(SOLUTIONS), progress_bar=False, kernel_name="python3",
+                        extra_arguments=["--IPKernelApp.log_level=ERROR"])
+    nb = nbformat.read(target, as_version=4)
+    text = "\n".join(o.get("text", "") + o.get("data", {}).get("text/plain", "")
+                     for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert not [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    pattern, ok = SANITY[chapter]
+    found = re.search(pattern, text)
+    assert found and ok(found.group(1)), (chapter, pattern)
