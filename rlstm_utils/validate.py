@@ -100,6 +100,7 @@ def _rules() -> dict:
         "carry": Rule("bool", "True or False"),
         "ablation_reset": Rule("bool", "True or False"),
         "broadcast_interval_s": _pos("a number of seconds > 0"),
+        "budget_repeats": _int(0, "an integer >= 0 (0: every repeat)"),
         "level": Rule("float", "a number >= 0 and < 1 (0: bare separation minima)", lo=0, hi=0.999999),
     }
 
