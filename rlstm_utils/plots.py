@@ -296,15 +296,18 @@ def iterations(table: pd.DataFrame, paper: str | None = None, title=""):
     paper = table.variant.iloc[0] if paper is None else paper
     fig, ax = plt.subplots(figsize=(7, 3.8))
     kinds = {"k=": ("o", "tab:blue"), "stop": ("s", "tab:green"), "skip": ("D", "tab:purple")}
-    for _, r in table.iterrows():
+    order = table.iters_per_report.rank(method="first").to_numpy()     # alternate labels above and below
+    for n, (_, r) in enumerate(table.iterrows()):
         marker, colour = next((v for k, v in kinds.items() if r.variant.startswith(k)), ("o", "tab:gray"))
         main = r.variant == paper
         ax.errorbar(r.iters_per_report, r.mean_m, yerr=r.std_m, fmt="*" if main else marker,
                     ms=14 if main else 7, color="tab:red" if main else colour, capsize=3, zorder=3 if main else 2)
-        ax.annotate(r.variant, (r.iters_per_report, r.mean_m), xytext=(6, 4), textcoords="offset points",
-                    fontsize=9, color="tab:red" if main else "black")
+        below = order[n] % 2 == 0
+        ax.annotate(r.variant, (r.iters_per_report, r.mean_m), xytext=(6, -12 if below else 5),
+                    textcoords="offset points", fontsize=9, color="tab:red" if main else "black")
     ax.set_xscale("log")
-    ax.set(xlabel="model-iterations per report per copy (log)", ylabel="mean 3D error (m), T1..T7",
+    ax.set_yscale("log")
+    ax.set(xlabel="model-iterations per report per copy (log)", ylabel="mean 3D error (m, log), T1..T7",
            title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.margins(x=0.15, y=0.12)
