@@ -279,6 +279,22 @@ def per_trajectory_ratio(results: pd.DataFrame, learned: str, motion) -> pd.Data
     return out.sort_values("ratio", ascending=False)
 
 
+NEW_MISSIONS_SEED = 4242     # not the seed of uav-sim (0) nor of any chapter's data
+
+
+def new_missions(n: int = 40, seed: int = NEW_MISSIONS_SEED) -> pd.DataFrame:
+    """``n`` simulated missions from a seed the ``uav-sim`` dataset never uses, cleaned as chapter 1
+    cleans ``uav-sim`` (ids ``new-000`` ...): a bigger test set for ``uav-sim`` than its seven
+    trajectories, never used for training or validation."""
+    from . import cleaning, simulate
+
+    raw = simulate.simulate(n_trajectories=n, seed=seed)
+    rename = {c: raw[c].str.replace("sim-", "new-") for c in ("traj_id", "flight_id")}
+    raw = raw.assign(**rename)
+    clean, _ = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=1))
+    return clean
+
+
 def with_true_targets(win, df: pd.DataFrame):
     """``win`` with its targets replaced by the ground truth (``lat_true``, ... of uav-sim)."""
     import dataclasses
