@@ -157,6 +157,8 @@ def load_mixture(folder, residual: ResidualPredictor | None = None, name: str = 
     folder = Path(folder)
     residual = residual or load(folder)
     choice = residual.choice or {}
+    if not (folder / "physics.json").exists():
+        raise CheckpointError("no motion models (physics.json) beside the residual network", file=folder)
     if not choice.get("mixture"):
         raise CheckpointError("this checkpoint has no online-mixture settings (made by an older version); "
                               "delete the folder to train it again", file=folder / "residual.json")
@@ -173,6 +175,7 @@ def load(folder) -> ResidualPredictor:
     online = OnlineConfig.from_dict(ck["online"]) if ck.get("online") else None
     p = ResidualPredictor(ck.get("name", "res-rlstm"), model, LocalFrame.from_dict(ck["frame"]), ck["seeds"], online)
     p.choice = ck.get("choice")             # what validation chose (prior, k, the online mixture's settings)
+    p.folder = Path(folder)                 # where it came from: its motion models are saved beside it
     return p
 
 
@@ -226,6 +229,7 @@ def load_default(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) 
     train, listed = default_training_data()
     choice, table = tune(train, cfg, formulation)
     p = build(train, choice, cfg)
+    p.folder = folder
     save(p, folder, cfg, choice, listed)
     tw = evaluate.train_windows(train, WINDOW, 2)          # the motion models, fitted on the same flights
     baselines.save({n: MotionPredictor.named(n).fit(tw).model for n in baselines.PHYSICS}, folder / "physics.json", 2)

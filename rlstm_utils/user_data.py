@@ -29,11 +29,12 @@ log = logging.getLogger(__name__)
 
 
 def default_models(checkpoint: bool = True) -> tuple:
-    """What ``evaluate`` runs without ``--models``: this project's learned predictors (the online
-    mixture and the residual network alone) and the motion models, plus -- with a paper
-    checkpoint -- the paper's networks."""
+    """What ``evaluate`` runs without ``--models``: this project's learned predictor (the online
+    mixture; the residual network alone, ``res-rlstm``, is 1.2-1.4x the Kalman filter on real flights
+    unlike its training data, so it is not in the default set) and the motion models, plus -- with a
+    paper checkpoint -- the paper's networks."""
     paper = registry.names(family="paper") if checkpoint else []
-    return tuple(["mix", "res-rlstm"] + paper + registry.names(family="motion"))
+    return tuple(["mix"] + paper + registry.names(family="motion"))
 
 
 def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
@@ -47,12 +48,12 @@ def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
         if far.any():
             log.warning("%.0f%% of the reports lie more than %.0f km from the centre of this checkpoint's training "
                         "data (normalisation 'train'): its paper networks cannot be expected to work there. The "
-                        "learned predictor res-rlstm works in a local frame and is not affected.",
+                        "learned predictor mix works in a local frame and is not affected.",
                         100 * far.mean(), radius / 1000)
     if frame.kind in ("train", "history"):
         crosses = bool(clean.groupby("traj_id").lon.agg(lambda v: v.max() - v.min() > 180).any())
         if crosses or (np.abs(lat) > 85).any():
-            log.warning("some trajectories %s: the paper networks work in degrees and fail there; use res-rlstm "
+            log.warning("some trajectories %s: the paper networks work in degrees and fail there; use mix "
                         "or a motion model", "cross the antimeridian" if crosses else "come within 5 deg of a pole")
 
 
@@ -67,7 +68,7 @@ def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, fo
         residual = beyond.load_default(formulation)
         out += [residual] if "res-rlstm" in wanted else []
         for name in {"mix", "mix-motion"} & set(wanted):
-            mix = beyond.load_mixture(beyond.default_dir(formulation), residual, name)
+            mix = beyond.load_mixture(residual.folder, residual, name)
             out.append(mix if name == "mix" else beyond.build_mixture(
                 residual, {e.name: e for e in mix.experts[1:]}, residual.choice, name, with_residual=False))
     take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731

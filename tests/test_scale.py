@@ -141,18 +141,29 @@ def test_identical_results_in_process_on_a_cluster_and_any_partition_size(sim, d
         assert run["scale"]["cost"]["flights"] == sim["df"].flight_id.nunique()
 
 
+def tiny_checkpoint(root, df):
+    """An untrained 2-copy paper checkpoint: RLSTM's online loop makes a task slow enough to kill."""
+    from rlstm_utils import baselines, checkpoints, models, normalise
+
+    frame = normalise.ZScore.fit(df)
+    frame.save(root / "scaler.json")
+    checkpoints.save(models.build("lstm", 2, seeds=[1, 2]), root / "models" / "lstm", seeds=[1, 2], scaler=frame)
+    baselines.save({"cv": baselines.ConstantVelocity()}, root / "models" / "physics.json", 2)
+    return root
+
+
 @pytest.mark.slow
 def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
-    cfg = EvalConfig(models=("cv", "kf", "imm"))
-    df = simulate.simulate(n_trajectories=20, seed=7)
-    df.to_csv(tmp_path / "sim20.csv", index=False)
-    evaluate_partitioned(tmp_path / "sim20.csv", tmp_path / "ref", cfg, partition_flights=3, progress=False)
+    df = simulate.simulate(n_trajectories=6, seed=7)
+    df.to_csv(tmp_path / "sim6.csv", index=False)
+    cfg = EvalConfig(models=("cv", "rlstm"), checkpoint=tiny_checkpoint(tmp_path, df), online_iters=1000)
+    evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "ref", cfg, partition_flights=2, progress=False)
     pids = local_client.run(os.getpid)
     done, errors = threading.Event(), []
 
     def run():
         try:
-            evaluate_partitioned(tmp_path / "sim20.csv", tmp_path / "killed", cfg, partition_flights=3,
+            evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "killed", cfg, partition_flights=2,
                                  progress=False, client=local_client, scheduler="local")
         except BaseException as exc:   # noqa: BLE001  (reported by the assertion below)
             errors.append(exc)
