@@ -262,7 +262,8 @@ class Service:
     def _line(s: dict) -> str:
         lat = s["latency_ms"]
         p = "n/a" if lat["p50"] is None else f"{lat['p50']:.2f}/{lat['p95']:.2f}/{lat['p99']:.2f} ms"
-        return (f"{s['uavs_followed']} UAVs followed, {s['reports']} reports, latency p50/p95/p99 {p}, "
+        return (f"{s['tracks_started']} tracks ({s['uavs_followed']} active now), {s['reports']} reports, "
+                f"latency p50/p95/p99 {p}, "
                 f"{s['skipped_total']} skipped {s['skipped']}, alerts {s['alerts']}")
 
     def _status(self, wall: float) -> None:
