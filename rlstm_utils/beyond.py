@@ -167,6 +167,12 @@ def load_mixture(folder, residual: ResidualPredictor | None = None, name: str = 
     return build_mixture(residual, motion, choice, name)
 
 
+def load_default_mixture(formulation: str = "next", cfg: BeyondConfig = BeyondConfig(), name: str = "mix"):
+    """The online mixture over :func:`load_default`'s network and the motion models beside it."""
+    residual = load_default(formulation, cfg)
+    return load_mixture(residual.folder, residual, name)
+
+
 def load(folder) -> ResidualPredictor:
     """A predictor saved by :func:`save`."""
     model, ck = checkpoints.load(Path(folder) / "residual")

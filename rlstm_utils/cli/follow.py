@@ -7,7 +7,8 @@ def add_parser(sub):
 
     p = cli.add_parser(sub)
     p.add_argument("--learned", action="store_true",
-                   help="also run this project's learned predictor (res-rlstm, frozen, formulation 'at'; trained "
+                   help="also run this project's learned predictor (the online mixture of chapter 6: a residual "
+                        "network and the motion models, weighted per track by their errors on its reports; trained "
                         "on first use and cached) on tracks with enough points; the motion model covers the rest")
     return p
 
@@ -17,8 +18,8 @@ def run(args) -> int:
 
     learned = None
     if args.learned:
-        from ..beyond import load_default
-        from ..surveillance.predict import LearnedAdapter
+        from ..beyond import load_default_mixture
+        from ..surveillance.mixture import MixtureAdapter
 
-        learned = LearnedAdapter(load_default("at"))
+        learned = MixtureAdapter(load_default_mixture("at"))
     return cli.run(args, learned=learned)

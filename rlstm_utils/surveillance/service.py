@@ -152,7 +152,10 @@ class Service:
     def _process(self) -> list[dict]:
         t0 = time.perf_counter()
         now = self.now
-        emitted = self.alerts.drop(self.tracks.expire(now), now)
+        expired = self.tracks.expire(now)
+        emitted = self.alerts.drop(expired, now)
+        for ident in expired if hasattr(self.learned, "forget") else ():
+            self.learned.forget(ident)           # an online learned predictor's per-track state
         self._resize()
         tr = self.tracks
         slots = np.array(sorted(s for s in self.dirty if tr.count[s] > 0), int)

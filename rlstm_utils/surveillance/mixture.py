@@ -1,0 +1,115 @@
+r"""The online mixture of chapter 6 (:mod:`rlstm_utils.predictors.mixture`) as a live predictor.
+
+The service calls :meth:`MixtureAdapter.update` with every long-enough track's
+newest window before it predicts. For each track the adapter keeps the
+window it saw last; when a new report arrives, every expert predicts that
+report's position *from the previous window, at the report's real time*, and
+the squared error updates the track's discounted error of that expert:
+
+.. math:: S_k \leftarrow \lambda S_k + e_k^2, \qquad D \leftarrow \lambda D + 1 .
+
+:meth:`~MixtureAdapter.predict_at` then weighs the experts by
+:math:`((S_k + c\, m_k) / (D + c))^{-p}` with the validation errors
+:math:`m_k` of the next report (the chapter's prior), the same weights for
+every horizon, and averages their predictions in East-North-Up metres at the
+last report. ``predict_at`` uses the track ids of the ``update`` call just before it (the
+service's order, :func:`.predict.predict_tracks`); a track it has not seen, or a call without
+``update`` (as in :func:`.conflicts.calibrate`), gets the validation weights: a fixed combination.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import geo
+from ..predictors.mixture import OnlineMixture
+from ..predictors.residual import ResidualPredictor
+from .predict import WINDOW, predict_at
+
+
+class MixtureAdapter:
+    """An :class:`~rlstm_utils.predictors.mixture.OnlineMixture` (a residual network and motion
+    models) behind the service's predictor interface, its weights learned per track (hex ident)."""
+
+    kind = "learned"
+
+    def __init__(self, mixture: OnlineMixture, name: str | None = None):
+        self.mixture, self.name = mixture, name or mixture.name
+        self.experts = mixture.experts
+        K = len(self.experts)
+        self.prior = np.ones(K) if mixture.val_mse is None else np.asarray(mixture.val_mse, float)[:, 0]
+        nets = [e for e in self.experts if isinstance(e, ResidualPredictor)]
+        self.window = int(nets[0].model.window) if nets else WINDOW
+        self.S: dict = {}          # track -> (K,) discounted squared errors
+        self.D: dict = {}          # track -> discounted count
+        self.last: dict = {}       # track -> (X, T) of the window seen last
+
+    # -- learning from the reports that arrive --------------------------------------------------
+    def update(self, track_ids, X, T) -> None:
+        X, T = np.asarray(X, float), np.asarray(T, float)
+        rows = [i for i, tid in enumerate(track_ids)
+                if tid in self.last and T[i, -1] > self.last[tid][1][-1] and self.last[tid][0].shape == X[i].shape]
+        if rows:
+            Xp = np.stack([self.last[track_ids[i]][0] for i in rows])
+            Tp = np.stack([self.last[track_ids[i]][1] for i in rows])
+            tau = (T[rows, -1] - Tp[:, -1])[:, None]
+            local = self._local(self._experts_at(Xp, Tp, np.concatenate([tau, 2 * tau], 1))[..., :1, :], Xp)
+            truth = self._local(X[rows, -1][None, :, None, :], Xp)[0]
+            err2 = ((local - truth) ** 2).sum(-1)[..., 0]                     # (K, n)
+            lam = self.mixture.forget
+            for j, i in enumerate(rows):
+                tid = track_ids[i]
+                e = err2[:, j]
+                if np.isfinite(e).all():
+                    self.S[tid] = lam * self.S.get(tid, np.zeros(len(e))) + e
+                    self.D[tid] = lam * self.D.get(tid, 0.0) + 1.0
+        for i, tid in enumerate(track_ids):
+            self.last[tid] = (X[i].copy(), T[i].copy())
+        self._pending = list(track_ids)
+
+    def forget(self, track_id) -> None:
+        """Drop a track's state (the service's track expired)."""
+        for d in (self.S, self.D, self.last):
+            d.pop(track_id, None)
+
+    # -- predicting -------------------------------------------------------------------------------
+    def weights(self, track_ids) -> np.ndarray:
+        """(K, N): each expert's weight for each track, from the errors it has seen."""
+        c, p = self.mixture.pseudo, self.mixture.power
+        S = np.stack([self.S.get(t, np.zeros(len(self.prior))) for t in track_ids], 1)
+        D = np.array([self.D.get(t, 0.0) for t in track_ids])
+        mse = (S + c * self.prior[:, None]) / (D + c)
+        score = -p * np.log(np.maximum(mse, 1e-6))
+        w = np.exp(score - score.max(0, keepdims=True))
+        return w / w.sum(0, keepdims=True)
+
+    def predict_at(self, X, T, tau_f) -> np.ndarray:
+        X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
+        ids = getattr(self, "_pending", None)
+        ids = ids if ids is not None and len(ids) == len(X) else [None] * len(X)
+        self._pending = None
+        local = self._local(self._experts_at(X, T, tau_f), X)                  # (K, N, H, 3)
+        w = self.weights(ids)[:, :, None, None]
+        w = np.where(np.isfinite(local).all(-1, keepdims=True), w, 0.0)
+        w = w / np.maximum(w.sum(0, keepdims=True), 1e-12)
+        mixed = (w * np.nan_to_num(local)).sum(0)
+        ref = X[:, -1][:, None, :]
+        lat, lon, alt = geo.enu_to_geodetic(mixed[..., 0], mixed[..., 1], mixed[..., 2],
+                                            ref[..., 0], ref[..., 1], ref[..., 2])
+        return np.stack([lat, lon, alt], -1)
+
+    def _experts_at(self, X, T, tau_f) -> np.ndarray:
+        """Every expert's positions (K, N, H, 3) at ``tau_f``; a network's repeats averaged."""
+        out = []
+        for e in self.experts:
+            if isinstance(e, ResidualPredictor):
+                out.append(np.asarray(e.predict_at(X, T, tau_f), float).mean(0))
+            else:
+                out.append(predict_at(e.model, X, T, tau_f))
+        return np.stack(out)
+
+    @staticmethod
+    def _local(Y, X) -> np.ndarray:
+        """Geodetic ``Y`` (K, N, H, 3) in ENU metres at each window's last report."""
+        ref = X[:, -1][None, :, None, :]
+        e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2], ref[..., 0], ref[..., 1], ref[..., 2])
+        return np.stack([e, n, u], -1)
