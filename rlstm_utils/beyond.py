@@ -118,6 +118,14 @@ def tune(train: pd.DataFrame, cfg: BeyondConfig = BeyondConfig(), formulation: s
     return choice, table
 
 
+def chosen(choice: dict) -> str:
+    """The registry name of the learned predictor validation chose: the online mixture when it beat
+    the best residual candidate there, else that candidate (``res-rlstm`` online, ``res-lstm`` frozen)."""
+    if (choice.get("mixture") or {}).get("beats_residual"):
+        return "mix"
+    return "res-rlstm" if choice["online_iters"] else "res-lstm"
+
+
 def build_mixture(residual, motion: dict, choice: dict, name: str = "mix", with_residual: bool = True):
     """The online mixture of ``choice["mixture"]`` over ``residual`` and the fitted ``motion``
     predictors ({name: predictor}); ``with_residual=False``: of the motion models alone."""

@@ -160,6 +160,7 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
         body, _ = exporter.from_notebook_node(tidy_outputs(nb, stderr=not exclude))
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
+        body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/
         nb_path.with_suffix(suffix).write_text(body)
 
 
