@@ -44,14 +44,39 @@ PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pypro
             "papermill", "nbconvert", "rlstm-utils")
 
 
-def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
-                params: dict | None = None, source: Path | None = None) -> dict:
-    """Run the notebooks for one dataset in order; stop at the first failure.
+def warm_default_model() -> float:
+    """Train (or load) the learned model chapter 7 runs, :func:`rlstm_utils.beyond.load_default_mixture`
+    ``("at")``, so that the other dataset's chapter 7 finds it cached; returns the seconds it took.
+    :func:`_run_parallel` does this first in the chain without chapter 7, which is the shorter one."""
+    import torch
 
-    Returns {"timings": {notebook: seconds}, "parameters": {...}} or raises
-    :class:`ReportError` naming the notebook and cell.
+    from . import beyond
+
+    tic = time.perf_counter()
+    torch.set_num_threads(1)
+    beyond.load_default_mixture("at")
+    return round(time.perf_counter() - tic, 2)
+
+
+def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
+                params: dict | None = None, source: Path | None = None, warm: bool = False) -> dict:
+    """Run the notebooks for one dataset in order; stop at the first failure. ``warm``: first
+    :func:`warm_default_model`.
+
+    Returns {"timings": {notebook: seconds}, "parameters": {...}, "warm_s": seconds or None} or
+    raises :class:`ReportError` naming the notebook and cell.
     """
     import papermill as pm
+
+    warm_s = None
+    if warm:
+        print(f"[{dataset}] training or loading the default learned model for chapter 7 ...", flush=True)
+        try:
+            warm_s = warm_default_model()
+        except Exception as exc:          # noqa: BLE001  (named in the report's error)
+            raise ReportError(f"[{dataset}] training the default learned model failed: "
+                              f"{type(exc).__name__}: {exc}") from exc
+        print(f"[{dataset}] default learned model ready in {warm_s:.1f} s", flush=True)
 
     folder = out / dataset
     folder.mkdir(parents=True, exist_ok=True)
@@ -76,7 +101,7 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
                               f"  the executed notebook is kept at {target}") from None
         timings[name] = round(time.perf_counter() - tic, 2)
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} done in {timings[name]:.1f} s", flush=True)
-    return dict(timings=timings, parameters=parameters)
+    return dict(timings=timings, parameters=parameters, warm_s=warm_s)
 
 
 MATHJAX = Path(__file__).with_name("static") / "mathjax-tex-svg.js"
@@ -204,6 +229,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
                     for ds in datasets},
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
+        warm_default_model_s={ds: runs[ds].get("warm_s") for ds in datasets if runs[ds].get("warm_s") is not None},
         validation_choices=_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]]),
     )
     from . import index
@@ -260,6 +286,9 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
     if jobs <= 1 or len(datasets) == 1:
         return {ds: run_dataset(ds, profile, out, data_root, params=params, source=source) for ds in datasets}
     pending, running, results = list(datasets), {}, {}
+    ch7 = ONCE["07_surveillance"]
+    needs = ch7 in datasets and "07_surveillance" in paper_chapters(params)
+    warm = next((ds for ds in datasets if ds != ch7), None) if needs else None   # the chain without chapter 7
     try:
         while pending or running:
             while pending and len(running) < jobs:
@@ -272,6 +301,8 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
                     cmd += ["--params", json.dumps(params)]
                 if source:
                     cmd += ["--notebooks", str(source)]
+                if ds == warm:
+                    cmd += ["--warm", "1"]
                 env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // min(jobs, len(datasets))))}
                 running[ds] = subprocess.Popen(cmd, start_new_session=True, env=env)
             time.sleep(0.5)
@@ -301,13 +332,14 @@ def _worker(argv=None) -> int:
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_worker.__doc__)
-    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks"):
+    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks", "--warm"):
         p.add_argument(a, default=None)
     args = p.parse_args(argv)
     result = Path(args.result)
     try:
         info = run_dataset(args.dataset, args.profile, Path(args.out), args.data_root,
-                           params=json.loads(args.params) if args.params else None, source=args.notebooks)
+                           params=json.loads(args.params) if args.params else None, source=args.notebooks,
+                           warm=bool(args.warm))
     except ReportError as exc:
         result.write_text(json.dumps({"error": str(exc)}))
         return 1
