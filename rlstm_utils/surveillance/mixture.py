@@ -45,26 +45,38 @@ class MixtureAdapter:
 
     # -- learning from the reports that arrive --------------------------------------------------
     def update(self, track_ids, X, T) -> None:
+        """Note which tracks sent a new report since their last window; the experts are scored on it
+        in the :meth:`predict_at` that follows, in the same call as the new predictions (one pass of
+        each expert per batch)."""
+        self._score_pending()
         X, T = np.asarray(X, float), np.asarray(T, float)
         rows = [i for i, tid in enumerate(track_ids)
                 if tid in self.last and T[i, -1] > self.last[tid][1][-1] and self.last[tid][0].shape == X[i].shape]
         if rows:
             Xp = np.stack([self.last[track_ids[i]][0] for i in rows])
             Tp = np.stack([self.last[track_ids[i]][1] for i in rows])
-            tau = (T[rows, -1] - Tp[:, -1])[:, None]
-            local = self._local(self._experts_at(Xp, Tp, np.concatenate([tau, 2 * tau], 1))[..., :1, :], Xp)
-            truth = self._local(X[rows, -1][None, :, None, :], Xp)[0]
-            err2 = ((local - truth) ** 2).sum(-1)[..., 0]                     # (K, n)
-            lam = self.mixture.forget
-            for j, i in enumerate(rows):
-                tid = track_ids[i]
-                e = err2[:, j]
-                if np.isfinite(e).all():
-                    self.S[tid] = lam * self.S.get(tid, np.zeros(len(e))) + e
-                    self.D[tid] = lam * self.D.get(tid, 0.0) + 1.0
+            self._to_score = ([track_ids[i] for i in rows], Xp, Tp, T[rows, -1] - Tp[:, -1], X[rows, -1])
         for i, tid in enumerate(track_ids):
             self.last[tid] = (X[i].copy(), T[i].copy())
         self._pending = list(track_ids)
+
+    def _score_pending(self, local=None) -> None:
+        """Update the discounted errors with the experts' predictions ``local`` (K, n, H, 3) ENU of the
+        noted reports (predicted here when not given)."""
+        todo, self._to_score = getattr(self, "_to_score", None), None
+        if todo is None:
+            return
+        ids, Xp, Tp, tau, reached = todo
+        if local is None:
+            local = self._local(self._experts_at(Xp, Tp, np.stack([tau, 2 * tau], 1)), Xp)
+        truth = self._local(reached[None, :, None, :], Xp)[0]
+        err2 = ((local[:, :, :1] - truth[:, :1]) ** 2).sum(-1)[..., 0]          # (K, n)
+        lam = self.mixture.forget
+        for j, tid in enumerate(ids):
+            e = err2[:, j]
+            if np.isfinite(e).all():
+                self.S[tid] = lam * self.S.get(tid, np.zeros(len(e))) + e
+                self.D[tid] = lam * self.D.get(tid, 0.0) + 1.0
 
     def forget(self, track_id) -> None:
         """Drop a track's state (the service's track expired)."""
@@ -87,7 +99,18 @@ class MixtureAdapter:
         ids = getattr(self, "_pending", None)
         ids = ids if ids is not None and len(ids) == len(X) else [None] * len(X)
         self._pending = None
-        local = self._local(self._experts_at(X, T, tau_f), X)                  # (K, N, H, 3)
+        todo, n = getattr(self, "_to_score", None), 0
+        if todo is not None and X.shape[1:] == todo[1].shape[1:]:       # score and predict in one pass
+            _, Xp, Tp, tau, _ = todo
+            n = len(Xp)
+            X_all, T_all = np.concatenate([Xp, X]), np.concatenate([Tp, T])
+            tau_all = np.concatenate([tau[:, None] * np.arange(1, tau_f.shape[1] + 1), tau_f])
+            local_all = self._experts_at(X_all, T_all, tau_all)
+            self._score_pending(self._local(local_all[:, :n], Xp))
+            local = self._local(local_all[:, n:], X)
+        else:
+            self._score_pending()
+            local = self._local(self._experts_at(X, T, tau_f), X)           # (K, N, H, 3)
         w = self.weights(ids)[:, :, None, None]
         w = np.where(np.isfinite(local).all(-1, keepdims=True), w, 0.0)
         w = w / np.maximum(w.sum(0, keepdims=True), 1e-12)
