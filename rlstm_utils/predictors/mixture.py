@@ -64,7 +64,7 @@ class OnlineMixture:
         w = np.divide(w, total, out=np.full_like(w, np.nan), where=total > 0)   # none at all: NaN
         self.weights = w
         mixed = (w[..., None] * np.nan_to_num(local)).sum(0)
-        return _geodetic(mixed, ref)
+        return from_enu(mixed, ref)
 
     def combine_weights(self, err2, traj_id, t) -> np.ndarray:
         """Weights (K, R, N, H) from squared errors ``err2`` (K, R, N, H), NaN where the target is
@@ -91,11 +91,16 @@ class OnlineMixture:
                 d[shifted[keep]] = 1.0
                 S[:, :, rows, h - 1] = lfilter([1.0], [1.0, -self.forget], x, axis=-1)[:, :, pos]
                 D[rows, h - 1] = lfilter([1.0], [1.0, -self.forget], d)[pos]
-        mse = (S + self.pseudo * prior[:, None, None, :]) / (D + self.pseudo)
-        score = -self.power * np.log(np.maximum(mse, 1e-6))
-        score -= score.max(0, keepdims=True)
-        w = np.exp(score)
-        return w / w.sum(0, keepdims=True)
+        return weights_from(S, D, prior[:, None, None, :], self.pseudo, self.power)
+
+
+def weights_from(S, D, prior, pseudo: float, power: float) -> np.ndarray:
+    """The mixture's rule: experts (axis 0) weighted by ((S + c m) / (D + c))^-p, normalised.
+    ``S`` discounted squared errors, ``D`` discounted counts, ``prior`` validation errors m."""
+    mse = (S + pseudo * prior) / (D + pseudo)
+    score = -power * np.log(np.maximum(mse, 1e-6))
+    w = np.exp(score - score.max(0, keepdims=True))
+    return w / w.sum(0, keepdims=True)
 
 
 def expert_mse(preds, win: Windows) -> np.ndarray:
@@ -109,18 +114,19 @@ def _local(preds, win: Windows):
     preds = [np.asarray(p, float) for p in preds]
     R = max(p.shape[0] for p in preds)
     ref = np.asarray(win.X, float)[:, -1]
-    local = np.stack([_enu(np.broadcast_to(p, (R,) + p.shape[1:]), ref) for p in preds])
-    return local, _enu(np.asarray(win.Y, float)[None], ref)[0], ref
+    local = np.stack([to_enu(np.broadcast_to(p, (R,) + p.shape[1:]), ref) for p in preds])
+    return local, to_enu(np.asarray(win.Y, float)[None], ref)[0], ref
 
 
-def _enu(Y, ref) -> np.ndarray:
+def to_enu(Y, ref) -> np.ndarray:
     """Geodetic ``Y`` (R, N, H, 3) in ENU metres at each row's ``ref`` (N, 3)."""
     r = ref[None, :, None, :]
     e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2], r[..., 0], r[..., 1], r[..., 2])
     return np.stack([e, n, u], -1)
 
 
-def _geodetic(local, ref) -> np.ndarray:
+def from_enu(local, ref) -> np.ndarray:
+    """Inverse of :func:`to_enu`."""
     r = ref[None, :, None, :]
     lat, lon, alt = geo.enu_to_geodetic(local[..., 0], local[..., 1], local[..., 2], r[..., 0], r[..., 1], r[..., 2])
     return np.stack([lat, lon, alt], -1)

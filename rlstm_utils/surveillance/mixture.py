@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geo
-from ..predictors.mixture import OnlineMixture
+from ..predictors.mixture import OnlineMixture, from_enu, to_enu, weights_from
 from ..predictors.residual import ResidualPredictor
 from .predict import WINDOW, predict_at
 
@@ -42,6 +41,8 @@ class MixtureAdapter:
         self.S: dict = {}          # track -> (K,) discounted squared errors
         self.D: dict = {}          # track -> discounted count
         self.last: dict = {}       # track -> (X, T) of the window seen last
+        self._pending = None       # track ids of the update() just before predict_at
+        self._to_score = None      # (ids, previous windows, times, taus, reached positions) to score
 
     # -- learning from the reports that arrive --------------------------------------------------
     def update(self, track_ids, X, T) -> None:
@@ -63,7 +64,7 @@ class MixtureAdapter:
     def _score_pending(self, local=None) -> None:
         """Update the discounted errors with the experts' predictions ``local`` (K, n, H, 3) ENU of the
         noted reports (predicted here when not given)."""
-        todo, self._to_score = getattr(self, "_to_score", None), None
+        todo, self._to_score = self._to_score, None
         if todo is None:
             return
         ids, Xp, Tp, tau, reached = todo
@@ -86,20 +87,15 @@ class MixtureAdapter:
     # -- predicting -------------------------------------------------------------------------------
     def weights(self, track_ids) -> np.ndarray:
         """(K, N): each expert's weight for each track, from the errors it has seen."""
-        c, p = self.mixture.pseudo, self.mixture.power
         S = np.stack([self.S.get(t, np.zeros(len(self.prior))) for t in track_ids], 1)
         D = np.array([self.D.get(t, 0.0) for t in track_ids])
-        mse = (S + c * self.prior[:, None]) / (D + c)
-        score = -p * np.log(np.maximum(mse, 1e-6))
-        w = np.exp(score - score.max(0, keepdims=True))
-        return w / w.sum(0, keepdims=True)
+        return weights_from(S, D, self.prior[:, None], self.mixture.pseudo, self.mixture.power)
 
     def predict_at(self, X, T, tau_f) -> np.ndarray:
         X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
-        ids = getattr(self, "_pending", None)
-        ids = ids if ids is not None and len(ids) == len(X) else [None] * len(X)
+        ids = self._pending if self._pending is not None and len(self._pending) == len(X) else [None] * len(X)
         self._pending = None
-        todo, n = getattr(self, "_to_score", None), 0
+        todo, n = self._to_score, 0
         if todo is not None and X.shape[1:] == todo[1].shape[1:]:       # score and predict in one pass
             _, Xp, Tp, tau, _ = todo
             n = len(Xp)
@@ -114,11 +110,7 @@ class MixtureAdapter:
         w = self.weights(ids)[:, :, None, None]
         w = np.where(np.isfinite(local).all(-1, keepdims=True), w, 0.0)
         w = w / np.maximum(w.sum(0, keepdims=True), 1e-12)
-        mixed = (w * np.nan_to_num(local)).sum(0)
-        ref = X[:, -1][:, None, :]
-        lat, lon, alt = geo.enu_to_geodetic(mixed[..., 0], mixed[..., 1], mixed[..., 2],
-                                            ref[..., 0], ref[..., 1], ref[..., 2])
-        return np.stack([lat, lon, alt], -1)
+        return from_enu((w * np.nan_to_num(local)).sum(0)[None], X[:, -1])[0]
 
     def _experts_at(self, X, T, tau_f) -> np.ndarray:
         """Every expert's positions (K, N, H, 3) at ``tau_f``; a network's repeats averaged."""
@@ -133,6 +125,4 @@ class MixtureAdapter:
     @staticmethod
     def _local(Y, X) -> np.ndarray:
         """Geodetic ``Y`` (K, N, H, 3) in ENU metres at each window's last report."""
-        ref = X[:, -1][None, :, None, :]
-        e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2], ref[..., 0], ref[..., 1], ref[..., 2])
-        return np.stack([e, n, u], -1)
+        return to_enu(Y, X[:, -1])
