@@ -12,6 +12,7 @@ milliseconds given as s     median interval 200-20,000 "s"          ``--time-uni
 seconds given as ms         median interval < 0.02 s                ``--time-unit s``
 feet given as metres        altitudes on a 25-unit grid (ft levels) ``--alt-unit ft``
 feet given as metres        many vertical rates > 40 "m/s"          ``--alt-unit ft``
+longitudes in 0..360 deg    lon in (180, 360], none below 0         convert: lon - 360
 =========================== ======================================= ==================
 """
 from __future__ import annotations
@@ -72,6 +73,17 @@ def _altitude_hints(df: pd.DataFrame, steps: pd.DataFrame) -> list[str]:
     return out
 
 
+def _longitude_hints(df: pd.DataFrame) -> list[str]:
+    if "lon" not in df:
+        return []
+    lon = pd.to_numeric(df["lon"], errors="coerce").to_numpy(float)
+    east = (lon > 180) & (lon <= 360)
+    if east.any() and not (lon < 0).any():
+        return [f"{east.mean():.0%} of the longitudes lie in (180, 360] deg and none below 0: they look like "
+                f"the 0..360 convention, which cleaning drops as out of range; write lon - 360 where lon > 180"]
+    return []
+
+
 def unit_hints(df: pd.DataFrame) -> list[str]:
     """Hints that ``t`` is not in seconds or ``alt`` not in metres; each is logged as a warning.
 
@@ -84,6 +96,7 @@ def unit_hints(df: pd.DataFrame) -> list[str]:
     steps = _steps(df)
     hints = _time_hints(steps)
     hints += [h for h in _altitude_hints(df, steps) if not (hints and "vertical rates" in h)]  # time explains it
+    hints += _longitude_hints(df)
     for h in hints:
         log.warning("%s", h)
     return hints

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from conftest import make_traj
 
-from rlstm_utils import cleaning, hints
+from rlstm_utils import cleaning, heldout, hints
 
 SEEDS = range(8)
 
@@ -65,3 +65,11 @@ def test_empty_result_hint_names_rules_and_units():
     assert out.empty
     msg = hints.no_trajectory_hint(raw, clog, 18)
     assert "at least 18 points" in msg and "too_short" in msg and "--time-unit ms" in msg
+
+
+def test_longitudes_in_the_0_360_convention_are_named():
+    g = heldout.geometry_cases(seed=3)
+    turn = g[g.case == "turn_antimeridian"][["traj_id", "t", "lat", "lon", "alt"]]
+    got = hints.unit_hints(turn.assign(lon=turn.lon % 360))
+    assert any("0..360 convention" in h for h in got)
+    assert not any("0..360" in h for h in hints.unit_hints(turn))        # -180..180 across the antimeridian: fine
