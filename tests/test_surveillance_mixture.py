@@ -53,3 +53,14 @@ def test_a_repeated_window_is_not_counted_twice():
     a.update(["t"], X1[None], T1[None])
     a.update(["t"], X1[None], T1[None])                                # no new report: nothing learnt
     assert a.D["t"] == 1.0
+
+
+def test_a_new_service_starts_the_mixture_afresh():
+    from rlstm_utils.surveillance.service import Service
+
+    a = adapter()
+    for X, T in windows_along()[:5]:
+        a.update(["abc123"], X[None], T[None])
+    assert a.S
+    Service(learned=a)                                                 # another feed: other UAVs
+    assert not a.S and not a.last

@@ -38,6 +38,10 @@ class MixtureAdapter:
         self.prior = np.ones(K) if mixture.val_mse is None else np.asarray(mixture.val_mse, float)[:, 0]
         nets = [e for e in self.experts if isinstance(e, ResidualPredictor)]
         self.window = int(nets[0].model.window) if nets else WINDOW
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track (a new feed: hex idents of another feed are other UAVs)."""
         self.S: dict = {}          # track -> (K,) discounted squared errors
         self.D: dict = {}          # track -> discounted count
         self.last: dict = {}       # track -> (X, T) of the window seen last

@@ -71,6 +71,8 @@ class Service:
         self.tracks = Tracks(cfg.tracks, origin, self.skipped)
         self.motion = motion or predict.motion("cv")
         self.learned = learned
+        if hasattr(learned, "reset"):
+            learned.reset()                      # an online learned predictor starts each feed afresh
         self.radius = dict(radius or {})
         self.alerts = AlertBook(cfg.alerts, alerts_out)
         self.s = np.arange(0.0, max(cfg.lookahead_s) + 1e-6, cfg.probe_step_s)
