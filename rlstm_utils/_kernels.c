@@ -8,10 +8,12 @@
  *
  * Layouts follow rlstm_utils.models (PyTorch's): a copy's parameters are one
  * row of P floats, in the order of Ensemble.param_spec(). LSTM copies go in
- * blocks of 16 across SIMD lanes (lanes_*, below): the same arithmetic per copy,
- * each vector operation over 16 copies; the rest (E % 16, other archs) copy by copy. The Python side
+ * blocks of LANES (16 with AVX-512, 8 with AVX, else 4) across SIMD lanes (lanes_*, below): the same
+ * arithmetic per copy, each vector operation over LANES copies (GCC/Clang vector types, so the
+ * accumulators stay in registers); the rest (E % LANES) copy by copy. The Python side
  * (rlstm_utils/native.py) checks this against autograd in the tests.
  */
+#define _POSIX_C_SOURCE 200112L
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -391,190 +393,231 @@ static int guard_step(float *g, int P, float loss, float clip) {
  * with arch LSTM, guard_step, adam), operation for operation in the same order: the same bits (tested:
  * a copy trained in a block equals the copy trained alone). Weights, Adam state and gradients stay in
  * this layout for the whole call. */
-#define LANES 16
+#if defined(__AVX512F__)
+#define LANES 16                                /* one zmm register */
+#elif defined(__AVX__)
+#define LANES 8                                 /* one ymm register */
+#else
+#define LANES 4                                 /* SSE2, NEON */
+#endif
 
 typedef struct {
     float *p, *m, *v, *g;                   /* P x LANES */
     float *x, *y;                           /* window inputs W x I x LANES, targets O x LANES */
     float *acts, *cs, *hs, *tcs;            /* saved forward state, x LANES */
-    float *bsum, *dc, *dh, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: W x G gate derivatives */
+    float *bsum, *dc, *dh, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: G x W gate derivatives */
     int *ok;
 } lanes_ws;
 
-static void lanes_step(lanes_ws *w, int P, int I, int H, int W, int O) {
+typedef float vec __attribute__((vector_size(LANES * sizeof(float)))); /* one value per copy of the block */
+
+static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
     int G = 4 * H;
-    const float *w_ih = w->p, *w_hh = w->p + (size_t)G * I * LANES, *b_ih = w_hh + (size_t)G * H * LANES,
-                *b_hh = b_ih + (size_t)G * LANES, *fw = b_hh + (size_t)G * LANES, *fb = fw + (size_t)O * H * LANES;
-    float *g = w->g, *gw_ih = g, *gw_hh = g + (size_t)G * I * LANES, *gb_ih = gw_hh + (size_t)G * H * LANES,
-          *gb_hh = gb_ih + (size_t)G * LANES, *gfw = gb_hh + (size_t)G * LANES, *gfb = gfw + (size_t)O * H * LANES;
-    for (int k = 0; k < G * LANES; k++) w->bsum[k] = b_ih[k] + b_hh[k];
-    memset(w->cs, 0, sizeof(float) * H * LANES);
-    memset(w->hs, 0, sizeof(float) * H * LANES);
+    const vec *w_ih = (const vec *)w->p, *w_hh = w_ih + (size_t)G * I, *b_ih = w_hh + (size_t)G * H,
+              *b_hh = b_ih + G, *fw = b_hh + G, *fb = fw + (size_t)O * H;
+    vec *gw_ih = (vec *)w->g, *gw_hh = gw_ih + (size_t)G * I, *gb_ih = gw_hh + (size_t)G * H, *gb_hh = gb_ih + G,
+        *gfw = gb_hh + G, *gfb = gfw + (size_t)O * H;
+    vec *bsum = (vec *)w->bsum, *X = (vec *)w->x, *Y = (vec *)w->y, *acts = (vec *)w->acts, *cs = (vec *)w->cs,
+        *hs = (vec *)w->hs, *tcs = (vec *)w->tcs, *dgs = (vec *)w->dgs, *dh = (vec *)w->dh, *dc = (vec *)w->dc,
+        *out = (vec *)w->out, *dy = (vec *)w->dy, *loss = (vec *)w->loss;
+    const vec zero = {0};
+    for (int k = 0; k < G; k++) bsum[k] = b_ih[k] + b_hh[k];
+    for (int k = 0; k < H; k++) cs[k] = hs[k] = zero;
     /* forward: a = (b_ih + b_hh) + sum_k w_ih x_k + sum_k w_hh h_k, in the scalar path's order;
-     * four gates at a time, so each x_k / h_k vector loaded serves four products */
+     * eight gates at a time, so each x_k / h_k loaded serves eight products */
     for (int t = 0; t < W; t++) {
-        const float *xt = w->x + (size_t)t * I * LANES, *hp = w->hs + (size_t)t * H * LANES, *cp = w->cs + (size_t)t * H * LANES;
-        float *a = w->acts + (size_t)t * G * LANES;
-        for (int q = 0; q < G; q += 4) {
-            float acc[4][LANES];
-            const float *wi = w_ih + (size_t)q * I * LANES, *wh = w_hh + (size_t)q * H * LANES;
-            for (int r = 0; r < 4; r++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) acc[r][l] = w->bsum[(q + r) * LANES + l];
-            for (int k = 0; k < I; k++)
-                for (int r = 0; r < 4; r++)
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++) acc[r][l] += wi[(r * I + k) * LANES + l] * xt[k * LANES + l];
-            for (int k = 0; k < H; k++)
-                for (int r = 0; r < 4; r++)
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++) acc[r][l] += wh[(r * H + k) * LANES + l] * hp[k * LANES + l];
-            for (int r = 0; r < 4; r++) {
-                if (q + r < 2 * H || q + r >= 3 * H) {
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++) a[(q + r) * LANES + l] = sigm(acc[r][l]);
-                } else {
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++) a[(q + r) * LANES + l] = TANHF(acc[r][l]);
-                }
+        const vec *xt = X + (size_t)t * I, *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
+        vec *a = acts + (size_t)t * G;
+        int q = 0;
+        for (; q + 8 <= G; q += 8) {
+            const vec *wi = w_ih + (size_t)q * I, *wh = w_hh + (size_t)q * H;
+            vec a0 = bsum[q], a1 = bsum[q + 1], a2 = bsum[q + 2], a3 = bsum[q + 3], a4 = bsum[q + 4],
+                a5 = bsum[q + 5], a6 = bsum[q + 6], a7 = bsum[q + 7];
+            for (int k = 0; k < I; k++) {
+                vec x = xt[k];
+                a0 += wi[k] * x;
+                a1 += wi[I + k] * x;
+                a2 += wi[2 * I + k] * x;
+                a3 += wi[3 * I + k] * x;
+                a4 += wi[4 * I + k] * x;
+                a5 += wi[5 * I + k] * x;
+                a6 += wi[6 * I + k] * x;
+                a7 += wi[7 * I + k] * x;
             }
+            for (int k = 0; k < H; k++) {
+                vec h = hp[k];
+                a0 += wh[k] * h;
+                a1 += wh[H + k] * h;
+                a2 += wh[2 * H + k] * h;
+                a3 += wh[3 * H + k] * h;
+                a4 += wh[4 * H + k] * h;
+                a5 += wh[5 * H + k] * h;
+                a6 += wh[6 * H + k] * h;
+                a7 += wh[7 * H + k] * h;
+            }
+            a[q] = a0;
+            a[q + 1] = a1;
+            a[q + 2] = a2;
+            a[q + 3] = a3;
+            a[q + 4] = a4;
+            a[q + 5] = a5;
+            a[q + 6] = a6;
+            a[q + 7] = a7;
         }
-        float *c = w->cs + (size_t)(t + 1) * H * LANES, *h = w->hs + (size_t)(t + 1) * H * LANES,
-              *tc = w->tcs + (size_t)t * H * LANES;
+        for (; q < G; q++) {                    /* G = 4H: the rest when H is odd */
+            vec acc = bsum[q];
+            for (int k = 0; k < I; k++) acc += w_ih[(size_t)q * I + k] * xt[k];
+            for (int k = 0; k < H; k++) acc += w_hh[(size_t)q * H + k] * hp[k];
+            a[q] = acc;
+        }
+        float *af = (float *)a;
+#pragma omp simd
+        for (int j = 0; j < 2 * H * LANES; j++) af[j] = sigm(af[j]);
+#pragma omp simd
+        for (int j = 2 * H * LANES; j < 3 * H * LANES; j++) af[j] = TANHF(af[j]);
+#pragma omp simd
+        for (int j = 3 * H * LANES; j < 4 * H * LANES; j++) af[j] = sigm(af[j]);
+        float *c = (float *)(cs + (size_t)(t + 1) * H), *h = (float *)(hs + (size_t)(t + 1) * H),
+              *tc = (float *)(tcs + (size_t)t * H);
+        const float *cpf = (const float *)cp;
 #pragma omp simd
         for (int j = 0; j < H * LANES; j++) {
-            c[j] = a[H * LANES + j] * cp[j] + a[j] * a[2 * H * LANES + j];
+            c[j] = af[H * LANES + j] * cpf[j] + af[j] * af[2 * H * LANES + j];
             tc[j] = TANHF(c[j]);
-            h[j] = a[3 * H * LANES + j] * tc[j];
+            h[j] = af[3 * H * LANES + j] * tc[j];
         }
     }
     /* head (dense + loss alpha + dense_back) */
-    const float *hW = w->hs + (size_t)W * H * LANES;
+    const vec *hW = hs + (size_t)W * H;
     for (int o = 0; o < O; o++) {
-        float acc[LANES];
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
-        for (int k = 0; k < H; k++)
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) acc[l] += fw[(o * H + k) * LANES + l] * hW[k * LANES + l];
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) w->out[o * LANES + l] = acc[l] + fb[o * LANES + l];
+        vec acc = zero;
+        for (int k = 0; k < H; k++) acc += fw[o * H + k] * hW[k];
+        out[o] = acc + fb[o];
     }
-#pragma omp simd
-    for (int l = 0; l < LANES; l++) w->loss[l] = 0.0f;
-    for (int o = 0; o < O; o++)
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) {
-            float r = w->out[o * LANES + l] - w->y[o * LANES + l];
-            w->loss[l] += r * r;
-            w->dy[o * LANES + l] = 2.0f * r / O;
+    vec l2 = zero;
+    for (int o = 0; o < O; o++) {
+        vec r = out[o] - Y[o];
+        l2 += r * r;
+        dy[o] = 2.0f * r / (float)O;
+    }
+    loss[0] = l2 / (float)O;
+    for (int k = 0; k < H; k++) dh[k] = zero;
+    for (int o = 0; o < O; o++) {
+        vec d = dy[o];
+        for (int k = 0; k < H; k++) {
+            gfw[o * H + k] = zero + d * hW[k];
+            dh[k] += d * fw[o * H + k];
         }
-#pragma omp simd
-    for (int l = 0; l < LANES; l++) w->loss[l] = w->loss[l] / O;
-    float *dh = w->dh;
-    memset(dh, 0, sizeof(float) * H * LANES);
-    for (int o = 0; o < O; o++) {
-        const float *d = w->dy + o * LANES;
-        for (int k = 0; k < H; k++)
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) {
-                gfw[(o * H + k) * LANES + l] = 0.0f + d[l] * hW[k * LANES + l];
-                dh[k * LANES + l] += d[l] * fw[(o * H + k) * LANES + l];
-            }
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) gfb[o * LANES + l] = 0.0f + d[l];
+        gfb[o] = zero + d;
     }
-    /* backward through time: the gate derivatives of every step (dgs, W x G x LANES), dh_{t-1} = sum_q dg_q w_hh[q]
-     * summed over q in the scalar path's order, four k at a time */
-    float *dc = w->dc;
-    memset(dc, 0, sizeof(float) * H * LANES);
+    /* backward through time: the gate derivatives of every step (dgs, G x W: gate q of step t at q * W + t, so
+     * that the weight gradients below read each gate's W steps contiguously), dh_{t-1} = sum_q dg_q w_hh[q]
+     * summed over q in the scalar path's order, eight k at a time */
+    for (int k = 0; k < H; k++) dc[k] = zero;
     for (int t = W - 1; t >= 0; t--) {
-        const float *a = w->acts + (size_t)t * G * LANES, *tc = w->tcs + (size_t)t * H * LANES,
-                    *cp = w->cs + (size_t)t * H * LANES;
-        float *dg = w->dgs + (size_t)t * G * LANES;
-#pragma omp simd
-        for (int j = 0; j < H * LANES; j++) {
-            float ai = a[j], af = a[H * LANES + j], ag = a[2 * H * LANES + j], ao = a[3 * H * LANES + j];
-            float dcj = dc[j] + dh[j] * ao * (1.0f - tc[j] * tc[j]);
-            dg[3 * H * LANES + j] = dh[j] * tc[j] * ao * (1.0f - ao);
-            dg[j] = dcj * ag * ai * (1.0f - ai);
-            dg[H * LANES + j] = dcj * cp[j] * af * (1.0f - af);
-            dg[2 * H * LANES + j] = dcj * ai * (1.0f - ag * ag);
+        const vec *a = acts + (size_t)t * G, *tc = tcs + (size_t)t * H, *cp = cs + (size_t)t * H;
+        for (int j = 0; j < H; j++) {
+            vec ai = a[j], af = a[H + j], ag = a[2 * H + j], ao = a[3 * H + j], tcj = tc[j], dhj = dh[j];
+            vec dcj = dc[j] + dhj * ao * (1.0f - tcj * tcj);
+            dgs[(size_t)(3 * H + j) * W + t] = dhj * tcj * ao * (1.0f - ao);
+            dgs[(size_t)j * W + t] = dcj * ag * ai * (1.0f - ai);
+            dgs[(size_t)(H + j) * W + t] = dcj * cp[j] * af * (1.0f - af);
+            dgs[(size_t)(2 * H + j) * W + t] = dcj * ai * (1.0f - ag * ag);
             dc[j] = dcj * af;
         }
         if (t == 0) break;                      /* dh_{-1} is not needed */
         int k = 0;
-        for (; k + 4 <= H; k += 4) {
-            float acc[4][LANES];
-            for (int r = 0; r < 4; r++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) acc[r][l] = 0.0f;
-            for (int q = 0; q < G; q++)
-                for (int r = 0; r < 4; r++)
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++) acc[r][l] += dg[q * LANES + l] * w_hh[((size_t)q * H + k + r) * LANES + l];
-            for (int r = 0; r < 4; r++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) dh[(k + r) * LANES + l] = acc[r][l];
+        for (; k + 8 <= H; k += 8) {
+            vec a0 = zero, a1 = zero, a2 = zero, a3 = zero, a4 = zero, a5 = zero, a6 = zero, a7 = zero;
+            for (int q = 0; q < G; q++) {
+                vec d = dgs[(size_t)q * W + t];
+                const vec *wq = w_hh + (size_t)q * H + k;
+                a0 += d * wq[0];
+                a1 += d * wq[1];
+                a2 += d * wq[2];
+                a3 += d * wq[3];
+                a4 += d * wq[4];
+                a5 += d * wq[5];
+                a6 += d * wq[6];
+                a7 += d * wq[7];
+            }
+            dh[k] = a0;
+            dh[k + 1] = a1;
+            dh[k + 2] = a2;
+            dh[k + 3] = a3;
+            dh[k + 4] = a4;
+            dh[k + 5] = a5;
+            dh[k + 6] = a6;
+            dh[k + 7] = a7;
         }
         for (; k < H; k++) {
-            float acc[LANES];
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
-            for (int q = 0; q < G; q++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) acc[l] += dg[q * LANES + l] * w_hh[((size_t)q * H + k) * LANES + l];
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) dh[k * LANES + l] = acc[l];
+            vec acc = zero;
+            for (int q = 0; q < G; q++) acc += dgs[(size_t)q * W + t] * w_hh[(size_t)q * H + k];
+            dh[k] = acc;
         }
     }
     /* weight gradients: sums over t = W-1 .. 0 (the scalar path's order), in registers */
-    for (int q = 0; q < G; q++) {
-        float acc[LANES];
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
-        for (int t = W - 1; t >= 0; t--)
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) acc[l] += w->dgs[((size_t)t * G + q) * LANES + l];
-#pragma omp simd
-        for (int l = 0; l < LANES; l++) {
-            gb_ih[q * LANES + l] = 0.0f + acc[l];
-            gb_hh[q * LANES + l] = 0.0f + acc[l];
+    int q0 = 0;
+    for (; q0 + 4 <= G; q0 += 4) {               /* biases and input weights: four gates at a time */
+        const vec *d0 = dgs + (size_t)q0 * W, *d1 = d0 + W, *d2 = d1 + W, *d3 = d2 + W;
+        vec a0 = zero, a1 = zero, a2 = zero, a3 = zero;
+        for (int t = W - 1; t >= 0; t--) {
+            a0 += d0[t];
+            a1 += d1[t];
+            a2 += d2[t];
+            a3 += d3[t];
         }
+        gb_ih[q0] = gb_hh[q0] = zero + a0;
+        gb_ih[q0 + 1] = gb_hh[q0 + 1] = zero + a1;
+        gb_ih[q0 + 2] = gb_hh[q0 + 2] = zero + a2;
+        gb_ih[q0 + 3] = gb_hh[q0 + 3] = zero + a3;
         for (int k = 0; k < I; k++) {
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
-            for (int t = W - 1; t >= 0; t--)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++)
-                    acc[l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->x[((size_t)t * I + k) * LANES + l];
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) gw_ih[((size_t)q * I + k) * LANES + l] = 0.0f + acc[l];
+            a0 = a1 = a2 = a3 = zero;
+            for (int t = W - 1; t >= 0; t--) {
+                vec x = X[(size_t)t * I + k];
+                a0 += d0[t] * x;
+                a1 += d1[t] * x;
+                a2 += d2[t] * x;
+                a3 += d3[t] * x;
+            }
+            gw_ih[(size_t)q0 * I + k] = zero + a0;
+            gw_ih[(size_t)(q0 + 1) * I + k] = zero + a1;
+            gw_ih[(size_t)(q0 + 2) * I + k] = zero + a2;
+            gw_ih[(size_t)(q0 + 3) * I + k] = zero + a3;
         }
+    }
+    for (int q = 0; q < G; q++) {
+        const vec *d = dgs + (size_t)q * W;
+        vec acc;
         int k = 0;
-        for (; k + 4 <= H; k += 4) {
-            float acc4[4][LANES];
-            for (int r = 0; r < 4; r++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) acc4[r][l] = 0.0f;
-            for (int t = W - 1; t >= 0; t--)
-                for (int r = 0; r < 4; r++)
-#pragma omp simd
-                    for (int l = 0; l < LANES; l++)
-                        acc4[r][l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->hs[((size_t)t * H + k + r) * LANES + l];
-            for (int r = 0; r < 4; r++)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++) gw_hh[((size_t)q * H + k + r) * LANES + l] = 0.0f + acc4[r][l];
+        for (; k + 8 <= H; k += 8) {
+            vec a0 = zero, a1 = zero, a2 = zero, a3 = zero, a4 = zero, a5 = zero, a6 = zero, a7 = zero;
+            for (int t = W - 1; t >= 0; t--) {
+                vec dt = d[t];
+                const vec *ht = hs + (size_t)t * H + k;
+                a0 += dt * ht[0];
+                a1 += dt * ht[1];
+                a2 += dt * ht[2];
+                a3 += dt * ht[3];
+                a4 += dt * ht[4];
+                a5 += dt * ht[5];
+                a6 += dt * ht[6];
+                a7 += dt * ht[7];
+            }
+            vec *gq = gw_hh + (size_t)q * H + k;
+            gq[0] = zero + a0;
+            gq[1] = zero + a1;
+            gq[2] = zero + a2;
+            gq[3] = zero + a3;
+            gq[4] = zero + a4;
+            gq[5] = zero + a5;
+            gq[6] = zero + a6;
+            gq[7] = zero + a7;
         }
         for (; k < H; k++) {
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) acc[l] = 0.0f;
-            for (int t = W - 1; t >= 0; t--)
-#pragma omp simd
-                for (int l = 0; l < LANES; l++)
-                    acc[l] += w->dgs[((size_t)t * G + q) * LANES + l] * w->hs[((size_t)t * H + k) * LANES + l];
-#pragma omp simd
-            for (int l = 0; l < LANES; l++) gw_hh[((size_t)q * H + k) * LANES + l] = 0.0f + acc[l];
+            acc = zero;
+            for (int t = W - 1; t >= 0; t--) acc += d[t] * hs[(size_t)t * H + k];
+            gw_hh[(size_t)q * H + k] = zero + acc;
         }
     }
 }
@@ -607,7 +650,20 @@ static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float
     float bc1 = 1.0f - pow_int(b1, step), bc2 = sqrtf(1.0f - pow_int(b2, step));
 #endif
     float a = lr / bc1;
+    int all_ok = 1;
+    for (int l = 0; l < LANES; l++) all_ok &= ok[l];
     float *p = w->p, *m = w->m, *v = w->v;
+    if (all_ok) {                               /* the common case: every lane updates, one flat loop */
+#pragma omp simd
+        for (size_t i = 0; i < (size_t)P * LANES; i++) {
+            float mk = m[i] + (g[i] - m[i]) * (1.0f - b1);
+            float vk = v[i] * b2 + (1.0f - b2) * g[i] * g[i];
+            p[i] = p[i] - a * mk / (sqrtf(vk) / bc2 + eps);
+            m[i] = mk;
+            v[i] = vk;
+        }
+        return;
+    }
     for (int k = 0; k < P; k++)
 #pragma omp simd
         for (int l = 0; l < LANES; l++) {
@@ -628,8 +684,8 @@ static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, 
     int O = HZ * I, G = 4 * H;
     size_t n = (size_t)LANES * (4 * (size_t)P + (size_t)W * I + O + (size_t)W * G + 2 * (size_t)(W + 1) * H + W * H +
                             G + H + H + (size_t)W * G + O + O + 3) + LANES;
-    float *buf = (float *)malloc(sizeof(float) * n);
-    if (!buf) return 1;
+    float *buf = NULL;
+    if (posix_memalign((void **)&buf, 64, sizeof(float) * n)) return 1;
     lanes_ws w;
     w.p = buf;
     w.m = w.p + (size_t)P * LANES;
@@ -664,7 +720,7 @@ static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, 
             for (int k = 0; k < W * I; k++) w.x[(size_t)k * LANES + l] = x[k];
             for (int k = 0; k < O; k++) w.y[(size_t)k * LANES + l] = x[(size_t)W * I + k];
         }
-        lanes_step(&w, P, I, H, W, O);
+        lanes_step(&w, I, H, W, O);
         for (int l = 0; l < LANES; l++) losses[(size_t)s * E + e0 + l] = w.loss[l];
         lanes_update(&w, P, lr, b1, b2, eps, step0 + s + 1, clip, bad ? bad + e0 : NULL);
     }

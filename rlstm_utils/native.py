@@ -65,7 +65,7 @@ def flags(build: str | None = None) -> list[str]:
         return COMMON + FAST
     cpu = _cpu_id().split() if platform.machine().lower() in ("x86_64", "amd64") else []
     if all(f in cpu for f in ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl")):
-        return COMMON + PORTABLE + ["-march=x86-64-v4", "-mprefer-vector-width=512"]   # 16 copies per register
+        return COMMON + PORTABLE + ["-march=x86-64-v4", "-mprefer-vector-width=512"]   # 16 copies per block
     return COMMON + PORTABLE + (["-mavx2"] if "avx2" in cpu else [])
 
 

@@ -53,23 +53,25 @@ def test_portable_results_do_not_depend_on_the_thread_count():
 
 
 @needs_native
-@pytest.mark.parametrize("n_features, horizon, clip", [(3, 2, 0.0), (4, 2, 0.05), (7, 9, 0.0)])
-def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, clip):
-    """LSTM blocks of 16 copies run across SIMD lanes (_kernels.c, lanes_*); the rest copy by copy.
-    Portable: a copy in a block gives the bits of the same copy trained alone, guards included
-    (copy 3 sees a NaN window: flagged, frozen; the others unaffected)."""
+@pytest.mark.parametrize("n_features, horizon, clip, hidden",
+                         [(3, 2, 0.0, 16), (4, 2, 0.05, 16), (7, 9, 0.0, 16), (3, 2, 0.0, 9), (4, 3, 0.05, 5)])
+def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, clip, hidden):
+    """LSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c, lanes_*);
+    the rest copy by copy. Portable: a copy in a block gives the bits of the same copy trained alone, guards
+    included (copy 3 sees a NaN window: flagged, frozen; the others unaffected). Odd hidden sizes take the
+    kernel's remainder loops."""
     E, n = 19, 30
     data = _data(n_features)
     data = np.concatenate([data, data[:30]])
     data[ROWS + 5] = np.nan                    # rows past ROWS: only copy 3's windows
     starts = (np.arange(n * E, dtype=np.int64).reshape(n, E) * 7919) % (ROWS - 15 - horizon)
     starts[:, 3] = ROWS
-    group = models.build("lstm", E, seeds=range(E), n_features=n_features, horizon=horizon)
+    group = models.build("lstm", E, seeds=range(E), n_features=n_features, horizon=horizon, hidden=hidden)
     opt = fast.FlatAdam(group.flat)
     bad = np.zeros(E, np.int32)
     losses = native.train(group, opt, data, starts, 2, clip, bad, build="portable")
     for e in [0, 3, 15, 16, 18]:
-        alone = models.build("lstm", 1, seeds=[e], n_features=n_features, horizon=horizon)
+        alone = models.build("lstm", 1, seeds=[e], n_features=n_features, horizon=horizon, hidden=hidden)
         o1, b1 = fast.FlatAdam(alone.flat), np.zeros(1, np.int32)
         la = native.train(alone, o1, data, starts[:, [e]].copy(), 2, clip, b1, build="portable")
         assert np.array_equal(la[:, 0], losses[:, e], equal_nan=True)
@@ -78,7 +80,7 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, c
     assert np.isnan(losses[:, 3]).all() and np.isfinite(losses[:, np.arange(E) != 3]).all()
     assert bad[3] == (clip > 0) and bad.sum() == bad[3]
     if clip > 0:                                 # guarded: copy 3 kept its initial weights
-        init = models.build("lstm", 1, seeds=[3], n_features=n_features, horizon=horizon)
+        init = models.build("lstm", 1, seeds=[3], n_features=n_features, horizon=horizon, hidden=hidden)
         assert np.array_equal(group.flat.detach().numpy()[3], init.flat.detach().numpy()[0])
 
 if __name__ == "__main__":
