@@ -83,9 +83,12 @@ class Settings(_Config):
     n_train: int = 67           # training trajectories
     n_test: int = 7             # the paper's test trajectories T1..T7
     sim_trajectories: int = 74  # uav-sim corpus size
+    sim_extra_test: int = 0     # uav-sim missions beyond the corpus, held out: extended test set only
 
     def __post_init__(self):
         _check_positive(self, "repeats", "n_train", "n_test", "sim_trajectories")
+        if self.sim_extra_test < 0:
+            raise ConfigError("Settings.sim_extra_test must be >= 0")
 
     @property
     def window(self) -> int:

@@ -37,8 +37,8 @@ def _headline(out: Path, ds: str) -> str:
             continue
         t = pd.read_csv(f, index_col=0)
         if seen is not None and t.equals(seen):
-            parts.append("<p>The extended test set is the same 7 trajectories here (every mission is its "
-                         "own flight and the corpus mirrors the paper's 74).</p>")
+            parts.append("<p>The extended test set is the same 7 trajectories here (no held-out "
+                         "trajectories beyond T1..T7 in this run).</p>")
             continue
         seen = t
         t = pd.DataFrame({

@@ -22,10 +22,11 @@ PROFILES = {
         n_train=67,           # training trajectories
         n_test=7,             # the paper's test trajectories T1..T7
         sim_trajectories=74,  # uav-sim corpus size
+        sim_extra_test=60,    # more uav-sim missions, held out (extended test set only; beyond the paper)
     ),
     "quick": dict(
         epochs=1, iters_per_traj=10, online_iters=5, repeats=2, lr=0.01, window=15, horizon=2,
-        n_train=67, n_test=7, sim_trajectories=74,
+        n_train=67, n_test=7, sim_trajectories=74, sim_extra_test=3,
     ),
 }
 
@@ -52,7 +53,8 @@ def resolve(profile: str, **overrides) -> Settings:
     v = values(profile, **overrides)
     train = TrainConfig(v["epochs"], v["iters_per_traj"], v["lr"], v["window"], v["horizon"])
     online = OnlineConfig(v["online_iters"], v["lr"], v["window"], v["horizon"])
-    return Settings(profile, train, online, v["repeats"], v["n_train"], v["n_test"], v["sim_trajectories"])
+    return Settings(profile, train, online, v["repeats"], v["n_train"], v["n_test"], v["sim_trajectories"],
+                    v["sim_extra_test"])
 
 
 def from_parameters(profile: str, **params) -> Settings:

@@ -176,18 +176,29 @@ def _broadcast(rng, ts, ps, n_points, cfg):
     return times, truth, meas
 
 
-def simulate(n_trajectories: int = 74, seed: int = 0, config: SimConfig | None = None) -> pd.DataFrame:
+def simulate(n_trajectories: int = 74, seed: int = 0, config: SimConfig | None = None,
+             extra_test: int = 0) -> pd.DataFrame:
     """Generate ``n_trajectories`` missions, deterministically from ``seed``.
 
     Each mission is its own flight (``flight_id == traj_id``). Lengths are
     drawn in ``config.points`` so every trajectory qualifies for the test set
-    (> 25 points) as the paper's corpus does.
+    (> 25 points) as the paper's corpus does. ``extra_test`` more missions
+    (``sim-074``, ...) come from a second random stream, so the first
+    ``n_trajectories`` are the same with or without them; they are flagged
+    ``test_only`` (the split holds them out: the extended test set only).
     """
     cfg = config or SimConfig()
-    rng = np.random.default_rng(seed)
+    frames = [_missions(np.random.default_rng(seed), range(n_trajectories), cfg, test_only=False)]
+    if extra_test:
+        rng = np.random.default_rng([seed, 1])            # a stream of its own
+        frames.append(_missions(rng, range(n_trajectories, n_trajectories + extra_test), cfg, test_only=True))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _missions(rng, numbers, cfg: SimConfig, test_only: bool) -> pd.DataFrame:
     lat0, lon0, alt0 = CENTRE
     frames = []
-    for i in range(n_trajectories):
+    for i in numbers:
         vehicle = "multirotor" if rng.random() < 0.5 else "fixed-wing"
         n_points = int(rng.integers(*cfg.points))
         ts, ps = _fly(rng, vehicle, cfg, duration=n_points * 2.6 / (1 - cfg.p_lost) + 10)
@@ -199,5 +210,6 @@ def simulate(n_trajectories: int = 74, seed: int = 0, config: SimConfig | None =
         tid = f"sim-{i:03d}"
         frames.append(pd.DataFrame(dict(
             traj_id=tid, flight_id=tid, t=times, lat=lat, lon=lon, alt=alt,
-            source="uav-sim", vehicle=vehicle, lat_true=lat_t, lon_true=lon_t, alt_true=alt_t)))
+            source="uav-sim", vehicle=vehicle, lat_true=lat_t, lon_true=lon_t, alt_true=alt_t,
+            test_only=test_only)))
     return pd.concat(frames, ignore_index=True)

@@ -15,7 +15,7 @@ from .errors import DataError
 
 def split_by_flight(df: pd.DataFrame, n_train: int = 67, n_test: int = 7,
                     min_train_points: int = 21, min_test_points: int = 26,
-                    seed: int = 0) -> pd.DataFrame:
+                    seed: int = 0, test_only=()) -> pd.DataFrame:
     """Assign each trajectory to ``train``, ``test`` or ``unused``.
 
     Flights are shuffled with ``seed``; whole flights go to training until it
@@ -25,11 +25,18 @@ def split_by_flight(df: pd.DataFrame, n_train: int = 67, n_test: int = 7,
     possible) form the paper's test set. Returns one row per trajectory:
     ``traj_id, flight_id, n_points, role`` (train/test/unused) and
     ``paper_test`` / ``extended_test`` flags.
+
+    ``test_only``: flights that are always held out (``uav-sim``'s missions beyond the paper's
+    74). They are left out of the shuffle and come after the other held-out flights, so the
+    training set and T1..T7 are the same with or without them; they join the extended test set.
     """
     sizes = df.groupby("traj_id", sort=False).agg(flight_id=("flight_id", "first"),
                                                   n_points=("t", "size")).reset_index()
     rng = np.random.default_rng(seed)
-    flights = sizes.flight_id.drop_duplicates().to_numpy()
+    forced = set(map(str, test_only))
+    flights = sizes.flight_id.drop_duplicates()
+    later = flights[flights.isin(forced)].tolist()
+    flights = flights[~flights.isin(forced)].to_numpy()
     flights = flights[rng.permutation(len(flights))]
     role = pd.Series("unused", index=sizes.index)
     n_have, held_out = 0, []
@@ -42,6 +49,7 @@ def split_by_flight(df: pd.DataFrame, n_train: int = 67, n_test: int = 7,
             n_have += len(take)
         else:
             held_out.append(f)
+    held_out += later
     test_ok = sizes.flight_id.isin(held_out) & (sizes.n_points >= min_test_points)
     role[test_ok] = "test"
     out = sizes.assign(role=role, extended_test=test_ok, paper_test=False)

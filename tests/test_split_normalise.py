@@ -46,6 +46,24 @@ def test_uav_sim_gives_the_papers_67_and_7():
     assert (sp.role == "train").sum() == 67 and sp.paper_test.sum() == 7
 
 
+def test_test_only_missions_extend_the_test_set_and_change_nothing_else():
+    """uav-sim's extra missions: the first 74 are the same, the split's training set and T1..T7 too."""
+    base, more = simulate.simulate(74, seed=0), simulate.simulate(74, seed=0, extra_test=6)
+    assert set(more.traj_id[more.test_only]) == {f"sim-{i:03d}" for i in range(74, 80)}
+    assert base.drop(columns="test_only").equals(more[~more.test_only].drop(columns="test_only").reset_index(drop=True))
+    cfg = cleaning.CleaningConfig(thin_every=1)
+    c0, c1 = cleaning.clean(base, cfg)[0], cleaning.clean(more, cfg)[0]
+    s0 = split.split_by_flight(c0)
+    s1 = split.split_by_flight(c1, test_only=c1.flight_id[c1.test_only].unique())
+    same = s1.merge(s0, on="traj_id", suffixes=("", "_74"))
+    assert len(same) == len(s0)
+    assert (same.role == same.role_74).all() and (same.test_name == same.test_name_74).all()
+    extra = s1[~s1.traj_id.isin(s0.traj_id)]
+    assert len(extra) >= 6 and extra.extended_test.all() and (extra.role == "test").all()
+    assert not extra.paper_test.any()
+    split.check_no_leak(s1)
+
+
 def test_zscore_round_trip_and_json(tmp_path):
     df = simulate.simulate(5, seed=0)
     s = normalise.ZScore.fit(df)
