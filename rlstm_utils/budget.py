@@ -23,23 +23,38 @@ from .config import OnlineConfig
 from .normalise import as_windows
 
 
+def one_step_errors(pretrained: models.Ensemble, train_arrays, window: int = 15, horizon: int = 2):
+    """The pretrained LSTM's one-step error over every training window whose next point exists and every
+    pretrained copy: (Euclidean distance in normalised units, 3D error in metres), each flat."""
+    wins = [as_windows(a, window, horizon) for a in train_arrays]
+    n = [max(0, w.n_points - window) for w in wins]                            # windows whose next point exists
+    Z = np.concatenate([w.Z[:k] for w, k in zip(wins, n)])
+    mu = np.concatenate([w.mu[:k] for w, k in zip(wins, n)])
+    sigma = np.concatenate([w.sigma[:k] for w, k in zip(wins, n)])
+    pred = models.predict(pretrained, Z[:, :window])[:, :, 0]                  # (E, N, 3): step 1
+    err = np.linalg.norm(pred - Z[None, :, window], axis=-1)
+    to_geo = lambda z: z * sigma + mu                                          # noqa: E731
+    err_m = metrics.point_errors(to_geo(pred), to_geo(Z[:, window])[None])["j3d_geodesic_m"]
+    return err[np.isfinite(err)], err_m[np.isfinite(err_m)]
+
+
 def skip_radius_from_training(pretrained: models.Ensemble, train_arrays, window: int = 15, horizon: int = 2,
-                              quantile: float = 0.5) -> float:
+                              quantile: float = 0.5, metres: bool = False):
     """A skip radius chosen on the *training* trajectories, never on the test ones: the ``quantile``
     (default the median) of the pretrained LSTM's one-step error (Euclidean, normalised units) over every
     training window and every pretrained copy. With it, RLSTM retrains at t only when the new point was
-    predicted worse than the pretrained network typically predicts the training flights."""
-    wins = (as_windows(a, window, horizon) for a in train_arrays)
-    Z = np.concatenate([w.Z[:max(0, w.n_points - window)] for w in wins])     # windows whose next point exists
-    pred = models.predict(pretrained, Z[:, :window])[:, :, 0]                  # (E, N, 3): step 1
-    err = np.linalg.norm(pred - Z[None, :, window], axis=-1)
-    return float(np.quantile(err[np.isfinite(err)], quantile))
+    predicted worse than the pretrained network typically predicts the training flights. ``metres``: also
+    return the same quantile of the error in metres, ``(radius, metres)``, to say what the radius means."""
+    err, err_m = one_step_errors(pretrained, train_arrays, window, horizon)
+    radius = float(np.quantile(err, quantile))
+    return (radius, float(np.quantile(err_m, quantile))) if metres else radius
 
 
-def default_variants(base: OnlineConfig, skip_radii=()) -> dict:
+def default_variants(base: OnlineConfig, skip_radii=(), radii_m=()) -> dict:
     """The compared settings, scaled from ``base.iters`` (the paper's k = 300 gives k = 300, 100, 30, early
     stopping with patience 25 and 50 at the default tolerance), then the skip at each of ``skip_radii``.
-    Names are unique; a setting that coincides with an earlier one at a small k is left out."""
+    Names are unique; a setting that coincides with an earlier one at a small k is left out. ``radii_m``
+    (optional, one per radius): what each radius is in metres, for its name."""
     k = base.iters
     make = lambda **kw: OnlineConfig(**{**base.to_dict(), **kw})  # noqa: E731
     out = {f"k={k} (paper)" if k == 300 else f"k={k} (chapter 4)": base}
@@ -50,8 +65,11 @@ def default_variants(base: OnlineConfig, skip_radii=()) -> dict:
     for p in (round(k / 12), round(k / 6)):
         p = max(1, p)
         out.setdefault(f"stop p={p}", make(stop_patience=p))
-    for r in np.atleast_1d(skip_radii):
-        out.setdefault(f"skip r={float(r):.3g}", make(skip_radius=float(r)))
+    radii = np.atleast_1d(skip_radii)
+    metres = list(np.atleast_1d(radii_m)) if len(np.atleast_1d(radii_m)) else [None] * len(radii)
+    for r, m in zip(radii, metres):
+        name = f"skip r={float(r):.3g}" + (f" (~{float(m):.0f} m)" if m is not None else "")
+        out.setdefault(name, make(skip_radius=float(r)))
     return out
 
 

@@ -276,16 +276,28 @@ def lookahead(res: pd.DataFrame, bins=(0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 3
     return fig
 
 
+FORMULATIONS = {"next": "next: the next two reports, their times unknown (the paper's question)",
+                "at": "at: the positions at the next two reports' given times"}
+
+
 def ablation(table: pd.DataFrame, title=""):
-    """Horizontal bars of mean 3D error per predictor and formulation (chapter 6's ablation)."""
-    fig, ax = plt.subplots(figsize=(7, 0.32 * len(table) + 1.2))
-    labels = [f"{registry.label(m)} [{f}]" for m, f in zip(table.model, table.formulation)]
-    colours = [registry.colour(m) for m in table.model]
-    ax.barh(range(len(table)), table["mean"], xerr=table["std"], color=colours, alpha=0.85, capsize=2)
-    ax.set_yticks(range(len(table)), labels, fontsize=8)
-    ax.invert_yaxis()
-    ax.set(xlabel="mean 3D error (m), ± std over repeats", title=title)
-    ax.grid(axis="x", alpha=0.3)
+    """Horizontal bars of mean 3D error per predictor (chapter 6's ablation), one panel per formulation:
+    ``next`` and ``at`` answer different questions, so their bars are compared only within a panel."""
+    forms = list(dict.fromkeys(table.formulation))
+    sizes = [int((table.formulation == f).sum()) for f in forms]
+    fig, axes = plt.subplots(len(forms), 1, sharex=True, squeeze=False, gridspec_kw=dict(height_ratios=sizes),
+                             figsize=(7, 0.32 * len(table) + 0.9 + 0.5 * len(forms)))
+    for ax, f in zip(axes[:, 0], forms):
+        part = table[table.formulation == f]
+        ax.barh(range(len(part)), part["mean"], xerr=part["std"], color=[registry.colour(m) for m in part.model],
+                alpha=0.85, capsize=2)
+        ax.set_yticks(range(len(part)), [registry.label(m) for m in part.model], fontsize=8)
+        ax.invert_yaxis()
+        ax.set_title(FORMULATIONS.get(f, f), fontsize=9, loc="left")
+        ax.grid(axis="x", alpha=0.3)
+    axes[-1, 0].set_xlabel("mean 3D error (m), ± std over repeats")
+    fig.suptitle(title)
+    fig.tight_layout()
     return fig
 
 

@@ -22,7 +22,7 @@ PROFILES = {
         n_train=67,           # training trajectories
         n_test=7,             # the paper's test trajectories T1..T7
         sim_trajectories=74,  # uav-sim corpus size
-        sim_extra_test=60,    # more uav-sim missions, held out (extended test set only; beyond the paper)
+        sim_extra_test=15,    # more uav-sim missions, held out (extended test set only; beyond the paper)
     ),
     "quick": dict(
         epochs=1, iters_per_traj=10, online_iters=5, repeats=2, lr=0.01, window=15, horizon=2,
