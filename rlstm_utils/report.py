@@ -201,23 +201,28 @@ def versions() -> dict:
 
 def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None,
         data_root: Path | None = None, jobs: int = 2, params: dict | None = None,
-        source: Path | None = None) -> Path:
+        source: Path | None = None, chapters=None) -> Path:
     """Run everything and write the report; returns the path of ``index.html``.
 
     ``params`` go to every notebook that declares them, e.g.
-    ``{"normalisation": "history"}`` for chapter 2.
+    ``{"normalisation": "history"}`` for chapter 2. ``chapters``: the notebooks to run (names of
+    :data:`NOTEBOOKS`, in order; default :func:`paper_chapters`).
     """
+    chapters = tuple(chapters) if chapters else paper_chapters(params)
+    unknown = [c for c in chapters if c not in NOTEBOOKS]
+    if unknown:
+        raise ReportError(f"unknown chapter(s) {unknown}; the chapters are {', '.join(NOTEBOOKS)}")
     out = Path(out or paths.REPORTS).resolve()
     out.mkdir(parents=True, exist_ok=True)
     data_root = Path(data_root).resolve() if data_root else None   # notebooks run in notebooks/
     for stale in ("index.html", "manifest.json"):
         (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
-    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source)
+    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters)
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
     for ds in datasets:
-        for name in notebooks_for(ds, paper_chapters(params)):
+        for name in notebooks_for(ds, chapters):
             _convert(out / ds / f"{name}.ipynb")
     total = time.perf_counter() - started
     manifest = dict(
@@ -281,13 +286,15 @@ def _dirty() -> bool:
         return False
 
 
-def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
+def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None, chapters=None):
     """One child process per dataset (at most ``jobs`` at a time); the first failure stops all."""
+    chapters = tuple(chapters or paper_chapters(params))
     if jobs <= 1 or len(datasets) == 1:
-        return {ds: run_dataset(ds, profile, out, data_root, params=params, source=source) for ds in datasets}
+        return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
+                for ds in datasets}
     pending, running, results = list(datasets), {}, {}
     ch7 = ONCE["07_surveillance"]
-    needs = ch7 in datasets and "07_surveillance" in paper_chapters(params)
+    needs = ch7 in datasets and "07_surveillance" in chapters
     warm = next((ds for ds in datasets if ds != ch7), None) if needs else None   # the chain without chapter 7
     try:
         while pending or running:
@@ -301,6 +308,7 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None):
                     cmd += ["--params", json.dumps(params)]
                 if source:
                     cmd += ["--notebooks", str(source)]
+                cmd += ["--chapters", json.dumps(list(chapters))]
                 if ds == warm:
                     cmd += ["--warm", "1"]
                 env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // min(jobs, len(datasets))))}
@@ -332,12 +340,14 @@ def _worker(argv=None) -> int:
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_worker.__doc__)
-    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks", "--warm"):
+    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks", "--warm",
+              "--chapters"):
         p.add_argument(a, default=None)
     args = p.parse_args(argv)
     result = Path(args.result)
     try:
         info = run_dataset(args.dataset, args.profile, Path(args.out), args.data_root,
+                           notebooks=json.loads(args.chapters) if args.chapters else None,
                            params=json.loads(args.params) if args.params else None, source=args.notebooks,
                            warm=bool(args.warm))
     except ReportError as exc:

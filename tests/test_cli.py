@@ -79,3 +79,27 @@ def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
         assert set(summary.kind) == {"learned", "motion"} and set(summary.formulation) == {formulation}
         assert summary.n_invalid.sum() == 0
     assert (tmp_path / "cache" / "rlstm_utils").is_dir()
+
+
+def test_report_params_are_read_as_json_and_unknown_names_are_refused():
+    from rlstm_utils.cli.report import parse_params
+    from rlstm_utils.errors import ConfigError
+
+    assert parse_params(["extra_test=300", "normalisation=history"]) == {"extra_test": 300,
+                                                                         "normalisation": "history"}
+    with pytest.raises(ConfigError, match="extra_test"):        # the message lists the parameters that exist
+        parse_params(["extra_tests=300"])
+    with pytest.raises(ConfigError, match="NAME=VALUE"):
+        parse_params(["extra_test"])
+    with pytest.raises(ConfigError, match="option of its own"):
+        parse_params(["dataset=uav-sim"])
+
+
+def test_report_chapters_by_number_or_name():
+    from rlstm_utils.cli.report import chapter_names
+    from rlstm_utils.errors import ConfigError
+
+    assert chapter_names(["6", "01", "02_normalisation"]) == ("01_data_cleaning", "02_normalisation", "06_beyond")
+    assert chapter_names(None) is None
+    with pytest.raises(ConfigError, match="07_surveillance"):
+        chapter_names(["9"])

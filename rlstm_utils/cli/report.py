@@ -16,14 +16,66 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=2, help="datasets run in parallel (default 2)")
     r.add_argument("--normalisation", default="train", choices=["train", "history"],
                    help="Z-scores from the training set (default) or from each trajectory's past")
+    r.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a chapter parameter, given to every notebook that declares it (repeatable; "
+                        "VALUE is read as JSON, else as text), e.g. --param extra_test=300")
+    r.add_argument("--chapters", nargs="+", default=None, metavar="NN",
+                   help="run only these chapters, by number or name (e.g. --chapters 01 02 03); default all")
     r.add_argument("--notebooks", type=Path, default=None, help=argparse.SUPPRESS)
     return r
+
+
+def chapter_names(wanted) -> tuple | None:
+    """``["01", "4", "06_beyond"]`` -> the chapters' notebook names, in the report's order."""
+    from .. import report
+    from ..errors import ConfigError
+
+    if not wanted:
+        return None
+    out = []
+    for w in wanted:
+        hits = [n for n in report.NOTEBOOKS if n == w or n.split("_")[0] == w.zfill(2)]
+        if not hits:
+            raise ConfigError(f"--chapters {w}: no such chapter; the chapters are {', '.join(report.NOTEBOOKS)}")
+        out += hits
+    return tuple(n for n in report.NOTEBOOKS if n in out)
+
+
+def parse_params(pairs, source: Path | None = None) -> dict:
+    """``["extra_test=300", ...]`` -> ``{"extra_test": 300}``; a name no chapter declares is an error
+    that lists the ones that exist."""
+    import json
+
+    import papermill as pm
+
+    from .. import report
+    from ..errors import ConfigError
+
+    declared = {}
+    for name in report.NOTEBOOKS:
+        for key, info in pm.inspect_notebook(str(Path(source or paths.NOTEBOOKS) / f"{name}.ipynb")).items():
+            declared.setdefault(key, info)
+    out = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--param {pair!r}: write NAME=VALUE, e.g. --param extra_test=300")
+        if name not in declared or name in ("dataset", "profile", "data_root", "reports_root"):
+            known = sorted(k for k in declared if k not in ("dataset", "profile", "data_root", "reports_root"))
+            raise ConfigError(f"--param {name}: no chapter has this parameter (or it has an option of its own); "
+                              f"the chapters' parameters are {', '.join(known)}")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
 
 
 def run(args) -> int:
     from .. import report
 
-    params = {"normalisation": args.normalisation} if args.normalisation != "train" else None
+    params = {"normalisation": args.normalisation} if args.normalisation != "train" else {}
+    params = {**params, **parse_params(args.param, args.notebooks)} or None
     report.run(profile=args.profile, datasets=args.dataset, out=args.out, data_root=args.data_root,
-               jobs=args.jobs, source=args.notebooks, params=params)
+               jobs=args.jobs, source=args.notebooks, params=params, chapters=chapter_names(args.chapters))
     return 0
