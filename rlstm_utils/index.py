@@ -118,6 +118,25 @@ def _beyond(out: Path, ds: str) -> str:
             f"reference.</p><ul class=note>{lines}</ul>" + t.to_html(index=False, escape=True))
 
 
+def _variants(out: Path, ds: str) -> str:
+    """Links to the other runs of this dataset kept under ``out`` (a folder with its own manifest, e.g.
+    ``uav-sim-300/``, made with ``report --param``), with the parameters that differ."""
+    items = []
+    for m in sorted(out.glob("*/manifest.json")):
+        if m.parent.name == "history":                 # shown side by side above
+            continue
+        info = json.loads(m.read_text())
+        if ds not in info.get("datasets", []):
+            continue
+        given = {k: v for k, v in info.get("parameters", {}).get(ds, {}).items()
+                 if k not in ("dataset", "profile", "reports_root", "data_root")}
+        what = ", ".join(f"{k} = {v}" for k, v in given.items()) or "the same parameters"
+        items.append(f"<li><a href='{m.parent.name}/index.html'>{html.escape(m.parent.name)}</a>: "
+                     f"{html.escape(what)} (commit <code>{html.escape(info.get('commit', '')[:10])}</code>, "
+                     f"{info.get('wall_s_total', 0):.0f} s)</li>")
+    return f"<h3>Other runs of this dataset</h3><ul>{''.join(items)}</ul>" if items else ""
+
+
 def render(out: Path, manifest: dict) -> str:
     sections = []
     for ds in manifest["datasets"]:
@@ -130,6 +149,7 @@ def render(out: Path, manifest: dict) -> str:
             f"<td>{manifest['wall_s'][ds][nb]:.1f} s</td></tr>" for nb in manifest["wall_s"][ds])
         sections.append(
             f"<h2>Dataset <code>{ds}</code></h2>{_headline(out, ds)}{_claims(out, ds)}{_beyond(out, ds)}"
+            f"{_variants(out, ds)}"
             f"<div class=figs>{figs}</div><h3>Notebooks</h3><table><tr><th>chapter</th><th>without code</th>"
             f"<th>with code</th><th>notebook</th><th>wall time</th></tr>{links}</table>")
     m = manifest

@@ -102,3 +102,15 @@ def test_a_normalisation_variant_runs_the_chapters_it_changes_and_the_manifest_r
     assert report.paper_chapters({"normalisation": "history"}) == report.NOTEBOOKS[:5]
     assert report._relative(str(paths.REPORTS / "history")) == "reports/history"
     assert report._relative("") == "" and report._relative("/elsewhere/x") == "/elsewhere/x"
+
+
+def test_index_links_other_runs_of_a_dataset(tmp_path):
+    from rlstm_utils import index
+
+    (tmp_path / "uav-sim-300").mkdir()
+    (tmp_path / "uav-sim-300" / "manifest.json").write_text(json.dumps(dict(
+        datasets=["uav-sim"], commit="abcdef0123456", wall_s_total=397.1,
+        parameters={"uav-sim": {"dataset": "uav-sim", "profile": "paper", "extra_test": 300}})))
+    got = index._variants(tmp_path, "uav-sim")
+    assert "uav-sim-300/index.html" in got and "extra_test = 300" in got and "abcdef0123" in got
+    assert index._variants(tmp_path, "adsb-real") == ""
