@@ -411,6 +411,15 @@ typedef struct {
 
 typedef float vec __attribute__((vector_size(LANES * sizeof(float)))); /* one value per copy of the block */
 
+/* a[r] += sum_k w[r * K + k] v[k], r = 0..7: eight rows of one weight matrix, each v[k] loaded once
+ * (inlined, so a[] lives in registers) */
+static inline void rows8(vec *restrict a, const vec *restrict w, int K, const vec *restrict v) {
+    for (int k = 0; k < K; k++) {
+        vec x = v[k];
+        for (int r = 0; r < 8; r++) a[r] += w[(size_t)r * K + k] * x;
+    }
+}
+
 static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
     int G = 4 * H;
     const vec *w_ih = (const vec *)w->p, *w_hh = w_ih + (size_t)G * I, *b_ih = w_hh + (size_t)G * H,
@@ -427,50 +436,23 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
      * eight gates at a time, so each x_k / h_k loaded serves eight products */
     for (int t = 0; t < W; t++) {
         const vec *xt = X + (size_t)t * I, *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
-        vec *a = acts + (size_t)t * G;
+        vec *act = acts + (size_t)t * G;
         int q = 0;
         for (; q + 8 <= G; q += 8) {
             const vec *wi = w_ih + (size_t)q * I, *wh = w_hh + (size_t)q * H;
-            vec a0 = bsum[q], a1 = bsum[q + 1], a2 = bsum[q + 2], a3 = bsum[q + 3], a4 = bsum[q + 4],
-                a5 = bsum[q + 5], a6 = bsum[q + 6], a7 = bsum[q + 7];
-            for (int k = 0; k < I; k++) {
-                vec x = xt[k];
-                a0 += wi[k] * x;
-                a1 += wi[I + k] * x;
-                a2 += wi[2 * I + k] * x;
-                a3 += wi[3 * I + k] * x;
-                a4 += wi[4 * I + k] * x;
-                a5 += wi[5 * I + k] * x;
-                a6 += wi[6 * I + k] * x;
-                a7 += wi[7 * I + k] * x;
-            }
-            for (int k = 0; k < H; k++) {
-                vec h = hp[k];
-                a0 += wh[k] * h;
-                a1 += wh[H + k] * h;
-                a2 += wh[2 * H + k] * h;
-                a3 += wh[3 * H + k] * h;
-                a4 += wh[4 * H + k] * h;
-                a5 += wh[5 * H + k] * h;
-                a6 += wh[6 * H + k] * h;
-                a7 += wh[7 * H + k] * h;
-            }
-            a[q] = a0;
-            a[q + 1] = a1;
-            a[q + 2] = a2;
-            a[q + 3] = a3;
-            a[q + 4] = a4;
-            a[q + 5] = a5;
-            a[q + 6] = a6;
-            a[q + 7] = a7;
+            vec a[8];
+            for (int r = 0; r < 8; r++) a[r] = bsum[q + r];
+            rows8(a, wi, I, xt);
+            rows8(a, wh, H, hp);
+            for (int r = 0; r < 8; r++) act[q + r] = a[r];
         }
         for (; q < G; q++) {                    /* G = 4H: the rest when H is odd */
             vec acc = bsum[q];
             for (int k = 0; k < I; k++) acc += w_ih[(size_t)q * I + k] * xt[k];
             for (int k = 0; k < H; k++) acc += w_hh[(size_t)q * H + k] * hp[k];
-            a[q] = acc;
+            act[q] = acc;
         }
-        float *af = (float *)a;
+        float *af = (float *)act;
 #pragma omp simd
         for (int j = 0; j < 2 * H * LANES; j++) af[j] = sigm(af[j]);
 #pragma omp simd

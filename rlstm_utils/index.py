@@ -29,6 +29,14 @@ FIGURES = [("fig3a_T1_trajectory", "Fig. 3a — predicted trajectory of T1 (RLST
            ("fig_beyond_lookahead", "Chapter 6 — error against look-ahead time")]
 
 
+def _count(out: Path, ds: str, name: str) -> str:
+    """`` (22 trajectories)`` for the extended set, from the per-trajectory summary; empty if unknown."""
+    f = out / "results" / ds / "summary_by_trajectory.csv"
+    if name != "extended" or not f.exists():
+        return ""
+    return f" ({pd.read_csv(f, usecols=['traj_id']).traj_id.nunique()} trajectories)"
+
+
 def _headline(out: Path, ds: str) -> str:
     parts, seen = [], None
     for name, label in (("T1-T7", "the paper's 7 test trajectories"), ("extended", "the extended test set")):
@@ -50,7 +58,8 @@ def _headline(out: Path, ds: str) -> str:
             "MAE x / y / z (m)": [f"{a:.1f} / {b:.1f} / {c:.1f}" for a, b, c in
                                   zip(t["MAE x"], t["MAE y"], t["MAE z"])],
         })
-        parts.append(f"<h3>Geodesic 3D error on {label}</h3>" + t.to_html(index=False, escape=True))
+        parts.append(f"<h3>Geodesic 3D error on {label}{_count(out, ds, name)}</h3>"
+                     + t.to_html(index=False, escape=True))
     return "".join(parts)
 
 
@@ -137,6 +146,15 @@ def _variants(out: Path, ds: str) -> str:
     return f"<h3>Other runs of this dataset</h3><ul>{''.join(items)}</ul>" if items else ""
 
 
+def _given(manifest: dict) -> str:
+    """``parameters extra_test = 300 · `` when the run was given chapter parameters (``report --param``)."""
+    skip = ("dataset", "profile", "reports_root", "data_root", "normalisation")
+    given = {k: v for params in manifest.get("parameters", {}).values() for k, v in params.items() if k not in skip}
+    if not given:
+        return ""
+    return "parameters <b>" + html.escape(", ".join(f"{k} = {v}" for k, v in given.items())) + "</b> · "
+
+
 def render(out: Path, manifest: dict) -> str:
     sections = []
     for ds in manifest["datasets"]:
@@ -158,7 +176,7 @@ def render(out: Path, manifest: dict) -> str:
 <h1>RLSTM UAV trajectory prediction — report</h1>
 <p class=meta>Profile <b>{html.escape(m['profile'])}</b> · normalisation
 <b>{html.escape(m.get('normalisation', 'train'))}</b> · commit <code>{html.escape(m['commit'][:10])}</code>
-{'(with uncommitted changes)' if m.get('dirty') else ''} · {html.escape(m['created'])} ·
+{'(with uncommitted changes)' if m.get('dirty') else ''} · {_given(m)}{html.escape(m['created'])} ·
 total wall time {m['wall_s_total']:.0f} s on {m['machine']['cpus']} CPU cores ·
 <a href="manifest.json">manifest.json</a></p>
 <p>Regenerated from <i>Recurrent LSTM-based UAV Trajectory Prediction with ADS-B Information</i>:

@@ -114,3 +114,11 @@ def test_index_links_other_runs_of_a_dataset(tmp_path):
     got = index._variants(tmp_path, "uav-sim")
     assert "uav-sim-300/index.html" in got and "extra_test = 300" in got and "abcdef0123" in got
     assert index._variants(tmp_path, "adsb-real") == ""
+
+
+def test_index_names_the_chapter_parameters_a_run_was_given():
+    from rlstm_utils import index
+
+    m = dict(parameters={"uav-sim": {"dataset": "uav-sim", "profile": "paper", "extra_test": 300}})
+    assert "extra_test = 300" in index._given(m)
+    assert index._given(dict(parameters={"uav-sim": {"dataset": "uav-sim", "normalisation": "history"}})) == ""
