@@ -218,8 +218,15 @@ def predict(model: Ensemble, X, chunk: int = 4096) -> np.ndarray:
     X = torch.as_tensor(np.asarray(X, np.float32) if not torch.is_tensor(X) else X, dtype=torch.float32)
     if X.dim() == 3:
         X = X.expand(model.n_copies, *X.shape)
+    # one window per copy: on some CPUs (torch's AVX2 MKL path) a batched product with one row per copy
+    # rounds by the copy's position in the ensemble; with two rows it does not, so a copy's prediction
+    # never depends on which other copies share the call (tests/test_models.py)
+    single = X.shape[1] == 1
+    if single:
+        X = torch.cat([X, X], 1)
     with torch.no_grad():
         outs = [model(X[:, i:i + chunk]) for i in range(0, X.shape[1], chunk)]
         if not outs:                          # no windows (a flight too short): an empty answer
             outs = [model(X[:, :0].new_zeros((X.shape[0], 1) + tuple(X.shape[2:])))[:, :0]]
-    return torch.cat(outs, 1).numpy()
+    out = torch.cat(outs, 1)
+    return (out[:, :1] if single else out).numpy()

@@ -100,3 +100,20 @@ def test_select_copies_weights():
     with torch.no_grad():
         s.flat += 1
     assert not torch.equal(s.flat[1], m.flat[1])
+
+
+@pytest.mark.parametrize("arch", ["lstm", "rnn", "bilstm"])
+@pytest.mark.parametrize("n_windows", [1, 3])
+def test_a_copys_prediction_does_not_depend_on_the_other_copies(arch, n_windows):
+    """The same bits for a copy predicted alone, in an ensemble, or at another position in it
+    (RLSTM predicts one window per copy; the ensemble shrinks as trajectories end). Not the MLP:
+    its 100-wide products round by batch position in torch's AVX2 kernels even with several rows
+    (a known limit; no online predictor uses it)."""
+    E = 9
+    m = models.build(arch, E, seeds=range(E))
+    X = np.random.default_rng(0).normal(size=(E, n_windows, 15, 3)).astype(np.float32)
+    together = models.predict(m, X)
+    perm = np.random.default_rng(1).permutation(E)
+    assert np.array_equal(models.predict(m.select(list(perm)), X[perm]), together[perm])
+    for e in range(E):
+        assert np.array_equal(models.predict(m.select([e]), X[e:e + 1])[0], together[e])
