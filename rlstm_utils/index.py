@@ -8,6 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from .predictors import registry
+from .report import RUN_PARAMETERS
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2em auto;
@@ -138,7 +139,7 @@ def _variants(out: Path, ds: str) -> str:
         if ds not in info.get("datasets", []):
             continue
         given = {k: v for k, v in info.get("parameters", {}).get(ds, {}).items()
-                 if k not in ("dataset", "profile", "reports_root", "data_root")}
+                 if k not in RUN_PARAMETERS}
         what = ", ".join(f"{k} = {v}" for k, v in given.items()) or "the same parameters"
         items.append(f"<li><a href='{m.parent.name}/index.html'>{html.escape(m.parent.name)}</a>: "
                      f"{html.escape(what)} (commit <code>{html.escape(info.get('commit', '')[:10])}</code>, "
@@ -148,7 +149,7 @@ def _variants(out: Path, ds: str) -> str:
 
 def _given(manifest: dict) -> str:
     """``parameters extra_test = 300 · `` when the run was given chapter parameters (``report --param``)."""
-    skip = ("dataset", "profile", "reports_root", "data_root", "normalisation")
+    skip = (*RUN_PARAMETERS, "normalisation")                      # normalisation has its own place
     given = {k: v for params in manifest.get("parameters", {}).values() for k, v in params.items() if k not in skip}
     if not given:
         return ""

@@ -35,6 +35,7 @@ from .errors import ReportError
 NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond",
              "07_surveillance")
 ONCE = {"07_surveillance": "uav-sim"}     # chapters that do not depend on the dataset: run with this one only
+RUN_PARAMETERS = ("dataset", "profile", "reports_root", "data_root")   # the report sets these for every notebook
 
 
 def notebooks_for(dataset: str, notebooks=NOTEBOOKS) -> tuple:
@@ -286,9 +287,8 @@ def _dirty() -> bool:
         return False
 
 
-def _run_parallel(profile, datasets, out, data_root, jobs, params, source=None, chapters=None):
+def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters):
     """One child process per dataset (at most ``jobs`` at a time); the first failure stops all."""
-    chapters = tuple(chapters or paper_chapters(params))
     if jobs <= 1 or len(datasets) == 1:
         return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
                 for ds in datasets}

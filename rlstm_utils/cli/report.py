@@ -60,8 +60,8 @@ def parse_params(pairs, source: Path | None = None) -> dict:
         name, sep, text = pair.partition("=")
         if not sep or not name:
             raise ConfigError(f"--param {pair!r}: write NAME=VALUE, e.g. --param extra_test=300")
-        if name not in declared or name in ("dataset", "profile", "data_root", "reports_root"):
-            known = sorted(k for k in declared if k not in ("dataset", "profile", "data_root", "reports_root"))
+        if name not in declared or name in report.RUN_PARAMETERS:
+            known = sorted(k for k in declared if k not in report.RUN_PARAMETERS)
             raise ConfigError(f"--param {name}: no chapter has this parameter (or it has an option of its own); "
                               f"the chapters' parameters are {', '.join(known)}")
         try:
