@@ -19,7 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 #if defined(__x86_64__) || defined(__i386__)
-#include <xmmintrin.h>
+#include <immintrin.h>
 #define FLUSH_DENORMALS() _mm_setcsr(_mm_getcsr() | 0x8040) /* FTZ + DAZ, as tiny weights slow x86 */
 #else
 #define FLUSH_DENORMALS()
@@ -29,32 +29,48 @@ enum { MLP = 0, RNN = 1, LSTM = 2, BILSTM = 3 };
 
 /* Two builds (rlstm_utils/native.py). The default, portable one (no -ffast-math, -ffp-contract=off) gives
  * the same bits on any x86-64 machine for any thread count: every float operation is IEEE-rounded in
- * source order, the only reductions run sequentially, and exp/tanh are written out below with +, -, *, /
- * only (no libm, whose expf differs between versions and CPUs). RLSTM_FAST (opt-in, -ffast-math
- * -march=native) uses libm and lets the compiler reassociate sums: faster, results depend on the machine. */
+ * source order, every multiply-add that the code writes as fmaf / vfma is fused (rounded once, one
+ * instruction with FMA hardware, libm's exact fmaf without it), the only reductions run sequentially, and
+ * exp/tanh are written out below (no libm, whose expf differs between versions and CPUs). RLSTM_FAST
+ * (opt-in, -ffast-math -march=native) uses libm in the copy-by-copy path and lets the compiler
+ * reassociate sums there: faster for the MLP, results depend on the machine. */
+#if defined(RLSTM_FAST) && !defined(__FMA__) && !defined(__aarch64__)
+#define fmaf(a, b, c) ((a) * (b) + (c))          /* fast build, no FMA hardware: no software fmaf */
+#endif
+
+/* exp's clamps and polynomial (rl_exp, v_exp) */
+#define EXP_LO (-87.0f)
+#define EXP_HI 88.0f
+#define EXP_C6 0.001381461275741458f
+#define EXP_C5 0.008368710055947304f
+#define EXP_C4 0.04166838899254799f
+#define EXP_C3 0.1666652113199234f
+#define EXP_C2 0.4999999403953552f
+
 #ifdef RLSTM_FAST
 #define EXPF expf
 #define TANHF tanhf
 #define SIMD_SUM _Pragma("omp simd reduction(+ : s)")
 #else
 #define SIMD_SUM
-/* exp(x) = 2^n exp(r), x = n ln2 + r, |r| <= ln2 / 2 (Cody-Waite split of ln2), exp(r) by its Taylor
- * series to r^7 (truncation < 6e-9 relative). About 1 ulp; NaN stays NaN (the guards rely on it). */
+/* exp(x) = 2^n exp(r), x = n ln2 + r, |r| <= ln2 / 2 (Cody-Waite split of ln2), exp(r) by a degree-6
+ * polynomial (minimax for relative error, fitted in float64: 6.2e-8 relative on the reduced range, as
+ * accurate as the degree-7 Taylor series it replaced), evaluated with fused multiply-adds. About 1 ulp;
+ * NaN stays NaN (the guards rely on it). lanes_* use the same steps on vectors (v_exp, below). */
 static inline float rl_exp(float x) {
-    x = x < -87.0f ? -87.0f : x;
-    x = x > 88.0f ? 88.0f : x;
-    float t = x * 1.44269504088896341f + 12582912.0f; /* 1.5 * 2^23: rounds x / ln2 to an integer n */
+    x = x < EXP_LO ? EXP_LO : x;
+    x = x > EXP_HI ? EXP_HI : x;
+    float t = fmaf(x, 1.44269504088896341f, 12582912.0f); /* 1.5 * 2^23: rounds x / ln2 to an integer n */
     float n = t - 12582912.0f;
-    float r = x - n * 0.693145751953125f;             /* ln2, high part (exact product) */
-    r = r - n * 1.428606765330187e-06f;                /* ln2, low part */
-    float p = 1.0f / 5040.0f;
-    p = p * r + 1.0f / 720.0f;
-    p = p * r + 1.0f / 120.0f;
-    p = p * r + 1.0f / 24.0f;
-    p = p * r + 1.0f / 6.0f;
-    p = p * r + 0.5f;
-    p = p * r + 1.0f;
-    p = p * r + 1.0f;
+    float r = fmaf(-n, 0.693145751953125f, x);        /* ln2, high part */
+    r = fmaf(-n, 1.428606765330187e-06f, r);          /* ln2, low part */
+    float p = EXP_C6;
+    p = fmaf(p, r, EXP_C5);
+    p = fmaf(p, r, EXP_C4);
+    p = fmaf(p, r, EXP_C3);
+    p = fmaf(p, r, EXP_C2);
+    p = fmaf(p, r, 1.0f);
+    p = fmaf(p, r, 1.0f);
     uint32_t u, e;
     memcpy(&u, &t, sizeof u);
     e = (u + (127u - 0x4B400000u)) << 23;            /* the bits of t are 0x4B400000 + n: 2^n */
@@ -62,10 +78,8 @@ static inline float rl_exp(float x) {
     memcpy(&scale, &e, sizeof scale);
     return p * scale;
 }
-static inline float rl_tanh(float x) {
-    float ax = x < 0.0f ? -x : x, e = rl_exp(-2.0f * ax), t = (1.0f - e) / (1.0f + e);
-    return x < 0.0f ? -t : t;
-}
+/* tanh(x) = 2 sigmoid(2x) - 1: one division, no sign logic; absolute error ~1e-7 near 0 */
+static inline float rl_tanh(float x) { return fmaf(2.0f, 1.0f / (1.0f + rl_exp(-2.0f * x)), -1.0f); }
 #define EXPF rl_exp
 #define TANHF rl_tanh
 #endif
@@ -78,7 +92,7 @@ static void dense(const float *w, const float *b, const float *x, int O, int K, 
         float s = 0.0f;
         const float *wo = w + (size_t)o * K;
         SIMD_SUM
-        for (int k = 0; k < K; k++) s += wo[k] * x[k];
+        for (int k = 0; k < K; k++) s = fmaf(wo[k], x[k], s);
         y[o] = s + (b ? b[o] : 0.0f);
     }
 }
@@ -91,11 +105,11 @@ static void dense_back(const float *w, const float *x, const float *dy, int O, i
         float *dwo = dw + (size_t)o * K;
         const float *wo = w + (size_t)o * K;
 #pragma omp simd
-        for (int k = 0; k < K; k++) dwo[k] += d * x[k];
+        for (int k = 0; k < K; k++) dwo[k] = fmaf(d, x[k], dwo[k]);
         if (db) db[o] += d;
         if (dx) {
 #pragma omp simd
-            for (int k = 0; k < K; k++) dx[k] += d * wo[k];
+            for (int k = 0; k < K; k++) dx[k] = fmaf(d, wo[k], dx[k]);
         }
     }
 }
@@ -129,13 +143,13 @@ static void lstm_fwd(const float *p, const float *x, core_ws *ws, int reverse, f
             float xk = xt[k];
             const float *restrict row = wT + (H + k) * G;
 #pragma omp simd
-            for (int g = 0; g < G; g++) a[g] += row[g] * xk;
+            for (int g = 0; g < G; g++) a[g] = fmaf(row[g], xk, a[g]);
         }
         for (int k = 0; k < H; k++) {
             float hk = hp[k];
             const float *restrict row = wT + k * G;
 #pragma omp simd
-            for (int g = 0; g < G; g++) a[g] += row[g] * hk;
+            for (int g = 0; g < G; g++) a[g] = fmaf(row[g], hk, a[g]);
         }
 #pragma omp simd
         for (int j = 0; j < H; j++) {
@@ -147,7 +161,7 @@ static void lstm_fwd(const float *p, const float *x, core_ws *ws, int reverse, f
         float *restrict c = ws->cs + (t + 1) * H, *restrict h = ws->hs + (t + 1) * H, *restrict tc = ws->tcs + t * H;
 #pragma omp simd
         for (int j = 0; j < H; j++) {
-            c[j] = a[H + j] * cp[j] + a[j] * a[2 * H + j];
+            c[j] = fmaf(a[H + j], cp[j], a[j] * a[2 * H + j]);
             tc[j] = TANHF(c[j]);
             h[j] = a[3 * H + j] * tc[j];
         }
@@ -182,7 +196,7 @@ static void lstm_bwd(const float *p, core_ws *ws, float *restrict dh, float *res
         for (int k = 0; k < I; k++) {
             float xk = xt[k];
 #pragma omp simd
-            for (int g = 0; g < G; g++) gihT[k * G + g] += dg[g] * xk;
+            for (int g = 0; g < G; g++) gihT[k * G + g] = fmaf(dg[g], xk, gihT[k * G + g]);
         }
         memset(dhn, 0, sizeof(float) * H);
         for (int g = 0; g < G; g++) {
@@ -191,8 +205,8 @@ static void lstm_bwd(const float *p, core_ws *ws, float *restrict dh, float *res
             const float *restrict w = w_hh + g * H;
 #pragma omp simd
             for (int k = 0; k < H; k++) {
-                gw[k] += d * hp[k];
-                dhn[k] += d * w[k];
+                gw[k] = fmaf(d, hp[k], gw[k]);
+                dhn[k] = fmaf(d, w[k], dhn[k]);
             }
         }
         memcpy(dh, dhn, sizeof(float) * H);
@@ -216,13 +230,13 @@ static void rnn_fwd(const float *p, const float *x, core_ws *ws, float *wT) {
         float *h = ws->hs + (t + 1) * H;
         for (int g = 0; g < H; g++) {
             float s = b_ih[g] + b_hh[g];
-            for (int k = 0; k < I; k++) s += w_ih[g * I + k] * xt[k];
+            for (int k = 0; k < I; k++) s = fmaf(w_ih[g * I + k], xt[k], s);
             h[g] = s;
         }
         for (int k = 0; k < H; k++) {
             float hk = hp[k];
 #pragma omp simd
-            for (int g = 0; g < H; g++) h[g] += wT[k * H + g] * hk;
+            for (int g = 0; g < H; g++) h[g] = fmaf(wT[k * H + g], hk, h[g]);
         }
         for (int g = 0; g < H; g++) h[g] = TANHF(h[g]);
     }
@@ -240,11 +254,11 @@ static void rnn_bwd(const float *p, core_ws *ws, float *dh, float *gp, float *dp
             float d = dpre[g];
             gb_ih[g] += d;
             gb_hh[g] += d;
-            for (int k = 0; k < I; k++) gw_ih[g * I + k] += d * xt[k];
+            for (int k = 0; k < I; k++) gw_ih[g * I + k] = fmaf(d, xt[k], gw_ih[g * I + k]);
 #pragma omp simd
             for (int k = 0; k < H; k++) {
-                gw_hh[g * H + k] += d * hp[k];
-                dhn[k] += d * w_hh[g * H + k];
+                gw_hh[g * H + k] = fmaf(d, hp[k], gw_hh[g * H + k]);
+                dhn[k] = fmaf(d, w_hh[g * H + k], dhn[k]);
             }
         }
         memcpy(dh, dhn, sizeof(float) * H);
@@ -258,7 +272,7 @@ static float head(const float *fw, const float *fb, const float *h, int O, int K
     float loss = 0.0f;
     for (int o = 0; o < O; o++) {
         float r = y[o] - target[o];
-        loss += r * r;
+        loss = fmaf(r, r, loss);
         dy[o] = 2.0f * r / O;
     }
     memset(dh, 0, sizeof(float) * K);
@@ -355,12 +369,12 @@ static void adam(float *p, float *m, float *v, const float *g, int P, float lr, 
 #else
     float bc1 = 1.0f - pow_int(b1, step), bc2 = sqrtf(1.0f - pow_int(b2, step));
 #endif
-    float a = lr / bc1;
+    float a = lr / bc1, ibc2 = 1.0f / bc2;
 #pragma omp simd
     for (int k = 0; k < P; k++) {
-        m[k] += (g[k] - m[k]) * (1.0f - b1);
-        v[k] = v[k] * b2 + (1.0f - b2) * g[k] * g[k];
-        p[k] -= a * m[k] / (sqrtf(v[k]) / bc2 + eps);
+        m[k] = fmaf(g[k] - m[k], 1.0f - b1, m[k]);
+        v[k] = fmaf(v[k], b2, (1.0f - b2) * g[k] * g[k]);
+        p[k] -= a * m[k] / fmaf(sqrtf(v[k]), ibc2, eps);
     }
 }
 
@@ -411,12 +425,81 @@ typedef struct {
 
 typedef float vec __attribute__((vector_size(LANES * sizeof(float)))); /* one value per copy of the block */
 
+/* a * b + c rounded once, lane by lane: the fmaf of the scalar path, one instruction where the CPU has it */
+static inline vec vfma(vec a, vec b, vec c) {
+#if LANES == 16
+    return (vec)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#elif LANES == 8 && defined(__FMA__)
+    return (vec)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c);
+#elif LANES == 4 && defined(__FMA__) && (defined(__x86_64__) || defined(__i386__))
+    return (vec)_mm_fmadd_ps((__m128)a, (__m128)b, (__m128)c);
+#else
+    vec r;
+    for (int l = 0; l < LANES; l++) r[l] = fmaf(a[l], b[l], c[l]);
+    return r;
+#endif
+}
+
+/* Lane-wise max(c, x) and min(c, x) that keep a NaN x (x86's max/min return their second operand when
+ * either is NaN): the clamps of rl_exp, two instructions instead of compares and blends. */
+static inline vec vclamp_lo(vec c, vec x) {
+#if LANES == 16
+    return (vec)_mm512_max_ps((__m512)c, (__m512)x);
+#elif LANES == 8
+    return (vec)_mm256_max_ps((__m256)c, (__m256)x);
+#elif defined(__x86_64__) || defined(__i386__)
+    return (vec)_mm_max_ps((__m128)c, (__m128)x);
+#else
+    vec r;
+    for (int l = 0; l < LANES; l++) r[l] = x[l] < c[l] ? c[l] : x[l];
+    return r;
+#endif
+}
+static inline vec vclamp_hi(vec c, vec x) {
+#if LANES == 16
+    return (vec)_mm512_min_ps((__m512)c, (__m512)x);
+#elif LANES == 8
+    return (vec)_mm256_min_ps((__m256)c, (__m256)x);
+#elif defined(__x86_64__) || defined(__i386__)
+    return (vec)_mm_min_ps((__m128)c, (__m128)x);
+#else
+    vec r;
+    for (int l = 0; l < LANES; l++) r[l] = x[l] > c[l] ? c[l] : x[l];
+    return r;
+#endif
+}
+
+typedef uint32_t uvec __attribute__((vector_size(LANES * sizeof(uint32_t))));
+/* rl_exp, operation for operation, on LANES values at once */
+static inline vec v_exp(vec x) {
+    const vec zero = {0};
+    x = vclamp_lo(zero + EXP_LO, x);
+    x = vclamp_hi(zero + EXP_HI, x);
+    vec t = vfma(x, zero + 1.44269504088896341f, zero + 12582912.0f);
+    vec n = t - 12582912.0f;
+    vec r = vfma(-n, zero + 0.693145751953125f, x);
+    r = vfma(-n, zero + 1.428606765330187e-06f, r);
+    vec p = vfma(zero + EXP_C6, r, zero + EXP_C5);
+    p = vfma(p, r, zero + EXP_C4);
+    p = vfma(p, r, zero + EXP_C3);
+    p = vfma(p, r, zero + EXP_C2);
+    p = vfma(p, r, zero + 1.0f);
+    p = vfma(p, r, zero + 1.0f);
+    uvec e = ((uvec)t + (127u - 0x4B400000u)) << 23;
+    return p * (vec)e;
+}
+static inline vec v_sigm(vec x) { return 1.0f / (1.0f + v_exp(-x)); }
+static inline vec v_tanh(vec x) {
+    const vec zero = {0};
+    return vfma(zero + 2.0f, 1.0f / (1.0f + v_exp(-2.0f * x)), zero - 1.0f);
+}
+
 /* a[r] += sum_k w[r * K + k] v[k], r = 0..7: eight rows of one weight matrix, each v[k] loaded once
  * (inlined, so a[] lives in registers) */
 static inline void rows8(vec *restrict a, const vec *restrict w, int K, const vec *restrict v) {
     for (int k = 0; k < K; k++) {
         vec x = v[k];
-        for (int r = 0; r < 8; r++) a[r] += w[(size_t)r * K + k] * x;
+        for (int r = 0; r < 8; r++) a[r] = vfma(w[(size_t)r * K + k], x, a[r]);
     }
 }
 
@@ -448,38 +531,31 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
         }
         for (; q < G; q++) {                    /* G = 4H: the rest when H is odd */
             vec acc = bsum[q];
-            for (int k = 0; k < I; k++) acc += w_ih[(size_t)q * I + k] * xt[k];
-            for (int k = 0; k < H; k++) acc += w_hh[(size_t)q * H + k] * hp[k];
+            for (int k = 0; k < I; k++) acc = vfma(w_ih[(size_t)q * I + k], xt[k], acc);
+            for (int k = 0; k < H; k++) acc = vfma(w_hh[(size_t)q * H + k], hp[k], acc);
             act[q] = acc;
         }
-        float *af = (float *)act;
-#pragma omp simd
-        for (int j = 0; j < 2 * H * LANES; j++) af[j] = sigm(af[j]);
-#pragma omp simd
-        for (int j = 2 * H * LANES; j < 3 * H * LANES; j++) af[j] = TANHF(af[j]);
-#pragma omp simd
-        for (int j = 3 * H * LANES; j < 4 * H * LANES; j++) af[j] = sigm(af[j]);
-        float *c = (float *)(cs + (size_t)(t + 1) * H), *h = (float *)(hs + (size_t)(t + 1) * H),
-              *tc = (float *)(tcs + (size_t)t * H);
-        const float *cpf = (const float *)cp;
-#pragma omp simd
-        for (int j = 0; j < H * LANES; j++) {
-            c[j] = af[H * LANES + j] * cpf[j] + af[j] * af[2 * H * LANES + j];
-            tc[j] = TANHF(c[j]);
-            h[j] = af[3 * H * LANES + j] * tc[j];
+        vec *c = cs + (size_t)(t + 1) * H, *h = hs + (size_t)(t + 1) * H, *tc = tcs + (size_t)t * H;
+        for (int j = 0; j < 2 * H; j++) act[j] = v_sigm(act[j]);
+        for (int j = 2 * H; j < 3 * H; j++) act[j] = v_tanh(act[j]);
+        for (int j = 3 * H; j < 4 * H; j++) act[j] = v_sigm(act[j]);
+        for (int j = 0; j < H; j++) {
+            c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
+            tc[j] = v_tanh(c[j]);
+            h[j] = act[3 * H + j] * tc[j];
         }
     }
     /* head (dense + loss alpha + dense_back) */
     const vec *hW = hs + (size_t)W * H;
     for (int o = 0; o < O; o++) {
         vec acc = zero;
-        for (int k = 0; k < H; k++) acc += fw[o * H + k] * hW[k];
+        for (int k = 0; k < H; k++) acc = vfma(fw[o * H + k], hW[k], acc);
         out[o] = acc + fb[o];
     }
     vec l2 = zero;
     for (int o = 0; o < O; o++) {
         vec r = out[o] - Y[o];
-        l2 += r * r;
+        l2 = vfma(r, r, l2);
         dy[o] = 2.0f * r / (float)O;
     }
     loss[0] = l2 / (float)O;
@@ -487,8 +563,8 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
     for (int o = 0; o < O; o++) {
         vec d = dy[o];
         for (int k = 0; k < H; k++) {
-            gfw[o * H + k] = zero + d * hW[k];
-            dh[k] += d * fw[o * H + k];
+            gfw[o * H + k] = vfma(d, hW[k], zero);
+            dh[k] = vfma(d, fw[o * H + k], dh[k]);
         }
         gfb[o] = zero + d;
     }
@@ -514,14 +590,14 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
             for (int q = 0; q < G; q++) {
                 vec d = dgs[(size_t)q * W + t];
                 const vec *wq = w_hh + (size_t)q * H + k;
-                a0 += d * wq[0];
-                a1 += d * wq[1];
-                a2 += d * wq[2];
-                a3 += d * wq[3];
-                a4 += d * wq[4];
-                a5 += d * wq[5];
-                a6 += d * wq[6];
-                a7 += d * wq[7];
+                a0 = vfma(d, wq[0], a0);
+                a1 = vfma(d, wq[1], a1);
+                a2 = vfma(d, wq[2], a2);
+                a3 = vfma(d, wq[3], a3);
+                a4 = vfma(d, wq[4], a4);
+                a5 = vfma(d, wq[5], a5);
+                a6 = vfma(d, wq[6], a6);
+                a7 = vfma(d, wq[7], a7);
             }
             dh[k] = a0;
             dh[k + 1] = a1;
@@ -534,7 +610,7 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
         }
         for (; k < H; k++) {
             vec acc = zero;
-            for (int q = 0; q < G; q++) acc += dgs[(size_t)q * W + t] * w_hh[(size_t)q * H + k];
+            for (int q = 0; q < G; q++) acc = vfma(dgs[(size_t)q * W + t], w_hh[(size_t)q * H + k], acc);
             dh[k] = acc;
         }
     }
@@ -557,10 +633,10 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
             a0 = a1 = a2 = a3 = zero;
             for (int t = W - 1; t >= 0; t--) {
                 vec x = X[(size_t)t * I + k];
-                a0 += d0[t] * x;
-                a1 += d1[t] * x;
-                a2 += d2[t] * x;
-                a3 += d3[t] * x;
+                a0 = vfma(d0[t], x, a0);
+                a1 = vfma(d1[t], x, a1);
+                a2 = vfma(d2[t], x, a2);
+                a3 = vfma(d3[t], x, a3);
             }
             gw_ih[(size_t)q0 * I + k] = zero + a0;
             gw_ih[(size_t)(q0 + 1) * I + k] = zero + a1;
@@ -577,14 +653,14 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
             for (int t = W - 1; t >= 0; t--) {
                 vec dt = d[t];
                 const vec *ht = hs + (size_t)t * H + k;
-                a0 += dt * ht[0];
-                a1 += dt * ht[1];
-                a2 += dt * ht[2];
-                a3 += dt * ht[3];
-                a4 += dt * ht[4];
-                a5 += dt * ht[5];
-                a6 += dt * ht[6];
-                a7 += dt * ht[7];
+                a0 = vfma(dt, ht[0], a0);
+                a1 = vfma(dt, ht[1], a1);
+                a2 = vfma(dt, ht[2], a2);
+                a3 = vfma(dt, ht[3], a3);
+                a4 = vfma(dt, ht[4], a4);
+                a5 = vfma(dt, ht[5], a5);
+                a6 = vfma(dt, ht[6], a6);
+                a7 = vfma(dt, ht[7], a7);
             }
             vec *gq = gw_hh + (size_t)q * H + k;
             gq[0] = zero + a0;
@@ -598,7 +674,7 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
         }
         for (; k < H; k++) {
             acc = zero;
-            for (int t = W - 1; t >= 0; t--) acc += d[t] * hs[(size_t)t * H + k];
+            for (int t = W - 1; t >= 0; t--) acc = vfma(d[t], hs[(size_t)t * H + k], acc);
             gw_hh[(size_t)q * H + k] = zero + acc;
         }
     }
@@ -631,16 +707,16 @@ static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float
 #else
     float bc1 = 1.0f - pow_int(b1, step), bc2 = sqrtf(1.0f - pow_int(b2, step));
 #endif
-    float a = lr / bc1;
+    float a = lr / bc1, ibc2 = 1.0f / bc2;
     int all_ok = 1;
     for (int l = 0; l < LANES; l++) all_ok &= ok[l];
     float *p = w->p, *m = w->m, *v = w->v;
     if (all_ok) {                               /* the common case: every lane updates, one flat loop */
 #pragma omp simd
         for (size_t i = 0; i < (size_t)P * LANES; i++) {
-            float mk = m[i] + (g[i] - m[i]) * (1.0f - b1);
-            float vk = v[i] * b2 + (1.0f - b2) * g[i] * g[i];
-            p[i] = p[i] - a * mk / (sqrtf(vk) / bc2 + eps);
+            float mk = fmaf(g[i] - m[i], 1.0f - b1, m[i]);
+            float vk = fmaf(v[i], b2, (1.0f - b2) * g[i] * g[i]);
+            p[i] = p[i] - a * mk / fmaf(sqrtf(vk), ibc2, eps);
             m[i] = mk;
             v[i] = vk;
         }
@@ -650,9 +726,9 @@ static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float
 #pragma omp simd
         for (int l = 0; l < LANES; l++) {
             size_t i = (size_t)k * LANES + l;
-            float mk = m[i] + (g[i] - m[i]) * (1.0f - b1);
-            float vk = v[i] * b2 + (1.0f - b2) * g[i] * g[i];
-            float pk = p[i] - a * mk / (sqrtf(vk) / bc2 + eps);
+            float mk = fmaf(g[i] - m[i], 1.0f - b1, m[i]);
+            float vk = fmaf(v[i], b2, (1.0f - b2) * g[i] * g[i]);
+            float pk = p[i] - a * mk / fmaf(sqrtf(vk), ibc2, eps);
             m[i] = ok[l] ? mk : m[i];
             v[i] = ok[l] ? vk : v[i];
             p[i] = ok[l] ? pk : p[i];

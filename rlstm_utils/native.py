@@ -26,10 +26,13 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_kernels.c")
 COMMON = ["-O3", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
-# portable (the default): IEEE arithmetic in source order, no fused multiply-adds, exp/tanh written in the
+# portable (the default): IEEE arithmetic in source order, fused multiply-adds only where the kernel writes
+# them (fmaf / vfma: rounded once, so the same value with or without FMA hardware), exp/tanh written in the
 # kernel, so a run gives the same bits on any x86-64 machine and any thread count (tests/test_portable.py);
-# AVX2 / AVX-512 (when the CPU has them) only change how many lanes one instruction fills (checked: SSE2,
-# AVX2 and AVX-512 builds give the same bits). -fno-math-errno / -fno-trapping-math change no value.
+# AVX2 / AVX-512 / FMA (when the CPU has them) only change how many lanes one instruction fills and whether
+# a fused multiply-add is one instruction (checked: SSE2, AVX2 and AVX2 + FMA builds give the same bits;
+# without FMA hardware each fmaf is a libm call, about 25x slower). -fno-math-errno / -fno-trapping-math
+# change no value.
 PORTABLE = ["-ffp-contract=off", "-fno-fast-math", "-fno-math-errno", "-fno-trapping-math"]
 # fast (opt-in, RLSTM_BUILD=fast): the machine's widest vectors, reassociated sums and libm's approximations:
 # faster, but the last bits depend on the CPU and the compiler
@@ -66,7 +69,7 @@ def flags(build: str | None = None) -> list[str]:
     cpu = _cpu_id().split() if platform.machine().lower() in ("x86_64", "amd64") else []
     if all(f in cpu for f in ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl")):
         return COMMON + PORTABLE + ["-march=x86-64-v4", "-mprefer-vector-width=512"]   # 16 copies per block
-    return COMMON + PORTABLE + (["-mavx2"] if "avx2" in cpu else [])
+    return COMMON + PORTABLE + (["-mavx2"] if "avx2" in cpu else []) + (["-mfma"] if "fma" in cpu else [])
 
 
 def library(build: str | None = None):
@@ -82,6 +85,10 @@ def _library(build: str):
     opts = flags(build)
     key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + opts).encode() + _cpu_id().encode())
     target = _cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
+    cpu = _cpu_id().split()
+    if build == "portable" and cpu[:1] == ["flags"] and "fma" not in cpu:
+        log.warning("this CPU has no FMA instructions: the portable kernels compute each fused multiply-add "
+                    "in software (the same results, many times slower); RLSTM_BUILD=fast avoids that")
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = target.with_suffix(f".{os.getpid()}.tmp")
