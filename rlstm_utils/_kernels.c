@@ -97,6 +97,26 @@ static void dense(const float *w, const float *b, const float *x, int O, int K, 
     }
 }
 
+/* dense for the MLP's layers: eight partial sums (k mod 8) added in a fixed tree, so the products
+ * fill vector lanes without reassociation that depends on the machine */
+typedef float v8 __attribute__((vector_size(8 * sizeof(float))));
+static void dense8(const float *w, const float *b, const float *x, int O, int K, float *y) {
+    for (int o = 0; o < O; o++) {
+        const float *wo = w + (size_t)o * K;
+        v8 acc = {0};
+        int k = 0;
+        for (; k + 8 <= K; k += 8) {
+            v8 wv, xv;
+            memcpy(&wv, wo + k, sizeof wv);
+            memcpy(&xv, x + k, sizeof xv);
+            for (int l = 0; l < 8; l++) acc[l] = fmaf(wv[l], xv[l], acc[l]);
+        }
+        float s = ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]));
+        for (; k < K; k++) s = fmaf(wo[k], x[k], s);
+        y[o] = s + (b ? b[o] : 0.0f);
+    }
+}
+
 /* dw[o,k] += dy[o] x[k]; db[o] += dy[o]; dx[k] += sum_o dy[o] w[o,k] (dx may be NULL) */
 static void dense_back(const float *w, const float *x, const float *dy, int O, int K,
                        float *dw, float *db, float *dx) {
@@ -295,11 +315,11 @@ static float loss_grad(int arch, const float *p, float *gp, int P, const float *
         float *g0 = gp, *gb0 = g0 + Wd * K0, *g1 = gb0 + Wd, *gb1 = g1 + Wd * Wd, *g2 = gb1 + Wd,
               *gb2 = g2 + Wd * Wd, *gfw = gb2 + Wd, *gfb = gfw + O * Wd;
         float *h1 = rest, *h2 = h1 + Wd, *h3 = h2 + Wd, *d3 = h3 + Wd, *d2 = d3 + Wd, *d1 = d2 + Wd;
-        dense(w0, b0, x, Wd, K0, h1);
+        dense8(w0, b0, x, Wd, K0, h1);
         for (int k = 0; k < Wd; k++) h1[k] = h1[k] > 0 ? h1[k] : 0;
-        dense(w1, b1, h1, Wd, Wd, h2);
+        dense8(w1, b1, h1, Wd, Wd, h2);
         for (int k = 0; k < Wd; k++) h2[k] = h2[k] > 0 ? h2[k] : 0;
-        dense(w2, b2, h2, Wd, Wd, h3);
+        dense8(w2, b2, h2, Wd, Wd, h3);
         for (int k = 0; k < Wd; k++) h3[k] = h3[k] > 0 ? h3[k] : 0;
         float loss = head(fw, fb, h3, O, Wd, target, gfw, gfb, d3, y, dy);
         for (int k = 0; k < Wd; k++) d3[k] *= h3[k] > 0;
