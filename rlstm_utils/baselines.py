@@ -69,25 +69,28 @@ def kalman_cv(z, tau, tau_f, q, r, v0_std=30.0):
 
     ``q`` (M,) acceleration noise spectral density (m^2/s^3), ``r`` (M,)
     measurement std (m). Returns predicted positions at ``tau_f`` (M, H).
+    The 2 x 2 algebra is written out per entry (``F P F^T + Q`` with ``F = [[1, dt], [0, 1]]``,
+    ``H = [1, 0]``), without the matrix products' per-call overhead on the few tracks of one
+    surveillance batch; ``tests/test_baselines.py`` checks it against filterpy's ``KalmanFilter``.
     """
     M, W = z.shape
-    x = np.stack([z[:, 0], np.zeros(M)], -1)                              # position, velocity
-    P = np.zeros((M, 2, 2))
-    P[:, 0, 0], P[:, 1, 1] = r ** 2, v0_std ** 2
+    x0, x1 = z[:, 0].astype(float), np.zeros(M)                            # position, velocity
+    p00, p01, p10, p11 = r ** 2 + np.zeros(M), np.zeros(M), np.zeros(M), v0_std ** 2 + np.zeros(M)
+    r2 = r ** 2
     for k in range(1, W):
         dt = tau[:, k] - tau[:, k - 1]
-        x = np.stack([x[:, 0] + dt * x[:, 1], x[:, 1]], -1)              # predict
-        F = np.zeros((M, 2, 2))
-        F[:, 0, 0] = F[:, 1, 1] = 1
-        F[:, 0, 1] = dt
-        Q = q[:, None, None] * np.stack([np.stack([dt ** 3 / 3, dt ** 2 / 2], -1),
-                                         np.stack([dt ** 2 / 2, dt], -1)], -2)
-        P = F @ P @ F.transpose(0, 2, 1) + Q
-        S = P[:, 0, 0] + r ** 2                                            # update, H = [1, 0]
-        K = P[:, :, 0] / S[:, None]
-        x = x + K * (z[:, k] - x[:, 0])[:, None]
-        P = P - K[:, :, None] * P[:, None, 0, :]
-    return x[:, :1] + x[:, 1:] * tau_f
+        x0 = x0 + dt * x1                                                  # predict
+        f00, f01 = p00 + dt * p10, p01 + dt * p11                          # F P (second row unchanged)
+        p00 = (f00 + f01 * dt) + q * (dt ** 3 / 3)                         # (F P) F^T + Q
+        p01 = f01 + q * (dt ** 2 / 2)
+        p10 = (p10 + p11 * dt) + q * (dt ** 2 / 2)
+        p11 = p11 + q * dt
+        s = p00 + r2                                                       # update
+        k0, k1 = p00 / s, p10 / s
+        y = z[:, k] - x0
+        x0, x1 = x0 + k0 * y, x1 + k1 * y
+        p00, p01, p10, p11 = p00 - k0 * p00, p01 - k0 * p01, p10 - k1 * p00, p11 - k1 * p01
+    return x0[:, None] + x1[:, None] * tau_f
 
 
 class MotionModel:

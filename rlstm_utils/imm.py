@@ -41,6 +41,7 @@ machine's 2 cores; :meth:`IMM.fit` runs it at most 14 times.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -192,8 +193,24 @@ class IMM(baselines.MotionModel):
             memo[key] = compute()
         return memo[key]
 
+    # the last prediction outside fitting, (key, positions): a live service asks twice for the same
+    # windows (the IMM as an expert of the online mixture, and as the residual network's prior)
+    _last: ClassVar[tuple] = (None, None)
+
     def _predict_local(self, P, tau, tau_f, **kw):
         p = {**self.params, **kw}
+        if getattr(self, "_memo", None) is not None:
+            return self._filter_and_predict(P, tau, tau_f, p)
+        key = (tuple(sorted(p.items())), P.shape, tau_f.shape,
+               hashlib.blake2b(b"".join(np.ascontiguousarray(a, float).tobytes() for a in (P, tau, tau_f))).digest())
+        last = IMM._last
+        if last[0] == key:
+            return last[1].copy()
+        out = self._filter_and_predict(P, tau, tau_f, p)
+        IMM._last = (key, out)
+        return out.copy()
+
+    def _filter_and_predict(self, P, tau, tau_f, p):
         N = len(P)
         h = self._axis(("h", p["omega"], p["q_h"], p["r_h"], p["p_switch"]), lambda: imm_ct(
             P[..., :2], tau, tau_f, p["omega"], p["q_h"], p["r_h"], p["p_switch"]))

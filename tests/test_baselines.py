@@ -55,6 +55,21 @@ def test_kalman_matches_filterpy_step_by_step():
     np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9)
 
 
+def test_kalman_rows_are_independent():
+    """A batch of rows (each its own q, r, times) gives each row's result alone."""
+    rng = np.random.default_rng(3)
+    M = 6
+    tau = np.cumsum(rng.uniform(0.5, 4.0, (M, 15)), 1)
+    tau -= tau[:, -1:]
+    z = rng.normal(0, 50, (M, 15)).cumsum(1)
+    q, r = rng.choice([0.01, 0.5, 5.0], M), rng.choice([1.0, 3.0, 10.0], M)
+    tf = rng.uniform(1, 6, (M, 2))
+    batch = baselines.kalman_cv(z, tau, tf, q, r)
+    for m in range(M):
+        alone = baselines.kalman_cv(z[m:m + 1], tau[m:m + 1], tf[m:m + 1], q[m:m + 1], r[m:m + 1])
+        np.testing.assert_array_equal(batch[m], alone[0])
+
+
 def test_fit_chooses_on_training_windows():
     rng = np.random.default_rng(1)
     T = np.tile(np.arange(17) * 2.0, (50, 1))

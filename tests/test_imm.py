@@ -97,3 +97,23 @@ def test_fit_picks_turn_settings_from_the_grid():
     assert set(model.params) == set(imm.IMM.grid)
     assert all(v in imm.IMM.grid[k] for k, v in model.params.items())
     assert model.params["omega"] == 0.1 and not hasattr(model, "_memo")
+
+
+def test_repeated_prediction_is_remembered_not_shared():
+    """A live service asks the IMM twice for the same windows (expert and prior): the second answer is
+    the first one's values, in its own array; other windows or settings are computed afresh."""
+    rng = np.random.default_rng(5)
+    P = rng.normal(0, 100, (4, 15, 3)).cumsum(1)
+    tau = np.cumsum(rng.uniform(1.5, 2.5, (4, 15)), 1)
+    tau -= tau[:, -1:]
+    tf = np.tile([2.0, 4.0], (4, 1))
+    model = imm.IMM()
+    first = model._predict_local(P, tau, tf)
+    first[:] = 0.0                                    # the caller's array: not the remembered one
+    again = imm.IMM()._predict_local(P, tau, tf)
+    assert np.array_equal(again, model._filter_and_predict(P, tau, tf, model.params))
+    moved = P.copy()
+    moved[0, -1, 0] += 50.0
+    assert not np.array_equal(imm.IMM()._predict_local(moved, tau, tf)[0], again[0])
+    other = imm.IMM(**{**model.params, "q_h": 10.0})._predict_local(P, tau, tf)
+    assert not np.array_equal(other, again)

@@ -12,6 +12,7 @@ import logging
 import sys
 import time
 from contextlib import ExitStack
+from functools import lru_cache
 from pathlib import Path
 
 from .. import baselines, simulate, sources
@@ -73,6 +74,22 @@ def _motion(args) -> predict.MotionPredictor:
     return predict.motion(args.predictor)
 
 
+@lru_cache(maxsize=4)
+def _calibration_flights(n_trajectories: int, seed: int):
+    return simulate.simulate(n_trajectories, seed=seed)
+
+
+def calibration_data(n_trajectories: int = CALIBRATION_TRAJECTORIES, seed: int = CALIBRATION_SEED):
+    """The uav-sim flights the error radii are calibrated on (``simulate(n_trajectories, seed)``),
+    simulated once per process: a copy, so a caller cannot change the next one's."""
+    return _calibration_flights(n_trajectories, seed).copy()
+
+
+def learned_calibration(path: Path | None, name: str) -> Path | None:
+    """Where the radii of the learned predictor ``name`` are cached beside the motion model's ``path``."""
+    return None if path is None else path.with_name(f"{path.stem}_{name}{path.suffix}")
+
+
 def radius_for(predictor, level: float, path: Path | None = None, seed: int = CALIBRATION_SEED,
                n_trajectories: int = CALIBRATION_TRAJECTORIES) -> Radius:
     """The error radius of ``predictor`` at ``level``: read from ``path`` if it holds one for this
@@ -87,7 +104,7 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
             return Radius(**saved)
         log.warning("%s holds radii for %s at %s: recalibrating", path, saved.get("predictor"), saved.get("level"))
     t0 = time.perf_counter()
-    radius = calibrate(predictor, simulate.simulate(n_trajectories, seed=seed), level=level)
+    radius = calibrate(predictor, calibration_data(n_trajectories, seed), level=level)
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:
@@ -104,9 +121,7 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
     motion = _motion(args)
     radius = {motion.name: radius_for(motion, args.level, args.calibration)}
     if learned is not None:       # its own radii, cached beside the motion model's
-        cache = None if args.calibration is None else args.calibration.with_name(
-            f"{args.calibration.stem}_{learned.name}{args.calibration.suffix}")
-        radius[learned.name] = radius_for(learned, args.level, cache)
+        radius[learned.name] = radius_for(learned, args.level, learned_calibration(args.calibration, learned.name))
     return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out)
 
 
@@ -191,6 +206,8 @@ __all__ = [
     "add_parser",
     "add_sbs_parser",
     "build_service",
+    "calibration_data",
+    "learned_calibration",
     "main",
     "radius_for",
     "run",

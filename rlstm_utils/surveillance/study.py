@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,10 +48,40 @@ class Run:
     summary: dict = field(default_factory=dict)
 
 
+def fresh_folder(path) -> Path:
+    """``path``, emptied of an earlier run's files (SBS, alerts, status, calibrated radii), so that
+    nothing stale is read back: ``follow`` reuses a calibration file it finds."""
+    path = Path(path)
+    shutil.rmtree(path, ignore_errors=True)
+    path.mkdir(parents=True)
+    return path
+
+
+def calibration_file(folder, predictor: str, level: float) -> Path:
+    """The radii file of motion model ``predictor`` at ``level`` in ``folder`` (the learned predictor's
+    lies beside it: :func:`.cli.learned_calibration`)."""
+    return Path(folder) / f"radius_{predictor}_{level:g}.json"
+
+
+def radii(predictor: str, level: float, learned=None, folder=None) -> dict:
+    """The error radii ``follow --predictor predictor --level level`` uses, per predictor name: read
+    from ``folder`` when a run calibrated them there, else calibrated (and written there)."""
+    from . import cli, predict
+
+    motion = predict.motion(predictor)
+    path = None if folder is None else calibration_file(folder, predictor, level)
+    out = {motion.name: cli.radius_for(motion, level, path)}
+    if learned is not None:
+        out[learned.name] = cli.radius_for(learned, level, cli.learned_calibration(path, learned.name))
+    return out
+
+
 def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned=None, label: str | None = None,
-           extra: tuple = ()) -> Run:
-    """``python -m rlstm_utils follow --replay sbs_path --predictor P --level L`` (alerts, summary and
-    the calibrated radii written to ``out_dir``), with ``learned`` plugged in as :func:`.cli.run` allows."""
+           extra: tuple = (), calibration_dir=None) -> Run:
+    """``python -m rlstm_utils follow --replay sbs_path --predictor P --level L`` (alerts and summary
+    written to ``out_dir``, the calibrated radii to ``calibration_dir``, default ``out_dir``: runs that
+    share it calibrate each predictor and level once), with ``learned`` plugged in as :func:`.cli.run`
+    allows."""
     from ..cli import parser
     from . import cli
 
@@ -60,7 +91,8 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
     stem = f"{label}_{level:g}"
     argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--level", str(level),
             "--alerts", str(out / f"alerts_{stem}.jsonl"), "--status", str(out / f"status_{stem}.json"),
-            "--calibration", str(out / f"radius_{predictor}_{level:g}.json"), "--status-every", "0", *extra]
+            "--calibration", str(calibration_file(calibration_dir or out, predictor, level)), "--status-every", "0",
+            *extra]
     args = parser().parse_args(argv)
     code = cli.run(args, learned=learned)
     if code != 0:
@@ -172,5 +204,5 @@ def measure(n: int, feed_s: float, motion, radius, learned=None) -> dict:
             "alerts": s["alerts"].get("new", 0)}
 
 
-__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "findings", "follow", "measure", "origin_of",
-           "score_table", "settings", "traffic"]
+__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "calibration_file", "findings", "follow",
+           "fresh_folder", "measure", "origin_of", "radii", "score_table", "settings", "traffic"]
