@@ -434,6 +434,7 @@ static int guard_step(float *g, int P, float loss, float clip) {
 #else
 #define LANES 4                                 /* SSE2, NEON */
 #endif
+#define LANES_MIN ((LANES + 2) / 3)             /* the fewest copies worth a block of their own */
 
 typedef struct {
     float *p, *m, *v, *g;                   /* P x LANES */
@@ -755,7 +756,9 @@ static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float
         }
 }
 
-/* n_steps iterations of the LANES copies e0 .. e0 + LANES - 1. Returns 1 when out of memory. */
+/* n_steps iterations of the copies e0 .. min(e0 + LANES, E) - 1. A last block of fewer than LANES copies
+ * fills its other lanes with copies of its first (computed, never written back: lanes are independent, so
+ * the real copies' bits do not change). Returns 1 when out of memory. */
 static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, long step0, const float *data,
                        const int64_t *starts, int n_steps, int I, int H, int W, int HZ, float lr, float b1,
                        float b2, float eps, float *losses, float clip, int *bad) {
@@ -785,30 +788,37 @@ static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, 
     w.ss = w.loss + LANES;
     w.scale = w.ss + LANES;
     w.ok = (int *)(w.scale + LANES);
+    int nl = E - e0 < LANES ? E - e0 : LANES, lane[LANES], badl[LANES];   /* lane[l]: the copy in lane l */
+    for (int l = 0; l < LANES; l++) {
+        lane[l] = e0 + (l < nl ? l : 0);
+        badl[l] = bad ? bad[lane[l]] : 0;
+    }
     for (int l = 0; l < LANES; l++)
         for (int k = 0; k < P; k++) {
-            size_t src = (size_t)(e0 + l) * P + k, dst = (size_t)k * LANES + l;
+            size_t src = (size_t)lane[l] * P + k, dst = (size_t)k * LANES + l;
             w.p[dst] = params[src];
             w.m[dst] = m[src];
             w.v[dst] = v[src];
         }
     for (int s = 0; s < n_steps; s++) {
         for (int l = 0; l < LANES; l++) {
-            const float *x = data + (size_t)starts[(size_t)s * E + e0 + l] * I;
+            const float *x = data + (size_t)starts[(size_t)s * E + lane[l]] * I;
             for (int k = 0; k < W * I; k++) w.x[(size_t)k * LANES + l] = x[k];
             for (int k = 0; k < O; k++) w.y[(size_t)k * LANES + l] = x[(size_t)W * I + k];
         }
         lanes_step(&w, I, H, W, O);
-        for (int l = 0; l < LANES; l++) losses[(size_t)s * E + e0 + l] = w.loss[l];
-        lanes_update(&w, P, lr, b1, b2, eps, step0 + s + 1, clip, bad ? bad + e0 : NULL);
+        for (int l = 0; l < nl; l++) losses[(size_t)s * E + e0 + l] = w.loss[l];
+        lanes_update(&w, P, lr, b1, b2, eps, step0 + s + 1, clip, bad ? badl : NULL);
     }
-    for (int l = 0; l < LANES; l++)
+    for (int l = 0; l < nl; l++) {
+        if (bad) bad[e0 + l] = badl[l];
         for (int k = 0; k < P; k++) {
             size_t dst = (size_t)(e0 + l) * P + k, src = (size_t)k * LANES + l;
             params[dst] = w.p[src];
             m[dst] = w.m[src];
             v[dst] = w.v[src];
         }
+    }
     free(buf);
     return 0;
 }
@@ -820,11 +830,15 @@ int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long 
     size_t buf_size = 64 * 2 + 256 * 4 + (H + 2 * I + 2) * 4 * H + 2 * (W * 4 * H + 3 * (W + 1) * H + W * I) +
                       4 * H + 1024;
     int failed = 0;
-    /* LSTM: blocks of LANES copies across SIMD lanes, the remaining E % LANES copies one by one below */
+    /* LSTM: blocks of LANES copies across SIMD lanes; the remaining E % LANES copies in one more block when
+     * they are at least LANES_MIN (a block costs about as much as three copies alone: 8 lanes, AVX2),
+     * else one by one below */
 #ifdef RLSTM_NO_LANES   /* the copy-by-copy path only (for measurements) */
     int n_blocks = 0, e_rest = 0;
 #else
-    int n_blocks = arch == LSTM ? E / LANES : 0, e_rest = n_blocks * LANES;
+    int n_blocks = arch == LSTM ? E / LANES : 0;
+    if (arch == LSTM && E % LANES >= LANES_MIN) n_blocks++;
+    int e_rest = n_blocks * LANES < E ? n_blocks * LANES : E;
 #endif
 #pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)
     for (int b = 0; b < n_blocks; b++) {

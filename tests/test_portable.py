@@ -53,14 +53,16 @@ def test_portable_results_do_not_depend_on_the_thread_count():
 
 
 @needs_native
-@pytest.mark.parametrize("n_features, horizon, clip, hidden",
-                         [(3, 2, 0.0, 16), (4, 2, 0.05, 16), (7, 9, 0.0, 16), (3, 2, 0.0, 9), (4, 3, 0.05, 5)])
-def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, clip, hidden):
+@pytest.mark.parametrize("n_features, horizon, clip, hidden, E",
+                         [(3, 2, 0.0, 16, 19), (4, 2, 0.05, 16, 19), (7, 9, 0.0, 16, 19), (3, 2, 0.0, 9, 19),
+                          (4, 3, 0.05, 5, 19), (4, 2, 0.05, 16, 5), (3, 2, 0.0, 16, 7)])
+def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, clip, hidden, E):
     """LSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c, lanes_*);
-    the rest copy by copy. Portable: a copy in a block gives the bits of the same copy trained alone, guards
-    included (copy 3 sees a NaN window: flagged, frozen; the others unaffected). Odd hidden sizes take the
-    kernel's remainder loops."""
-    E, n = 19, 30
+    a last block of fewer copies fills its spare lanes, or (fewer than LANES_MIN) they run copy by copy.
+    Portable: a copy in a block gives the bits of the same copy trained alone, guards included (copy 3 sees
+    a NaN window: flagged, frozen; the others unaffected). Odd hidden sizes take the kernel's remainder
+    loops; E = 19, 7 and 5 take every kind of last block on 4, 8 and 16 lanes."""
+    n = 30
     data = _data(n_features)
     data = np.concatenate([data, data[:30]])
     data[ROWS + 5] = np.nan                    # rows past ROWS: only copy 3's windows
@@ -70,7 +72,7 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, c
     opt = fast.FlatAdam(group.flat)
     bad = np.zeros(E, np.int32)
     losses = native.train(group, opt, data, starts, 2, clip, bad, build="portable")
-    for e in [0, 3, 15, 16, 18]:
+    for e in sorted({0, 3, min(15, E - 1), min(16, E - 1), E - 1}):
         alone = models.build("lstm", 1, seeds=[e], n_features=n_features, horizon=horizon, hidden=hidden)
         o1, b1 = fast.FlatAdam(alone.flat), np.zeros(1, np.int32)
         la = native.train(alone, o1, data, starts[:, [e]].copy(), 2, clip, b1, build="portable")
