@@ -1,4 +1,4 @@
-"""The report: notebooks 01 -> 05 run headless by papermill, for each dataset.
+"""The report: the chapters' notebooks run headless by papermill, for each dataset.
 
 Writes under ``reports/`` (or ``--out``):
 
@@ -7,6 +7,10 @@ Writes under ``reports/`` (or ``--out``):
 * ``figures/``, ``results/`` -- written by the notebooks themselves;
 * ``index.html`` -- one page with the headline tables and figures;
 * ``manifest.json`` -- commit, profile, parameters, package versions, wall times.
+
+With ``jobs > 1`` the notebooks are tasks on that many worker processes
+(:mod:`rlstm_utils.schedule`): a dataset's chapters in order, the datasets and
+chapter 7's default model side by side.
 
 A run first removes ``index.html`` and ``manifest.json``; they are written
 only when every notebook succeeded, so a failed run never leaves a report
@@ -20,7 +24,6 @@ import os
 import platform
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -47,8 +50,8 @@ PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pypro
 
 def warm_default_model() -> float:
     """Train (or load) the learned model chapter 7 runs, :func:`rlstm_utils.beyond.load_default_mixture`
-    ``("at")``, so that the other dataset's chapter 7 finds it cached; returns the seconds it took.
-    :func:`_run_parallel` does this first in the chain without chapter 7, which is the shorter one."""
+    ``("at")``, so that chapter 7 finds it cached; returns the seconds it took. A task of its own in a
+    parallel report (:mod:`rlstm_utils.schedule`), beside the datasets' chapters."""
     import torch
 
     from . import beyond
@@ -59,50 +62,60 @@ def warm_default_model() -> float:
     return round(time.perf_counter() - tic, 2)
 
 
-def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
-                params: dict | None = None, source: Path | None = None, warm: bool = False) -> dict:
-    """Run the notebooks for one dataset in order; stop at the first failure. ``warm``: first
-    :func:`warm_default_model`.
+def _quiet_imports() -> None:
+    """jsonschema (under nbformat) imports rfc3987_syntax when it is installed, to check "iri" formats
+    that notebooks never use; building its grammar takes ~2.4 s in every process that reads a
+    notebook. Marked missing here, jsonschema skips it (the report's own processes only)."""
+    sys.modules.setdefault("rfc3987_syntax", None)
 
-    Returns {"timings": {notebook: seconds}, "parameters": {...}, "warm_s": seconds or None} or
-    raises :class:`ReportError` naming the notebook and cell.
-    """
+
+def parameters_for(dataset: str, profile: str, out: Path, data_root, params: dict | None = None) -> dict:
+    """What the report gives the notebooks of ``dataset`` (each takes the ones it declares)."""
+    return dict(dataset=dataset, profile=profile, reports_root=str(out),
+                data_root=str(data_root) if data_root else "", **(params or {}))
+
+
+def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: Path | None = None) -> float:
+    """Execute chapter ``name`` for ``dataset`` into ``out/dataset/name.ipynb`` and export its HTML;
+    returns the seconds papermill took. Raises :class:`ReportError` naming the notebook and cell."""
+    _quiet_imports()
     import papermill as pm
-
-    warm_s = None
-    if warm:
-        print(f"[{dataset}] training or loading the default learned model for chapter 7 ...", flush=True)
-        try:
-            warm_s = warm_default_model()
-        except Exception as exc:          # noqa: BLE001  (named in the report's error)
-            raise ReportError(f"[{dataset}] training the default learned model failed: "
-                              f"{type(exc).__name__}: {exc}") from exc
-        print(f"[{dataset}] default learned model ready in {warm_s:.1f} s", flush=True)
 
     folder = out / dataset
     folder.mkdir(parents=True, exist_ok=True)
-    parameters = dict(dataset=dataset, profile=profile, reports_root=str(out),
-                      data_root=str(data_root) if data_root else "", **(params or {}))
+    target = folder / f"{name}.ipynb"
+    tic = time.perf_counter()
+    path = Path(source or paths.NOTEBOOKS) / f"{name}.ipynb"
+    declared = pm.inspect_notebook(str(path))
+    given = {k: v for k, v in parameters.items() if k in declared}    # each notebook gets its own
+    try:
+        pm.execute_notebook(path, target, parameters=given,
+                            cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
+                            extra_arguments=["--IPKernelApp.log_level=ERROR"])
+    except pm.PapermillExecutionError as exc:
+        raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
+                          f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
+                          f"  the executed notebook is kept at {target}") from None
+    seconds = round(time.perf_counter() - tic, 2)
+    _convert(target)
+    return seconds
+
+
+def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
+                params: dict | None = None, source: Path | None = None) -> dict:
+    """Run the notebooks for one dataset in order, in this process; stop at the first failure.
+
+    Returns {"timings": {notebook: seconds}, "parameters": {...}} or raises :class:`ReportError`
+    naming the notebook and cell.
+    """
+    parameters = parameters_for(dataset, profile, out, data_root, params)
     timings = {}
     notebooks = notebooks_for(dataset, notebooks or paper_chapters(params))
     for k, name in enumerate(notebooks):
-        target = folder / f"{name}.ipynb"
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
-        tic = time.perf_counter()
-        path = Path(source or paths.NOTEBOOKS) / f"{name}.ipynb"
-        declared = pm.inspect_notebook(str(path))
-        given = {k: v for k, v in parameters.items() if k in declared}    # each notebook gets its own
-        try:
-            pm.execute_notebook(path, target, parameters=given,
-                                cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
-                                extra_arguments=["--IPKernelApp.log_level=ERROR"])
-        except pm.PapermillExecutionError as exc:
-            raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
-                              f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
-                              f"  the executed notebook is kept at {target}") from None
-        timings[name] = round(time.perf_counter() - tic, 2)
+        timings[name] = run_notebook(dataset, name, parameters, out, source)
         print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} done in {timings[name]:.1f} s", flush=True)
-    return dict(timings=timings, parameters=parameters, warm_s=warm_s)
+    return dict(timings=timings, parameters=parameters)
 
 
 MATHJAX = Path(__file__).with_name("static") / "mathjax-tex-svg.js"
@@ -219,12 +232,9 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     for stale in ("index.html", "manifest.json"):
         (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
-    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters)
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
-    for ds in datasets:
-        for name in notebooks_for(ds, chapters):
-            _convert(out / ds / f"{name}.ipynb")
+    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters)
     total = time.perf_counter() - started
     manifest = dict(
         created=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -235,7 +245,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
                     for ds in datasets},
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
-        warm_default_model_s={ds: runs[ds].get("warm_s") for ds in datasets if runs[ds].get("warm_s") is not None},
+        warm_default_model_s={ds: runs[ds]["warm_s"] for ds in datasets if runs[ds].get("warm_s") is not None},
         validation_choices=_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]]),
     )
     from . import index
@@ -288,74 +298,66 @@ def _dirty() -> bool:
 
 
 def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters):
-    """One child process per dataset (at most ``jobs`` at a time); the first failure stops all."""
-    if jobs <= 1 or len(datasets) == 1:
+    """Every dataset's chapters, and the default model chapter 7 needs, as tasks on ``jobs`` worker
+    processes (:mod:`rlstm_utils.schedule`); ``jobs <= 1``: dataset after dataset in this process."""
+    from . import schedule
+
+    if jobs <= 1:
         return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
                 for ds in datasets}
-    pending, running, results = list(datasets), {}, {}
-    ch7 = ONCE["07_surveillance"]
-    needs = ch7 in datasets and "07_surveillance" in chapters
-    warm = next((ds for ds in datasets if ds != ch7), None) if needs else None   # the chain without chapter 7
-    try:
-        while pending or running:
-            while pending and len(running) < jobs:
-                ds = pending.pop(0)
-                cmd = [sys.executable, "-m", "rlstm_utils.report", "--dataset", ds, "--profile", profile,
-                       "--out", str(out), "--result", str(out / ds / "_run.json")]
-                if data_root:
-                    cmd += ["--data-root", str(data_root)]
-                if params:
-                    cmd += ["--params", json.dumps(params)]
-                if source:
-                    cmd += ["--notebooks", str(source)]
-                cmd += ["--chapters", json.dumps(list(chapters))]
-                if ds == warm:
-                    cmd += ["--warm", "1"]
-                env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // min(jobs, len(datasets))))}
-                running[ds] = subprocess.Popen(cmd, start_new_session=True, env=env)
-            time.sleep(0.5)
-            for ds, proc in list(running.items()):
-                if proc.poll() is None:
-                    continue
-                del running[ds]
-                result = out / ds / "_run.json"
-                info = json.loads(result.read_text()) if result.exists() else {"error": "no result"}
-                result.unlink(missing_ok=True)
-                if proc.returncode != 0 or "error" in info:
-                    raise ReportError(info.get("error", f"[{ds}] exited with {proc.returncode}"))
-                results[ds] = info
-    finally:
-        for proc in running.values():
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-    return results
+    chapters_of = {ds: notebooks_for(ds, chapters) for ds in datasets}
+    tasks = schedule.plan(chapters_of, warm_for="07_surveillance")
+    cmd = [sys.executable, "-m", "rlstm_utils.report", "--serve", "--profile", profile, "--out", str(out)]
+    if data_root:
+        cmd += ["--data-root", str(data_root)]
+    if params:
+        cmd += ["--params", json.dumps(params)]
+    if source:
+        cmd += ["--notebooks", str(source)]
+    jobs = min(jobs, len(tasks))
+    env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // jobs))}   # no oversubscription
+    done = schedule.run(tasks, cmd, jobs, env)
+    runs = {ds: dict(timings={n: done[ds, n]["seconds"] for n in chapters_of[ds]},
+                     parameters=parameters_for(ds, profile, out, data_root, params)) for ds in datasets}
+    if schedule.WARM in done:
+        runs[ONCE["07_surveillance"]]["warm_s"] = done[schedule.WARM]["seconds"]
+    return runs
 
 
-
-def _worker(argv=None) -> int:
-    """One dataset's notebooks in a child process of :func:`_run_parallel`; the outcome goes to
-    ``--result`` as JSON (``{"error": ...}`` on failure)."""
+def _serve(argv=None) -> int:
+    """A worker of :func:`_run_parallel`: one task per line on stdin (``["dataset", "chapter"]``, or
+    ``["warm", ""]``), one ``@result {...}`` line per task on stdout (``{"error": ...}`` on failure)."""
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_worker.__doc__)
-    for a in ("--dataset", "--profile", "--out", "--result", "--data-root", "--params", "--notebooks", "--warm",
-              "--chapters"):
+    from . import schedule
+
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_serve.__doc__)
+    p.add_argument("--serve", action="store_true")
+    for a in ("--profile", "--out", "--data-root", "--params", "--notebooks"):
         p.add_argument(a, default=None)
     args = p.parse_args(argv)
-    result = Path(args.result)
-    try:
-        info = run_dataset(args.dataset, args.profile, Path(args.out), args.data_root,
-                           notebooks=json.loads(args.chapters) if args.chapters else None,
-                           params=json.loads(args.params) if args.params else None, source=args.notebooks,
-                           warm=bool(args.warm))
-    except ReportError as exc:
-        result.write_text(json.dumps({"error": str(exc)}))
-        return 1
-    result.write_text(json.dumps(info))
+    out, params = Path(args.out), json.loads(args.params) if args.params else None
+    _quiet_imports()
+    for line in sys.stdin:
+        dataset, name = json.loads(line)
+        try:
+            if (dataset, name) == schedule.WARM:
+                print("[chapter 7] training or loading the default learned model ...", flush=True)
+                seconds = warm_default_model()
+                print(f"[chapter 7] default learned model ready in {seconds:.1f} s", flush=True)
+            else:
+                print(f"[{dataset}] {name} ...", flush=True)
+                seconds = run_notebook(dataset, name, parameters_for(dataset, args.profile, out, args.data_root,
+                                                                     params), out, args.notebooks)
+                print(f"[{dataset}] {name} done in {seconds:.1f} s", flush=True)
+            result = {"seconds": seconds}
+        except ReportError as exc:
+            result = {"error": str(exc)}
+        except Exception as exc:          # noqa: BLE001  (named in the report's error)
+            result = {"error": f"[{dataset}] {name or 'default model'}: {type(exc).__name__}: {exc}"}
+        print(schedule.RESULT + json.dumps(result), flush=True)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(_worker())
+    sys.exit(_serve())

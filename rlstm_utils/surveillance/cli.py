@@ -108,6 +108,7 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(radius.to_dict(), indent=1))
     return radius
 
