@@ -229,12 +229,13 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     out = Path(out or paths.REPORTS).resolve()
     out.mkdir(parents=True, exist_ok=True)
     data_root = Path(data_root).resolve() if data_root else None   # notebooks run in notebooks/
+    previous = _previous_manifest(out)                             # its timings order the tasks
     for stale in ("index.html", "manifest.json"):
         (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
-    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters)
+    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters, previous)
     total = time.perf_counter() - started
     manifest = dict(
         created=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -297,16 +298,26 @@ def _dirty() -> bool:
         return False
 
 
-def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters):
+def _previous_manifest(out: Path) -> dict:
+    """The manifest of the report last written in ``out`` ({} if none, or unreadable)."""
+    try:
+        return json.loads((out / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters, previous=None):
     """Every dataset's chapters, and the default model chapter 7 needs, as tasks on ``jobs`` worker
-    processes (:mod:`rlstm_utils.schedule`); ``jobs <= 1``: dataset after dataset in this process."""
+    processes (:mod:`rlstm_utils.schedule`), ordered by the seconds each took in ``previous`` (a
+    manifest); ``jobs <= 1``: dataset after dataset in this process."""
     from . import schedule
 
     if jobs <= 1:
         return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
                 for ds in datasets}
     chapters_of = {ds: notebooks_for(ds, chapters) for ds in datasets}
-    tasks = schedule.plan(chapters_of, warm_for="07_surveillance")
+    costs = schedule.costs_from(previous) if (previous or {}).get("profile") == profile else None
+    tasks = schedule.plan(chapters_of, warm_for="07_surveillance", costs=costs)
     cmd = [sys.executable, "-m", "rlstm_utils.report", "--serve", "--profile", profile, "--out", str(out)]
     if data_root:
         cmd += ["--data-root", str(data_root)]

@@ -4,8 +4,12 @@ A dataset's chapters run in order (each reads what the one before wrote), but th
 the default learned model that chapter 7 needs (``warm``) and chapter 7 itself are independent, so
 one chain per process leaves a core idle while the longer chain finishes. :func:`plan` makes the
 tasks and their dependencies; :func:`run` keeps ``jobs`` workers busy, each time starting the ready
-task with the most work still behind it (its own cost plus that of the tasks that wait for it,
-from :data:`COST`, a rough measure in seconds; only the order depends on it).
+task of highest priority. The priorities are those of the best list schedule :func:`order` finds
+when it simulates the tasks with their costs: the critical path (a task's cost plus the longest
+chain waiting for it), or one of a few thousand seeded random orders that finishes sooner (with two
+workers and a few long tasks at the end, the critical path leaves a core idle). Costs are the
+seconds each task took in the previous report in the same folder (its manifest), else
+:data:`COST`, measured once on a 2-core machine; only the order depends on them.
 
 A worker is ``python -m rlstm_utils.report --serve ...``: it reads one task per line (JSON) on
 stdin, runs it (papermill, then the HTML export) and answers one line ``@result {...}`` on stdout,
@@ -17,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import random
 import signal
 import subprocess
 import sys
@@ -27,31 +32,43 @@ from .errors import ReportError
 
 RESULT = "@result "
 WARM = ("warm", "")                # the default learned model of chapter 7 (report.warm_default_model)
-COST = {"01_data_cleaning": 20, "02_normalisation": 10, "03_baselines": 45, "04_rlstm": 60,
-        "05_error_analysis": 45, "06_beyond": 90, "07_surveillance": 90, "warm": 45}
+COST = {"01_data_cleaning": 20, "02_normalisation": 10, "03_baselines": 48, "04_rlstm": 60,
+        "05_error_analysis": 50, "06_beyond": 90, "07_surveillance": 110, "warm": 60}
 
 
 @dataclass
 class Task:
-    """One notebook of one dataset, ``(dataset, chapter)``, or :data:`WARM`; ``after``: the tasks it waits for."""
+    """One notebook of one dataset, ``(dataset, chapter)``, or :data:`WARM`; ``after``: the tasks it waits
+    for; ``cost``: its expected seconds."""
     key: tuple
+    cost: float
     after: list = field(default_factory=list)
 
-    @property
-    def cost(self) -> float:
-        return COST.get(self.key[1] or self.key[0], 30)
+
+def costs_from(manifest: dict) -> dict:
+    """{task key: seconds} as a report's manifest recorded them (``wall_s``, ``warm_default_model_s``)."""
+    out = {(ds, name): float(s) for ds, chapters in manifest.get("wall_s", {}).items() for name, s in chapters.items()}
+    for s in manifest.get("warm_default_model_s", {}).values():
+        out[WARM] = float(s)
+    return out
 
 
-def plan(chapters_of: dict, warm_for: str | None = None) -> dict:
+def plan(chapters_of: dict, warm_for: str | None = None, costs: dict | None = None) -> dict:
     """The tasks of a report: ``chapters_of`` {dataset: its chapters in order}; ``warm_for``: the chapter
-    (e.g. ``07_surveillance``) that waits for :data:`WARM`, or None. Returns {key: Task}."""
+    (e.g. ``07_surveillance``) that waits for :data:`WARM`, or None; ``costs``: {key: seconds} known
+    from an earlier run (:func:`costs_from`), else :data:`COST`. Returns {key: Task}."""
+    costs = costs or {}
+
+    def cost(key):
+        return costs.get(key, COST.get(key[1] or key[0], 30.0))
+
     tasks = {}
     if warm_for and any(warm_for in chs for chs in chapters_of.values()):
-        tasks[WARM] = Task(WARM)
+        tasks[WARM] = Task(WARM, cost(WARM))
     for ds, chapters in chapters_of.items():
         before = None
         for name in chapters:
-            t = tasks[ds, name] = Task((ds, name))
+            t = tasks[ds, name] = Task((ds, name), cost((ds, name)))
             if name == warm_for and WARM in tasks:
                 t.after.append(WARM)        # needs only the model: the dataset's other chapters do not feed it
             elif before is not None:
@@ -71,6 +88,37 @@ def priorities(tasks: dict) -> dict:
         return memo[k]
 
     return {k: rank(k) for k in tasks}
+
+
+def simulate(tasks: dict, priority: dict, jobs: int) -> float:
+    """When the last task ends if every task takes its cost and :func:`run` dispatches by ``priority``."""
+    pending, done, running, now = dict(tasks), set(), [], 0.0
+    while pending or running:
+        while len(running) < jobs:
+            ready = [t for t in pending.values() if all(a in done for a in t.after)]
+            if not ready:
+                break
+            t = max(ready, key=lambda t: priority[t.key])
+            del pending[t.key]
+            running.append((now + t.cost, t.key))
+        running.sort()
+        now, key = running.pop(0)
+        done.add(key)
+    return now
+
+
+def order(tasks: dict, jobs: int, tries: int = 2000, seed: int = 0) -> tuple[dict, float]:
+    """``(priority, simulated seconds)``: the critical path's priorities, or the seeded random ones
+    whose simulated schedule (:func:`simulate`) finishes first."""
+    best = priorities(tasks)
+    best_s = simulate(tasks, best, jobs)
+    rng = random.Random(seed)
+    for _ in range(tries):
+        p = {k: rng.random() for k in tasks}
+        s = simulate(tasks, p, jobs)
+        if s < best_s - 1e-9:
+            best, best_s = p, s
+    return best, best_s
 
 
 class _Worker:
@@ -109,7 +157,7 @@ class _Worker:
 def run(tasks: dict, cmd: list, jobs: int, env: dict | None = None) -> dict:
     """Run every task on ``jobs`` workers started with ``cmd``; returns {key: the worker's result}.
     Raises :class:`ReportError` with the first failure (the other workers are stopped)."""
-    rank = priorities(tasks)
+    rank, _ = order(tasks, jobs)
     pending, done, results = dict(tasks), {}, queue.Queue()
     workers = [_Worker(cmd, env, results) for _ in range(max(1, min(jobs, len(tasks))))]
     try:
@@ -136,4 +184,4 @@ def run(tasks: dict, cmd: list, jobs: int, env: dict | None = None) -> dict:
     return done
 
 
-__all__ = ["COST", "RESULT", "WARM", "Task", "plan", "priorities", "run"]
+__all__ = ["COST", "RESULT", "WARM", "Task", "costs_from", "order", "plan", "priorities", "run", "simulate"]

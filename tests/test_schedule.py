@@ -1,0 +1,65 @@
+"""The report's task scheduler: dependencies, the order it picks, and its workers' line protocol."""
+import sys
+
+import pytest
+
+from rlstm_utils import schedule
+from rlstm_utils.errors import ReportError
+
+CHAPTERS = ["01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond"]
+COSTS = {("adsb-real", "01_data_cleaning"): 23, ("adsb-real", "02_normalisation"): 9, ("adsb-real", "03_baselines"): 49,
+         ("adsb-real", "04_rlstm"): 75, ("adsb-real", "05_error_analysis"): 61, ("adsb-real", "06_beyond"): 87,
+         ("uav-sim", "01_data_cleaning"): 17, ("uav-sim", "02_normalisation"): 11, ("uav-sim", "03_baselines"): 49,
+         ("uav-sim", "04_rlstm"): 46, ("uav-sim", "05_error_analysis"): 37, ("uav-sim", "06_beyond"): 91,
+         ("uav-sim", "07_surveillance"): 114, schedule.WARM: 60}     # a paper-profile report, seconds
+
+
+def _tasks(costs=COSTS):
+    return schedule.plan({"adsb-real": CHAPTERS, "uav-sim": CHAPTERS + ["07_surveillance"]},
+                         warm_for="07_surveillance", costs=costs)
+
+
+def test_chapters_wait_for_the_one_before_and_chapter_7_only_for_the_model():
+    tasks = _tasks()
+    assert tasks["adsb-real", "01_data_cleaning"].after == []
+    assert tasks["adsb-real", "04_rlstm"].after == [("adsb-real", "03_baselines")]
+    assert tasks["uav-sim", "07_surveillance"].after == [schedule.WARM]
+    assert tasks[schedule.WARM].after == [] and tasks[schedule.WARM].cost == 60
+    no_seven = schedule.plan({"adsb-real": CHAPTERS}, warm_for="07_surveillance")
+    assert schedule.WARM not in no_seven                       # no chapter 7: no default model to train
+    assert no_seven["adsb-real", "06_beyond"].cost == schedule.COST["06_beyond"]
+
+
+def test_the_chosen_order_is_no_worse_than_the_critical_path_and_near_the_bound():
+    tasks = _tasks()
+    critical = schedule.simulate(tasks, schedule.priorities(tasks), 2)
+    priority, seconds = schedule.order(tasks, 2)
+    assert seconds == schedule.simulate(tasks, priority, 2) <= critical
+    total = sum(t.cost for t in tasks.values())
+    assert seconds >= total / 2 and seconds < 1.05 * total / 2     # two workers, nearly never idle
+    assert schedule.order(tasks, 2) == (priority, seconds)        # seeded: the same order every time
+    assert schedule.simulate(tasks, priority, 1) == pytest.approx(total)
+
+
+def test_costs_come_from_a_previous_manifest():
+    manifest = {"wall_s": {"uav-sim": {"01_data_cleaning": 17.0}}, "warm_default_model_s": {"uav-sim": 60.5}}
+    assert schedule.costs_from(manifest) == {("uav-sim", "01_data_cleaning"): 17.0, schedule.WARM: 60.5}
+
+
+WORKER = """
+import json, sys
+for line in sys.stdin:
+    ds, name = json.loads(line)
+    print("working on", ds, name, flush=True)
+    result = {"error": f"[{ds}] {name} failed"} if name == "02_b" else {"seconds": len(name)}
+    print("@result " + json.dumps(result), flush=True)
+"""
+
+
+def test_workers_run_every_task_and_the_first_failure_stops_the_run():
+    ok = schedule.plan({"a": ["01_x", "03_zz"], "b": ["01_y"]})
+    done = schedule.run(ok, [sys.executable, "-c", WORKER], jobs=2)
+    assert done == {("a", "01_x"): {"seconds": 4}, ("a", "03_zz"): {"seconds": 5}, ("b", "01_y"): {"seconds": 4}}
+    failing = schedule.plan({"a": ["01_x", "02_b", "03_zz"]})
+    with pytest.raises(ReportError, match=r"\[a\] 02_b failed"):
+        schedule.run(failing, [sys.executable, "-c", WORKER], jobs=2)
