@@ -23,6 +23,7 @@ checks it against ``filterpy.kalman.KalmanFilter`` step by step.
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 from pathlib import Path
@@ -113,7 +114,21 @@ class MotionModel:
 
         Settings in different ``groups`` are searched one group after the other,
         the others held at their current values. ``scores`` keeps the last search.
+        The same model fitted again on the same windows (chapter 6 fits each motion model for both
+        formulations) takes the settings found the first time (:data:`_FITS`).
         """
+        key = (type(self).__name__, self.horizon, repr(self.grid), repr(self.groups), _digest(X, T, Y))
+        if key in _FITS:
+            params, self.scores = _FITS[key]
+            self.params = dict(params)
+            return self
+        self._search(X, T, Y)
+        _FITS[key] = (dict(self.params), dict(self.scores))
+        while len(_FITS) > 64:
+            _FITS.pop(next(iter(_FITS)))
+        return self
+
+    def _search(self, X, T, Y):
         P, tau, ref = to_local(np.asarray(X, float), np.asarray(T, float))
         e, n, u = geo.geodetic_to_enu(Y[..., 0], Y[..., 1], Y[..., 2],
                                       ref[:, None, 0], ref[:, None, 1], ref[:, None, 2])
@@ -127,7 +142,19 @@ class MotionModel:
                 err = self._predict_local(P, tau, tau_f, **params) - target
                 self.scores[values] = float(np.sqrt((err ** 2).sum(-1)).mean())
             self.params.update(zip(group, min(self.scores, key=self.scores.get)))
-        return self
+
+
+# fitted settings by (model, horizon, grid, windows): a grid search is deterministic, so a repeat gives these
+_FITS: dict = {}
+
+
+def _digest(*arrays) -> bytes:
+    h = hashlib.blake2b()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.data)
+    return h.digest()
 
 
 class ConstantVelocity(MotionModel):

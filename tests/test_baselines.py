@@ -79,3 +79,21 @@ def test_fit_chooses_on_training_windows():
     assert cv.params["m"] >= 6           # noisy straight flight: long fits win
     kf = baselines.KalmanCV().fit(X[:, :15], T[:, :15], X[:, 15:])
     assert set(kf.params) == {"q_h", "r_h", "q_v", "r_v"} and kf.params["q_h"] <= 0.5
+
+
+def test_a_repeated_fit_on_the_same_windows_reuses_the_search(monkeypatch):
+    rng = np.random.default_rng(4)
+    T = np.cumsum(rng.uniform(1.5, 2.5, (40, 15)), 1)
+    X = np.stack([36 + 1e-4 * T, 120 + 1e-4 * T + rng.normal(0, 1e-5, T.shape), 100 + 0 * T], -1)
+    Y = X[:, -2:] + 2e-4
+    first = baselines.KalmanCV().fit(X, T, Y)
+    searches = []
+    def search(self, *windows):
+        searches.append(windows)
+        self.scores = {}
+
+    monkeypatch.setattr(baselines.MotionModel, "_search", search)
+    again = baselines.KalmanCV().fit(X, T, Y)
+    assert again.params == first.params and again.scores == first.scores and not searches
+    baselines.KalmanCV().fit(X, T, Y + 1e-4)                    # other targets: searched again
+    assert len(searches) == 1
