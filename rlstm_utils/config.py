@@ -17,6 +17,8 @@ from pathlib import Path
 
 from .errors import ConfigError
 
+ARCHS = ("mlp", "rnn", "lstm", "bilstm")      # the paper's networks (rlstm_utils.models builds them)
+
 
 def _check_positive(obj, *names) -> None:
     for name in names:

@@ -128,7 +128,7 @@ def repeat_summary(results: pd.DataFrame, column: str = "j3d_geodesic_m", by=("m
                .groupby(list(by) + ["repeat"], sort=False)
                .agg(**{column: (column, "mean"), "size": (column, "size"), "invalid": ("_invalid", "sum")})
                .reset_index())
-    from scipy import stats              # here: scipy.stats takes ~1 s to import, and most callers never need it
+    from scipy import stats  # here: scipy.stats takes ~1 s to import, and most callers never need it
 
     rows = []
     for key, g in per_rep.groupby(list(by), sort=False):

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-ARCHS = ("mlp", "rnn", "lstm", "bilstm")
+from .config import ARCHS  # defined with the settings: checking them needs no torch
 
 
 def _bmm_t(x, w):

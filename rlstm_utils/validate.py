@@ -75,7 +75,8 @@ def _choice(choices, **kw) -> Rule:
 
 
 def _rules() -> dict:
-    from . import models, paths, profiles
+    from . import paths, profiles
+    from .config import ARCHS
 
     profile_value = "(0: the profile's value)"
     return {
@@ -96,7 +97,7 @@ def _rules() -> dict:
         "online_iters": _int(0, f"an integer >= 0 {profile_value}"),
         "window": _int(0, f"an integer >= 0 {profile_value}"),
         "lr": Rule("float", f"a number >= 0 {profile_value}", lo=0),
-        "archs": Rule("names", "comma-separated names from " + ",".join(models.ARCHS), choices=models.ARCHS),
+        "archs": Rule("names", "comma-separated names from " + ",".join(ARCHS), choices=ARCHS),
         "carry": Rule("bool", "True or False"),
         "ablation_reset": Rule("bool", "True or False"),
         "broadcast_interval_s": _pos("a number of seconds > 0"),

@@ -11,6 +11,15 @@ Adding a predictor is one class with ``name``, ``fit`` and ``predict`` and one
 from . import registry
 from .base import FORMULATIONS, Predictor
 from .motion import MotionPredictor
-from .networks import FrozenNetwork, OnlineRLSTM
+
+
+def __getattr__(name):
+    """The networks import torch (~2 s): only when one is asked for, so a chapter that only plots or
+    cleans data starts faster."""
+    if name in ("FrozenNetwork", "OnlineRLSTM"):
+        from . import networks
+
+        return getattr(networks, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["FORMULATIONS", "FrozenNetwork", "MotionPredictor", "OnlineRLSTM", "Predictor", "registry"]
