@@ -312,12 +312,13 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapt
     manifest); ``jobs <= 1``: dataset after dataset in this process."""
     from . import schedule
 
-    if jobs <= 1:
-        return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
-                for ds in datasets}
     chapters_of = {ds: notebooks_for(ds, chapters) for ds in datasets}
     costs = schedule.costs_from(previous) if (previous or {}).get("profile") == profile else None
     tasks = schedule.plan(chapters_of, warm_for="07_surveillance", costs=costs)
+    jobs = min(jobs, sum(1 for t in tasks.values() if not t.after))  # chains that can run side by side
+    if jobs <= 1:          # one chain (one dataset, no chapter 7): in this process, with every core
+        return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
+                for ds in datasets}
     cmd = [sys.executable, "-m", "rlstm_utils.report", "--serve", "--profile", profile, "--out", str(out)]
     if data_root:
         cmd += ["--data-root", str(data_root)]
@@ -325,7 +326,6 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapt
         cmd += ["--params", json.dumps(params)]
     if source:
         cmd += ["--notebooks", str(source)]
-    jobs = min(jobs, len(tasks))
     env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // jobs))}   # no oversubscription
     done = schedule.run(tasks, cmd, jobs, env)
     runs = {ds: dict(timings={n: done[ds, n]["seconds"] for n in chapters_of[ds]},
