@@ -1,4 +1,4 @@
-"""``report``: run notebooks 01-05 for each dataset and write reports/index.html."""
+"""``report``: run the chapters for each dataset and write reports/index.html."""
 from __future__ import annotations
 
 import argparse
@@ -13,7 +13,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r.add_argument("--dataset", nargs="+", default=list(paths.DATASETS), choices=list(paths.DATASETS))
     r.add_argument("--out", type=Path, default=paths.REPORTS, help="report folder (default reports/)")
     r.add_argument("--data-root", type=Path, default=None, help="data folder (default data/)")
-    r.add_argument("--jobs", type=int, default=2, help="datasets run in parallel (default 2)")
+    r.add_argument("--jobs", type=int, default=2, help="worker processes running notebooks side by side (default 2)")
     r.add_argument("--normalisation", default="train", choices=["train", "history"],
                    help="Z-scores from the training set (default) or from each trajectory's past")
     r.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
