@@ -326,13 +326,23 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapt
         cmd += ["--params", json.dumps(params)]
     if source:
         cmd += ["--notebooks", str(source)]
-    env = {**os.environ, "RLSTM_THREADS": str(max(1, (os.cpu_count() or 1) // jobs))}   # no oversubscription
+    env = _worker_env(max(1, (os.cpu_count() or 1) // jobs))
     done = schedule.run(tasks, cmd, jobs, env)
     runs = {ds: dict(timings={n: done[ds, n]["seconds"] for n in chapters_of[ds]},
                      parameters=parameters_for(ds, profile, out, data_root, params)) for ds in datasets}
     if schedule.WARM in done:
         runs[ONCE["07_surveillance"]]["warm_s"] = done[schedule.WARM]["seconds"]
     return runs
+
+
+def _worker_env(threads: int) -> dict:
+    """The environment of a worker: ``threads`` for the native kernels (``RLSTM_THREADS``) and, unless
+    set already, for OpenMP / BLAS in torch and numpy. Without that, a chapter of tiny torch operations
+    (chapter 7) spins a second OpenMP thread on the core the other worker uses and ran 2.5x slower."""
+    env = {**os.environ, "RLSTM_THREADS": str(threads)}
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(name, str(threads))
+    return env
 
 
 def _serve(argv=None) -> int:
