@@ -41,7 +41,6 @@ machine's 2 cores; :meth:`IMM.fit` runs it at most 14 times.
 """
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -201,8 +200,7 @@ class IMM(baselines.MotionModel):
         p = {**self.params, **kw}
         if getattr(self, "_memo", None) is not None:
             return self._filter_and_predict(P, tau, tau_f, p)
-        key = (tuple(sorted(p.items())), P.shape, tau_f.shape,
-               hashlib.blake2b(b"".join(np.ascontiguousarray(a, float).tobytes() for a in (P, tau, tau_f))).digest())
+        key = (tuple(sorted(p.items())), baselines._digest(P, tau, tau_f))
         last = IMM._last
         if last[0] == key:
             return last[1].copy()

@@ -358,7 +358,6 @@ def _serve(argv=None) -> int:
         p.add_argument(a, default=None)
     args = p.parse_args(argv)
     out, params = Path(args.out), json.loads(args.params) if args.params else None
-    _quiet_imports()
     for line in sys.stdin:
         dataset, name = json.loads(line)
         try:
