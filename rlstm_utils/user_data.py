@@ -63,9 +63,10 @@ def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, fo
     models from the default learned model (:func:`rlstm_utils.beyond.load_default`)."""
     from . import beyond
 
-    out, loaded = [], {}
-    if {"res-rlstm", "mix", "mix-motion"} & set(wanted):
-        residual = beyond.load_default(formulation)
+    out, loaded, residual = [], {}, None
+    motion = [n for n in wanted if registry.get(n).family == "motion"]
+    if {"res-rlstm", "mix", "mix-motion"} & set(wanted) or (motion and checkpoint is None):
+        residual = beyond.load_default(formulation)        # its folder holds the fitted motion models too
         out += [residual] if "res-rlstm" in wanted else []
         for name in {"mix", "mix-motion"} & set(wanted):
             mix = beyond.load_mixture(residual.folder, residual, name)
@@ -85,9 +86,9 @@ def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, fo
             out.append(OnlineRLSTM(take(model), ck["seeds"], online_cfg, frame))
         else:
             out.append(FrozenNetwork(take(model), name))
-    folder = checkpoint / "models" if checkpoint else beyond.default_dir(formulation)
-    motion = [n for n in wanted if registry.get(n).family == "motion"]
-    out += [MotionPredictor(m) for m in baselines.load(folder / "physics.json", motion).values()]
+    if motion:
+        folder = checkpoint / "models" if checkpoint else residual.folder
+        out += [MotionPredictor(m) for m in baselines.load(folder / "physics.json", motion).values()]
     order = {n: k for k, n in enumerate(registry.ordered(wanted))}
     return sorted(out, key=lambda p: (p.name == "rlstm", order[p.name]))   # RLSTM last, as before
 
