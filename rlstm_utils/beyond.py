@@ -202,13 +202,13 @@ def default_dir(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) -
     code that trains it, so a changed training path never reuses a stale model."""
     import hashlib
 
-    from . import __version__, native
+    from . import __version__, paths
 
     here = Path(__file__).parent
     code = b"".join((here / f).read_bytes() for f in ("beyond.py", "training.py", "online.py", "_kernels.c",
                                                        "predictors/residual.py", "imm.py", "baselines.py"))
     key = hashlib.sha256(code + json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:12]
-    return native._cache_dir() / f"beyond-{__version__}-{formulation}-{key}"
+    return paths.cache_dir() / f"beyond-{__version__}-{formulation}-{key}"
 
 
 def default_training_data() -> tuple[pd.DataFrame, list]:

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import paths
+
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_kernels.c")
@@ -47,11 +49,6 @@ def _cpu_id() -> str:
         return next((ln for ln in info.splitlines() if ln.startswith("flags")), platform.processor())
     except OSError:
         return platform.processor()
-
-
-def _cache_dir() -> Path:
-    base = os.environ.get("RLSTM_CACHE") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "rlstm_utils"
 
 
 def build_mode(build: str | None = None) -> str:
@@ -84,7 +81,7 @@ def _library(build: str):
     cc = os.environ.get("CC", "cc")
     opts = flags(build)
     key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + opts).encode() + _cpu_id().encode())
-    target = _cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
+    target = paths.cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
     cpu = _cpu_id().split()
     if build == "portable" and cpu[:1] == ["flags"] and "fma" not in cpu:
         log.warning("this CPU has no FMA instructions: the portable kernels compute each fused multiply-add "

@@ -1,6 +1,7 @@
 """Where things live. Every path in the project comes from here, never from a cell."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -21,3 +22,11 @@ def raw_dir(dataset: str, root: Path | None = None) -> Path:
 def processed_dir(dataset: str, root: Path | None = None) -> Path:
     """``data/processed/<dataset>/``: derived artefacts, safe to delete and regenerate."""
     return (root or PROCESSED) / dataset
+
+
+def cache_dir() -> Path:
+    """``~/.cache/rlstm_utils`` (``RLSTM_CACHE`` or ``XDG_CACHE_HOME`` move it): built kernels, the
+    default learned model, converted ``traffic`` samples. Everything there is keyed by what made it
+    and safe to delete."""
+    base = os.environ.get("RLSTM_CACHE") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rlstm_utils"

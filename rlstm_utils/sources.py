@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
 import warnings
 from pathlib import Path
 
@@ -81,10 +82,32 @@ def adsb_real(max_alt_m: float = 1524.0, max_gs_kt: float = 160.0,
     Reports stay at their native ~1 s rate; thinning to 2-3 s happens in
     cleaning, after duplicates and spikes are removed.
 
+    The result is cached in :func:`.paths.cache_dir` as Parquet, keyed by the installed ``traffic``
+    version and these arguments (importing ``traffic`` and converting its samples takes seconds).
+
     >>> df = adsb_real(samples=("rega_zh",))
     >>> df.flight_id.unique().tolist(), bool(df.alt.max() < 1524.0)
     (['rega_zh-4b43ac'], True)
     """
+    import hashlib
+    from importlib.metadata import version
+
+    key = json.dumps([version("traffic"), max_alt_m, max_gs_kt, list(samples)])
+    cached = paths.cache_dir() / f"traffic-samples-{hashlib.sha256(key.encode()).hexdigest()[:16]}.parquet"
+    if cached.exists():
+        try:
+            return pd.read_parquet(cached)
+        except Exception as exc:   # a truncated or foreign file: convert again
+            log.warning("cached traffic samples %s unreadable (%s); converting them again", cached, exc)
+    df = _adsb_real(max_alt_m, max_gs_kt, samples)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cached.with_suffix(f".{os.getpid()}.tmp")
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, cached)                 # atomic: a parallel reader sees all of it or nothing
+    return df
+
+
+def _adsb_real(max_alt_m: float, max_gs_kt: float, samples: tuple) -> pd.DataFrame:
     frames = []
     for df in _traffic_samples(samples):
         keep = pd.Series(True, index=df.index)

@@ -27,7 +27,6 @@ scored, which is what makes it safe on data unlike its training data.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
 
 from .. import geo
 from ..errors import ConfigError
@@ -69,6 +68,8 @@ class OnlineMixture:
     def combine_weights(self, err2, traj_id, t) -> np.ndarray:
         """Weights (K, R, N, H) from squared errors ``err2`` (K, R, N, H), NaN where the target is
         unknown, of the rows ``(traj_id, t)``: each row sees only errors whose target was reported by t."""
+        from scipy.signal import lfilter     # here: scipy.signal takes ~1.2 s to import
+
         K, R, N, H = err2.shape
         prior = np.ones((K, H)) if self.val_mse is None else self.val_mse[:, :H]
         S = np.zeros_like(err2)

@@ -95,12 +95,12 @@ def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
     return pairs[d < reach[pairs[:, 0]] + reach[pairs[:, 1]]]
 
 
-def _interval_h(d0, dd, R):
-    """u in [0, 1] where |d0 + u dd| < R (2-D), per row: (lo, hi), empty when lo >= hi."""
-    a = (dd ** 2).sum(-1)
-    b = 2 * (d0 * dd).sum(-1)
-    c = (d0 ** 2).sum(-1) - R ** 2
-    disc = b ** 2 - 4 * a * c
+def _interval_h(dx, dy, ddx, ddy, R):
+    """u in [0, 1] where |(dx, dy) + u (ddx, ddy)| < R, per element: (lo, hi), empty when lo >= hi."""
+    a = ddx * ddx + ddy * ddy
+    b = 2 * (dx * ddx + dy * ddy)
+    c = (dx * dx + dy * dy) - R * R
+    disc = b * b - 4 * a * c
     still = a < 1e-12
     root = np.sqrt(np.maximum(disc, 0))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -130,28 +130,30 @@ def detect(pos: np.ndarray, s: np.ndarray, rh: np.ndarray, rv: np.ndarray, pairs
     ``v_cpa`` (vertical distance then).
     """
     a, b = pairs[:, 0], pairs[:, 1]
-    d = pos[a] - pos[b]                                          # (P, S, 3)
-    d0, dd = d[:, :-1], d[:, 1:] - d[:, :-1]                     # per segment
+    # one (P, S-1) array per coordinate: the relative position at each segment's start and its change
+    # (arithmetic on whole arrays, no reductions over an axis of length 2 or 3)
+    (x0, dx), (y0, dy), (z0, dz) = ((d[:, :-1], d[:, 1:] - d[:, :-1])
+                                    for d in (pos[a, :, c] - pos[b, :, c] for c in range(3)))
     R = min_h + np.maximum(rh[a, :-1], rh[a, 1:]) + np.maximum(rh[b, :-1], rh[b, 1:])
     V = min_v + np.maximum(rv[a, :-1], rv[a, 1:]) + np.maximum(rv[b, :-1], rv[b, 1:])
-    hlo, hhi = _interval_h(d0[..., :2], dd[..., :2], R)
-    vlo, vhi = _interval_v(d0[..., 2], dd[..., 2], V)
+    hlo, hhi = _interval_h(x0, y0, dx, dy, R)
+    vlo, vhi = _interval_v(z0, dz, V)
     lo = np.maximum(np.maximum(hlo, vlo), 0.0)
     hi = np.minimum(np.minimum(hhi, vhi), 1.0)
     hit = lo < hi                                                # (P, S-1)
     seg_t = s[:-1] + lo * np.diff(s)
     conflict = hit.any(1)
     first = np.argmax(hit, 1)
-    t_in = np.where(conflict, seg_t[np.arange(len(pairs)), first], np.nan)
-    # closest horizontal approach of the centres, per segment then overall
-    a2 = (dd[..., :2] ** 2).sum(-1)
-    u = np.clip(-(d0[..., :2] * dd[..., :2]).sum(-1) / np.maximum(a2, 1e-12), 0.0, 1.0)
-    close = d0 + u[..., None] * dd
-    h = np.hypot(close[..., 0], close[..., 1])
-    k = np.argmin(h, 1)
     rows = np.arange(len(pairs))
-    return {"conflict": conflict, "t_in": t_in, "t_cpa": s[k] + u[rows, k] * np.diff(s)[k],
-                "h_cpa": h[rows, k], "v_cpa": np.abs(close[rows, k, 2])}
+    t_in = np.where(conflict, seg_t[rows, first], np.nan)
+    # closest horizontal approach of the centres, per segment then overall
+    a2 = dx * dx + dy * dy
+    u = np.clip(-(x0 * dx + y0 * dy) / np.maximum(a2, 1e-12), 0.0, 1.0)
+    h = np.hypot(x0 + u * dx, y0 + u * dy)
+    k = np.argmin(h, 1)
+    uk = u[rows, k]
+    return {"conflict": conflict, "t_in": t_in, "t_cpa": s[k] + uk * np.diff(s)[k],
+            "h_cpa": h[rows, k], "v_cpa": np.abs(z0[rows, k] + uk * dz[rows, k])}
 
 
 def iso(t: float) -> str:
@@ -182,8 +184,7 @@ class AlertBook:
         self.written: list[dict] = []     # every record emitted (kept for callers and tests)
 
     def _emit(self, alert: dict, state: str, t: float) -> dict:
-        rec = {k: alert[k] for k in FIELDS if k in alert} | {"t": iso(t), "state": state, "id": alert["id"]}
-        rec = {k: rec[k] for k in (*FIELDS, "id")}
+        rec = {"t": iso(t), **{k: alert[k] for k in FIELDS[1:-1]}, "state": state, "id": alert["id"]}
         self.written.append(rec)
         if self.out is not None:
             self.out.write(json.dumps(rec) + "\n")
@@ -203,7 +204,8 @@ class AlertBook:
                 self.next_id += 1
                 emitted.append(self._emit(alert, "new", c["t"]))
                 continue
-            alert.update({k: v for k, v in c.items() if k not in ("a", "b")}, last_seen=now)
+            alert.update(c, last_seen=now)
+            alert["a"], alert["b"] = key                # the pair's order stays the sorted one
             if c["t"] - alert["last_emit"] >= self.config.update_s:
                 alert["last_emit"] = c["t"]
                 emitted.append(self._emit(alert, "update", c["t"]))
