@@ -106,6 +106,10 @@ def _library(build: str):
     lib.rlstm_train.restype = i
     lib.rlstm_grad.argtypes = [i, i, i, f, f, f, i64, i, i, i, i, f]
     lib.rlstm_grad.restype = i
+    d = ctypes.POINTER(ctypes.c_double)
+    dbl = ctypes.c_double
+    lib.rlstm_imm_filter.argtypes = [i, i, i, d, d, d, d, dbl, dbl, dbl, d, d, d, i]
+    lib.rlstm_imm_filter.restype = i
     return lib
 
 
@@ -173,3 +177,24 @@ def grad(model, data: np.ndarray, starts: np.ndarray, build: str | None = None):
                    _ptr(data), _ptr(starts, ctypes.c_int64), model.n_features, model.hidden, model.window,
                    model.horizon, _ptr(losses))
     return losses, grads
+
+
+def imm_filter(z: np.ndarray, tau: np.ndarray, rates: np.ndarray, trans: np.ndarray, q: float, r: float,
+               v0_std: float, threads: int | None = None):
+    """:func:`rlstm_utils.imm.imm_filter` in the kernels (float64): ``(x, P, mu)`` of every window, or
+    None when the kernels are unavailable."""
+    lib = library()
+    if lib is None:
+        return None
+    z = np.ascontiguousarray(z, np.float64)
+    tau = np.ascontiguousarray(tau, np.float64)
+    rates = np.ascontiguousarray(rates, np.float64)
+    trans = np.ascontiguousarray(trans, np.float64)
+    M, W, J = z.shape[0], z.shape[1], len(rates)
+    x, P, mu = np.empty((M, J, 4)), np.empty((M, J, 4, 4)), np.empty((M, J))
+    d = ctypes.c_double
+    rc = lib.rlstm_imm_filter(M, W, J, _ptr(z, d), _ptr(tau, d), _ptr(rates, d), _ptr(trans, d), float(q),
+                              float(r), float(v0_std), _ptr(x, d), _ptr(P, d), _ptr(mu, d), default_threads(threads))
+    if rc:
+        raise ValueError(f"the native IMM takes 1 to 8 modes, not {J}")
+    return x, P, mu

@@ -117,3 +117,25 @@ def test_repeated_prediction_is_remembered_not_shared():
     assert not np.array_equal(imm.IMM()._predict_local(moved, tau, tf)[0], again[0])
     other = imm.IMM(**{**model.params, "q_h": 10.0})._predict_local(P, tau, tf)
     assert not np.array_equal(other, again)
+
+
+def test_native_imm_filter_agrees_with_the_numpy_steps():
+    """The kernels' IMM (float64, window by window) against the NumPy steps over all windows: the same
+    equations, so they agree to rounding, on irregular intervals and with a window that does not move."""
+    import pytest
+
+    from rlstm_utils import native
+
+    rng = np.random.default_rng(3)
+    M, W = 200, 15
+    tau = np.cumsum(rng.uniform(0.5, 3.5, (M, W)), 1)
+    tau -= tau[:, -1:]
+    z = np.cumsum(rng.normal(0, 20, (M, W, 2)), 1)
+    z[0] = z[0, 0]                                     # hovering: no motion at all
+    got = native.imm_filter(z, tau, imm.turn_rates(0.1), imm.markov(0.05), 0.5, 3.0, 30.0)
+    if got is None:
+        pytest.skip("native kernels unavailable")
+    ref = imm.imm_filter_numpy(z, tau, 0.1, 0.5, 3.0, 0.05)
+    for a, b in zip(got, (ref.x, ref.P, ref.mu)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+    assert np.isfinite(got[0]).all() and np.allclose(got[2].sum(1), 1.0)
