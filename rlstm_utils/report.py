@@ -81,6 +81,8 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
     _quiet_imports()
     import papermill as pm
 
+    from .warmkernels import WarmKernelManager
+
     folder = out / dataset
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{name}.ipynb"
@@ -91,7 +93,8 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
     try:
         pm.execute_notebook(path, target, parameters=given,
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
-                            extra_arguments=["--IPKernelApp.log_level=ERROR"])
+                            extra_arguments=["--IPKernelApp.log_level=ERROR"],
+                            **({"kernel_manager_class": WarmKernelManager} if WarmKernelManager.zygote else {}))
     except pm.PapermillExecutionError as exc:
         raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
                           f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
@@ -108,13 +111,16 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
     Returns {"timings": {notebook: seconds}, "parameters": {...}} or raises :class:`ReportError`
     naming the notebook and cell.
     """
+    from .warmkernels import warm_kernels
+
     parameters = parameters_for(dataset, profile, out, data_root, params)
     timings = {}
     notebooks = notebooks_for(dataset, notebooks or paper_chapters(params))
-    for k, name in enumerate(notebooks):
-        print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
-        timings[name] = run_notebook(dataset, name, parameters, out, source)
-        print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} done in {timings[name]:.1f} s", flush=True)
+    with warm_kernels():
+        for k, name in enumerate(notebooks):
+            print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} ...", flush=True)
+            timings[name] = run_notebook(dataset, name, parameters, out, source)
+            print(f"[{dataset}] {k + 1}/{len(notebooks)} {name} done in {timings[name]:.1f} s", flush=True)
     return dict(timings=timings, parameters=parameters)
 
 
@@ -350,7 +356,7 @@ def _serve(argv=None) -> int:
     ``["warm", ""]``), one ``@result {...}`` line per task on stdout (``{"error": ...}`` on failure)."""
     import argparse
 
-    from . import schedule
+    from .warmkernels import warm_kernels
 
     p = argparse.ArgumentParser(prog="python -m rlstm_utils.report", description=_serve.__doc__)
     p.add_argument("--serve", action="store_true")
@@ -358,6 +364,13 @@ def _serve(argv=None) -> int:
         p.add_argument(a, default=None)
     args = p.parse_args(argv)
     out, params = Path(args.out), json.loads(args.params) if args.params else None
+    with warm_kernels():
+        return _serve_tasks(args, out, params)
+
+
+def _serve_tasks(args, out: Path, params) -> int:
+    from . import schedule
+
     for line in sys.stdin:
         dataset, name = json.loads(line)
         try:

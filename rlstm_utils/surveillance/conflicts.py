@@ -195,7 +195,8 @@ class AlertBook:
         the report that raised it) and the geometry fields; close alerts not seen for a while."""
         emitted, seen = [], set()
         for c in found:
-            key = tuple(sorted((c["a"], c["b"])))
+            a, b = c["a"], c["b"]
+            key = (a, b) if a <= b else (b, a)
             seen.add(key)
             alert = self.open.get(key)
             if alert is None:

@@ -216,12 +216,13 @@ class Service:
             cells = tr.grid.cells_xy(mid[:, 0], mid[:, 1])
             ttc = np.round(res["t_in"][hit] + now - t_rep, 1).tolist()
             h, v = np.round(res["h_cpa"][hit], 1).tolist(), np.round(res["v_cpa"][hit], 1).tolist()
-            for k, (si, sj) in enumerate(zip(i.tolist(), j.tolist())):
-                ni, nj = self.names[self.pred_name[si]], self.names[self.pred_name[sj]]
-                found.append({"a": tr.hex_of[si], "b": tr.hex_of[sj], "t": float(t_rep[k]),
-                              "sub_airspace": cells[k], "time_to_conflict_s": ttc[k],
-                              "predicted_horizontal_m": h[k], "predicted_vertical_m": v[k],
-                              "predictor": ni if ni == nj else f"{ni}+{nj}"})
+            hexes, names = tr.hex_of, self.names
+            found = [{"a": hexes[si], "b": hexes[sj], "t": tk, "sub_airspace": ck, "time_to_conflict_s": xk,
+                      "predicted_horizontal_m": hk, "predicted_vertical_m": vk,
+                      "predictor": names[ni] if ni == nj else f"{names[ni]}+{names[nj]}"}
+                     for si, sj, tk, ck, xk, hk, vk, ni, nj in zip(
+                         i.tolist(), j.tolist(), t_rep.tolist(), cells, ttc, h, v,
+                         self.pred_name[i].tolist(), self.pred_name[j].tolist())]
         self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
         return self.alerts.observe(now, found)
 
