@@ -130,6 +130,13 @@ class WarmKernelManager(AsyncKernelManager):
         prov.cwd = kw.get("cwd") or os.getcwd()
         self._reconcile_connection_info(prov.connection_info)
 
+    async def _async_interrupt_kernel(self) -> None:
+        # jupyter_client interrupts every kernel before asking it to shut down; a forked kernel starts
+        # fast enough to still be answering papermill's last messages then, and logs the SIGINT as an
+        # ERROR. After the last cell nothing runs, and a kernel that does not stop is killed anyway.
+        if not self.shutting_down:
+            await super()._async_interrupt_kernel()
+
 
 @contextlib.contextmanager
 def warm_kernels():
