@@ -7,7 +7,7 @@
  * they run in parallel (OpenMP) and each keeps its weights in cache.
  *
  * Layouts follow rlstm_utils.models (PyTorch's): a copy's parameters are one
- * row of P floats, in the order of Ensemble.param_spec(). LSTM copies go in
+ * row of P floats, in the order of Ensemble.param_spec(). LSTM and BiLSTM copies go in
  * blocks of LANES (16 with AVX-512, 8 with AVX, else 4) across SIMD lanes (lanes_*, below): the same
  * arithmetic per copy, each vector operation over LANES copies (GCC/Clang vector types, so the
  * accumulators stay in registers); the rest (E % LANES) copy by copy. The Python side
@@ -420,11 +420,11 @@ static int guard_step(float *g, int P, float loss, float clip) {
     return 0;
 }
 
-/* ---- LSTM with copies across SIMD lanes -------------------------------------------------------------
+/* ---- LSTM and BiLSTM with copies across SIMD lanes ----------------------------------------------------
  * A block of LANES copies is trained together: every array holds LANES values per element, one per copy
  * (params[k * LANES + l] is parameter k of copy l of the block), so each line below is one vector operation
  * over copies, with no reduction across lanes. Each copy's arithmetic is the scalar path's (loss_grad
- * with arch LSTM, guard_step, adam), operation for operation in the same order: the same bits (tested:
+ * with arch LSTM or BILSTM, guard_step, adam), operation for operation in the same order: the same bits (tested:
  * a copy trained in a block equals the copy trained alone). Weights, Adam state and gradients stay in
  * this layout for the whole call. */
 #if defined(__AVX512F__)
@@ -440,7 +440,7 @@ typedef struct {
     float *p, *m, *v, *g;                   /* P x LANES */
     float *x, *y;                           /* window inputs W x I x LANES, targets O x LANES */
     float *acts, *cs, *hs, *tcs;            /* saved forward state, x LANES */
-    float *bsum, *dc, *dh, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: G x W gate derivatives */
+    float *bsum, *dc, *dh, *hcat, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: G x W gate derivatives */
     int *ok;
 } lanes_ws;
 
@@ -524,22 +524,24 @@ static inline void rows8(vec *restrict a, const vec *restrict w, int K, const ve
     }
 }
 
-static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
+/* The saved forward state of one LSTM core of a block (x LANES): gate activations, cell and hidden states,
+ * tanh of the cells. */
+typedef struct {
+    vec *acts, *cs, *hs, *tcs;
+} lanes_core;
+
+/* One LSTM core over the window (reverse: read backwards, as lstm_fwd); p: its w_ih, w_hh, b_ih, b_hh. */
+static void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, int reverse, vec *bsum, lanes_core *st) {
     int G = 4 * H;
-    const vec *w_ih = (const vec *)w->p, *w_hh = w_ih + (size_t)G * I, *b_ih = w_hh + (size_t)G * H,
-              *b_hh = b_ih + G, *fw = b_hh + G, *fb = fw + (size_t)O * H;
-    vec *gw_ih = (vec *)w->g, *gw_hh = gw_ih + (size_t)G * I, *gb_ih = gw_hh + (size_t)G * H, *gb_hh = gb_ih + G,
-        *gfw = gb_hh + G, *gfb = gfw + (size_t)O * H;
-    vec *bsum = (vec *)w->bsum, *X = (vec *)w->x, *Y = (vec *)w->y, *acts = (vec *)w->acts, *cs = (vec *)w->cs,
-        *hs = (vec *)w->hs, *tcs = (vec *)w->tcs, *dgs = (vec *)w->dgs, *dh = (vec *)w->dh, *dc = (vec *)w->dc,
-        *out = (vec *)w->out, *dy = (vec *)w->dy, *loss = (vec *)w->loss;
+    const vec *w_ih = p, *w_hh = w_ih + (size_t)G * I, *b_ih = w_hh + (size_t)G * H, *b_hh = b_ih + G;
+    vec *acts = st->acts, *cs = st->cs, *hs = st->hs, *tcs = st->tcs;
     const vec zero = {0};
     for (int k = 0; k < G; k++) bsum[k] = b_ih[k] + b_hh[k];
     for (int k = 0; k < H; k++) cs[k] = hs[k] = zero;
     /* forward: a = (b_ih + b_hh) + sum_k w_ih x_k + sum_k w_hh h_k, in the scalar path's order;
      * eight gates at a time, so each x_k / h_k loaded serves eight products */
     for (int t = 0; t < W; t++) {
-        const vec *xt = X + (size_t)t * I, *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
+        const vec *xt = X + (size_t)(reverse ? W - 1 - t : t) * I, *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
         vec *act = acts + (size_t)t * G;
         int q = 0;
         for (; q + 8 <= G; q += 8) {
@@ -566,11 +568,16 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
             h[j] = act[3 * H + j] * tc[j];
         }
     }
-    /* head (dense + loss alpha + dense_back) */
-    const vec *hW = hs + (size_t)W * H;
+}
+
+/* The head: out = fw h + fb over K inputs, the loss (mean squared error over O), its gradients (gfw, gfb)
+ * and dh = fw^T dy (K), as head() and dense_back() of the scalar path. */
+static void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y, int O, int K, vec *gfw, vec *gfb,
+                       vec *dh, vec *out, vec *dy, vec *loss) {
+    const vec zero = {0};
     for (int o = 0; o < O; o++) {
         vec acc = zero;
-        for (int k = 0; k < H; k++) acc = vfma(fw[o * H + k], hW[k], acc);
+        for (int k = 0; k < K; k++) acc = vfma(fw[o * K + k], hW[k], acc);
         out[o] = acc + fb[o];
     }
     vec l2 = zero;
@@ -580,15 +587,26 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
         dy[o] = 2.0f * r / (float)O;
     }
     loss[0] = l2 / (float)O;
-    for (int k = 0; k < H; k++) dh[k] = zero;
+    for (int k = 0; k < K; k++) dh[k] = zero;
     for (int o = 0; o < O; o++) {
         vec d = dy[o];
-        for (int k = 0; k < H; k++) {
-            gfw[o * H + k] = vfma(d, hW[k], zero);
-            dh[k] = vfma(d, fw[o * H + k], dh[k]);
+        for (int k = 0; k < K; k++) {
+            gfw[o * K + k] = vfma(d, hW[k], zero);
+            dh[k] = vfma(d, fw[o * K + k], dh[k]);
         }
         gfb[o] = zero + d;
     }
+}
+
+/* Backpropagation through time of one core, from dh (H, overwritten) at its last step: its gradients g
+ * (gw_ih, gw_hh, gb_ih, gb_hh), as lstm_bwd. dc (H) and dgs (G x W) are scratch. */
+static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, int reverse, const lanes_core *st,
+                      vec *dh, vec *dc, vec *dgs) {
+    int G = 4 * H;
+    const vec *w_hh = p + (size_t)G * I;
+    vec *gw_ih = g, *gw_hh = gw_ih + (size_t)G * I, *gb_ih = gw_hh + (size_t)G * H, *gb_hh = gb_ih + G;
+    const vec *acts = st->acts, *cs = st->cs, *hs = st->hs, *tcs = st->tcs;
+    const vec zero = {0};
     /* backward through time: the gate derivatives of every step (dgs, G x W: gate q of step t at q * W + t, so
      * that the weight gradients below read each gate's W steps contiguously), dh_{t-1} = sum_q dg_q w_hh[q]
      * summed over q in the scalar path's order, eight k at a time */
@@ -653,7 +671,7 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
         for (int k = 0; k < I; k++) {
             a0 = a1 = a2 = a3 = zero;
             for (int t = W - 1; t >= 0; t--) {
-                vec x = X[(size_t)t * I + k];
+                vec x = X[(size_t)(reverse ? W - 1 - t : t) * I + k];
                 a0 = vfma(d0[t], x, a0);
                 a1 = vfma(d1[t], x, a1);
                 a2 = vfma(d2[t], x, a2);
@@ -699,6 +717,28 @@ static void lanes_step(lanes_ws *w, int I, int H, int W, int O) {
             gw_hh[(size_t)q * H + k] = zero + acc;
         }
     }
+}
+
+/* One step of a block: loss and gradients of every lane's window (w->x, w->y). LSTM: one core and a head
+ * on its last hidden state; BiLSTM: a forward and a reverse core, the head on both (as loss_grad). */
+static void lanes_step(lanes_ws *w, int bi, int I, int H, int W, int O) {
+    int G = 4 * H, np = G * I + G * H + 2 * G, K = bi ? 2 * H : H;
+    const vec *p = (const vec *)w->p, *X = (const vec *)w->x, *fw = p + (size_t)(bi + 1) * np, *fb = fw + (size_t)O * K;
+    vec *g = (vec *)w->g, *gfw = g + (size_t)(bi + 1) * np, *gfb = gfw + (size_t)O * K, *dh = (vec *)w->dh,
+        *hcat = (vec *)w->hcat;
+    lanes_core st[2];
+    for (int c = 0; c <= bi; c++) {
+        st[c].acts = (vec *)w->acts + (size_t)c * W * G;
+        st[c].cs = (vec *)w->cs + (size_t)c * (W + 1) * H;
+        st[c].hs = (vec *)w->hs + (size_t)c * (W + 1) * H;
+        st[c].tcs = (vec *)w->tcs + (size_t)c * W * H;
+        lanes_fwd(p + (size_t)c * np, X, I, H, W, c, (vec *)w->bsum, &st[c]);
+        for (int k = 0; k < H; k++) hcat[c * H + k] = st[c].hs[(size_t)W * H + k];
+    }
+    lanes_head(fw, fb, hcat, (const vec *)w->y, O, K, gfw, gfb, dh, (vec *)w->out, (vec *)w->dy, (vec *)w->loss);
+    for (int c = 0; c <= bi; c++)
+        lanes_bwd(p + (size_t)c * np, g + (size_t)c * np, X, I, H, W, c, &st[c], dh + (size_t)c * H, (vec *)w->dc,
+                  (vec *)w->dgs);
 }
 
 /* guard_step and adam of the scalar path, per lane; lanes with ok[l] == 0 keep their state. */
@@ -759,12 +799,12 @@ static void lanes_update(lanes_ws *w, int P, float lr, float b1, float b2, float
 /* n_steps iterations of the copies e0 .. min(e0 + LANES, E) - 1. A last block of fewer than LANES copies
  * fills its other lanes with copies of its first (computed, never written back: lanes are independent, so
  * the real copies' bits do not change). Returns 1 when out of memory. */
-static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, long step0, const float *data,
-                       const int64_t *starts, int n_steps, int I, int H, int W, int HZ, float lr, float b1,
-                       float b2, float eps, float *losses, float clip, int *bad) {
-    int O = HZ * I, G = 4 * H;
-    size_t n = (size_t)LANES * (4 * (size_t)P + (size_t)W * I + O + (size_t)W * G + 2 * (size_t)(W + 1) * H + W * H +
-                            G + H + H + (size_t)W * G + O + O + 3) + LANES;
+static int lanes_block(int bi, int e0, int E, int P, float *params, float *m, float *v, long step0,
+                       const float *data, const int64_t *starts, int n_steps, int I, int H, int W, int HZ, float lr,
+                       float b1, float b2, float eps, float *losses, float clip, int *bad) {
+    int O = HZ * I, G = 4 * H, C = bi + 1;     /* C: LSTM cores (2: BiLSTM) */
+    size_t n = (size_t)LANES * (4 * (size_t)P + (size_t)W * I + O + C * ((size_t)W * G + 2 * (size_t)(W + 1) * H +
+                                (size_t)W * H) + G + H + 2 * (size_t)C * H + (size_t)W * G + O + O + 3) + LANES;
     float *buf = NULL;
     if (posix_memalign((void **)&buf, 64, sizeof(float) * n)) return 1;
     lanes_ws w;
@@ -775,13 +815,14 @@ static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, 
     w.x = w.g + (size_t)P * LANES;
     w.y = w.x + (size_t)W * I * LANES;
     w.acts = w.y + (size_t)O * LANES;
-    w.cs = w.acts + (size_t)W * G * LANES;
-    w.hs = w.cs + (size_t)(W + 1) * H * LANES;
-    w.tcs = w.hs + (size_t)(W + 1) * H * LANES;
-    w.bsum = w.tcs + (size_t)W * H * LANES;
+    w.cs = w.acts + (size_t)C * W * G * LANES;
+    w.hs = w.cs + (size_t)C * (W + 1) * H * LANES;
+    w.tcs = w.hs + (size_t)C * (W + 1) * H * LANES;
+    w.bsum = w.tcs + (size_t)C * W * H * LANES;
     w.dc = w.bsum + (size_t)G * LANES;
     w.dh = w.dc + (size_t)H * LANES;
-    w.dgs = w.dh + (size_t)H * LANES;
+    w.hcat = w.dh + (size_t)C * H * LANES;
+    w.dgs = w.hcat + (size_t)C * H * LANES;
     w.out = w.dgs + (size_t)W * G * LANES;
     w.dy = w.out + (size_t)O * LANES;
     w.loss = w.dy + (size_t)O * LANES;
@@ -806,7 +847,7 @@ static int lanes_block(int e0, int E, int P, float *params, float *m, float *v, 
             for (int k = 0; k < W * I; k++) w.x[(size_t)k * LANES + l] = x[k];
             for (int k = 0; k < O; k++) w.y[(size_t)k * LANES + l] = x[(size_t)W * I + k];
         }
-        lanes_step(&w, I, H, W, O);
+        lanes_step(&w, bi, I, H, W, O);
         for (int l = 0; l < nl; l++) losses[(size_t)s * E + e0 + l] = w.loss[l];
         lanes_update(&w, P, lr, b1, b2, eps, step0 + s + 1, clip, bad ? badl : NULL);
     }
@@ -830,21 +871,22 @@ int rlstm_train(int arch, int E, int P, float *params, float *m, float *v, long 
     size_t buf_size = 64 * 2 + 256 * 4 + (H + 2 * I + 2) * 4 * H + 2 * (W * 4 * H + 3 * (W + 1) * H + W * I) +
                       4 * H + 1024;
     int failed = 0;
-    /* LSTM: blocks of LANES copies across SIMD lanes; the remaining E % LANES copies in one more block when
+    /* LSTM, BiLSTM: blocks of LANES copies across SIMD lanes; the remaining E % LANES copies in one more block when
      * they are at least LANES_MIN (a block costs about as much as three copies alone: 8 lanes, AVX2),
      * else one by one below */
 #ifdef RLSTM_NO_LANES   /* the copy-by-copy path only (for measurements) */
     int n_blocks = 0, e_rest = 0;
 #else
-    int n_blocks = arch == LSTM ? E / LANES : 0;
-    if (arch == LSTM && E % LANES >= LANES_MIN) n_blocks++;
+    int lanes = arch == LSTM || arch == BILSTM;
+    int n_blocks = lanes ? E / LANES : 0;
+    if (lanes && E % LANES >= LANES_MIN) n_blocks++;
     int e_rest = n_blocks * LANES < E ? n_blocks * LANES : E;
 #endif
 #pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)
     for (int b = 0; b < n_blocks; b++) {
         FLUSH_DENORMALS();
-        if (lanes_block(b * LANES, E, P, params, m, v, step0, data, starts, n_steps, I, H, W, HZ, lr, b1, b2, eps,
-                        losses, clip, bad))
+        if (lanes_block(arch == BILSTM, b * LANES, E, P, params, m, v, step0, data, starts, n_steps, I, H, W, HZ, lr,
+                        b1, b2, eps, losses, clip, bad))
             failed = 1;
     }
 #pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)

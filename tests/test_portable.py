@@ -53,11 +53,14 @@ def test_portable_results_do_not_depend_on_the_thread_count():
 
 
 @needs_native
-@pytest.mark.parametrize("n_features, horizon, clip, hidden, E",
-                         [(3, 2, 0.0, 16, 19), (4, 2, 0.05, 16, 19), (7, 9, 0.0, 16, 19), (3, 2, 0.0, 9, 19),
-                          (4, 3, 0.05, 5, 19), (4, 2, 0.05, 16, 5), (3, 2, 0.0, 16, 7)])
-def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, clip, hidden, E):
-    """LSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c, lanes_*);
+@pytest.mark.parametrize("arch, n_features, horizon, clip, hidden, E",
+                         [("lstm", 3, 2, 0.0, 16, 19), ("lstm", 4, 2, 0.05, 16, 19), ("lstm", 7, 9, 0.0, 16, 19),
+                          ("lstm", 3, 2, 0.0, 9, 19), ("lstm", 4, 3, 0.05, 5, 19), ("lstm", 4, 2, 0.05, 16, 5),
+                          ("lstm", 3, 2, 0.0, 16, 7), ("bilstm", 3, 2, 0.0, 16, 19), ("bilstm", 4, 3, 0.05, 5, 19),
+                          ("bilstm", 3, 2, 0.0, 16, 7)])
+def test_lstm_copies_across_simd_lanes_equal_copies_alone(arch, n_features, horizon, clip, hidden, E):
+    """LSTM and BiLSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c,
+    lanes_*; a BiLSTM is a forward and a reverse core and one head);
     a last block of fewer copies fills its spare lanes, or (fewer than LANES_MIN) they run copy by copy.
     Portable: a copy in a block gives the bits of the same copy trained alone, guards included (copy 3 sees
     a NaN window: flagged, frozen; the others unaffected). Odd hidden sizes take the kernel's remainder
@@ -68,12 +71,12 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, c
     data[ROWS + 5] = np.nan                    # rows past ROWS: only copy 3's windows
     starts = (np.arange(n * E, dtype=np.int64).reshape(n, E) * 7919) % (ROWS - 15 - horizon)
     starts[:, 3] = ROWS
-    group = models.build("lstm", E, seeds=range(E), n_features=n_features, horizon=horizon, hidden=hidden)
+    group = models.build(arch, E, seeds=range(E), n_features=n_features, horizon=horizon, hidden=hidden)
     opt = fast.FlatAdam(group.flat)
     bad = np.zeros(E, np.int32)
     losses = native.train(group, opt, data, starts, 2, clip, bad, build="portable")
     for e in sorted({0, 3, min(15, E - 1), min(16, E - 1), E - 1}):
-        alone = models.build("lstm", 1, seeds=[e], n_features=n_features, horizon=horizon, hidden=hidden)
+        alone = models.build(arch, 1, seeds=[e], n_features=n_features, horizon=horizon, hidden=hidden)
         o1, b1 = fast.FlatAdam(alone.flat), np.zeros(1, np.int32)
         la = native.train(alone, o1, data, starts[:, [e]].copy(), 2, clip, b1, build="portable")
         assert np.array_equal(la[:, 0], losses[:, e], equal_nan=True)
@@ -82,7 +85,7 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(n_features, horizon, c
     assert np.isnan(losses[:, 3]).all() and np.isfinite(losses[:, np.arange(E) != 3]).all()
     assert bad[3] == (clip > 0) and bad.sum() == bad[3]
     if clip > 0:                                 # guarded: copy 3 kept its initial weights
-        init = models.build("lstm", 1, seeds=[3], n_features=n_features, horizon=horizon, hidden=hidden)
+        init = models.build(arch, 1, seeds=[3], n_features=n_features, horizon=horizon, hidden=hidden)
         assert np.array_equal(group.flat.detach().numpy()[3], init.flat.detach().numpy()[0])
 
 if __name__ == "__main__":

@@ -68,7 +68,7 @@ class OnlineMixture:
     def combine_weights(self, err2, traj_id, t) -> np.ndarray:
         """Weights (K, R, N, H) from squared errors ``err2`` (K, R, N, H), NaN where the target is
         unknown, of the rows ``(traj_id, t)``: each row sees only errors whose target was reported by t."""
-        from scipy.signal import lfilter     # here: scipy.signal takes ~1.2 s to import
+        from scipy.signal import lfilter  # here: scipy.signal takes ~1.2 s to import
 
         K, R, N, H = err2.shape
         prior = np.ones((K, H)) if self.val_mse is None else self.val_mse[:, :H]
