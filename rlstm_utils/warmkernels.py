@@ -199,16 +199,19 @@ def main() -> int:
         return 1
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)          # kernels are reaped as they exit
     print(READY, flush=True)
-    for line in sys.stdin:
-        request = json.loads(line)
-        try:
-            pid = os.fork()
-        except OSError as exc:
-            print(json.dumps({"error": str(exc)}), flush=True)
-            continue
-        if pid == 0:
-            _kernel(request)
-        print(json.dumps({"pid": pid}), flush=True)
+    try:
+        for line in sys.stdin:
+            request = json.loads(line)
+            try:
+                pid = os.fork()
+            except OSError as exc:
+                print(json.dumps({"error": str(exc)}), flush=True)
+                continue
+            if pid == 0:
+                _kernel(request)
+            print(json.dumps({"pid": pid}), flush=True)
+    except KeyboardInterrupt:                              # Ctrl-C on the report reaches its whole group
+        return 130
     return 0
 
 
