@@ -21,12 +21,10 @@ def to_ecef(lat, lon, alt):
 
 
 def _rotation(lat0, lon0):
+    """The ENU axes at (lat0, lon0) in ECEF, one tuple of components each: ``east``, ``north``, ``up``."""
     la, lo = np.radians(lat0), np.radians(lon0)
     sl, cl, so, co = np.sin(la), np.cos(la), np.sin(lo), np.cos(lo)
-    east = np.stack([-so, co, np.zeros_like(so)], -1)
-    north = np.stack([-sl * co, -sl * so, cl], -1)
-    up = np.stack([cl * co, cl * so, sl], -1)
-    return east, north, up
+    return (-so, co, np.zeros_like(so)), (-sl * co, -sl * so, cl), (cl * co, cl * so, sl)
 
 
 def geodetic_to_enu(lat, lon, alt, lat0, lon0, alt0):
@@ -36,17 +34,22 @@ def geodetic_to_enu(lat, lon, alt, lat0, lon0, alt0):
     >>> round(float(n), 1), round(float(e), 3)
     (111.2, 0.0)
     """
-    d = np.stack(to_ecef(lat, lon, alt), -1) - np.stack(to_ecef(lat0, lon0, alt0), -1)
-    east, north, up = _rotation(np.asarray(lat0, float), np.asarray(lon0, float))
-    return (d * east).sum(-1), (d * north).sum(-1), (d * up).sum(-1)
+    x, y, z = to_ecef(lat, lon, alt)
+    x0, y0, z0 = to_ecef(lat0, lon0, alt0)
+    d = (x - x0, y - y0, z - z0)
+    # each axis' dot product written out as NumPy sums a last axis of three, from +0 (the same bits,
+    # the sign of a zero included), without building (..., 3) arrays
+    return tuple(((0.0 + d[0] * a[0]) + d[1] * a[1]) + d[2] * a[2]
+                 for a in _rotation(np.asarray(lat0, float), np.asarray(lon0, float)))
 
 
 def enu_to_geodetic(e, n, u, lat0, lon0, alt0):
     """Inverse of :func:`geodetic_to_enu`."""
     east, north, up = _rotation(np.asarray(lat0, float), np.asarray(lon0, float))
-    e, n, u = (np.asarray(v, float)[..., None] for v in (e, n, u))
-    ecef = np.stack(to_ecef(lat0, lon0, alt0), -1) + e * east + n * north + u * up
-    lon, lat, alt = _FROM_ECEF.transform(*np.broadcast_arrays(ecef[..., 0], ecef[..., 1], ecef[..., 2]))
+    e, n, u = (np.asarray(v, float) for v in (e, n, u))
+    origin = to_ecef(lat0, lon0, alt0)
+    ecef = [((origin[c] + e * east[c]) + n * north[c]) + u * up[c] for c in range(3)]
+    lon, lat, alt = _FROM_ECEF.transform(*np.broadcast_arrays(*ecef))
     return np.asarray(lat), np.asarray(lon), np.asarray(alt)
 
 
