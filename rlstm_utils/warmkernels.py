@@ -26,6 +26,7 @@ import importlib
 import json
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -116,7 +117,7 @@ class WarmKernelManager(AsyncKernelManager):
 
     async def _async_launch_kernel(self, kernel_cmd: list, **kw) -> None:
         zygote = WarmKernelManager.zygote
-        if zygote is None or "-f" not in kernel_cmd:
+        if zygote is None or not _is_this_ipykernel(kernel_cmd):
             return await super()._async_launch_kernel(kernel_cmd, **kw)
         # kernel_cmd: python -m ipykernel_launcher -f <connection file> [extra arguments]
         argv = kernel_cmd[kernel_cmd.index("-f"):]
@@ -136,6 +137,18 @@ class WarmKernelManager(AsyncKernelManager):
         # ERROR. After the last cell nothing runs, and a kernel that does not stop is killed anyway.
         if not self.shutting_down:
             await super()._async_interrupt_kernel()
+
+
+def _is_this_ipykernel(cmd: list) -> bool:
+    """``cmd`` starts ipykernel in this interpreter (what the zygote can fork), not another kernel:
+    ``python [-X...] -m ipykernel_launcher -f <file> ...`` (ipykernel's spec adds -Xfrozen_modules=off,
+    which only matters to debuggers)."""
+    exe = shutil.which(cmd[0]) if cmd else None
+    if exe is None or os.path.realpath(exe) != os.path.realpath(sys.executable) or "-m" not in cmd:
+        return False
+    m = cmd.index("-m")
+    return (all(a.startswith("-X") for a in cmd[1:m]) and cmd[m + 1:m + 2] == ["ipykernel_launcher"]
+            and "-f" in cmd[m:])
 
 
 @contextlib.contextmanager
