@@ -94,7 +94,7 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
         pm.execute_notebook(path, target, parameters=given,
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
                             extra_arguments=["--IPKernelApp.log_level=ERROR"],
-                            **({"kernel_manager_class": WarmKernelManager} if WarmKernelManager.zygote else {}))
+                            kernel_manager_class=WarmKernelManager)   # as usual without a zygote
     except pm.PapermillExecutionError as exc:
         raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
                           f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"

@@ -118,6 +118,7 @@ class WarmKernelManager(AsyncKernelManager):
     """``AsyncKernelManager`` whose kernels are forked from ``WarmKernelManager.zygote`` when one is set."""
 
     zygote: Zygote | None = None
+    forked = False                          # this manager's kernel came from the zygote
 
     async def _async_launch_kernel(self, kernel_cmd: list, **kw) -> None:
         zygote = WarmKernelManager.zygote
@@ -133,13 +134,14 @@ class WarmKernelManager(AsyncKernelManager):
         prov = self.provisioner
         prov.process, prov.pid, prov.pgid = ForkedProcess(pid), pid, None
         prov.cwd = kw.get("cwd") or os.getcwd()
+        self.forked = True
         self._reconcile_connection_info(prov.connection_info)
 
     async def _async_interrupt_kernel(self) -> None:
         # jupyter_client interrupts every kernel before asking it to shut down; a forked kernel starts
         # fast enough to still be answering papermill's last messages then, and logs the SIGINT as an
         # ERROR. After the last cell nothing runs, and a kernel that does not stop is killed anyway.
-        if not self.shutting_down:
+        if not (self.forked and self.shutting_down):
             await super()._async_interrupt_kernel()
 
 

@@ -169,8 +169,10 @@ class AlertConfig:
     close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
 
 
-FIELDS = ("t", "a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m",
-          "predicted_vertical_m", "predictor", "state")
+# an alert record: its time, what the alert carries from its latest conflict, its state (then its id)
+CARRIED = ("a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m", "predicted_vertical_m",
+           "predictor")
+FIELDS = ("t", *CARRIED, "state")
 
 
 class AlertBook:
@@ -184,7 +186,7 @@ class AlertBook:
         self.written: list[dict] = []     # every record emitted (kept for callers and tests)
 
     def _emit(self, alert: dict, state: str, t: float) -> dict:
-        rec = {"t": iso(t), **{k: alert[k] for k in FIELDS[1:-1]}, "state": state, "id": alert["id"]}
+        rec = {"t": iso(t), **{k: alert[k] for k in CARRIED}, "state": state, "id": alert["id"]}
         self.written.append(rec)
         if self.out is not None:
             self.out.write(json.dumps(rec) + "\n")
