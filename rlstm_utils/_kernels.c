@@ -440,7 +440,7 @@ typedef struct {
     float *p, *m, *v, *g;                   /* P x LANES */
     float *x, *y;                           /* window inputs W x I x LANES, targets O x LANES */
     float *acts, *cs, *hs, *tcs;            /* saved forward state, x LANES */
-    float *bsum, *dc, *dh, *hcat, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: G x W gate derivatives */
+    float *dc, *dh, *hcat, *dgs, *out, *dy, *loss, *ss, *scale; /* scratch; dgs: W x G gate derivatives */
     int *ok;
 } lanes_ws;
 
@@ -515,6 +515,9 @@ static inline vec v_tanh(vec x) {
     return vfma(zero + 2.0f, 1.0f / (1.0f + v_exp(-2.0f * x)), zero - 1.0f);
 }
 
+/* lanes_step's parts are inlined into it, so that a shape given as constants there unrolls them */
+#define INLINE inline __attribute__((always_inline))
+
 /* a[r] += sum_k w[r * K + k] v[k], r = 0..7: eight rows of one weight matrix, each v[k] loaded once
  * (inlined, so a[] lives in registers) */
 static inline void rows8(vec *restrict a, const vec *restrict w, int K, const vec *restrict v) {
@@ -531,30 +534,39 @@ typedef struct {
 } lanes_core;
 
 /* One LSTM core over the window (reverse: read backwards, as lstm_fwd); p: its w_ih, w_hh, b_ih, b_hh. */
-static void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, int reverse, vec *bsum, lanes_core *st) {
+static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, int reverse, lanes_core *st) {
     int G = 4 * H;
     const vec *w_ih = p, *w_hh = w_ih + (size_t)G * I, *b_ih = w_hh + (size_t)G * H, *b_hh = b_ih + G;
     vec *acts = st->acts, *cs = st->cs, *hs = st->hs, *tcs = st->tcs;
     const vec zero = {0};
-    for (int k = 0; k < G; k++) bsum[k] = b_ih[k] + b_hh[k];
     for (int k = 0; k < H; k++) cs[k] = hs[k] = zero;
-    /* forward: a = (b_ih + b_hh) + sum_k w_ih x_k + sum_k w_hh h_k, in the scalar path's order;
-     * eight gates at a time, so each x_k / h_k loaded serves eight products */
+    /* the inputs' part of every step's pre-activations first, a = (b_ih + b_hh) + sum_k w_ih x_k, gate by gate
+     * over the W steps (a gate's weights stay in registers), into acts */
+    for (int q = 0; q < G; q++) {
+        const vec *wi = w_ih + (size_t)q * I;
+        vec b = b_ih[q] + b_hh[q];
+        for (int t = 0; t < W; t++) {
+            const vec *xt = X + (size_t)(reverse ? W - 1 - t : t) * I;
+            vec acc = b;
+            for (int k = 0; k < I; k++) acc = vfma(wi[k], xt[k], acc);
+            acts[(size_t)t * G + q] = acc;
+        }
+    }
+    /* then the recurrence: a += sum_k w_hh h_k, in the scalar path's order; eight gates at a time, so each h_k
+     * loaded serves eight products */
     for (int t = 0; t < W; t++) {
-        const vec *xt = X + (size_t)(reverse ? W - 1 - t : t) * I, *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
+        const vec *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
         vec *act = acts + (size_t)t * G;
         int q = 0;
         for (; q + 8 <= G; q += 8) {
-            const vec *wi = w_ih + (size_t)q * I, *wh = w_hh + (size_t)q * H;
+            const vec *wh = w_hh + (size_t)q * H;
             vec a[8];
-            for (int r = 0; r < 8; r++) a[r] = bsum[q + r];
-            rows8(a, wi, I, xt);
+            for (int r = 0; r < 8; r++) a[r] = act[q + r];
             rows8(a, wh, H, hp);
             for (int r = 0; r < 8; r++) act[q + r] = a[r];
         }
         for (; q < G; q++) {                    /* G = 4H: the rest when H is odd */
-            vec acc = bsum[q];
-            for (int k = 0; k < I; k++) acc = vfma(w_ih[(size_t)q * I + k], xt[k], acc);
+            vec acc = act[q];
             for (int k = 0; k < H; k++) acc = vfma(w_hh[(size_t)q * H + k], hp[k], acc);
             act[q] = acc;
         }
@@ -572,8 +584,8 @@ static void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, int rever
 
 /* The head: out = fw h + fb over K inputs, the loss (mean squared error over O), its gradients (gfw, gfb)
  * and dh = fw^T dy (K), as head() and dense_back() of the scalar path. */
-static void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y, int O, int K, vec *gfw, vec *gfb,
-                       vec *dh, vec *out, vec *dy, vec *loss) {
+static INLINE void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y, int O, int K, vec *gfw, vec *gfb,
+                              vec *dh, vec *out, vec *dy, vec *loss) {
     const vec zero = {0};
     for (int o = 0; o < O; o++) {
         vec acc = zero;
@@ -599,16 +611,16 @@ static void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y
 }
 
 /* Backpropagation through time of one core, from dh (H, overwritten) at its last step: its gradients g
- * (gw_ih, gw_hh, gb_ih, gb_hh), as lstm_bwd. dc (H) and dgs (G x W) are scratch. */
-static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, int reverse, const lanes_core *st,
-                      vec *dh, vec *dc, vec *dgs) {
+ * (gw_ih, gw_hh, gb_ih, gb_hh), as lstm_bwd. dc (H) and dgs (W x G) are scratch. */
+static INLINE void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, int reverse, const lanes_core *st,
+                             vec *dh, vec *dc, vec *dgs) {
     int G = 4 * H;
     const vec *w_hh = p + (size_t)G * I;
     vec *gw_ih = g, *gw_hh = gw_ih + (size_t)G * I, *gb_ih = gw_hh + (size_t)G * H, *gb_hh = gb_ih + G;
     const vec *acts = st->acts, *cs = st->cs, *hs = st->hs, *tcs = st->tcs;
     const vec zero = {0};
-    /* backward through time: the gate derivatives of every step (dgs, G x W: gate q of step t at q * W + t, so
-     * that the weight gradients below read each gate's W steps contiguously), dh_{t-1} = sum_q dg_q w_hh[q]
+    /* backward through time: the gate derivatives of every step (dgs, W x G: gate q of step t at t * G + q, so
+     * that each step's are written and read contiguously), dh_{t-1} = sum_q dg_q w_hh[q]
      * summed over q in the scalar path's order, eight k at a time */
     for (int k = 0; k < H; k++) dc[k] = zero;
     for (int t = W - 1; t >= 0; t--) {
@@ -616,10 +628,10 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
         for (int j = 0; j < H; j++) {
             vec ai = a[j], af = a[H + j], ag = a[2 * H + j], ao = a[3 * H + j], tcj = tc[j], dhj = dh[j];
             vec dcj = dc[j] + dhj * ao * (1.0f - tcj * tcj);
-            dgs[(size_t)(3 * H + j) * W + t] = dhj * tcj * ao * (1.0f - ao);
-            dgs[(size_t)j * W + t] = dcj * ag * ai * (1.0f - ai);
-            dgs[(size_t)(H + j) * W + t] = dcj * cp[j] * af * (1.0f - af);
-            dgs[(size_t)(2 * H + j) * W + t] = dcj * ai * (1.0f - ag * ag);
+            dgs[(size_t)t * G + 3 * H + j] = dhj * tcj * ao * (1.0f - ao);
+            dgs[(size_t)t * G + j] = dcj * ag * ai * (1.0f - ai);
+            dgs[(size_t)t * G + H + j] = dcj * cp[j] * af * (1.0f - af);
+            dgs[(size_t)t * G + 2 * H + j] = dcj * ai * (1.0f - ag * ag);
             dc[j] = dcj * af;
         }
         if (t == 0) break;                      /* dh_{-1} is not needed */
@@ -627,7 +639,7 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
         for (; k + 8 <= H; k += 8) {
             vec a0 = zero, a1 = zero, a2 = zero, a3 = zero, a4 = zero, a5 = zero, a6 = zero, a7 = zero;
             for (int q = 0; q < G; q++) {
-                vec d = dgs[(size_t)q * W + t];
+                vec d = dgs[(size_t)t * G + q];
                 const vec *wq = w_hh + (size_t)q * H + k;
                 a0 = vfma(d, wq[0], a0);
                 a1 = vfma(d, wq[1], a1);
@@ -649,20 +661,20 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
         }
         for (; k < H; k++) {
             vec acc = zero;
-            for (int q = 0; q < G; q++) acc = vfma(dgs[(size_t)q * W + t], w_hh[(size_t)q * H + k], acc);
+            for (int q = 0; q < G; q++) acc = vfma(dgs[(size_t)t * G + q], w_hh[(size_t)q * H + k], acc);
             dh[k] = acc;
         }
     }
     /* weight gradients: sums over t = W-1 .. 0 (the scalar path's order), in registers */
     int q0 = 0;
     for (; q0 + 4 <= G; q0 += 4) {               /* biases and input weights: four gates at a time */
-        const vec *d0 = dgs + (size_t)q0 * W, *d1 = d0 + W, *d2 = d1 + W, *d3 = d2 + W;
+        const vec *d0 = dgs + q0, *d1 = d0 + 1, *d2 = d1 + 1, *d3 = d2 + 1;
         vec a0 = zero, a1 = zero, a2 = zero, a3 = zero;
         for (int t = W - 1; t >= 0; t--) {
-            a0 += d0[t];
-            a1 += d1[t];
-            a2 += d2[t];
-            a3 += d3[t];
+            a0 += d0[(size_t)t * G];
+            a1 += d1[(size_t)t * G];
+            a2 += d2[(size_t)t * G];
+            a3 += d3[(size_t)t * G];
         }
         gb_ih[q0] = gb_hh[q0] = zero + a0;
         gb_ih[q0 + 1] = gb_hh[q0 + 1] = zero + a1;
@@ -672,10 +684,10 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
             a0 = a1 = a2 = a3 = zero;
             for (int t = W - 1; t >= 0; t--) {
                 vec x = X[(size_t)(reverse ? W - 1 - t : t) * I + k];
-                a0 = vfma(d0[t], x, a0);
-                a1 = vfma(d1[t], x, a1);
-                a2 = vfma(d2[t], x, a2);
-                a3 = vfma(d3[t], x, a3);
+                a0 = vfma(d0[(size_t)t * G], x, a0);
+                a1 = vfma(d1[(size_t)t * G], x, a1);
+                a2 = vfma(d2[(size_t)t * G], x, a2);
+                a3 = vfma(d3[(size_t)t * G], x, a3);
             }
             gw_ih[(size_t)q0 * I + k] = zero + a0;
             gw_ih[(size_t)(q0 + 1) * I + k] = zero + a1;
@@ -684,13 +696,13 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
         }
     }
     for (int q = 0; q < G; q++) {
-        const vec *d = dgs + (size_t)q * W;
+        const vec *d = dgs + q;
         vec acc;
         int k = 0;
         for (; k + 8 <= H; k += 8) {
             vec a0 = zero, a1 = zero, a2 = zero, a3 = zero, a4 = zero, a5 = zero, a6 = zero, a7 = zero;
             for (int t = W - 1; t >= 0; t--) {
-                vec dt = d[t];
+                vec dt = d[(size_t)t * G];
                 const vec *ht = hs + (size_t)t * H + k;
                 a0 = vfma(dt, ht[0], a0);
                 a1 = vfma(dt, ht[1], a1);
@@ -713,7 +725,7 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
         }
         for (; k < H; k++) {
             acc = zero;
-            for (int t = W - 1; t >= 0; t--) acc = vfma(d[t], hs[(size_t)t * H + k], acc);
+            for (int t = W - 1; t >= 0; t--) acc = vfma(d[(size_t)t * G], hs[(size_t)t * H + k], acc);
             gw_hh[(size_t)q * H + k] = zero + acc;
         }
     }
@@ -721,7 +733,7 @@ static void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, i
 
 /* One step of a block: loss and gradients of every lane's window (w->x, w->y). LSTM: one core and a head
  * on its last hidden state; BiLSTM: a forward and a reverse core, the head on both (as loss_grad). */
-static void lanes_step(lanes_ws *w, int bi, int I, int H, int W, int O) {
+static INLINE void lanes_step_shape(lanes_ws *w, int bi, int I, int H, int W, int O) {
     int G = 4 * H, np = G * I + G * H + 2 * G, K = bi ? 2 * H : H;
     const vec *p = (const vec *)w->p, *X = (const vec *)w->x, *fw = p + (size_t)(bi + 1) * np, *fb = fw + (size_t)O * K;
     vec *g = (vec *)w->g, *gfw = g + (size_t)(bi + 1) * np, *gfb = gfw + (size_t)O * K, *dh = (vec *)w->dh,
@@ -732,13 +744,33 @@ static void lanes_step(lanes_ws *w, int bi, int I, int H, int W, int O) {
         st[c].cs = (vec *)w->cs + (size_t)c * (W + 1) * H;
         st[c].hs = (vec *)w->hs + (size_t)c * (W + 1) * H;
         st[c].tcs = (vec *)w->tcs + (size_t)c * W * H;
-        lanes_fwd(p + (size_t)c * np, X, I, H, W, c, (vec *)w->bsum, &st[c]);
+        lanes_fwd(p + (size_t)c * np, X, I, H, W, c, &st[c]);
         for (int k = 0; k < H; k++) hcat[c * H + k] = st[c].hs[(size_t)W * H + k];
     }
     lanes_head(fw, fb, hcat, (const vec *)w->y, O, K, gfw, gfb, dh, (vec *)w->out, (vec *)w->dy, (vec *)w->loss);
     for (int c = 0; c <= bi; c++)
         lanes_bwd(p + (size_t)c * np, g + (size_t)c * np, X, I, H, W, c, &st[c], dh + (size_t)c * H, (vec *)w->dc,
                   (vec *)w->dgs);
+}
+
+/* One step of a block. The shapes the project trains (hidden 16, windows of 15 points and 2 to predict, 3, 4
+ * or 7 inputs: RLSTM, its time-aware and residual variants; LSTM or BiLSTM) are compiled with their sizes as
+ * constants, so that the compiler unrolls the loops over them: the same operations in the same order, a few
+ * per cent faster. Any other shape runs the general code. */
+static void lanes_step(lanes_ws *w, int bi, int I, int H, int W, int O) {
+#define SHAPE(I_)                                                                                                \
+    if (I == I_ && H == 16 && W == 15 && O == 2 * I_) {                                                          \
+        if (bi)                                                                                                  \
+            lanes_step_shape(w, 1, I_, 16, 15, 2 * I_);                                                          \
+        else                                                                                                     \
+            lanes_step_shape(w, 0, I_, 16, 15, 2 * I_);                                                          \
+        return;                                                                                                  \
+    }
+    SHAPE(3)
+    SHAPE(4)
+    SHAPE(7)
+#undef SHAPE
+    lanes_step_shape(w, bi, I, H, W, O);
 }
 
 /* guard_step and adam of the scalar path, per lane; lanes with ok[l] == 0 keep their state. */
@@ -804,7 +836,7 @@ static int lanes_block(int bi, int e0, int E, int P, float *params, float *m, fl
                        float b1, float b2, float eps, float *losses, float clip, int *bad) {
     int O = HZ * I, G = 4 * H, C = bi + 1;     /* C: LSTM cores (2: BiLSTM) */
     size_t n = (size_t)LANES * (4 * (size_t)P + (size_t)W * I + O + C * ((size_t)W * G + 2 * (size_t)(W + 1) * H +
-                                (size_t)W * H) + G + H + 2 * (size_t)C * H + (size_t)W * G + O + O + 3) + LANES;
+                                (size_t)W * H) + H + 2 * (size_t)C * H + (size_t)W * G + O + O + 3) + LANES;
     float *buf = NULL;
     if (posix_memalign((void **)&buf, 64, sizeof(float) * n)) return 1;
     lanes_ws w;
@@ -818,8 +850,7 @@ static int lanes_block(int bi, int e0, int E, int P, float *params, float *m, fl
     w.cs = w.acts + (size_t)C * W * G * LANES;
     w.hs = w.cs + (size_t)C * (W + 1) * H * LANES;
     w.tcs = w.hs + (size_t)C * (W + 1) * H * LANES;
-    w.bsum = w.tcs + (size_t)C * W * H * LANES;
-    w.dc = w.bsum + (size_t)G * LANES;
+    w.dc = w.tcs + (size_t)C * W * H * LANES;
     w.dh = w.dc + (size_t)H * LANES;
     w.hcat = w.dh + (size_t)C * H * LANES;
     w.dgs = w.hcat + (size_t)C * H * LANES;

@@ -57,14 +57,15 @@ def test_portable_results_do_not_depend_on_the_thread_count():
                          [("lstm", 3, 2, 0.0, 16, 19), ("lstm", 4, 2, 0.05, 16, 19), ("lstm", 7, 9, 0.0, 16, 19),
                           ("lstm", 3, 2, 0.0, 9, 19), ("lstm", 4, 3, 0.05, 5, 19), ("lstm", 4, 2, 0.05, 16, 5),
                           ("lstm", 3, 2, 0.0, 16, 7), ("bilstm", 3, 2, 0.0, 16, 19), ("bilstm", 4, 3, 0.05, 5, 19),
-                          ("bilstm", 3, 2, 0.0, 16, 7)])
+                          ("bilstm", 3, 2, 0.0, 16, 7), ("lstm", 7, 2, 0.0, 16, 19), ("bilstm", 7, 2, 0.05, 16, 19)])
 def test_lstm_copies_across_simd_lanes_equal_copies_alone(arch, n_features, horizon, clip, hidden, E):
     """LSTM and BiLSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c,
     lanes_*; a BiLSTM is a forward and a reverse core and one head);
     a last block of fewer copies fills its spare lanes, or (fewer than LANES_MIN) they run copy by copy.
     Portable: a copy in a block gives the bits of the same copy trained alone, guards included (copy 3 sees
     a NaN window: flagged, frozen; the others unaffected). Odd hidden sizes take the kernel's remainder
-    loops; E = 19, 7 and 5 take every kind of last block on 4, 8 and 16 lanes."""
+    loops; E = 19, 7 and 5 take every kind of last block on 4, 8 and 16 lanes. Hidden 16 with horizon 2 and 3,
+    4 or 7 inputs are the shapes lanes_step compiles with constant sizes; the others take its general code."""
     n = 30
     data = _data(n_features)
     data = np.concatenate([data, data[:30]])
