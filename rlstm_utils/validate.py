@@ -147,7 +147,7 @@ def _option_rules() -> dict:
             "speed": _pos("a number > 0 (left out: as fast as possible)", special=_GIVEN),
             "reconnect": _int(0), "backoff": Rule("float", "a number of seconds >= 0", lo=0),
             "duration": _pos("a number of seconds > 0 (left out: to the end)", special=_GIVEN),
-            "status_every": _pos("a number of seconds > 0"), "grid_m": _pos("a number of metres > 0"),
+            "status_every": Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0), "grid_m": _pos("a number of metres > 0"),
             "expire": _pos("a number of seconds > 0"), "min_h": _pos("a number of metres > 0"),
             "min_v": _pos("a number of metres > 0"),
             "level": Rule("float", "a number >= 0 and < 1 (0: no error radius)", lo=0, hi=0.999999),

@@ -11,7 +11,7 @@ import pytest
 
 from rlstm_utils.cli import main
 from rlstm_utils.errors import FeedError
-from rlstm_utils.surveillance import cli, feed, sbs, scenario
+from rlstm_utils.surveillance import cli, feed, predict, sbs, scenario
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
 
@@ -188,3 +188,49 @@ def test_parser_fuzz_never_raises():
     for line in lines:
         service.step(line)
     service.finish()
+
+
+def test_saved_radii_are_reused_only_for_what_they_were_calibrated_for(tmp_path, monkeypatch, caplog):
+    """--calibration's file is read back for the same predictor, settings, level and calibration flights;
+    any difference (a motion model fitted to other settings, another level) recalibrates, with a warning."""
+    path, calls = tmp_path / "radius.json", []
+    real = cli.calibrate
+
+    def counting(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(cli, "calibrate", counting)
+    first = cli.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3)
+    assert len(calls) == 1 and json.loads(path.read_text())["calibrated_for"]["predictor"]["params"] == {"m": 4}
+    assert cli.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3) == first and len(calls) == 1
+    with caplog.at_level("WARNING"):
+        other = cli.radius_for(predict.motion("cv", m=8), 0.5, path, n_trajectories=3)
+    assert len(calls) == 2 and "recalibrating cv at 0.5" in caplog.text and other != first
+    cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=3)
+    cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=4)
+    assert len(calls) == 4
+
+
+def test_describe_tells_networks_apart_by_their_weights():
+    from rlstm_utils import models
+
+    class Net:
+        name = "net"
+
+        def __init__(self, seed):
+            self.model = models.build("lstm", 1, seeds=[seed])
+
+    a, b = predict.describe(Net(0)), predict.describe(Net(1))
+    assert a == predict.describe(Net(0)) and a["weights"] != b["weights"]
+    adapter = predict.describe(predict.LearnedAdapter(Net(0), repeat=0))
+    assert adapter["predictor"] == a and adapter["repeat"] == 0
+
+
+def test_status_every_takes_zero_and_refuses_negatives(world, capsys):
+    """--status-every 0 turns the periodic status lines off (as chapter 7's runs do); a negative is an error."""
+    path = world["root"] / "quiet.sbs"
+    sbs.write_sbs(world["df"], path)
+    assert follow("--replay", path, "--level", 0, "--status-every", 0) == 0
+    assert follow("--replay", path, "--level", 0, "--status-every", -1) == 2
+    assert "--status-every" in capsys.readouterr().err

@@ -51,7 +51,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
     f.add_argument("--alerts", type=Path, default=None, help="write alerts as JSON lines here ('-': stdout)")
     f.add_argument("--status", type=Path, default=None, help="write the summary JSON here at exit")
-    f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr")
+    f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
     f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
     f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
     f.add_argument("--min-h", type=float, default=50.0, help="horizontal separation minimum, metres")
@@ -92,24 +92,27 @@ def learned_calibration(path: Path | None, name: str) -> Path | None:
 
 def radius_for(predictor, level: float, path: Path | None = None, seed: int = CALIBRATION_SEED,
                n_trajectories: int = CALIBRATION_TRAJECTORIES) -> Radius:
-    """The error radius of ``predictor`` at ``level``: read from ``path`` if it holds one for this
-    predictor and level, else calibrated on ``simulate(n_trajectories, seed)`` (and written there)."""
+    """The error radius of ``predictor`` at ``level``: read from ``path`` if it holds one calibrated
+    for this predictor (its name and :func:`.predict.describe`: settings, weights), level and
+    calibration flights, else calibrated on ``simulate(n_trajectories, seed)`` (and written there)."""
     if level <= 0:
         return Radius.zero()
+    key = {"predictor": predict.describe(predictor), "level": level, "seed": seed, "trajectories": n_trajectories}
     if path is not None and path.exists():
         saved = json.loads(path.read_text())
-        if saved.get("predictor") == predictor.name and saved.get("level") == level:
+        if saved.get("calibrated_for") == key:
             saved["lags"], saved["horizontal"], saved["vertical"] = (tuple(saved[k]) for k in
                                                                      ("lags", "horizontal", "vertical"))
-            return Radius(**saved)
-        log.warning("%s holds radii for %s at %s: recalibrating", path, saved.get("predictor"), saved.get("level"))
+            return Radius(**{k: saved[k] for k in ("lags", "horizontal", "vertical", "level", "predictor")})
+        log.warning("%s holds radii calibrated for another predictor, level or calibration set (%s, level %s): "
+                    "recalibrating %s at %s", path, saved.get("predictor"), saved.get("level"), predictor.name, level)
     t0 = time.perf_counter()
     radius = calibrate(predictor, calibration_data(n_trajectories, seed), level=level)
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(radius.to_dict(), indent=1))
+        path.write_text(json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1))
     return radius
 
 

@@ -18,6 +18,7 @@ their ``_predict_local`` for the given times instead.
 from __future__ import annotations
 
 import itertools
+import json
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -89,6 +90,32 @@ def motion(name: str, **params) -> MotionPredictor:
     if name not in baselines.PHYSICS:
         raise ValueError(f"unknown motion model {name!r}: choose from {sorted(baselines.PHYSICS)}")
     return MotionPredictor(baselines.PHYSICS[name](**params))
+
+
+def describe(predictor) -> dict:
+    """What a predictor's errors depend on besides its name, as JSON values (so that saved error radii
+    are only reused for the same predictor): a motion model's settings, a network's weights (a digest),
+    a mixture's experts and forgetting factor, an adapter's repeat; recursively."""
+    import hashlib
+
+    out = {"name": getattr(predictor, "name", type(predictor).__name__)}
+    model = getattr(predictor, "model", None)
+    if isinstance(predictor, baselines.MotionModel):
+        out["params"] = predictor.params
+    elif isinstance(model, baselines.MotionModel):
+        out["params"] = model.params
+    elif model is not None and hasattr(model, "flat"):
+        out["weights"] = hashlib.sha256(model.flat.detach().cpu().numpy().tobytes()).hexdigest()[:16]
+    mixture = getattr(predictor, "mixture", None)
+    if mixture is not None:
+        out["forget"] = mixture.forget
+    experts = getattr(predictor, "experts", None)
+    if experts is not None:
+        out["experts"] = [describe(e) for e in experts]
+    inner = getattr(predictor, "predictor", None)
+    if inner is not None:
+        out["predictor"], out["repeat"] = describe(inner), getattr(predictor, "repeat", None)
+    return json.loads(json.dumps(out, default=str))        # tuples as lists: comparable with a file's
 
 
 def horizons(T: np.ndarray, next_reports: int = HORIZON, lookahead=LOOKAHEAD_S) -> np.ndarray:
@@ -210,6 +237,7 @@ __all__ = [
     "LearnedAdapter",
     "MotionPredictor",
     "Predictor",
+    "describe",
     "errors_at",
     "fit_at",
     "horizons",
