@@ -584,8 +584,8 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
 
 /* The head: out = fw h + fb over K inputs, the loss (mean squared error over O), its gradients (gfw, gfb)
  * and dh = fw^T dy (K), as head() and dense_back() of the scalar path. */
-static INLINE void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y, int O, int K, vec *gfw, vec *gfb,
-                              vec *dh, vec *out, vec *dy, vec *loss) {
+static INLINE void lanes_head(const vec *fw, const vec *fb, const vec *hW, const vec *Y, int O, int K, vec *gfw,
+                              vec *gfb, vec *dh, vec *out, vec *dy, vec *loss) {
     const vec zero = {0};
     for (int o = 0; o < O; o++) {
         vec acc = zero;
@@ -612,8 +612,8 @@ static INLINE void lanes_head(const vec *fw, const vec *fb, const vec *hW, const
 
 /* Backpropagation through time of one core, from dh (H, overwritten) at its last step: its gradients g
  * (gw_ih, gw_hh, gb_ih, gb_hh), as lstm_bwd. dc (H) and dgs (W x G) are scratch. */
-static INLINE void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, int reverse, const lanes_core *st,
-                             vec *dh, vec *dc, vec *dgs) {
+static INLINE void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, int W, int reverse,
+                             const lanes_core *st, vec *dh, vec *dc, vec *dgs) {
     int G = 4 * H;
     const vec *w_hh = p + (size_t)G * I;
     vec *gw_ih = g, *gw_hh = gw_ih + (size_t)G * I, *gb_ih = gw_hh + (size_t)G * H, *gb_hh = gb_ih + G;
