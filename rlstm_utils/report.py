@@ -191,6 +191,35 @@ def tidy_outputs(nb, stderr: bool = True):
     return nb
 
 
+NO_ALT = "No description has been provided for this image"     # what nbconvert writes when there is none
+
+
+class _AltWarning:
+    """Drops nbconvert's "Alternative text is missing" warning: :func:`describe_images` gives those images
+    their text right after the export."""
+
+    @staticmethod
+    def filter(record) -> bool:
+        return "Alternative text is missing" not in record.getMessage()
+
+
+def describe_images(html: str) -> str:
+    """Every image without alternative text (a figure output: nbconvert gives it none) described by the
+    section it illustrates, ``Figure: <heading>`` for the closest heading above it, so a screen reader
+    says which figure it is. Images with their own text (a diagram in a markdown cell) keep it."""
+    from bs4 import BeautifulSoup
+
+    soup = BeautifulSoup(html, features="html.parser")
+    heading, changed = "", False
+    for elem in soup.find_all(["h1", "h2", "h3", "h4", "img"]):
+        if elem.name != "img":
+            heading = " ".join(elem.get_text(" ").replace("\u00b6", "").split())
+        elif elem.get("alt") in (None, "", NO_ALT):
+            elem["alt"] = f"Figure: {heading}" if heading else "Figure"
+            changed = True
+    return str(soup) if changed else html
+
+
 def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
     """HTML with and without code; equations typeset by the bundled MathJax (works offline).
     Both leave out progress bars and empty outputs (:func:`tidy_outputs`); the one without code,
@@ -202,7 +231,9 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
     for exclude, suffix in ((False, ".html"), (True, ".nocode.html")):
         exporter = HTMLExporter(exclude_input=exclude, exclude_input_prompt=exclude,
                                 exclude_output_prompt=exclude, mathjax_url=mathjax_url)
+        exporter.log.addFilter(_AltWarning)
         body, _ = exporter.from_notebook_node(tidy_outputs(nb, stderr=not exclude))
+        body = describe_images(body)
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/

@@ -76,3 +76,13 @@ def test_far_apart_regions_get_a_panel_each():
     one = plots.region_maps(df[df.traj_id.str.startswith("p")])
     assert len(one.axes) == 1
     plt.close(one)
+
+
+def test_figures_are_described_by_their_section():
+    html = ('<h2 id="a">Fig. 4: error per horizon<a class="anchor-link" href="#a">\u00b6</a></h2>'
+            f'<p>text</p><img src="x.png" alt="{report.NO_ALT}"><img src="y.png">'
+            '<h3>Diagram</h3><img src="d.svg" alt="the system of Fig. 1">')
+    out = report.describe_images(html)
+    assert out.count('alt="Figure: Fig. 4: error per horizon"') == 2
+    assert 'alt="the system of Fig. 1"' in out and report.NO_ALT not in out
+    assert report.describe_images("<p>no images</p>") == "<p>no images</p>"
