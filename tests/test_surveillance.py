@@ -234,3 +234,17 @@ def test_status_every_takes_zero_and_refuses_negatives(world, capsys):
     assert follow("--replay", path, "--level", 0, "--status-every", 0) == 0
     assert follow("--replay", path, "--level", 0, "--status-every", -1) == 2
     assert "--status-every" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content", ['{"lags": [1, 2], "horizontal": [3', "[1, 2]", '{"model": "mine"}',
+                                     b"\xd0\xcf\x11"])
+def test_a_calibration_file_that_is_not_ours_is_an_error_and_left_alone(world, tmp_path, capsys, content):
+    path = tmp_path / "radius.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    before = path.read_bytes()
+    sbs_path = tmp_path / "enc.sbs"
+    sbs.write_sbs(world["df"], sbs_path)
+    assert follow("--replay", sbs_path, "--calibration", path, "--level", 0.5) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "error-radii file" in err and "Traceback" not in err
+    assert path.read_bytes() == before

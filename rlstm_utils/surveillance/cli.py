@@ -90,6 +90,25 @@ def learned_calibration(path: Path | None, name: str) -> Path | None:
     return None if path is None else path.with_name(f"{path.stem}_{name}{path.suffix}")
 
 
+RADII_KEYS = ("lags", "horizontal", "vertical", "level", "predictor")
+
+
+def _read_radii(path: Path) -> dict:
+    """A saved error-radii file; anything else is a DataError naming the file (and the line of a JSON
+    error), so that a mistyped --calibration path is neither a traceback nor overwritten."""
+    hint = "delete it to recalibrate, or give --calibration another file"
+    try:
+        saved = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise DataError(f"not an error-radii file: {exc.msg} at column {exc.colno}; {hint}", file=path,
+                        line=exc.lineno) from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise DataError(f"cannot read the error-radii file ({exc}); {hint}", file=path) from None
+    if not isinstance(saved, dict) or not all(k in saved for k in RADII_KEYS):
+        raise DataError(f"not an error-radii file (a JSON object with {', '.join(RADII_KEYS)}); {hint}", file=path)
+    return saved
+
+
 def radius_for(predictor, level: float, path: Path | None = None, seed: int = CALIBRATION_SEED,
                n_trajectories: int = CALIBRATION_TRAJECTORIES) -> Radius:
     """The error radius of ``predictor`` at ``level``: read from ``path`` if it holds one calibrated
@@ -99,11 +118,11 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
         return Radius.zero()
     key = {"predictor": predict.describe(predictor), "level": level, "seed": seed, "trajectories": n_trajectories}
     if path is not None and path.exists():
-        saved = json.loads(path.read_text())
+        saved = _read_radii(path)
         if saved.get("calibrated_for") == key:
             saved["lags"], saved["horizontal"], saved["vertical"] = (tuple(saved[k]) for k in
                                                                      ("lags", "horizontal", "vertical"))
-            return Radius(**{k: saved[k] for k in ("lags", "horizontal", "vertical", "level", "predictor")})
+            return Radius(**{k: saved[k] for k in RADII_KEYS})
         log.warning("%s holds radii calibrated for another predictor, level or calibration set (%s, level %s): "
                     "recalibrating %s at %s", path, saved.get("predictor"), saved.get("level"), predictor.name, level)
     t0 = time.perf_counter()
