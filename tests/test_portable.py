@@ -57,7 +57,8 @@ def test_portable_results_do_not_depend_on_the_thread_count():
                          [("lstm", 3, 2, 0.0, 16, 19), ("lstm", 4, 2, 0.05, 16, 19), ("lstm", 7, 9, 0.0, 16, 19),
                           ("lstm", 3, 2, 0.0, 9, 19), ("lstm", 4, 3, 0.05, 5, 19), ("lstm", 4, 2, 0.05, 16, 5),
                           ("lstm", 3, 2, 0.0, 16, 7), ("bilstm", 3, 2, 0.0, 16, 19), ("bilstm", 4, 3, 0.05, 5, 19),
-                          ("bilstm", 3, 2, 0.0, 16, 7), ("lstm", 7, 2, 0.0, 16, 19), ("bilstm", 7, 2, 0.05, 16, 19)])
+                          ("bilstm", 3, 2, 0.0, 16, 7), ("lstm", 7, 2, 0.0, 16, 19), ("bilstm", 7, 2, 0.05, 16, 19),
+                          ("bilstm", 4, 2, 0.0, 16, 19)])
 def test_lstm_copies_across_simd_lanes_equal_copies_alone(arch, n_features, horizon, clip, hidden, E):
     """LSTM and BiLSTM blocks of LANES copies (4, 8 or 16 by vector width) run across SIMD lanes (_kernels.c,
     lanes_*; a BiLSTM is a forward and a reverse core and one head);

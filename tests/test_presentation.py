@@ -86,3 +86,23 @@ def test_figures_are_described_by_their_section():
     assert out.count('alt="Figure: Fig. 4: error per horizon"') == 2
     assert 'alt="the system of Fig. 1"' in out and report.NO_ALT not in out
     assert report.describe_images("<p>no images</p>") == "<p>no images</p>"
+
+
+def test_the_html_export_describes_figures_without_nbconverts_warning(tmp_path, caplog):
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    path = tmp_path / "fig.png"
+    fig.savefig(path)
+    plt.close(fig)
+    import base64
+    png = base64.b64encode(path.read_bytes()).decode()
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("## Fig. 4: error per horizon"),
+                nbformat.v4.new_code_cell("fig", outputs=[nbformat.v4.new_output(
+                    "display_data", data={"image/png": png, "text/plain": "<Figure>"})])]
+    nbformat.write(nb, tmp_path / "ch.ipynb")
+    with caplog.at_level("WARNING"):
+        report._convert(tmp_path / "ch.ipynb")
+    for suffix in (".html", ".nocode.html"):
+        assert 'alt="Figure: Fig. 4: error per horizon"' in (tmp_path / f"ch{suffix}").read_text()
+    assert "Alternative text is missing" not in caplog.text

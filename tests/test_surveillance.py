@@ -209,7 +209,15 @@ def test_saved_radii_are_reused_only_for_what_they_were_calibrated_for(tmp_path,
     assert len(calls) == 2 and "recalibrating cv at 0.5" in caplog.text and other != first
     cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=3)
     cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=4)
-    assert len(calls) == 4
+    cli.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
+    assert len(calls) == 5
+    old = json.loads(path.read_text())
+    old.pop("calibrated_for")                      # a file written before the key was recorded
+    path.write_text(json.dumps(old))
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        cli.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
+    assert len(calls) == 6 and "an older file" in caplog.text and "calibrated_for" in path.read_text()
 
 
 def test_describe_tells_networks_apart_by_their_weights():
@@ -225,6 +233,25 @@ def test_describe_tells_networks_apart_by_their_weights():
     assert a == predict.describe(Net(0)) and a["weights"] != b["weights"]
     adapter = predict.describe(predict.LearnedAdapter(Net(0), repeat=0))
     assert adapter["predictor"] == a and adapter["repeat"] == 0
+
+
+def test_describe_tells_mixtures_apart_by_what_their_calibration_depends_on():
+    """calibrate() sees a mixture's validation weights (val_mse, pseudo, power), not only its experts."""
+    import numpy as np
+
+    from rlstm_utils.predictors.mixture import OnlineMixture
+    from rlstm_utils.predictors.motion import MotionPredictor
+    from rlstm_utils.surveillance.mixture import MixtureAdapter
+
+    def mix(val_mse, pseudo, m=4):
+        experts = [MotionPredictor.named("cv", m=m), MotionPredictor.named("kf")]
+        return predict.describe(MixtureAdapter(OnlineMixture("mix", experts, np.array(val_mse), pseudo=pseudo)))
+
+    base = mix([[1.0, 1.0], [4.0, 4.0]], 5.0)
+    assert base == mix([[1.0, 1.0], [4.0, 4.0]], 5.0)
+    assert base != mix([[9.0, 9.0], [1.0, 1.0]], 5.0) and base != mix([[1.0, 1.0], [4.0, 4.0]], 50.0)
+    assert base != mix([[1.0, 1.0], [4.0, 4.0]], 5.0, m=8)                  # an expert's settings
+    assert base["mixture"]["val_mse"] == [[1.0, 1.0], [4.0, 4.0]]
 
 
 def test_status_every_takes_zero_and_refuses_negatives(world, capsys):

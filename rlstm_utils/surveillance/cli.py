@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from contextlib import ExitStack
@@ -116,22 +117,30 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     calibration flights, else calibrated on ``simulate(n_trajectories, seed)`` (and written there)."""
     if level <= 0:
         return Radius.zero()
-    key = {"predictor": predict.describe(predictor), "level": level, "seed": seed, "trajectories": n_trajectories}
+    key = {"predictor": predict.describe(predictor), "level": float(level), "seed": int(seed),
+           "trajectories": int(n_trajectories)}
     if path is not None and path.exists():
         saved = _read_radii(path)
         if saved.get("calibrated_for") == key:
             saved["lags"], saved["horizontal"], saved["vertical"] = (tuple(saved[k]) for k in
                                                                      ("lags", "horizontal", "vertical"))
             return Radius(**{k: saved[k] for k in RADII_KEYS})
-        log.warning("%s holds radii calibrated for another predictor, level or calibration set (%s, level %s): "
-                    "recalibrating %s at %s", path, saved.get("predictor"), saved.get("level"), predictor.name, level)
+        if "calibrated_for" not in saved:
+            log.warning("%s does not record what its radii were calibrated for (an older file): recalibrating "
+                        "%s at %s", path, predictor.name, level)
+        else:
+            log.warning("%s holds radii calibrated for another predictor, level or calibration set (%s, level "
+                        "%s): recalibrating %s at %s", path, saved.get("predictor"), saved.get("level"),
+                        predictor.name, level)
     t0 = time.perf_counter()
     radius = calibrate(predictor, calibration_data(n_trajectories, seed), level=level)
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
-    if path is not None:
+    if path is not None:                      # written whole or not at all: a cut-off file would be refused
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1))
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1))
+        tmp.replace(path)
     return radius
 
 

@@ -92,10 +92,20 @@ def motion(name: str, **params) -> MotionPredictor:
     return MotionPredictor(baselines.PHYSICS[name](**params))
 
 
+def _plain(x):
+    """``x`` as a JSON value: NumPy scalars and arrays as Python numbers and lists."""
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"{type(x).__name__} is not a setting describe() can record")
+
+
 def describe(predictor) -> dict:
     """What a predictor's errors depend on besides its name, as JSON values (so that saved error radii
-    are only reused for the same predictor): a motion model's settings, a network's weights (a digest),
-    a mixture's experts and forgetting factor, an adapter's repeat; recursively."""
+    are only reused for the same predictor): a motion model's settings; a network's weights (a digest),
+    its local frame (prior and scales) and plausibility gates; a mixture's prior weights and settings,
+    and its experts; an adapter's repeat. Recursive."""
     import hashlib
 
     out = {"name": getattr(predictor, "name", type(predictor).__name__)}
@@ -106,16 +116,21 @@ def describe(predictor) -> dict:
         out["params"] = model.params
     elif model is not None and hasattr(model, "flat"):
         out["weights"] = hashlib.sha256(model.flat.detach().cpu().numpy().tobytes()).hexdigest()[:16]
+    frame = getattr(predictor, "frame", None)
+    if frame is not None and hasattr(frame, "to_dict"):
+        out["frame"] = frame.to_dict()
+    if hasattr(predictor, "gate_speed"):
+        out["gates"] = [predictor.gate_speed, getattr(predictor, "gate_sigma", None)]
     mixture = getattr(predictor, "mixture", None)
     if mixture is not None:
-        out["forget"] = mixture.forget
+        out["mixture"] = {k: getattr(mixture, k, None) for k in ("forget", "pseudo", "power", "val_mse")}
     experts = getattr(predictor, "experts", None)
     if experts is not None:
         out["experts"] = [describe(e) for e in experts]
     inner = getattr(predictor, "predictor", None)
     if inner is not None:
         out["predictor"], out["repeat"] = describe(inner), getattr(predictor, "repeat", None)
-    return json.loads(json.dumps(out, default=str))        # tuples as lists: comparable with a file's
+    return json.loads(json.dumps(out, default=_plain))    # tuples as lists: comparable with a file's
 
 
 def horizons(T: np.ndarray, next_reports: int = HORIZON, lookahead=LOOKAHEAD_S) -> np.ndarray:
