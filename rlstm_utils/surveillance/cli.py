@@ -7,6 +7,7 @@ of ``simulate --scenario encounters``. Each ``run*`` returns an exit status.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -91,7 +92,7 @@ def learned_calibration(path: Path | None, name: str) -> Path | None:
     return None if path is None else path.with_name(f"{path.stem}_{name}{path.suffix}")
 
 
-RADII_KEYS = ("lags", "horizontal", "vertical", "level", "predictor")
+RADII_KEYS = tuple(f.name for f in dataclasses.fields(Radius))      # what Radius.to_dict writes
 
 
 def _read_radii(path: Path) -> dict:
@@ -122,9 +123,7 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     if path is not None and path.exists():
         saved = _read_radii(path)
         if saved.get("calibrated_for") == key:
-            saved["lags"], saved["horizontal"], saved["vertical"] = (tuple(saved[k]) for k in
-                                                                     ("lags", "horizontal", "vertical"))
-            return Radius(**{k: saved[k] for k in RADII_KEYS})
+            return Radius.from_dict(saved)
         if "calibrated_for" not in saved:
             log.warning("%s does not record what its radii were calibrated for (an older file): recalibrating "
                         "%s at %s", path, predictor.name, level)

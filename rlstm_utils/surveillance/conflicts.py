@@ -67,6 +67,11 @@ class Radius:
                     "level": self.level, "predictor": self.predictor}
 
     @classmethod
+    def from_dict(cls, d: dict) -> Radius:
+        """The radius :meth:`to_dict` wrote (other keys are ignored)."""
+        return cls(tuple(d["lags"]), tuple(d["horizontal"]), tuple(d["vertical"]), d["level"], d["predictor"])
+
+    @classmethod
     def zero(cls) -> Radius:
         return cls(lags=(1.0,), horizontal=(0.0,), vertical=(0.0,), level=0.0)
 

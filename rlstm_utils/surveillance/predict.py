@@ -106,8 +106,6 @@ def describe(predictor) -> dict:
     are only reused for the same predictor): a motion model's settings; a network's weights (a digest),
     its local frame (prior and scales) and plausibility gates; a mixture's prior weights and settings,
     and its experts; an adapter's repeat. Recursive."""
-    import hashlib
-
     out = {"name": getattr(predictor, "name", type(predictor).__name__)}
     model = getattr(predictor, "model", None)
     if isinstance(predictor, baselines.MotionModel):
@@ -115,7 +113,7 @@ def describe(predictor) -> dict:
     elif isinstance(model, baselines.MotionModel):
         out["params"] = model.params
     elif model is not None and hasattr(model, "flat"):
-        out["weights"] = hashlib.sha256(model.flat.detach().cpu().numpy().tobytes()).hexdigest()[:16]
+        out["weights"] = baselines._digest(model.flat.detach().cpu().numpy()).hex()[:16]
     frame = getattr(predictor, "frame", None)
     if frame is not None and hasattr(frame, "to_dict"):
         out["frame"] = frame.to_dict()
