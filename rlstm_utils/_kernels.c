@@ -165,7 +165,7 @@ static void lstm_fwd(const float *p, const float *x, core_ws *ws, int reverse, f
 #pragma omp simd
             for (int g = 0; g < G; g++) a[g] = fmaf(row[g], xk, a[g]);
         }
-        for (int k = 0; k < H; k++) {
+        for (int k = 0; k < (t > 0 ? H : 0); k++) {   /* h_{-1} = 0: no recurrent products at step 0 */
             float hk = hp[k];
             const float *restrict row = wT + k * G;
 #pragma omp simd
@@ -218,6 +218,7 @@ static void lstm_bwd(const float *p, core_ws *ws, float *restrict dh, float *res
 #pragma omp simd
             for (int g = 0; g < G; g++) gihT[k * G + g] = fmaf(dg[g], xk, gihT[k * G + g]);
         }
+        if (t == 0) break;                      /* h_{-1} = 0, and dh_{-1} is not needed */
         memset(dhn, 0, sizeof(float) * H);
         for (int g = 0; g < G; g++) {
             float d = dg[g];
@@ -510,6 +511,38 @@ static inline vec v_exp(vec x) {
     return p * (vec)e;
 }
 static inline vec v_sigm(vec x) { return 1.0f / (1.0f + v_exp(-x)); }
+/* v_exp on four vectors at once, stage by stage, so that four independent chains are in flight */
+static inline void v_exp4(vec *x) {
+    const vec zero = {0};
+    vec t[4], n[4], r[4], p[4];
+    for (int i = 0; i < 4; i++) x[i] = vclamp_lo(zero + EXP_LO, x[i]);
+    for (int i = 0; i < 4; i++) x[i] = vclamp_hi(zero + EXP_HI, x[i]);
+    for (int i = 0; i < 4; i++) t[i] = vfma(x[i], zero + 1.44269504088896341f, zero + 12582912.0f);
+    for (int i = 0; i < 4; i++) n[i] = t[i] - 12582912.0f;
+    for (int i = 0; i < 4; i++) r[i] = vfma(-n[i], zero + 0.693145751953125f, x[i]);
+    for (int i = 0; i < 4; i++) r[i] = vfma(-n[i], zero + 1.428606765330187e-06f, r[i]);
+    for (int i = 0; i < 4; i++) p[i] = vfma(zero + EXP_C6, r[i], zero + EXP_C5);
+    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C4);
+    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C3);
+    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C2);
+    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
+    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
+    for (int i = 0; i < 4; i++) x[i] = p[i] * (vec)(((uvec)t[i] + (127u - 0x4B400000u)) << 23);
+}
+/* v_sigm and v_tanh of a[0..3] in place */
+static inline void v_sigm4(vec *a) {
+    vec x[4];
+    for (int i = 0; i < 4; i++) x[i] = -a[i];
+    v_exp4(x);
+    for (int i = 0; i < 4; i++) a[i] = 1.0f / (1.0f + x[i]);
+}
+static inline void v_tanh4(const vec *a, vec *y) {
+    const vec zero = {0};
+    vec x[4];
+    for (int i = 0; i < 4; i++) x[i] = -2.0f * a[i];
+    v_exp4(x);
+    for (int i = 0; i < 4; i++) y[i] = vfma(zero + 2.0f, 1.0f / (1.0f + x[i]), zero - 1.0f);
+}
 static inline vec v_tanh(vec x) {
     const vec zero = {0};
     return vfma(zero + 2.0f, 1.0f / (1.0f + v_exp(-2.0f * x)), zero - 1.0f);
@@ -557,7 +590,9 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
     for (int t = 0; t < W; t++) {
         const vec *hp = hs + (size_t)t * H, *cp = cs + (size_t)t * H;
         vec *act = acts + (size_t)t * G;
-        int q = 0;
+        /* h_{-1} = 0, so step 0 has no recurrent products: w * 0 + a is a for finite w, and a zero of either sign
+         * activates to the same value (the scalar path skips them too, so a lane with non-finite weights agrees) */
+        int q = t == 0 ? G : 0;
         for (; q + 8 <= G; q += 8) {
             const vec *wh = w_hh + (size_t)q * H;
             vec a[8];
@@ -571,10 +606,23 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
             act[q] = acc;
         }
         vec *c = cs + (size_t)(t + 1) * H, *h = hs + (size_t)(t + 1) * H, *tc = tcs + (size_t)t * H;
-        for (int j = 0; j < 2 * H; j++) act[j] = v_sigm(act[j]);
-        for (int j = 2 * H; j < 3 * H; j++) act[j] = v_tanh(act[j]);
-        for (int j = 3 * H; j < 4 * H; j++) act[j] = v_sigm(act[j]);
-        for (int j = 0; j < H; j++) {
+        int j4 = H - H % 4;
+        for (int j = 0; j < j4; j += 4) {       /* four at a time (the same operations per value) */
+            v_sigm4(act + j);
+            v_sigm4(act + H + j);
+            v_tanh4(act + 2 * H + j, act + 2 * H + j);
+            v_sigm4(act + 3 * H + j);
+        }
+        for (int j = j4; j < H; j++) {
+            act[j] = v_sigm(act[j]);
+            act[H + j] = v_sigm(act[H + j]);
+            act[2 * H + j] = v_tanh(act[2 * H + j]);
+            act[3 * H + j] = v_sigm(act[3 * H + j]);
+        }
+        for (int j = 0; j < j4; j++) c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
+        for (int j = 0; j < j4; j += 4) v_tanh4(c + j, tc + j);
+        for (int j = 0; j < j4; j++) h[j] = act[3 * H + j] * tc[j];
+        for (int j = j4; j < H; j++) {
             c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
             tc[j] = v_tanh(c[j]);
             h[j] = act[3 * H + j] * tc[j];
@@ -701,7 +749,7 @@ static INLINE void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, i
         int k = 0;
         for (; k + 8 <= H; k += 8) {
             vec a0 = zero, a1 = zero, a2 = zero, a3 = zero, a4 = zero, a5 = zero, a6 = zero, a7 = zero;
-            for (int t = W - 1; t >= 0; t--) {
+            for (int t = W - 1; t >= 1; t--) {  /* t = 0: h_{-1} = 0 */
                 vec dt = d[(size_t)t * G];
                 const vec *ht = hs + (size_t)t * H + k;
                 a0 = vfma(dt, ht[0], a0);
@@ -725,7 +773,7 @@ static INLINE void lanes_bwd(const vec *p, vec *g, const vec *X, int I, int H, i
         }
         for (; k < H; k++) {
             acc = zero;
-            for (int t = W - 1; t >= 0; t--) acc = vfma(d[(size_t)t * G], hs[(size_t)t * H + k], acc);
+            for (int t = W - 1; t >= 1; t--) acc = vfma(d[(size_t)t * G], hs[(size_t)t * H + k], acc);
             gw_hh[(size_t)q * H + k] = zero + acc;
         }
     }

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from rlstm_utils import fast, models, native
 
@@ -89,6 +90,36 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(arch, n_features, hori
     if clip > 0:                                 # guarded: copy 3 kept its initial weights
         init = models.build(arch, 1, seeds=[3], n_features=n_features, horizon=horizon, hidden=hidden)
         assert np.array_equal(group.flat.detach().numpy()[3], init.flat.detach().numpy()[0])
+
+
+@needs_native
+@pytest.mark.parametrize("arch, clip", [("lstm", 0.0), ("lstm", 0.05), ("bilstm", 0.0)])
+def test_copies_with_non_finite_recurrent_weights_equal_copies_alone(arch, clip):
+    """Step 0 has no recurrent products (h_{-1} = 0), in the lanes and in the copy-by-copy path alike, so a
+    copy whose recurrent weights hold an infinity or a NaN (a user's model, say) gives the same losses and
+    weights in a block as alone."""
+    E, n, H, I = 19, 20, 16, 3
+    data = _data(I)
+    starts = (np.arange(n * E, dtype=np.int64).reshape(n, E) * 7919) % (ROWS - 17)
+    group = models.build(arch, E, seeds=range(E))
+    w_hh = 4 * H * I                              # first recurrent weight in a copy's parameter row
+    with torch.no_grad():
+        group.flat[2, w_hh + 5] = float("inf")
+        group.flat[4, w_hh + 37] = float("nan")
+    start = group.flat.detach().clone()
+    opt, bad = fast.FlatAdam(group.flat), np.zeros(E, np.int32)
+    losses = native.train(group, opt, data, starts, 2, clip, bad, build="portable")
+    for e in (2, 4, 5):
+        alone = models.build(arch, 1, seeds=[e])
+        with torch.no_grad():
+            alone.flat.copy_(start[e:e + 1])
+        o1, b1 = fast.FlatAdam(alone.flat), np.zeros(1, np.int32)
+        la = native.train(alone, o1, data, starts[:, [e]].copy(), 2, clip, b1, build="portable")
+        assert np.array_equal(la[:, 0], losses[:, e], equal_nan=True)
+        assert np.array_equal(alone.flat.detach().numpy()[0], group.flat.detach().numpy()[e], equal_nan=True)
+        assert b1[0] == bad[e]
+    assert np.isfinite(losses[:, 5]).all()
+
 
 if __name__ == "__main__":
     REFERENCE.parent.mkdir(exist_ok=True)
