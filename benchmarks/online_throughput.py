@@ -31,18 +31,20 @@ def flops_per_iteration(I=3, H=16, W=15, HZ=2) -> dict:
 
     Convention: a multiply-add is 2 FLOPs; every other +, -, *, / and sqrt is 1; exp and tanh count
     1 each (so a sigmoid 1/(1 + exp(-x)) is 3). Per time step of the forward pass: the gate
-    pre-activations 2 * 4H (I + H) (biases folded in), 3H sigmoids and H tanh, c = f c' + i g (3H),
-    tanh(c) and h = o tanh(c) (2H). Head: y = W h + b (2 O H), loss and its derivative (5 O).
-    Per time step of the backward pass: the gate derivatives (22 H: the chain rule through
-    h = o tanh(c), c = f c' + i g and the nonlinearities), the bias gradient (4H), the input-weight
-    gradient 2 * 4H I, and for the recurrent weights gradient plus dh_{t-1} 2 * 2 * 4H H; head backward
-    2 O H (dW) + O (db) + 2 O H (dh). Adam: 13 per parameter (m: 3, v: 4, the update: 6).
+    pre-activations 2 * 4H I (biases folded in) and, from the second step on, 2 * 4H H (the first step's
+    h_{-1} is 0), 3H sigmoids and H tanh, c = f c' + i g (3H), tanh(c) and h = o tanh(c) (2H).
+    Head: y = W h + b (2 O H), loss and its derivative (5 O). Per time step of the backward pass: the
+    gate derivatives (22 H: the chain rule through h = o tanh(c), c = f c' + i g and the
+    nonlinearities), the bias gradient (4H), the input-weight gradient 2 * 4H I, and from the second step
+    on the recurrent weights gradient plus dh_{t-1} 2 * 2 * 4H H; head backward 2 O H (dW) + O (db) +
+    2 O H (dh). Adam: 13 per parameter (m: 3, v: 4, the update: 6). Only the products the kernels
+    compute are counted: the first step's recurrent products (by zeros) are not.
     """
     G, O = 4 * H, HZ * I
     P = G * I + G * H + 2 * G + O * H + O
-    fwd = W * (2 * G * (I + H) + 3 * 3 * H + H + 3 * H + 2 * H)
+    fwd = W * (2 * G * I + 3 * 3 * H + H + 3 * H + 2 * H) + (W - 1) * 2 * G * H
     head = 2 * O * H + 5 * O + 2 * O * H + O + 2 * O * H
-    bwd = W * (22 * H + G + 2 * G * I + 4 * G * H) + 2 * G + G * I
+    bwd = W * (22 * H + G + 2 * G * I) + (W - 1) * 4 * G * H + 2 * G + G * I
     adam = 13 * P
     return dict(forward=fwd, head=head, backward=bwd, adam=adam, total=fwd + head + bwd + adam, params=P)
 
