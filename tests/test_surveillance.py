@@ -254,6 +254,29 @@ def test_describe_tells_mixtures_apart_by_what_their_calibration_depends_on():
     assert base["mixture"]["val_mse"] == [[1.0, 1.0], [4.0, 4.0]]
 
 
+def test_status_lines_follow_status_every(world, caplog):
+    """A status line (reports/s, tracks, latency, skips, alerts) is logged once status_every_s wall seconds
+    have passed since the last; 0 logs none. The interval here is a nanosecond, so a line is due at every
+    report after the first and the test does not depend on the machine's speed."""
+    path = world["root"] / "status.sbs"
+    sbs.write_sbs(world["df"], path)
+    lines = path.read_text().splitlines()
+
+    def status_lines(every):
+        caplog.clear()
+        service = Service(ServiceConfig(status_every_s=every))
+        with caplog.at_level("INFO", logger="rlstm_utils.surveillance.service"):
+            for line in lines:
+                service.step(line)
+            service.finish()
+        return [r.getMessage() for r in caplog.records if "reports/s;" in r.getMessage()]
+
+    busy = status_lines(1e-9)
+    assert len(busy) > len(lines) // 2
+    assert "tracks" in busy[-1] and "latency p50/p95/p99" in busy[-1] and "alerts" in busy[-1]
+    assert status_lines(0) == []
+
+
 def test_status_every_takes_zero_and_refuses_negatives(world, capsys):
     """--status-every 0 turns the periodic status lines off (as chapter 7's runs do); a negative is an error."""
     path = world["root"] / "quiet.sbs"
