@@ -38,7 +38,7 @@ enum { MLP = 0, RNN = 1, LSTM = 2, BILSTM = 3 };
 #define fmaf(a, b, c) ((a) * (b) + (c))          /* fast build, no FMA hardware: no software fmaf */
 #endif
 
-/* exp's clamps and polynomial (rl_exp, v_exp) */
+/* exp's clamps and polynomial (rl_exp, v_expn) */
 #define EXP_LO (-87.0f)
 #define EXP_HI 88.0f
 #define EXP_C6 0.001381461275741458f
@@ -56,7 +56,7 @@ enum { MLP = 0, RNN = 1, LSTM = 2, BILSTM = 3 };
 /* exp(x) = 2^n exp(r), x = n ln2 + r, |r| <= ln2 / 2 (Cody-Waite split of ln2), exp(r) by a degree-6
  * polynomial (minimax for relative error, fitted in float64: 6.2e-8 relative on the reduced range, as
  * accurate as the degree-7 Taylor series it replaced), evaluated with fused multiply-adds. About 1 ulp;
- * NaN stays NaN (the guards rely on it). lanes_* use the same steps on vectors (v_exp, below). */
+ * NaN stays NaN (the guards rely on it). lanes_* use the same steps on vectors (v_expn, below). */
 static inline float rl_exp(float x) {
     x = x < EXP_LO ? EXP_LO : x;
     x = x > EXP_HI ? EXP_HI : x;
@@ -492,64 +492,50 @@ static inline vec vclamp_hi(vec c, vec x) {
 }
 
 typedef uint32_t uvec __attribute__((vector_size(LANES * sizeof(uint32_t))));
-/* rl_exp, operation for operation, on LANES values at once */
-static inline vec v_exp(vec x) {
-    const vec zero = {0};
-    x = vclamp_lo(zero + EXP_LO, x);
-    x = vclamp_hi(zero + EXP_HI, x);
-    vec t = vfma(x, zero + 1.44269504088896341f, zero + 12582912.0f);
-    vec n = t - 12582912.0f;
-    vec r = vfma(-n, zero + 0.693145751953125f, x);
-    r = vfma(-n, zero + 1.428606765330187e-06f, r);
-    vec p = vfma(zero + EXP_C6, r, zero + EXP_C5);
-    p = vfma(p, r, zero + EXP_C4);
-    p = vfma(p, r, zero + EXP_C3);
-    p = vfma(p, r, zero + EXP_C2);
-    p = vfma(p, r, zero + 1.0f);
-    p = vfma(p, r, zero + 1.0f);
-    uvec e = ((uvec)t + (127u - 0x4B400000u)) << 23;
-    return p * (vec)e;
-}
-static inline vec v_sigm(vec x) { return 1.0f / (1.0f + v_exp(-x)); }
-/* v_exp on four vectors at once, stage by stage, so that four independent chains are in flight */
-static inline void v_exp4(vec *x) {
-    const vec zero = {0};
-    vec t[4], n[4], r[4], p[4];
-    for (int i = 0; i < 4; i++) x[i] = vclamp_lo(zero + EXP_LO, x[i]);
-    for (int i = 0; i < 4; i++) x[i] = vclamp_hi(zero + EXP_HI, x[i]);
-    for (int i = 0; i < 4; i++) t[i] = vfma(x[i], zero + 1.44269504088896341f, zero + 12582912.0f);
-    for (int i = 0; i < 4; i++) n[i] = t[i] - 12582912.0f;
-    for (int i = 0; i < 4; i++) r[i] = vfma(-n[i], zero + 0.693145751953125f, x[i]);
-    for (int i = 0; i < 4; i++) r[i] = vfma(-n[i], zero + 1.428606765330187e-06f, r[i]);
-    for (int i = 0; i < 4; i++) p[i] = vfma(zero + EXP_C6, r[i], zero + EXP_C5);
-    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C4);
-    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C3);
-    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + EXP_C2);
-    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
-    for (int i = 0; i < 4; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
-    for (int i = 0; i < 4; i++) x[i] = p[i] * (vec)(((uvec)t[i] + (127u - 0x4B400000u)) << 23);
-}
-/* v_sigm and v_tanh of a[0..3] in place */
-static inline void v_sigm4(vec *a) {
-    vec x[4];
-    for (int i = 0; i < 4; i++) x[i] = -a[i];
-    v_exp4(x);
-    for (int i = 0; i < 4; i++) a[i] = 1.0f / (1.0f + x[i]);
-}
-static inline void v_tanh4(const vec *a, vec *y) {
-    const vec zero = {0};
-    vec x[4];
-    for (int i = 0; i < 4; i++) x[i] = -2.0f * a[i];
-    v_exp4(x);
-    for (int i = 0; i < 4; i++) y[i] = vfma(zero + 2.0f, 1.0f / (1.0f + x[i]), zero - 1.0f);
-}
-static inline vec v_tanh(vec x) {
-    const vec zero = {0};
-    return vfma(zero + 2.0f, 1.0f / (1.0f + v_exp(-2.0f * x)), zero - 1.0f);
-}
-
 /* lanes_step's parts are inlined into it, so that a shape given as constants there unrolls them */
 #define INLINE inline __attribute__((always_inline))
+
+/* rl_exp, operation for operation, on n <= 4 vectors of LANES values, stage by stage: with n = 4, four
+ * independent chains are in flight (the polynomial alone is six dependent multiply-adds) */
+static INLINE void v_expn(vec *x, int n) {
+    const vec zero = {0};
+    vec t[4], m[4], r[4], p[4];
+    for (int i = 0; i < n; i++) x[i] = vclamp_lo(zero + EXP_LO, x[i]);
+    for (int i = 0; i < n; i++) x[i] = vclamp_hi(zero + EXP_HI, x[i]);
+    for (int i = 0; i < n; i++) t[i] = vfma(x[i], zero + 1.44269504088896341f, zero + 12582912.0f);
+    for (int i = 0; i < n; i++) m[i] = t[i] - 12582912.0f;
+    for (int i = 0; i < n; i++) r[i] = vfma(-m[i], zero + 0.693145751953125f, x[i]);
+    for (int i = 0; i < n; i++) r[i] = vfma(-m[i], zero + 1.428606765330187e-06f, r[i]);
+    for (int i = 0; i < n; i++) p[i] = vfma(zero + EXP_C6, r[i], zero + EXP_C5);
+    for (int i = 0; i < n; i++) p[i] = vfma(p[i], r[i], zero + EXP_C4);
+    for (int i = 0; i < n; i++) p[i] = vfma(p[i], r[i], zero + EXP_C3);
+    for (int i = 0; i < n; i++) p[i] = vfma(p[i], r[i], zero + EXP_C2);
+    for (int i = 0; i < n; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
+    for (int i = 0; i < n; i++) p[i] = vfma(p[i], r[i], zero + 1.0f);
+    for (int i = 0; i < n; i++) x[i] = p[i] * (vec)(((uvec)t[i] + (127u - 0x4B400000u)) << 23);
+}
+/* y = sigmoid(a) and y = tanh(a) = 2 sigmoid(2a) - 1 of n <= 4 vectors (y may be a) */
+static INLINE void v_sigmn(const vec *a, vec *y, int n) {
+    vec x[4];
+    for (int i = 0; i < n; i++) x[i] = -a[i];
+    v_expn(x, n);
+    for (int i = 0; i < n; i++) y[i] = 1.0f / (1.0f + x[i]);
+}
+static INLINE void v_tanhn(const vec *a, vec *y, int n) {
+    const vec zero = {0};
+    vec x[4];
+    for (int i = 0; i < n; i++) x[i] = -2.0f * a[i];
+    v_expn(x, n);
+    for (int i = 0; i < n; i++) y[i] = vfma(zero + 2.0f, 1.0f / (1.0f + x[i]), zero - 1.0f);
+}
+static inline vec v_sigm(vec x) {
+    v_sigmn(&x, &x, 1);
+    return x;
+}
+static inline vec v_tanh(vec x) {
+    v_tanhn(&x, &x, 1);
+    return x;
+}
 
 /* a[r] += sum_k w[r * K + k] v[k], r = 0..7: eight rows of one weight matrix, each v[k] loaded once
  * (inlined, so a[] lives in registers) */
@@ -608,10 +594,10 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
         vec *c = cs + (size_t)(t + 1) * H, *h = hs + (size_t)(t + 1) * H, *tc = tcs + (size_t)t * H;
         int j4 = H - H % 4;
         for (int j = 0; j < j4; j += 4) {       /* four at a time (the same operations per value) */
-            v_sigm4(act + j);
-            v_sigm4(act + H + j);
-            v_tanh4(act + 2 * H + j, act + 2 * H + j);
-            v_sigm4(act + 3 * H + j);
+            v_sigmn(act + j, act + j, 4);
+            v_sigmn(act + H + j, act + H + j, 4);
+            v_tanhn(act + 2 * H + j, act + 2 * H + j, 4);
+            v_sigmn(act + 3 * H + j, act + 3 * H + j, 4);
         }
         for (int j = j4; j < H; j++) {
             act[j] = v_sigm(act[j]);
@@ -620,7 +606,7 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
             act[3 * H + j] = v_sigm(act[3 * H + j]);
         }
         for (int j = 0; j < j4; j++) c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
-        for (int j = 0; j < j4; j += 4) v_tanh4(c + j, tc + j);
+        for (int j = 0; j < j4; j += 4) v_tanhn(c + j, tc + j, 4);
         for (int j = 0; j < j4; j++) h[j] = act[3 * H + j] * tc[j];
         for (int j = j4; j < H; j++) {
             c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
