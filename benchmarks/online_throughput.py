@@ -11,7 +11,7 @@ the machine's single-precision peak measured in the same run (a large
 ``torch.mm``, :func:`measured_peak`). The native rows are run for each build
 (``portable``, the default, and ``fast``, opt-in) with ``--builds``.
 
-    python benchmarks/online_throughput.py [--seconds 3] [--threads 2] [--builds portable fast]
+    python benchmarks/online_throughput.py [--seconds 3] [--threads 2] [--builds portable fast] [--repeat 1]
 """
 from __future__ import annotations
 
@@ -124,27 +124,9 @@ def agreement(data, rng, n_steps=50, build=None):
     return float(np.abs(la - np.array(lb)).max())
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=3.0, help="measuring time per row")
-    p.add_argument("--threads", type=int, default=torch.get_num_threads())
-    p.add_argument("--copies", type=int, nargs="+", default=[1, 10, 100, 1000])
-    p.add_argument("--builds", nargs="+", default=list(native.BUILDS), choices=native.BUILDS,
-                   help="native builds to measure (default: both)")
-    args = p.parse_args()
-    torch.set_num_threads(args.threads)
-    rng = np.random.default_rng(0)
-    data = windows(rng)
-    builds = args.builds if native.available() else []
-    for build in builds:
-        lockstep(data, rng, 10, 0.2, "native", args.threads, build)      # build and warm up
-    print(f"threads: {args.threads}; native kernels: {', '.join(builds) or 'no'}")
-    for build in builds:
-        diff = agreement(data, rng, build=build)
-        print(f"agreement ({build}), 50 Adam steps x 4 copies: "
-              f"max |loss(native) - loss(autograd reference)| = {diff:.2e}")
-    flops = flops_per_iteration()
-    peak = measured_peak(args.threads)
+def measure(args, data, rng, builds):
+    """One run: the peak before and after, the naive reference and every row (name, E, iterations/s)."""
+    peak_before = measured_peak(args.threads)
     ref = naive(data, rng, args.seconds)
     rows = [("naive torch.nn.LSTM + Adam, batch of one", 1, ref)]
     for E in args.copies:
@@ -153,7 +135,11 @@ def main():
         for E in args.copies:
             rows.append((f"lockstep, native kernels ({build})", E,
                          lockstep(data, rng, E, args.seconds, "native", args.threads, build)))
-    peak_before, peak_after = peak, measured_peak(args.threads)
+    return peak_before, measured_peak(args.threads), ref, rows
+
+
+def report(args, flops, builds, peak_before, peak_after, ref, rows):
+    """The table and the roofline lines of one run."""
     peak = max(peak_before, peak_after)            # the machine's limit: the better of the two measurements
     print(f"\n| {'trainer':42s} | {'copies E':>8s} | {'model-iterations/s':>18s} | {'x naive':>8s} | "
           f"{'UAVs in real time':>17s} | {'GFLOP/s':>8s} | {'% of peak':>9s} |")
@@ -168,12 +154,65 @@ def main():
           f"{args.threads} threads: {peak_before:.1f} GFLOP/s before the rows, {peak_after:.1f} after; "
           f"% of peak uses {peak:.1f}")
     for build in builds:
-        best = max((r for name, E, r in rows if E == max(args.copies) and build in name), default=0.0)
+        best = headline(rows, build, max(args.copies))
         gf = best * flops["total"] / 1e9
         print(f"roofline ({build}): best native row {gf:.1f} GFLOP/s = {100 * gf / peak:.1f}% of the measured "
               f"peak, {best / ref:.0f}x the naive reference"
-              + (f" ({'meets' if best >= 600_000 and best / ref >= 500 else 'below'} the 600,000/s and 500x "
+              + (f" ({'meets' if meets(best, ref) else 'below'} the 600,000/s and 500x "
                  "target of issue 14)" if max(args.copies) == 1000 else ""))
+
+
+def headline(rows, build, E):
+    """The native row of ``build`` at E copies (0 when not measured)."""
+    return max((r for name, e, r in rows if e == E and f"({build})" in name), default=0.0)
+
+
+def meets(rate, ref):
+    """Issue 14's target: 600,000 model-iterations/s and 500x the naive loop of the same run."""
+    return rate >= 600_000 and rate / ref >= 500
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=3.0, help="measuring time per row")
+    p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    p.add_argument("--copies", type=int, nargs="+", default=[1, 10, 100, 1000])
+    p.add_argument("--builds", nargs="+", default=list(native.BUILDS), choices=native.BUILDS,
+                   help="native builds to measure (default: both)")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="whole runs, one after another, then the spread of the native rows at the largest E "
+                        "(a shared machine's speed moves from minute to minute)")
+    args = p.parse_args()
+    if args.repeat < 1:
+        p.error("--repeat must be at least 1")
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    data = windows(rng)
+    builds = args.builds if native.available() else []
+    for build in builds:
+        lockstep(data, rng, 10, 0.2, "native", args.threads, build)      # build and warm up
+    print(f"threads: {args.threads}; native kernels: {', '.join(builds) or 'no'}")
+    for build in builds:
+        diff = agreement(data, rng, build=build)
+        print(f"agreement ({build}), 50 Adam steps x 4 copies: "
+              f"max |loss(native) - loss(autograd reference)| = {diff:.2e}")
+    flops = flops_per_iteration()
+    runs = []
+    for i in range(args.repeat):
+        if args.repeat > 1:
+            print(f"\nrun {i + 1} of {args.repeat}")
+        runs.append(measure(args, data, rng, builds))
+        report(args, flops, builds, *runs[-1])
+    if args.repeat > 1:
+        E = max(args.copies)
+        for build in builds:
+            rates = np.array([headline(rows, build, E) for _, _, _, rows in runs])
+            ratios = np.array([headline(rows, build, E) / ref for _, _, ref, rows in runs])
+            print(f"\nover {args.repeat} runs, native kernels ({build}) at E = {E}: model-iterations/s "
+                  f"min {rates.min():,.0f}, median {np.median(rates):,.0f}, max {rates.max():,.0f}; x naive "
+                  f"min {ratios.min():.0f}, median {np.median(ratios):.0f}, max {ratios.max():.0f}"
+                  + (f"; {sum(meets(h, r) for h, r in zip(rates, rates / ratios))} of {args.repeat} runs meet "
+                     "issue 14's target" if E == 1000 else ""))
 
 
 if __name__ == "__main__":
