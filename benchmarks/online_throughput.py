@@ -207,11 +207,12 @@ def main():
         E = max(args.copies)
         for build in builds:
             rates = np.array([headline(rows, build, E) for _, _, _, rows in runs])
-            ratios = np.array([headline(rows, build, E) / ref for _, _, ref, rows in runs])
+            refs = np.array([ref for _, _, ref, _ in runs])
+            ratios = rates / refs
             print(f"\nover {args.repeat} runs, native kernels ({build}) at E = {E}: model-iterations/s "
                   f"min {rates.min():,.0f}, median {np.median(rates):,.0f}, max {rates.max():,.0f}; x naive "
                   f"min {ratios.min():.0f}, median {np.median(ratios):.0f}, max {ratios.max():.0f}"
-                  + (f"; {sum(meets(h, r) for h, r in zip(rates, rates / ratios))} of {args.repeat} runs meet "
+                  + (f"; {sum(meets(h, r) for h, r in zip(rates, refs))} of {args.repeat} runs meet "
                      "issue 14's target" if E == 1000 else ""))
 
 

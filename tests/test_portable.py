@@ -97,7 +97,8 @@ def test_lstm_copies_across_simd_lanes_equal_copies_alone(arch, n_features, hori
 def test_copies_with_non_finite_recurrent_weights_equal_copies_alone(arch, clip):
     """Step 0 has no recurrent products (h_{-1} = 0), in the lanes and in the copy-by-copy path alike, so a
     copy whose recurrent weights hold an infinity or a NaN (a user's model, say) gives the same losses and
-    weights in a block as alone."""
+    weights in a block as alone, NaN for NaN (a NaN's sign bit may differ). This guards the two paths
+    skipping the same products: it fails if only the lanes skip them."""
     E, n, H, I = 19, 20, 16, 3
     data = _data(I)
     starts = (np.arange(n * E, dtype=np.int64).reshape(n, E) * 7919) % (ROWS - 17)
