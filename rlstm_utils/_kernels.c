@@ -528,13 +528,12 @@ static INLINE void v_tanhn(const vec *a, vec *y, int n) {
     v_expn(x, n);
     for (int i = 0; i < n; i++) y[i] = vfma(zero + 2.0f, 1.0f / (1.0f + x[i]), zero - 1.0f);
 }
-static inline vec v_sigm(vec x) {
-    v_sigmn(&x, &x, 1);
-    return x;
-}
-static inline vec v_tanh(vec x) {
-    v_tanhn(&x, &x, 1);
-    return x;
+/* The gates i, f, g, o of hidden units j .. j + n - 1 (n <= 4) activated in place: act holds the 4H gates */
+static INLINE void lstm_gates(vec *act, int H, int j, int n) {
+    v_sigmn(act + j, act + j, n);
+    v_sigmn(act + H + j, act + H + j, n);
+    v_tanhn(act + 2 * H + j, act + 2 * H + j, n);
+    v_sigmn(act + 3 * H + j, act + 3 * H + j, n);
 }
 
 /* a[r] += sum_k w[r * K + k] v[k], r = 0..7: eight rows of one weight matrix, each v[k] loaded once
@@ -592,27 +591,13 @@ static INLINE void lanes_fwd(const vec *p, const vec *X, int I, int H, int W, in
             act[q] = acc;
         }
         vec *c = cs + (size_t)(t + 1) * H, *h = hs + (size_t)(t + 1) * H, *tc = tcs + (size_t)t * H;
-        int j4 = H - H % 4;
-        for (int j = 0; j < j4; j += 4) {       /* four at a time (the same operations per value) */
-            v_sigmn(act + j, act + j, 4);
-            v_sigmn(act + H + j, act + H + j, 4);
-            v_tanhn(act + 2 * H + j, act + 2 * H + j, 4);
-            v_sigmn(act + 3 * H + j, act + 3 * H + j, 4);
-        }
-        for (int j = j4; j < H; j++) {
-            act[j] = v_sigm(act[j]);
-            act[H + j] = v_sigm(act[H + j]);
-            act[2 * H + j] = v_tanh(act[2 * H + j]);
-            act[3 * H + j] = v_sigm(act[3 * H + j]);
-        }
-        for (int j = 0; j < j4; j++) c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
+        int j4 = H - H % 4;                     /* four hidden units at a time, the last H % 4 one by one */
+        for (int j = 0; j < j4; j += 4) lstm_gates(act, H, j, 4);
+        for (int j = j4; j < H; j++) lstm_gates(act, H, j, 1);
+        for (int j = 0; j < H; j++) c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
         for (int j = 0; j < j4; j += 4) v_tanhn(c + j, tc + j, 4);
-        for (int j = 0; j < j4; j++) h[j] = act[3 * H + j] * tc[j];
-        for (int j = j4; j < H; j++) {
-            c[j] = vfma(act[H + j], cp[j], act[j] * act[2 * H + j]);
-            tc[j] = v_tanh(c[j]);
-            h[j] = act[3 * H + j] * tc[j];
-        }
+        for (int j = j4; j < H; j++) v_tanhn(c + j, tc + j, 1);
+        for (int j = 0; j < H; j++) h[j] = act[3 * H + j] * tc[j];
     }
 }
 

@@ -57,8 +57,9 @@ def sha256(path) -> str:
 
 
 def _write_atomic(path: Path, write) -> None:
-    """``write(tmp)`` then rename, so that a killed save never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp")
+    """``write(tmp)`` then rename, so that a killed save never leaves half a file (the temporary name is
+    the process's own, so that two processes saving the same file do not write into each other's)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     write(tmp)
     os.replace(tmp, path)
 

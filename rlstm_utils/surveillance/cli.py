@@ -10,14 +10,13 @@ import argparse
 import dataclasses
 import json
 import logging
-import os
 import sys
 import time
 from contextlib import ExitStack
 from functools import lru_cache
 from pathlib import Path
 
-from .. import baselines, simulate, sources
+from .. import baselines, checkpoints, simulate, sources
 from ..errors import FeedError
 from ..schema import DataError
 from . import feed, predict, sbs, scenario
@@ -137,9 +136,8 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:                      # written whole or not at all: a cut-off file would be refused
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1))
-        tmp.replace(path)
+        text = json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1)
+        checkpoints._write_atomic(path, lambda tmp: tmp.write_text(text))
     return radius
 
 
