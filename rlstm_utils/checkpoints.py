@@ -14,7 +14,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import pickle
 import subprocess
 import zipfile
@@ -56,22 +55,14 @@ def sha256(path) -> str:
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, write) -> None:
-    """``write(tmp)`` then rename, so that a killed save never leaves half a file (the temporary name is
-    the process's own, so that two processes saving the same file do not write into each other's)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def save(model: models.Ensemble, path, seeds=(), scaler=None, **extra) -> Path:
     """Write ``<path>.pt`` and ``<path>.json`` (with the ``.pt``'s sha256); returns the ``.pt`` path."""
     path = Path(path).with_suffix(".pt")
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path, lambda tmp: torch.save(model.state_dict(), tmp))
+    paths.write_atomic(path, lambda tmp: torch.save(model.state_dict(), tmp))
     cfg = dict(model.config(), seeds=[int(s) for s in seeds], commit=git_commit(),
                scaler=scaler.to_dict() if scaler is not None else None, sha256=sha256(path), **extra)
-    _write_atomic(path.with_suffix(".json"), lambda tmp: tmp.write_text(json.dumps(cfg, indent=1)))
+    paths.write_atomic(path.with_suffix(".json"), lambda tmp: tmp.write_text(json.dumps(cfg, indent=1)))
     return path
 
 

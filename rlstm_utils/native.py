@@ -88,14 +88,12 @@ def _library(build: str):
                     "in software (the same results, many times slower); RLSTM_BUILD=fast avoids that")
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_suffix(f".{os.getpid()}.tmp")
         try:
-            subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"], check=True,
-                           capture_output=True, text=True)
-            tmp.replace(target)
+            paths.write_atomic(target, lambda tmp: subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"],
+                                                                  check=True, capture_output=True, text=True))
         except (OSError, subprocess.CalledProcessError) as exc:
             log.warning("native kernels unavailable (%s); using the PyTorch fast path",
-                        getattr(exc, "stderr", exc))
+                        (getattr(exc, "stderr", "") or "").strip() or exc)
             return None
     # idle OpenMP threads sleep instead of spinning: two notebooks may share the cores
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

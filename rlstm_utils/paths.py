@@ -30,3 +30,16 @@ def cache_dir() -> Path:
     and safe to delete."""
     base = os.environ.get("RLSTM_CACHE") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "rlstm_utils"
+
+
+def write_atomic(path: Path, write) -> None:
+    """``write(tmp)``, then rename ``tmp`` to ``path``: a killed write never leaves half a file, and a
+    parallel reader sees all of it or nothing. The temporary name is this process's own, so two processes
+    writing the same file do not write into each other's; it is removed if ``write`` fails."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import os
 import warnings
 from pathlib import Path
 
@@ -101,9 +100,7 @@ def adsb_real(max_alt_m: float = 1524.0, max_gs_kt: float = 160.0,
             log.warning("cached traffic samples %s unreadable (%s); converting them again", cached, exc)
     df = _adsb_real(max_alt_m, max_gs_kt, samples)
     cached.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cached.with_suffix(f".{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, cached)                 # atomic: a parallel reader sees all of it or nothing
+    paths.write_atomic(cached, lambda tmp: df.to_parquet(tmp, index=False))
     return df
 
 

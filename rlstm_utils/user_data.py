@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import baselines, checkpoints, cleaning, evaluate, geo, hints, metrics, sources
+from . import baselines, checkpoints, cleaning, evaluate, geo, hints, metrics, paths, sources
 from .config import EvalConfig, OnlineConfig
 from .errors import CheckpointError, ConfigError, DataError
 from .predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, registry
@@ -156,9 +156,7 @@ def _now() -> str:
 
 
 def _write_json(path: Path, record: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
-    os.replace(tmp, path)
+    paths.write_atomic(path, lambda tmp: tmp.write_text(json.dumps(record, indent=1, default=str) + "\n"))
 
 
 def _move_into_place(tmp: Path, out: Path, names) -> None:

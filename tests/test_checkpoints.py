@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import checkpoints, models, normalise
+from rlstm_utils import checkpoints, models, normalise, paths
 from rlstm_utils.checkpoints import CheckpointError
 
 
@@ -113,3 +113,18 @@ def test_load_scaler(tmp_path):
     p.write_text('{"kind": "train", "mean": [1, 2')
     with pytest.raises(CheckpointError, match="damaged JSON"):
         checkpoints.load_scaler(p)
+
+
+def test_write_atomic_leaves_the_old_file_and_no_temporary_when_the_write_fails(tmp_path):
+    target = tmp_path / "radii.json"
+    target.write_text("old")
+
+    def half_then_fail(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        paths.write_atomic(target, half_then_fail)
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["radii.json"]
+    paths.write_atomic(target, lambda tmp: tmp.write_text("new"))
+    assert target.read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["radii.json"]

@@ -16,7 +16,7 @@ from contextlib import ExitStack
 from functools import lru_cache
 from pathlib import Path
 
-from .. import baselines, checkpoints, simulate, sources
+from .. import baselines, paths, simulate, sources
 from ..errors import FeedError
 from ..schema import DataError
 from . import feed, predict, sbs, scenario
@@ -137,7 +137,7 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     if path is not None:                      # written whole or not at all: a cut-off file would be refused
         path.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1)
-        checkpoints._write_atomic(path, lambda tmp: tmp.write_text(text))
+        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
     return radius
 
 
