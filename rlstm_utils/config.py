@@ -4,7 +4,7 @@
 profile; its parts go to the code that needs them:
 
 * :class:`TrainConfig` -- pretraining (Alg. 1, lines 2-7): :func:`rlstm_utils.training.pretrain`;
-* :class:`OnlineConfig` -- RLSTM's online loop (lines 8-18): :func:`rlstm_utils.online.run`;
+* :class:`OnlineConfig` -- RLSTM's online loop (lines 8-17): :func:`rlstm_utils.online.run`;
 * :class:`EvalConfig` -- ``evaluate`` on a user's file: :func:`rlstm_utils.user_data.evaluate_file`.
 
 Every config checks its values when it is made (:class:`~rlstm_utils.errors.ConfigError`

@@ -1,4 +1,4 @@
-"""RLSTM: the online recurrent training-prediction loop (Alg. 1, lines 8-18).
+"""RLSTM: the online recurrent training-prediction loop (Alg. 1, lines 8-17).
 
 Every test trajectory starts from a copy of the pretrained LSTM of its
 repeat. When point t arrives (t >= window + horizon = 17):

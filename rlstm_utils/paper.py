@@ -49,7 +49,8 @@ def claims(results: pd.DataFrame, column: str = "j3d_geodesic_m") -> pd.DataFram
         dict(claim="RLSTM below 10 m on T1, T3, T4", paper="< 10 m",
              ours=", ".join(f"{t}: {per_traj.get(t, float('nan')):.1f} m" for t in BELOW_10M),
              verdict="not testable",
-             note="about the paper's own trajectories; our T1..T7 are other flights with the paper's lengths"),
+             note="about the paper's own trajectories; our T1..T7 are other flights with the paper's minimum "
+                  "length (> 25 points)"),
         dict(claim="RLSTM's error \"drops to an acceptable range finally\" along a trajectory",
              paper="falls", ours=f"first half {trend[0]:.1f} m, second half {trend[1]:.1f} m",
              verdict=_v(trend[1] < trend[0]),

@@ -130,14 +130,16 @@ def cleaning_effect(summary: pd.DataFrame, title=""):
     return fig
 
 
-def distributions(before: np.ndarray, after: np.ndarray, names=("lat", "lon", "alt")):
+def distributions(before: np.ndarray, after: np.ndarray, names=("lat", "lon", "alt"), units=("deg", "deg", "m")):
     """Histograms per coordinate, raw (top) and normalised (bottom)."""
-    fig, axes = plt.subplots(2, 3, figsize=(11, 5))
-    for k, name in enumerate(names):
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.5))
+    for k, (name, unit) in enumerate(zip(names, units)):
         axes[0, k].hist(before[:, k], bins=50, color="tab:gray")
-        axes[0, k].set_title(f"{name} (raw)")
+        axes[0, k].set(title=f"{name} (raw)", xlabel=f"{name} ({unit})")
         axes[1, k].hist(after[:, k], bins=50, color="tab:blue")
-        axes[1, k].set_title(f"{name}* (Z-score)")
+        axes[1, k].set(title=f"{name}* (Z-score)", xlabel=f"{name}* (standard deviations)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("reports")
     fig.tight_layout()
     return fig
 

@@ -5,13 +5,14 @@ velocity, ...) predicts the next reports of window ``(traj, t)``. Once the
 report at step ``t' + h`` has arrived, the expert's horizon-``h`` prediction
 made at ``t'`` has a known squared error :math:`e^2_{k}(t', h)`. At step ``t``
 the mixture weighs expert ``k`` for horizon ``h`` by its discounted mean
-squared error over the errors known *by then* (``t' + h <= t``), shrunk towards
+squared error over the errors known *by then* (``t' + h <= t``, each discounted from
+the step ``t' + h`` it became known), shrunk towards
 its mean squared error on the validation flights :math:`m_{k,h}`:
 
 .. math::
 
-    \mathrm{MSE}_{k,h}(t) = \frac{\sum_{t' \le t-h} \lambda^{t-t'} e^2_k(t', h) + c\, m_{k,h}}
-                                 {\sum_{t' \le t-h} \lambda^{t-t'} + c},
+    \mathrm{MSE}_{k,h}(t) = \frac{\sum_{t' \le t-h} \lambda^{t-t'-h} e^2_k(t', h) + c\, m_{k,h}}
+                                 {\sum_{t' \le t-h} \lambda^{t-t'-h} + c},
     \qquad
     w_{k,h}(t) \propto \mathrm{MSE}_{k,h}(t)^{-p},
 

@@ -35,7 +35,7 @@ class FrozenNetwork:
 
 
 class OnlineRLSTM:
-    """RLSTM (Alg. 1, lines 8-18) from a pretrained LSTM; ``frame`` normalises like its training."""
+    """RLSTM (Alg. 1, lines 8-17) from a pretrained LSTM; ``frame`` normalises like its training."""
 
     name = "rlstm"
 

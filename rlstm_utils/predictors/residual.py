@@ -14,8 +14,8 @@ fitted on training windows) extrapolates the window to the future times
 so with zero output weights it *is* the prior, and online retraining (RLSTM's
 loop, :func:`rlstm_utils.online.run`) learns this trajectory's own deviation
 from it (turn rate, acceleration, the receiver's noise). The windows are
-ordinary :class:`~rlstm_utils.normalise.TrajectoryWindows` (3 features in,
-3 per horizon out), so the native kernels train them unchanged.
+ordinary :class:`~rlstm_utils.normalise.TrajectoryWindows` (3 features in, or 4 with
+the report times; 3 per horizon out), so the native kernels train them unchanged.
 
 **Plausibility gate.** A corrected prediction that implies a ground speed
 far beyond the window's own (``gate_speed`` x its fastest leg + 10 m/s), or a
