@@ -13,6 +13,7 @@ seconds given as ms         median interval < 0.02 s                ``--time-uni
 feet given as metres        altitudes on a 25-unit grid (ft levels) ``--alt-unit ft``
 feet given as metres        many vertical rates > 40 "m/s"          ``--alt-unit ft``
 longitudes in 0..360 deg    lon in (180, 360], none below 0         convert: lon - 360
+rows not in received order  > 5 % of a trajectory's steps go back   sort by traj_id, t
 =========================== ======================================= ==================
 """
 from __future__ import annotations
@@ -84,8 +85,23 @@ def _longitude_hints(df: pd.DataFrame) -> list[str]:
     return []
 
 
-def unit_hints(df: pd.DataFrame) -> list[str]:
-    """Hints that ``t`` is not in seconds or ``alt`` not in metres; each is logged as a warning.
+BACKWARDS = 0.05                # share of backward steps that says "not the order received"
+
+
+def _order_hints(df: pd.DataFrame) -> list[str]:
+    dt = df.groupby("traj_id", sort=False)["t"].diff()
+    dt = dt[np.isfinite(dt)]
+    back = float((dt < 0).mean()) if len(dt) >= 10 else 0.0
+    if back <= BACKWARDS:
+        return []
+    return [f"{back:.0%} of consecutive reports of a trajectory go back in time: cleaning reads the rows in the "
+            f"order they were received and drops a report older than one already received (backwards_time); "
+            f"if the file is not in that order, sort it by traj_id (or flight_id) and t"]
+
+
+def unit_hints(df: pd.DataFrame, warn: bool = True) -> list[str]:
+    """Hints that ``t`` is not in seconds or ``alt`` not in metres (or the rows are not in the order
+    received); with ``warn`` each is logged as a warning.
 
     >>> t = np.arange(30) * 2000.0                      # 2 s reports, written in milliseconds
     >>> unit_hints(pd.DataFrame(dict(traj_id="a", t=t, alt=100.0)))[0].endswith("--time-unit ms")
@@ -97,7 +113,8 @@ def unit_hints(df: pd.DataFrame) -> list[str]:
     hints = _time_hints(steps)
     hints += [h for h in _altitude_hints(df, steps) if not (hints and "vertical rates" in h)]  # time explains it
     hints += _longitude_hints(df)
-    for h in hints:
+    hints += _order_hints(df)
+    for h in hints if warn else ():
         log.warning("%s", h)
     return hints
 
@@ -116,7 +133,7 @@ def no_trajectory_hint(raw: pd.DataFrame, clog, min_points: int) -> str:
     splits = int(table.loc[table.rule == "gap", "rows"].sum())
     if splits:
         parts.append(f"silences split the flights {splits:,} times")
-    parts += unit_hints(raw)
+    parts += unit_hints(raw, warn=False)          # logged once already, before cleaning
     return "; ".join(parts)
 
 

@@ -254,6 +254,16 @@ def _check_ids(df: pd.DataFrame, path: Path, line_of) -> None:
                 raise DataError("missing identifier", file=path, column=col, line=line_of(pos))
 
 
+def read_header(path: Path) -> list[str]:
+    """The column names of a CSV file as written; a file that is not UTF-8 text is a DataError naming
+    its first bad line."""
+    try:
+        return _header(path)
+    except UnicodeDecodeError:
+        raise DataError("the file is not UTF-8 text: save it as UTF-8", file=path,
+                        line=_first_bad_utf8_line(path)) from None
+
+
 def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: str = "m",
              traj_id: str | None = None, time_origin=None) -> pd.DataFrame:
     """Read a user's CSV into the tidy schema.
@@ -274,11 +284,7 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     if alt_unit not in ALT_UNITS:
         raise DataError(f"alt_unit must be one of {list(ALT_UNITS)}, not {alt_unit!r}", file=path)
     _check_file(path)
-    try:
-        header = _header(path)
-    except UnicodeDecodeError:
-        raise DataError("the file is not UTF-8 text: save it as UTF-8", file=path,
-                        line=_first_bad_utf8_line(path)) from None
+    header = read_header(path)
     if not header:
         raise DataError("the file is empty", file=path)
     _check_header(header, columns, path)

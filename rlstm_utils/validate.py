@@ -176,6 +176,12 @@ _OUTPUTS = {
 # input files that must exist before a command starts its work (others are checked by their readers)
 _INPUTS = {"follow": ("replay", "motion_params")}
 
+# every path a command reads: no output may be one of them (a typo must not overwrite the data)
+_READS = {"follow": ("replay", "motion_params"), "sbs": ("data",), "evaluate": ("data", "checkpoint"),
+          "sweep": ("data",)}
+# outputs checked elsewhere that must still differ from the inputs and from each other
+_OTHER_OUTPUTS = {"evaluate": ("out",), "sweep": ("out",)}
+
 
 def _flag(dest: str) -> str:
     return "--" + dest.replace("_", "-")
@@ -194,6 +200,30 @@ def check_options(command: str, options: dict) -> None:
         path = options.get(dest)
         if path is not None and str(path) != "-":
             check_output_path(_flag(dest), Path(path), kind)
+    check_distinct(command, options)
+
+
+def _given(options: dict, dests) -> list:
+    return [(d, Path(options[d])) for d in dests if isinstance(options.get(d), (str, Path)) and str(options[d]) != "-"]
+
+
+def check_distinct(command: str, options: dict) -> None:
+    """No output of ``command`` is one of its inputs or another of its outputs (``-``, stdout, aside):
+    ``follow --replay f --alerts f`` would empty the feed before reading it."""
+    reads = _given(options, _READS.get(command, ()))
+    writes = _given(options, [d for d, _ in _OUTPUTS.get(command, ())] + list(_OTHER_OUTPUTS.get(command, ())))
+    for i, (dest, path) in enumerate(writes):
+        for other, q in reads + writes[:i]:
+            if other != dest and _same(path, q):
+                raise ConfigError(f"{_flag(dest)} {path} is also {_flag(other)}: it would be overwritten; "
+                                  f"give another path")
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
 
 
 def check_output_path(label: str, path: Path, kind: str = "file") -> None:

@@ -115,7 +115,7 @@ def index_file(path, columns=None, time_unit="s") -> dict:
     path, columns = Path(path), dict(columns or {})
     if not is_parquet(path):
         sources._check_file(path)
-        header = sources._header(path)
+        header = sources.read_header(path)
     else:
         header = _parquet_header(path)
     if not header:

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import math
 import sys
 import time
 from contextlib import ExitStack
@@ -27,6 +28,11 @@ from .tracks import TrackConfig
 log = logging.getLogger(__name__)
 
 CALIBRATION_SEED, CALIBRATION_TRAJECTORIES = 1000, 40
+FOLLOW_DESCRIPTION = (
+    "The data processing centre of the paper's Fig. 1: read SBS (BaseStation) messages from a receiver "
+    "(--sbs HOST:PORT) or a recorded file (--replay: SBS text or a tidy CSV), keep one cleaned track per "
+    "UAV, predict every UAV at each report and raise conflict alerts (JSON lines). Bad lines are counted "
+    "by kind and skipped; the exit status is 0 at the end of the input. See docs/surveillance.md.")
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -42,16 +48,18 @@ def _floats(text: str) -> tuple[float, ...]:
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``follow`` on an ``argparse`` sub-parsers object; returns its parser."""
     f = subparsers.add_parser("follow", help="follow an ADS-B feed (SBS), predict every UAV, raise conflict alerts",
-                              description=__doc__)
+                              description=FOLLOW_DESCRIPTION)
     src = f.add_mutually_exclusive_group(required=True)
     src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP feed (dump1090/readsb port 30003)")
     src.add_argument("--replay", type=Path, metavar="FILE", help="SBS text file or a CSV in the tidy schema")
+    f.add_argument("--time-unit", default="s", choices=sorted(sources.TIME_UNITS),
+                   help="unit of a CSV replay's t column (SBS carries its own times)")
     f.add_argument("--speed", type=float, default=None, help="replay N times real time (default: as fast as possible)")
     f.add_argument("--reconnect", type=int, default=0, help="failed reconnection attempts before giving up")
     f.add_argument("--backoff", type=float, default=1.0, help="first wait before reconnecting, seconds (doubles)")
     f.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
     f.add_argument("--alerts", type=Path, default=None, help="write alerts as JSON lines here ('-': stdout)")
-    f.add_argument("--status", type=Path, default=None, help="write the summary JSON here at exit")
+    f.add_argument("--status", type=Path, default=None, help="write the summary JSON here at exit ('-': stdout)")
     f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
     f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
     f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
@@ -107,7 +115,33 @@ def _read_radii(path: Path) -> dict:
         raise DataError(f"cannot read the error-radii file ({exc}); {hint}", file=path) from None
     if not isinstance(saved, dict) or not all(k in saved for k in RADII_KEYS):
         raise DataError(f"not an error-radii file (a JSON object with {', '.join(RADII_KEYS)}); {hint}", file=path)
+    problem = _radii_problem(saved)
+    if problem:
+        raise DataError(f"not a usable error-radii file: {problem}; {hint}", file=path)
     return saved
+
+
+def _numbers(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+
+
+def _radii_problem(saved: dict) -> str:
+    """What makes saved radii unusable ('' if nothing): radii that are not finite and >= 0, or do not
+    match the lags, would silence or break every alert."""
+    lags = saved["lags"]
+    if not _numbers(lags) or min(lags) <= 0 or any(b <= a for a, b in zip(lags, lags[1:])):
+        return "'lags' must be a list of increasing positive seconds"
+    for key in ("horizontal", "vertical"):
+        r = saved[key]
+        if not _numbers(r) or min(r) < 0:
+            return f"'{key}' must be a list of finite radii >= 0 (metres)"
+        if len(r) != len(lags):
+            return f"'{key}' has {len(r)} radii for {len(lags)} lags"
+    level = saved["level"]
+    if not isinstance(level, (int, float)) or isinstance(level, bool) or not 0 <= level < 1:
+        return f"'level' must be a number in [0, 1), not {level!r}"
+    return ""
 
 
 def radius_for(predictor, level: float, path: Path | None = None, seed: int = CALIBRATION_SEED,
@@ -157,18 +191,19 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
 def run(args, learned=None) -> int:
     """``follow``: 0 at the end of the input; a missing replay file is a DataError (exit 2),
     a feed that cannot be reached a FeedError (exit 4)."""
+    address = feed.parse_hostport(args.sbs) if args.sbs is not None else None   # a bad port: before any work
     with ExitStack() as stack:
         out = None
         if args.alerts is not None:
-            out = sys.stdout if str(args.alerts) == "-" else stack.enter_context(open(args.alerts, "w"))
+            out = sys.stdout if str(args.alerts) == "-" else stack.enter_context(_open_new(args.alerts))
         service = build_service(args, out, learned)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         if args.replay is not None:
             if not args.replay.exists():
                 raise DataError("replay file not found", file=args.replay)
-            messages = feed.replay(args.replay, args.speed, service.skipped)
+            messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit)
         else:
-            host, port = feed.parse_hostport(args.sbs)
+            host, port = address
             messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
                                       deadline=deadline, events=service.stats)
         try:
@@ -176,8 +211,19 @@ def run(args, learned=None) -> int:
         except ConnectionError as exc:
             raise FeedError(f"feed {args.sbs}: {exc}") from None
     if args.status is not None:
-        args.status.write_text(json.dumps(summary, indent=1, default=str))
+        text = json.dumps(summary, indent=1, default=str)
+        if str(args.status) == "-":
+            print(text)
+        else:
+            args.status.parent.mkdir(parents=True, exist_ok=True)
+            paths.write_atomic(args.status, lambda tmp: tmp.write_text(text))
     return 0
+
+
+def _open_new(path: Path):
+    """``path`` opened for writing, its folder made first (the options allow a folder yet to be made)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return open(path, "w")
 
 
 def write_scenario(out_csv, seed: int = 0, sbs_path=None, n_pairs: int = 8, n_distractors: int = 8) -> dict:
@@ -211,9 +257,26 @@ def run_sbs(args) -> int:
     except DataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    df = _writable_reports(df, args.data)
     n = sbs.write_sbs(df, args.out)
     print(f"wrote {n:,} SBS lines for {df.traj_id.nunique()} trajectories to {args.out}")
     return 0
+
+
+def _writable_reports(df, path):
+    """The rows SBS can carry (a time, and a position on the globe); the others are left out and
+    counted on stderr, with the first one named."""
+    import numpy as np
+
+    t, lat, lon, alt = (df[c].to_numpy(float) for c in ("t", "lat", "lon", "alt"))
+    ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt) & (np.abs(lat) <= 90) & \
+        (np.abs(lon) <= 180)
+    if not ok.all():
+        first = df[~ok].iloc[0]
+        log.warning("%s: left out %d of %d rows with a missing or non-finite t, lat, lon or alt, or a position "
+                    "off the globe (the first: traj_id %s, t %s, lat %s, lon %s, alt %s)", path, int((~ok).sum()),
+                    len(df), first.traj_id, first.t, first.lat, first.lon, first.alt)
+    return df[ok]
 
 
 def main(argv=None) -> int:

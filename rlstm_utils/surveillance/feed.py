@@ -15,25 +15,46 @@ from collections.abc import Iterable, Iterator
 from datetime import datetime
 from pathlib import Path
 
-from .. import sources
+from .. import hints, sources
+from ..errors import ConfigError
 from .sbs import DEFAULT_BASE, Callsign, Position, callsign, hex_idents, parse
 
 log = logging.getLogger(__name__)
 
 
-def is_sbs(path) -> bool:
-    """True if the first non-empty line of ``path`` is an SBS record, False for anything else (CSV)."""
+SBS_RECORDS = (b"MSG", b"SEL", b"ID", b"AIR", b"STA", b"CLK")
+BOM = b"\xef\xbb\xbf"
+
+
+def is_sbs(path, look: int = 50) -> bool:
+    """True if one of the first ``look`` non-empty lines of ``path`` is an SBS record (so a capture that
+    starts mid-line, a comment or a byte-order mark does not make it a CSV), False otherwise (a CSV)."""
     with open(path, "rb") as f:
-        for line in f:
+        for line in _lines(f):
+            if look <= 0:
+                break
             if line.strip():
-                return line.split(b",", 1)[0].strip() in (b"MSG", b"SEL", b"ID", b"AIR", b"STA", b"CLK")
+                look -= 1
+                if line.split(b",", 1)[0].strip() in SBS_RECORDS:
+                    return True
     return False
 
 
-def csv_records(path, base: datetime = DEFAULT_BASE) -> Iterator[Position | Callsign]:
-    """Reports of a tidy-schema CSV (read with :func:`rlstm_utils.sources.read_csv`) in time order,
-    ``t`` counted from ``base``, hex idents from ``traj_id`` as :func:`.sbs.to_sbs` assigns them."""
-    df = sources.read_csv(path).sort_values("t", kind="stable")
+def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
+    """Lines of a byte stream whose lines end in LF, CRLF or CR alone (a leading BOM dropped)."""
+    first = True
+    for chunk in chunks:
+        if first:
+            chunk, first = chunk.removeprefix(BOM), False
+        yield from chunk.replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+
+
+def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
+    """Reports of a tidy-schema CSV (read with :func:`rlstm_utils.sources.read_csv`, ``t`` in ``time_unit``)
+    in time order, ``t`` counted from ``base``, hex idents from ``traj_id`` as :func:`.sbs.to_sbs` assigns them."""
+    df = sources.read_csv(path, time_unit=time_unit)
+    hints.unit_hints(df)                      # logged: milliseconds read as seconds, feet as metres, ...
+    df = df.sort_values("t", kind="stable")
     idents = hex_idents(df.traj_id.unique())
     t0 = base.timestamp()
     named = set()
@@ -63,8 +84,9 @@ def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.m
 
 
 def replay(path, speed: float | None = None, counts: Counter | None = None,
-           base: datetime = DEFAULT_BASE) -> Iterator[Position | Callsign]:
-    """Records of an SBS text file or a tidy-schema CSV, paced by ``speed`` (None: as fast as possible).
+           base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
+    """Records of an SBS text file or a tidy-schema CSV (its ``t`` in ``time_unit``), paced by ``speed``
+    (None: as fast as possible).
 
     Lines of an SBS file that cannot be used are counted in ``counts`` by kind.
     """
@@ -72,10 +94,10 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
     if is_sbs(path):
         def lines():
             with open(path, "rb") as f:
-                yield from f
+                yield from _lines(f)
         records = parse(lines(), counts)
     else:
-        records = csv_records(path, base)
+        records = csv_records(path, base, time_unit)
     yield from paced(records, speed)
 
 
@@ -109,7 +131,7 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
                     if not chunk:
                         break
                     got = True
-                    lines = (rest + chunk).split(b"\n")
+                    lines = (rest + chunk).replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
                     rest = lines.pop()[-4096:]
                     yield from lines
                 else:
@@ -131,8 +153,19 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
 
 
 def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
-    """``"host:port"`` (or ``"host"``) -> (host, port)."""
-    host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
+    """``"host:port"``, ``"host"``, ``"[v6addr]:port"`` or a bare IPv6 address -> (host, port); a port
+    that is not a number in 1..65535 is a :class:`~rlstm_utils.errors.ConfigError`."""
+    text = text.strip()
+    if text.startswith("["):                          # [::1]:30003
+        host, _, rest = text[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else rest
+    elif text.count(":") == 1:
+        host, _, port = text.partition(":")
+    else:                                             # a host name, or an IPv6 address without a port
+        host, port = text, ""
+    if port and not (port.isdigit() and 1 <= int(port) <= 65535):
+        raise ConfigError(f"--sbs {text!r}: the port must be a number in 1..65535, not {port!r} "
+                          f"(write HOST:PORT, or [IPv6]:PORT)")
     return host or "127.0.0.1", int(port) if port else default_port
 
 

@@ -35,9 +35,12 @@ import math
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import NamedTuple
 
 import pandas as pd
+
+from .. import paths
 
 FEET = 0.3048
 OTHER_RECORDS = {"SEL", "ID", "AIR", "STA", "CLK"}
@@ -223,13 +226,18 @@ def to_sbs(df: pd.DataFrame, base: datetime = DEFAULT_BASE, callsign_every: int 
 
 
 def write_sbs(df: pd.DataFrame, path, base: datetime = DEFAULT_BASE) -> int:
-    """Write :func:`to_sbs` lines to ``path`` with ``\\r\\n`` ends; returns the number of lines."""
-    n = 0
+    """Write :func:`to_sbs` lines to ``path`` with ``\\r\\n`` ends (its folder made first; written whole or
+    not at all); returns the number of lines."""
+    lines = [line + "\r\n" for line in to_sbs(df, base)]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    paths.write_atomic(path, lambda tmp: _write(tmp, lines))
+    return len(lines)
+
+
+def _write(path: Path, lines) -> None:
     with open(path, "w", newline="") as f:
-        for line in to_sbs(df, base):
-            f.write(line + "\r\n")
-            n += 1
-    return n
+        f.writelines(lines)
 
 
 __all__ = [
