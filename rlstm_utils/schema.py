@@ -17,6 +17,7 @@ travel along untouched.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -30,6 +31,32 @@ NUMERIC = ("t", "lat", "lon", "alt")
 
 def _where(pos: int, row_offset: int, line_of) -> dict:
     return {"line": line_of(pos)} if line_of is not None else {"row": pos + row_offset}
+
+
+def _separator_hint(df: pd.DataFrame) -> str:
+    """A header read as one column because the file is not comma-separated."""
+    for name, sep in (("semicolons", ";"), ("tabs", "\t"), ("bars", "|")):
+        if any(sep in str(c) for c in df.columns):
+            return f"; the header looks separated by {name}, not commas: save the file with commas"
+    return ""
+
+
+def _numeric_hint(col: str, value) -> str:
+    """Why a value that is not a number might be there: a date and time in ``t``, or a number beyond the
+    float range."""
+    text = str(value).strip()
+    try:
+        if not math.isfinite(float(text)):
+            return ": a number beyond the float range (about 3.4e38 is the largest)"
+    except ValueError:
+        pass
+    if col == "t":
+        try:
+            pd.Timestamp(text)
+            return ": it looks like a date and time; use --time-unit datetime (time_unit='datetime')"
+        except (ValueError, TypeError):
+            pass
+    return ""
 
 
 def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
@@ -55,7 +82,7 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
                         file=file, column=dup[0])
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
-        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}",
+        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{_separator_hint(df)}",
                         file=file, column=missing[0])
     out = df.copy()
     for col in NUMERIC:
@@ -63,8 +90,8 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
         bad = values.isna() & out[col].notna()
         if bad.any():
             pos = int(np.flatnonzero(bad.to_numpy())[0])
-            raise DataError(f"non-numeric value {out[col].iloc[pos]!r}", file=file, column=col,
-                            **_where(pos, row_offset, line_of))
+            raise DataError(f"non-numeric value {out[col].iloc[pos]!r}{_numeric_hint(col, out[col].iloc[pos])}",
+                            file=file, column=col, **_where(pos, row_offset, line_of))
         out[col] = values.astype(float)
     for col in ("traj_id", "flight_id"):
         if out[col].isna().any():

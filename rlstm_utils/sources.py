@@ -166,7 +166,7 @@ def _check_file(path: Path) -> None:
 def _header(path: Path) -> list[str]:
     """The column names as written (pandas would rename a duplicate ``lat`` to ``lat.1``)."""
     with path.open(encoding="utf-8-sig", newline="") as f:
-        return next(csv.reader(f), [])
+        return next((r for r in csv.reader(f) if r), [])        # blank lines before it, as pandas skips them
 
 
 def _first_bad_utf8_line(path: Path) -> int:
@@ -193,7 +193,7 @@ def _line_finder(path: Path):
     def line_of(row: int) -> int:
         with path.open(encoding="utf-8-sig", newline="") as f:
             reader = csv.reader(f)
-            next(reader, None)
+            next((r for r in reader if r), None)            # the header, after any blank lines
             k = -1
             for record in reader:
                 if record and not (len(record) == 1 and not record[0].strip()):   # pandas skips blanks

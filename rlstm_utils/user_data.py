@@ -159,6 +159,20 @@ def _write_json(path: Path, record: dict) -> None:
     paths.write_atomic(path, lambda tmp: tmp.write_text(json.dumps(record, indent=1, default=str) + "\n"))
 
 
+def temporary_out(out: Path) -> Path:
+    """A new temporary folder beside ``out`` (``.<name>.tmp-*``) that the results are written into and
+    then moved into place; its mode is what a folder made by ``mkdir`` would get (the umask's), not
+    ``mkdtemp``'s private 0700."""
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    return tmp
+
+
 def _move_into_place(tmp: Path, out: Path, names) -> None:
     """Move ``names`` from ``tmp`` into ``out``: the whole folder at once when ``out`` is new or
     empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first)."""
@@ -201,10 +215,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=_checkpoint_files(checkpoint) if checkpoint else {}),
                   config=cfg.to_dict(), started=_now(), ended=None, outcome=None)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    tmp = temporary_out(out)
     try:
         summary = _evaluate_into(data, tmp, out, checkpoint, cfg)
         record.update(ended=_now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),

@@ -181,3 +181,22 @@ def _reports_unit(capsys, path, unit):
     assert code == 0
     summary = json.loads(out.out)
     return summary["reports"], summary["skipped"]
+
+
+@pytest.mark.parametrize("text, message", [
+    (b"\n\nflight_id,t,lat,lon,alt\na,1,36,120,50\na,x,36,120,50\n", "column 't', line 5"),   # blank lines first
+    (b"flight_id;t;lat;lon;alt\na;1;36;120;50\n", "separated by semicolons"),
+    (b"flight_id,t,lat,lon,alt\na,2024-01-01T00:00:00Z,36,120,50\n", "--time-unit datetime"),
+    (b"flight_id,t,lat,lon,alt\na,1,36,120,1e400\n", "beyond the float range"),
+])
+def test_careless_csv_errors_say_what_to_do(tmp_path, capsys, text, message):
+    path = tmp_path / "mine.csv"
+    path.write_bytes(text)
+    code, out = _run(capsys, "evaluate", "--data", path, "--out", tmp_path / "out", "--models", "cv")
+    assert code == 2 and message in out.err and str(path) in out.err
+
+
+def test_a_new_out_folder_gets_the_umask_mode_not_mkdtemps(enc, tmp_path, capsys):
+    code, _ = _run(capsys, "evaluate", "--data", enc["csv"], "--out", tmp_path / "new", "--models", "cv")
+    (tmp_path / "made").mkdir()
+    assert code == 0 and (tmp_path / "new").stat().st_mode == (tmp_path / "made").stat().st_mode

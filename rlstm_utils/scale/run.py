@@ -8,7 +8,6 @@ import os
 import pickle
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -167,10 +166,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
                                   files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),
                   config=cfg.to_dict(), started=user_data._now(), ended=None, outcome=None,
                   scale=dict(scheduler=scheduler, partition_flights=partition_flights))
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    tmp = user_data.temporary_out(out)
     try:
         log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
         predictors, frame, window, horizon = _setup(checkpoint, cfg)

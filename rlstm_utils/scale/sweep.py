@@ -26,7 +26,6 @@ import itertools
 import logging
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import fields, replace
 from pathlib import Path
@@ -246,10 +245,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
                   settings=[dict(c, config=cfg.to_dict()) for c, (_, cfg) in zip(columns, settings)],
                   started=user_data._now(), ended=None, outcome=None,
                   scale=dict(scheduler=scheduler, partition_flights=partition_flights))
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    tmp = user_data.temporary_out(out)
     try:
         # every setting's predictors first: a bad checkpoint or --repeats fails before any work
         jobs = [(cfg, *run._setup(Path(cfg.checkpoint) if cfg.checkpoint else None, cfg)) for _, cfg in settings]
