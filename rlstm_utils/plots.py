@@ -136,6 +136,7 @@ def distributions(before: np.ndarray, after: np.ndarray, names=("lat", "lon", "a
     for k, (name, unit) in enumerate(zip(names, units)):
         axes[0, k].hist(before[:, k], bins=50, color="tab:gray")
         axes[0, k].set(title=f"{name} (raw)", xlabel=f"{name} ({unit})")
+        axes[0, k].ticklabel_format(axis="x", useOffset=False)         # 120.02, not 0.02 + 1.2e2
         axes[1, k].hist(after[:, k], bins=50, color="tab:blue")
         axes[1, k].set(title=f"{name}* (Z-score)", xlabel=f"{name}* (standard deviations)")
     for ax in axes[:, 0]:

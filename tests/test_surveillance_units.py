@@ -40,6 +40,9 @@ def test_online_cleaning_rules():
     assert dict(tr.skipped) == {"duplicate_time": 1, "backwards_time": 1, "stale_position": 1, "spike": 1}
     assert tr.events["gap"] == 1 and tr.points([0])[0] == 1
     assert tr.add(Position("ABCDEF", base + 31, 95.0, 120.0, 100)) is None
+    assert tr.add(Position("ABCDEF", base + 32, float("nan"), 120.0, 100)) is None
+    assert tr.add(Position("ABCDEF", base + 33, 36.0, 120.0, float("inf"))) is None
+    assert tr.skipped["missing"] == 1 and tr.skipped["non_finite"] == 1       # the names cleaning.py logs
     assert tr.expire(base + 200) == ["ABCDEF"] and len(tr) == 0
 
 

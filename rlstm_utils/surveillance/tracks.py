@@ -7,6 +7,7 @@ Each incoming report is judged against its track with the rules of
 rule             online form
 ================ ===============================================================
 missing          NaN time or position: skipped
+non_finite       an infinite time or position: skipped
 out_of_range     \\|lat\\| > 90, \\|lon\\| > 180 or alt < -500 m: skipped
 duplicate_time   same time as the latest report received for the ident: skipped
 backwards_time   older than the latest report received: skipped
@@ -161,8 +162,9 @@ class Tracks:
 
     def add(self, p: Position) -> int | None:
         """Clean ``p`` against its track and append it; the slot, or None if refused (counted)."""
-        if not (np.isfinite(p.t) and np.isfinite(p.lat) and np.isfinite(p.lon) and np.isfinite(p.alt)):
-            return self._refuse("missing")
+        values = (p.t, p.lat, p.lon, p.alt)
+        if not all(np.isfinite(values)):     # as cleaning.py: NaN is missing, an infinity non_finite
+            return self._refuse("missing" if any(np.isnan(values)) else "non_finite")
         if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
             return self._refuse("out_of_range")
         if self.grid.origin is None:
