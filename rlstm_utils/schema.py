@@ -33,7 +33,7 @@ def _where(pos: int, row_offset: int, line_of) -> dict:
     return {"line": line_of(pos)} if line_of is not None else {"row": pos + row_offset}
 
 
-def _separator_hint(df: pd.DataFrame) -> str:
+def separator_hint(df: pd.DataFrame) -> str:
     """A header read as one column because the file is not comma-separated."""
     for name, sep in (("semicolons", ";"), ("tabs", "\t"), ("bars", "|")):
         if any(sep in str(c) for c in df.columns):
@@ -82,7 +82,7 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
                         file=file, column=dup[0])
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
-        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{_separator_hint(df)}",
+        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{separator_hint(df)}",
                         file=file, column=missing[0])
     out = df.copy()
     for col in NUMERIC:

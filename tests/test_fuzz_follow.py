@@ -188,6 +188,7 @@ def _reports_unit(capsys, path, unit):
     (b"flight_id;t;lat;lon;alt\na;1;36;120;50\n", "separated by semicolons"),
     (b"flight_id,t,lat,lon,alt\na,2024-01-01T00:00:00Z,36,120,50\n", "--time-unit datetime"),
     (b"flight_id,t,lat,lon,alt\na,1,36,120,1e400\n", "beyond the float range"),
+    (b"flight_id,t,lat,lon\na,1,36,120\n", "['alt']; found ['flight_id', 't', 'lat', 'lon'] "),   # the file's own
 ])
 def test_careless_csv_errors_say_what_to_do(tmp_path, capsys, text, message):
     path = tmp_path / "mine.csv"
