@@ -26,12 +26,11 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from . import geo
+from . import geo, validate
 
 
 def to_local(X, T):
@@ -241,8 +240,7 @@ def _settings_problem(name: str, d) -> str:
     want, have = set(PHYSICS[name].grid), set(d["params"])
     if have != want:
         return f"'params' has {sorted(have)}, expected {sorted(want)}"
-    bad = [k for k, v in d["params"].items()
-           if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v)]
+    bad = [k for k, v in d["params"].items() if not validate.finite_number(v)]
     return f"'params' {bad} must be finite numbers" if bad else ""
 
 

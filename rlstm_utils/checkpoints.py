@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import pickle
 import subprocess
 import zipfile
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from . import errors, models, paths
+from . import errors, models, paths, validate
 
 log = logging.getLogger(__name__)
 
@@ -66,10 +65,6 @@ def save(model: models.Ensemble, path, seeds=(), scaler=None, **extra) -> Path:
     return path
 
 
-def _finite_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def validate_scaler(d: dict, file=None) -> dict:
     """Check a scaler's saved form (``train``: three finite means and stds > 0; ``history``:
     finite floors > 0). Returns ``d``; raises :class:`CheckpointError` naming ``file``.
@@ -84,14 +79,14 @@ def validate_scaler(d: dict, file=None) -> dict:
     kind = d.get("kind", "train")
     if kind == "history":
         for key in ("floor_m", "floor_alt_m"):
-            if key in d and not (_finite_number(d[key]) and d[key] > 0):
+            if key in d and not (validate.finite_number(d[key]) and d[key] > 0):
                 raise CheckpointError(f"scaler: {key} must be a finite number > 0, not {d[key]!r}", file=file)
         return d
     if kind != "train":
         raise CheckpointError(f"scaler: unknown kind {kind!r} (expected 'train' or 'history')", file=file)
     for key in ("mean", "std"):
         v = d.get(key)
-        ok = isinstance(v, list) and len(v) == 3 and all(_finite_number(x) for x in v)
+        ok = isinstance(v, list) and len(v) == 3 and all(validate.finite_number(x) for x in v)
         if not ok or (key == "std" and min(v) <= 0):
             rule = "finite numbers > 0" if key == "std" else "finite numbers"
             raise CheckpointError(f"scaler: {key} must be three {rule}, not {v!r}", file=file)

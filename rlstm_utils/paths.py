@@ -35,8 +35,10 @@ def cache_dir() -> Path:
 def write_atomic(path: Path, write) -> None:
     """``write(tmp)``, then rename ``tmp`` to ``path``: a killed write never leaves half a file, and a
     parallel reader sees all of it or nothing. The temporary name is this process's own, so two processes
-    writing the same file do not write into each other's; it is removed if ``write`` fails."""
+    writing the same file do not write into each other's; it is removed if ``write`` fails. The folder is
+    made first if it does not exist yet."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         write(tmp)

@@ -33,7 +33,24 @@ def _where(pos: int, row_offset: int, line_of) -> dict:
     return {"line": line_of(pos)} if line_of is not None else {"row": pos + row_offset}
 
 
-def separator_hint(df: pd.DataFrame) -> str:
+def with_ids(df: pd.DataFrame, file=None) -> pd.DataFrame:
+    """``df`` as a reader got it from ``file``: the required columns checked as the file has them (``flight_id``
+    or ``traj_id`` standing in for the other, so the error lists the file's own columns), then the
+    missing identifier filled from the other (each flight one trajectory)."""
+    missing = [c for c in ("t", "lat", "lon", "alt") if c not in df]
+    if "traj_id" not in df and "flight_id" not in df:
+        missing.insert(0, "flight_id (or traj_id)")
+    if missing:
+        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{_separator_hint(df)}",
+                        file=file, column=missing[0].split()[0])
+    if "traj_id" not in df:
+        df["traj_id"] = df["flight_id"]
+    if "flight_id" not in df:
+        df["flight_id"] = df["traj_id"]
+    return df
+
+
+def _separator_hint(df: pd.DataFrame) -> str:
     """A header read as one column because the file is not comma-separated."""
     for name, sep in (("semicolons", ";"), ("tabs", "\t"), ("bars", "|")):
         if any(sep in str(c) for c in df.columns):
@@ -82,7 +99,7 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
                         file=file, column=dup[0])
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
-        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{separator_hint(df)}",
+        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{_separator_hint(df)}",
                         file=file, column=missing[0])
     out = df.copy()
     for col in NUMERIC:

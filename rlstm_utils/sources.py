@@ -20,7 +20,7 @@ import pandas as pd
 
 from . import paths
 from . import simulate as sim
-from .schema import REQUIRED, DataError, separator_hint, validate
+from .schema import REQUIRED, DataError, validate, with_ids
 
 log = logging.getLogger(__name__)
 
@@ -291,16 +291,7 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     line_of = _line_finder(path)
     df = _read_table(path, header, columns).rename(columns=columns)
     _check_ids(df, path, line_of)
-    missing = [c for c in ("t", "lat", "lon", "alt") if c not in df]
-    if "traj_id" not in df and "flight_id" not in df:
-        missing.insert(0, "flight_id (or traj_id)")
-    if missing:                               # named before traj_id is made from flight_id, so "found" is the file's
-        raise DataError(f"missing required column(s) {missing}; found {list(df.columns)}{separator_hint(df)}",
-                        file=path, column=missing[0].split()[0])
-    if "traj_id" not in df and "flight_id" in df:
-        df["traj_id"] = df["flight_id"]
-    if "flight_id" not in df and "traj_id" in df:
-        df["flight_id"] = df["traj_id"]
+    df = with_ids(df, path)
     if "t" in df and time_unit == "datetime":
         ts = pd.to_datetime(df["t"], errors="coerce", utc=True)
         bad = ts.isna() & df["t"].notna()

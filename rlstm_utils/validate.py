@@ -62,6 +62,11 @@ class Rule:
         return self.hi is None or v <= self.hi
 
 
+def finite_number(x) -> bool:
+    """A real number that is finite (an int or a float, not a bool, NaN or an infinity)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def _int(lo, text=None, **kw) -> Rule:
     return Rule("int", text or f"an integer >= {lo}", lo=lo, **kw)
 

@@ -10,7 +10,7 @@ import pandas as pd
 
 from .. import sources
 from ..errors import DataError
-from ..schema import validate
+from ..schema import validate, with_ids
 
 SUFFIXES = (".csv", ".parquet", ".pq")
 DEFAULT_PARTITION_FLIGHTS = 50
@@ -81,10 +81,7 @@ def read_parquet(path, columns: dict | None = None, time_unit: str = "s", alt_un
                 raise DataError("missing identifier", file=path, column=col,
                                 row=int(np.flatnonzero(empty.to_numpy())[0]))
             df[col] = df[col].astype(str)
-    if "traj_id" not in df and "flight_id" in df:
-        df["traj_id"] = df["flight_id"]
-    if "flight_id" not in df and "traj_id" in df:
-        df["flight_id"] = df["traj_id"]
+    df = with_ids(df, path)
     if "t" in df and time_unit == "datetime":
         ts = pd.to_datetime(df["t"], errors="coerce", utc=True)
         bad = ts.isna() & df["t"].notna()

@@ -10,14 +10,15 @@ import argparse
 import dataclasses
 import json
 import logging
-import math
 import sys
 import time
 from contextlib import ExitStack
 from functools import lru_cache
 from pathlib import Path
 
-from .. import baselines, paths, simulate, sources
+import numpy as np
+
+from .. import baselines, paths, simulate, sources, validate
 from ..errors import FeedError
 from ..schema import DataError
 from . import feed, predict, sbs, scenario
@@ -122,8 +123,7 @@ def _read_radii(path: Path) -> dict:
 
 
 def _numbers(v) -> bool:
-    return isinstance(v, list) and bool(v) and all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    return isinstance(v, list) and bool(v) and all(map(validate.finite_number, v))
 
 
 def _radii_problem(saved: dict) -> str:
@@ -139,7 +139,7 @@ def _radii_problem(saved: dict) -> str:
         if len(r) != len(lags):
             return f"'{key}' has {len(r)} radii for {len(lags)} lags"
     level = saved["level"]
-    if not isinstance(level, (int, float)) or isinstance(level, bool) or not 0 <= level < 1:
+    if not validate.finite_number(level) or not 0 <= level < 1:
         return f"'level' must be a number in [0, 1), not {level!r}"
     return ""
 
@@ -169,7 +169,6 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:                      # written whole or not at all: a cut-off file would be refused
-        path.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1)
         paths.write_atomic(path, lambda tmp: tmp.write_text(text))
     return radius
@@ -215,7 +214,6 @@ def run(args, learned=None) -> int:
         if str(args.status) == "-":
             print(text)
         else:
-            args.status.parent.mkdir(parents=True, exist_ok=True)
             paths.write_atomic(args.status, lambda tmp: tmp.write_text(text))
     return 0
 
@@ -266,8 +264,6 @@ def run_sbs(args) -> int:
 def _writable_reports(df, path):
     """The rows SBS can carry (a time, and a position on the globe); the others are left out and
     counted on stderr, with the first one named."""
-    import numpy as np
-
     t, lat, lon, alt = (df[c].to_numpy(float) for c in ("t", "lat", "lon", "alt"))
     ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt) & (np.abs(lat) <= 90) & \
         (np.abs(lon) <= 180)

@@ -40,13 +40,18 @@ def is_sbs(path, look: int = 50) -> bool:
     return False
 
 
+def _split(data: bytes) -> list[bytes]:
+    """``data`` cut at LF, CRLF or a CR alone (the last piece: what follows the last line end)."""
+    return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+
+
 def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
     """Lines of a byte stream whose lines end in LF, CRLF or CR alone (a leading BOM dropped)."""
     first = True
     for chunk in chunks:
         if first:
             chunk, first = chunk.removeprefix(BOM), False
-        yield from chunk.replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+        yield from _split(chunk)
 
 
 def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
@@ -131,7 +136,7 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
                     if not chunk:
                         break
                     got = True
-                    lines = (rest + chunk).replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
+                    lines = _split(rest + chunk)
                     rest = lines.pop()[-4096:]
                     yield from lines
                 else:

@@ -229,9 +229,7 @@ def write_sbs(df: pd.DataFrame, path, base: datetime = DEFAULT_BASE) -> int:
     """Write :func:`to_sbs` lines to ``path`` with ``\\r\\n`` ends (its folder made first; written whole or
     not at all); returns the number of lines."""
     lines = [line + "\r\n" for line in to_sbs(df, base)]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    paths.write_atomic(path, lambda tmp: _write(tmp, lines))
+    paths.write_atomic(Path(path), lambda tmp: _write(tmp, lines))
     return len(lines)
 
 
