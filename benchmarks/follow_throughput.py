@@ -18,7 +18,7 @@ import logging
 
 import pandas as pd
 
-from rlstm_utils import simulate
+from rlstm_utils.data import simulate
 from rlstm_utils.surveillance import conflicts, predict
 from rlstm_utils.surveillance.study import INTERVAL_S, measure
 

@@ -3,7 +3,7 @@
 Writes two CSVs in the tidy schema into ``--out``:
 
 * ``heldout_real.csv`` -- raw ADS-B of the ``traffic`` samples that ``adsb-real``
-  never reads (:data:`rlstm_utils.heldout.HELDOUT_SAMPLES`); uncleaned;
+  never reads (:data:`rlstm_utils.data.heldout.HELDOUT_SAMPLES`); uncleaned;
 * ``geometry_cases.csv`` -- synthetic antimeridian, pole, turn, climb, hover and
   irregular-interval cases with ``lat_true``/``lon_true``/``alt_true``;
 
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rlstm_utils import heldout
+from rlstm_utils.data import heldout
 
 ROOT = Path(__file__).resolve().parents[1]
 

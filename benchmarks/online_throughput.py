@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from rlstm_utils import fast, models, native
+from rlstm_utils.learning import fast, models, native
 
 ITERS_PER_POINT, INTERVAL_S = 300, 2.0
 

@@ -20,19 +20,23 @@ import pandas as pd
 
 
 def tiny_checkpoint(root: Path, df: pd.DataFrame) -> Path:
-    from rlstm_utils import baselines, checkpoints, models, normalise
+    from rlstm_utils.data import normalise
+    from rlstm_utils.learning import checkpoints, models
+    from rlstm_utils.predictors import baselines, kinematics
 
     root.mkdir(parents=True, exist_ok=True)
     frame = normalise.ZScore.fit(df)
     frame.save(root / "scaler.json")
     checkpoints.save(models.build("lstm", 2, seeds=[1, 2]), root / "models" / "lstm", seeds=[1, 2], scaler=frame)
-    baselines.save({"cv": baselines.ConstantVelocity()}, root / "models" / "physics.json", 2)
+    baselines.save({"cv": kinematics.ConstantVelocity()}, root / "models" / "physics.json", 2)
     return root
 
 
 def main(argv=None) -> int:
-    from rlstm_utils import scale, simulate, user_data
-    from rlstm_utils.config import EvalConfig
+    from rlstm_utils import scale
+    from rlstm_utils.core.config import EvalConfig
+    from rlstm_utils.data import simulate
+    from rlstm_utils.studies import user_data
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--flights", type=int, default=200)

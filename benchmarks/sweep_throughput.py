@@ -20,9 +20,10 @@ from scale_throughput import tiny_checkpoint
 
 
 def main(argv=None) -> int:
-    from rlstm_utils import simulate, user_data
-    from rlstm_utils.config import EvalConfig
+    from rlstm_utils.core.config import EvalConfig
+    from rlstm_utils.data import simulate
     from rlstm_utils.scale.sweep import read_sweep, sweep
+    from rlstm_utils.studies import user_data
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--flights", type=int, default=12)

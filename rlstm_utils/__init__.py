@@ -1,15 +1,23 @@
 """rlstm_utils: the helper package behind the RLSTM notebooks.
 
-One module per concept -- import what a chapter needs::
+Layers, each a folder; a module imports from its own layer or a lower one
+(``docs/architecture.md``, checked by ``tests/test_architecture.py``)::
 
-    from rlstm_utils import sources, cleaning, split, normalise   # chapters 1-2
-    from rlstm_utils import models, training, baselines, metrics  # chapter 3
-    from rlstm_utils import online                                # chapter 4
-    from rlstm_utils import plots, report                         # chapter 5 and the report
+    core         config, profiles, errors, validate, paths         (imported by all)
+    data         sources, simulate, heldout, schema, cleaning, hints, split, normalise, windows, geo
+    learning     models, fast, native + _kernels.c, training, online, checkpoints
+    predictors   the Predictor interface and registry; motion models (kinematics, imm, baselines);
+                 networks, residual, mixture
+    studies      the chapters' protocols: evaluate, metrics, paper, beyond, readings, budget, user_data
+    report · surveillance · scale                                   (side by side)
+    cli          one module per command
 
-Data flow: sources -> cleaning -> split -> normalise -> windows -> models /
-baselines -> evaluate -> metrics -> plots. Paths come from :mod:`paths`;
-artefacts passed between notebooks from :mod:`artefacts`.
+A chapter imports what it needs, e.g.::
+
+    from rlstm_utils.data import sources, cleaning, split, normalise   # chapters 1-2
+    from rlstm_utils.learning import models, training, online         # chapters 3-4
+    from rlstm_utils.studies import evaluate, metrics                 # chapters 3-5
+    from rlstm_utils.report import artefacts, plots                   # every chapter
 """
 
 __version__ = "0.1.0"

@@ -22,9 +22,9 @@ def traj():
 @pytest.fixture(scope="session")
 def quick_report(tmp_path_factory):
     """The whole report, quick profile, both datasets, into a temporary folder."""
-    from rlstm_utils import report
+    from rlstm_utils.report import build
 
     root = tmp_path_factory.mktemp("report")
     out, data = root / "reports", root / "data"
-    index = report.run(profile="quick", out=out, data_root=data, jobs=2)
+    index = build.run(profile="quick", out=out, data_root=data, jobs=2)
     return dict(index=index, out=out, data=data)

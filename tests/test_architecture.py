@@ -4,8 +4,9 @@ import re
 import numpy as np
 from conftest import make_traj
 
-from rlstm_utils import evaluate, paths
+from rlstm_utils.core import paths
 from rlstm_utils.predictors import MotionPredictor, Predictor, registry
+from rlstm_utils.studies import evaluate
 
 
 def test_architecture_example_adds_a_predictor():

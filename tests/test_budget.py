@@ -1,8 +1,11 @@
-"""Iteration budgets (rlstm_utils.budget): accuracy against iterations spent, chapter 4 section 4.5."""
+"""Iteration budgets (rlstm_utils.studies.budget): accuracy against iterations spent, chapter 4 section 4.5."""
 import numpy as np
 import pytest
 
-from rlstm_utils import budget, models, normalise, online, plots, simulate, training
+from rlstm_utils.data import normalise, simulate
+from rlstm_utils.learning import models, online, training
+from rlstm_utils.report import plots
+from rlstm_utils.studies import budget
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,10 @@
 import numpy as np
 import pandas as pd
 
-from rlstm_utils import baselines, diagrams, models
+from rlstm_utils.learning import models
+from rlstm_utils.predictors import baselines
 from rlstm_utils.predictors.residual import LocalFrame, ResidualPredictor
+from rlstm_utils.report import diagrams
 from rlstm_utils.surveillance import conflicts, predict, scenario, study
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 

@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import checkpoints, models, normalise, paths
-from rlstm_utils.checkpoints import CheckpointError
+from rlstm_utils.core import paths
+from rlstm_utils.data import normalise
+from rlstm_utils.learning import checkpoints, models
+from rlstm_utils.learning.checkpoints import CheckpointError
 
 
 def test_reload_gives_identical_predictions(tmp_path):
@@ -52,7 +54,7 @@ def test_old_checkpoint_without_hash_loads_with_a_warning(saved, caplog):
     cfg = json.loads(js.read_text())
     del cfg["sha256"]
     js.write_text(json.dumps(cfg))
-    with caplog.at_level(logging.WARNING, logger="rlstm_utils.checkpoints"):
+    with caplog.at_level(logging.WARNING, logger="rlstm_utils.learning.checkpoints"):
         model, _ = checkpoints.load(saved)
     assert model.n_copies == 2 and "no content hash" in caplog.text
 

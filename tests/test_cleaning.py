@@ -3,7 +3,7 @@ import pandas as pd
 import pytest
 from conftest import make_traj
 
-from rlstm_utils import cleaning, sources
+from rlstm_utils.data import cleaning, sources
 
 CFG = cleaning.CleaningConfig(min_points=5)
 
@@ -166,7 +166,7 @@ JET = cleaning.CleaningConfig(min_points=5, max_speed_ms=350.0)   # these sample
 
 
 def _max_speed(out):
-    from rlstm_utils import geo
+    from rlstm_utils.data import geo
 
     return max(np.nanmax(geo.ground_speed(g.lat, g.lon, g.t)) for _, g in out.groupby("traj_id"))
 

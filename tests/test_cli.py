@@ -5,7 +5,8 @@ import sys
 import pandas as pd
 import pytest
 
-from rlstm_utils import paths, user_data
+from rlstm_utils.core import paths
+from rlstm_utils.studies import user_data
 
 pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
@@ -83,7 +84,7 @@ def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
 
 def test_report_params_are_read_as_json_and_unknown_names_are_refused():
     from rlstm_utils.cli.report import parse_params
-    from rlstm_utils.errors import ConfigError
+    from rlstm_utils.core.errors import ConfigError
 
     assert parse_params(["extra_test=300", "normalisation=history"]) == {"extra_test": 300,
                                                                          "normalisation": "history"}
@@ -97,7 +98,7 @@ def test_report_params_are_read_as_json_and_unknown_names_are_refused():
 
 def test_report_chapters_by_number_or_name():
     from rlstm_utils.cli.report import chapter_names
-    from rlstm_utils.errors import ConfigError
+    from rlstm_utils.core.errors import ConfigError
 
     assert chapter_names(["6", "01", "02_normalisation"]) == ("01_data_cleaning", "02_normalisation", "06_beyond")
     assert chapter_names(None) is None

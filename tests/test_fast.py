@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import fast, models, native
+from rlstm_utils.learning import fast, models, native
 
 
 @pytest.mark.parametrize("arch", models.ARCHS)

@@ -15,9 +15,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import baselines, checkpoints, cli, evaluate, models, normalise, paths, simulate, user_data, validate
-from rlstm_utils.config import EvalConfig
-from rlstm_utils.errors import ConfigError
+from rlstm_utils import cli
+from rlstm_utils.core import paths, validate
+from rlstm_utils.core.config import EvalConfig
+from rlstm_utils.core.errors import ConfigError
+from rlstm_utils.data import normalise, simulate
+from rlstm_utils.learning import checkpoints, models
+from rlstm_utils.predictors import baselines, kinematics
+from rlstm_utils.studies import evaluate, user_data
 
 PY = [sys.executable, "-m", "rlstm_utils"]
 
@@ -30,7 +35,7 @@ def ck(tmp_path_factory):
     frame = normalise.ZScore.fit(df)
     frame.save(root / "scaler.json")
     checkpoints.save(models.build("lstm", 2, seeds=[1, 2]), root / "models" / "lstm", seeds=[1, 2], scaler=frame)
-    baselines.save({"cv": baselines.ConstantVelocity()}, root / "models" / "physics.json", 2)
+    baselines.save({"cv": kinematics.ConstantVelocity()}, root / "models" / "physics.json", 2)
     data = root / "sim.csv"
     df.to_csv(data, index=False)
     return dict(root=root, data=data, df=df)

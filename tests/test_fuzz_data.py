@@ -13,9 +13,10 @@ import pytest
 import torch
 from conftest import make_traj
 
-from rlstm_utils import checkpoints, cleaning, models, sources
-from rlstm_utils.checkpoints import CheckpointError
-from rlstm_utils.schema import DataError
+from rlstm_utils.data import cleaning, sources
+from rlstm_utils.data.schema import DataError
+from rlstm_utils.learning import checkpoints, models
+from rlstm_utils.learning.checkpoints import CheckpointError
 
 CFG = cleaning.CleaningConfig(min_points=5)
 SEEDS = range(12)

@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import hints
 from rlstm_utils.cli import main
-from rlstm_utils.errors import ConfigError
+from rlstm_utils.core.errors import ConfigError
+from rlstm_utils.data import hints
 from rlstm_utils.surveillance import feed, sbs, scenario
 
 

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from conftest import make_traj
 
-from rlstm_utils import cleaning, heldout, hints
+from rlstm_utils.data import cleaning, heldout, hints
 
 SEEDS = range(8)
 
@@ -30,7 +30,7 @@ def test_right_units_give_no_hint(seed):
 def test_milliseconds_given_as_seconds(seed, caplog):
     rng = np.random.default_rng(seed)
     df = _flights(rng, dt=float(rng.uniform(0.5, 5)))
-    with caplog.at_level(logging.WARNING, logger="rlstm_utils.hints"):
+    with caplog.at_level(logging.WARNING, logger="rlstm_utils.data.hints"):
         got = hints.unit_hints(df.assign(t=df.t * 1000))
     assert any("--time-unit ms" in h for h in got) and "--time-unit ms" in caplog.text
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import fast, models, native, online, training
-from rlstm_utils.config import OnlineConfig, TrainConfig
+from rlstm_utils.core.config import OnlineConfig, TrainConfig
+from rlstm_utils.learning import fast, models, native, online, training
 
 BACKENDS = ["torch"] + (["native"] if native.available() else [])
 

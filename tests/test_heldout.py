@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import cleaning, geo, heldout, sources
-from rlstm_utils.schema import REQUIRED, validate
+from rlstm_utils.data import cleaning, geo, heldout, sources
+from rlstm_utils.data.schema import REQUIRED, validate
 
 
 def _samples_dir() -> Path:

@@ -1,6 +1,7 @@
 import numpy as np
 
-from rlstm_utils import baselines, geo, imm
+from rlstm_utils.data import geo
+from rlstm_utils.predictors import baselines, imm, kinematics
 
 
 def windows_from_enu(P, T, lat0=36.0, lon0=120.0):
@@ -79,7 +80,7 @@ def test_imm_beats_cv_on_a_turn_and_is_exact_on_a_line():
     settings = {"omega": 0.1, "q_h": 0.01, "r_h": 1.0, "p_switch": 0.001, "q_v": 0.01, "r_v": 1.0}
     X, _ = windows_from_enu(turn(T), T)
     err_imm = errors_m(baselines.PHYSICS["imm"](**settings).predict(X, T), turn(T[:, -1:] + dt), T)
-    err_cv = errors_m(baselines.ConstantVelocity(m=4).predict(X, T), turn(T[:, -1:] + dt), T)
+    err_cv = errors_m(kinematics.ConstantVelocity(m=4).predict(X, T), turn(T[:, -1:] + dt), T)
     assert err_imm.max() < 0.3 and err_imm.mean() < err_cv.mean() / 10
     v = np.array([9.0, -4.0, 1.0])
     X, _ = windows_from_enu(T[..., None] * v, T)
@@ -124,7 +125,7 @@ def test_native_imm_filter_agrees_with_the_numpy_steps():
     equations, so they agree to rounding, on irregular intervals and with a window that does not move."""
     import pytest
 
-    from rlstm_utils import native
+    from rlstm_utils.learning import native
 
     rng = np.random.default_rng(3)
     M, W = 200, 15

@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import metrics
+from rlstm_utils.studies import metrics
 
 
 def test_point_errors_hand_computed():
@@ -74,7 +74,7 @@ def test_valid_predictions_score_exactly_as_before():
     true = np.column_stack([rng.uniform(-80, 80, 50), rng.uniform(-180, 180, 50), rng.uniform(0, 3000, 50)])
     pred = true + rng.normal(0, [0.01, 0.01, 20], (50, 3))
     e = metrics.point_errors(pred, true)
-    from rlstm_utils import geo
+    from rlstm_utils.data import geo
     lon = (pred[:, 1] + 180) % 360 - 180
     east, north, up = geo.geodetic_to_enu(pred[:, 0], lon, pred[:, 2], true[:, 0], true[:, 1], true[:, 2])
     assert e["on_globe"].all()

@@ -4,10 +4,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rlstm_utils import evaluate, geo, heldout
-from rlstm_utils.errors import ConfigError
+from rlstm_utils.core.errors import ConfigError
+from rlstm_utils.data import geo, heldout
 from rlstm_utils.predictors import MotionPredictor
 from rlstm_utils.predictors.mixture import OnlineMixture
+from rlstm_utils.studies import evaluate
 
 
 class Fixed:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import fast, models, training
+from rlstm_utils.learning import fast, models, training
 
 torch.manual_seed(0)
 

@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from rlstm_utils import metrics, models, normalise, online, simulate, training
+from rlstm_utils.data import normalise, simulate
+from rlstm_utils.learning import models, online, training
+from rlstm_utils.studies import metrics
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +65,7 @@ def test_reset_ablation_and_final_models(setup):
 
 
 def test_online_backends_agree(setup):
-    from rlstm_utils import native
+    from rlstm_utils.learning import native
 
     model, _, turn_norm, _ = setup
     cfg = online.OnlineConfig(iters=5)
@@ -76,7 +78,7 @@ def test_online_backends_agree(setup):
 
 def test_history_frame_end_to_end():
     """Pretrain, follow and score with per-trajectory (history) normalisation."""
-    from rlstm_utils import evaluate
+    from rlstm_utils.studies import evaluate
 
     df = simulate.simulate(8, seed=5)
     frame = normalise.HistoryZScore()
@@ -117,7 +119,7 @@ def test_fewer_iterations_options(setup):
 
 
 def test_fewer_iterations_backends_agree(setup):
-    from rlstm_utils import native
+    from rlstm_utils.learning import native
 
     model, _, turn_norm, _ = setup
     cfg = online.OnlineConfig(iters=10, stop_patience=3, skip_radius=0.05, clip=1.0)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import fast, models, native
+from rlstm_utils.learning import fast, models, native
 
 REFERENCE = Path(__file__).parent / "data" / "portable_losses.npy"
 # (arch, n_features, horizon, clip)

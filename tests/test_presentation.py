@@ -4,7 +4,7 @@ import nbformat
 import numpy as np
 import pandas as pd
 
-from rlstm_utils import plots, report
+from rlstm_utils.report import build, plots
 
 BAR = "\rpretrain lstm:  54%|█████▎    | 21600/40200 [00:10<00:08, 2158.26it/s]"
 
@@ -23,7 +23,7 @@ def test_the_export_drops_progress_bars_and_the_blocks_they_leave_empty():
     nb = _cell(_stream("\rRLSTM online:   0%|          | 0/100 [00:00<?, ?it/s]"), _stream(BAR), _stream("\n"),
                _stream("750 copies, 100 steps\n"),
                nbformat.v4.new_output("execute_result", data={"text/plain": "table", "text/html": "<table/>"}))
-    out = report.tidy_outputs(nb).cells[0].outputs
+    out = build.tidy_outputs(nb).cells[0].outputs
     assert [o.output_type for o in out] == ["stream", "execute_result"]
     assert out[0].text == "750 copies, 100 steps\n"
     assert len(nb.cells[0].outputs) == 5                          # the notebook itself keeps everything
@@ -34,15 +34,15 @@ def test_a_cell_with_only_bars_has_no_output_left():
                nbformat.v4.new_output("display_data", data={"text/plain": ""}),
                nbformat.v4.new_output("display_data", data={"application/vnd.jupyter.widget-view+json": {},
                                                             "text/plain": "  3%|▎ | 3/100 [00:01<00:30, 3.2it/s]"}))
-    assert report.tidy_outputs(nb).cells[0].outputs == []
+    assert build.tidy_outputs(nb).cells[0].outputs == []
 
 
 def test_ordinary_text_and_warnings_stay_unless_stderr_is_dropped():
     text = "50%|half| is not a bar\nline one\n\nline three\n"
     nb = _cell(_stream(text), _stream("UserWarning: careful\n", "stderr"))
-    out = report.tidy_outputs(nb).cells[0].outputs
+    out = build.tidy_outputs(nb).cells[0].outputs
     assert [o.text for o in out] == [text, "UserWarning: careful\n"]
-    assert [o.name for o in report.tidy_outputs(nb, stderr=False).cells[0].outputs] == ["stdout"]
+    assert [o.name for o in build.tidy_outputs(nb, stderr=False).cells[0].outputs] == ["stdout"]
 
 
 def test_fig4_labels_sit_above_every_dot_and_whisker():
@@ -80,12 +80,12 @@ def test_far_apart_regions_get_a_panel_each():
 
 def test_figures_are_described_by_their_section():
     html = ('<h2 id="a">Fig. 4: error per horizon<a class="anchor-link" href="#a">\u00b6</a></h2>'
-            f'<p>text</p><img src="x.png" alt="{report.NO_ALT}"><img src="y.png">'
+            f'<p>text</p><img src="x.png" alt="{build.NO_ALT}"><img src="y.png">'
             '<h3>Diagram</h3><img src="d.svg" alt="the system of Fig. 1">')
-    out = report.describe_images(html)
+    out = build.describe_images(html)
     assert out.count('alt="Figure: Fig. 4: error per horizon"') == 2
-    assert 'alt="the system of Fig. 1"' in out and report.NO_ALT not in out
-    assert report.describe_images("<p>no images</p>") == "<p>no images</p>"
+    assert 'alt="the system of Fig. 1"' in out and build.NO_ALT not in out
+    assert build.describe_images("<p>no images</p>") == "<p>no images</p>"
 
 
 def test_the_html_export_describes_figures_without_nbconverts_warning(tmp_path, caplog):
@@ -102,7 +102,7 @@ def test_the_html_export_describes_figures_without_nbconverts_warning(tmp_path, 
                     "display_data", data={"image/png": png, "text/plain": "<Figure>"})])]
     nbformat.write(nb, tmp_path / "ch.ipynb")
     with caplog.at_level("WARNING"):
-        report._convert(tmp_path / "ch.ipynb")
+        build._convert(tmp_path / "ch.ipynb")
     for suffix in (".html", ".nocode.html"):
         assert 'alt="Figure: Fig. 4: error per horizon"' in (tmp_path / f"ch{suffix}").read_text()
     assert "Alternative text is missing" not in caplog.text

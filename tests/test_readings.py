@@ -3,9 +3,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import paper, readings
-from rlstm_utils.config import OnlineConfig, TrainConfig
-from rlstm_utils.errors import ConfigError
+from rlstm_utils.core.config import OnlineConfig, TrainConfig
+from rlstm_utils.core.errors import ConfigError
+from rlstm_utils.studies import paper, readings
 
 
 def _tracks(n_traj=4, n=24, lat0=48.0, seed=0):
@@ -35,7 +35,7 @@ def test_region_frame_takes_its_region_statistics():
 
 
 def test_merged_draws_from_every_window():
-    from rlstm_utils.normalise import ZScore
+    from rlstm_utils.data.normalise import ZScore
 
     df = _tracks(3)
     fr = ZScore.fit(df)

@@ -8,8 +8,9 @@ import nbformat
 import pandas as pd
 import pytest
 
-from rlstm_utils import paths, report
+from rlstm_utils.core import paths
 from rlstm_utils.predictors import registry
+from rlstm_utils.report import build, chapters
 
 pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (deselect: -m "not slow")
 
@@ -28,8 +29,8 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
     assert (out / "static" / "mathjax-tex-svg.js").stat().st_size > 1_000_000      # equations render offline
     assert '<script src="../static/mathjax-tex-svg.js">' in (out / "uav-sim" / "03_baselines.html").read_text()
     for ds in paths.DATASETS:
-        assert list(manifest["wall_s"][ds]) == list(report.notebooks_for(ds))
-        for nb in report.notebooks_for(ds):
+        assert list(manifest["wall_s"][ds]) == list(chapters.notebooks_for(ds))
+        for nb in chapters.notebooks_for(ds):
             assert (out / ds / f"{nb}.ipynb").exists() and (out / ds / f"{nb}.nocode.html").exists()
             assert f"{ds}/{nb}.nocode.html" in index
         for fig in FIGS:
@@ -47,17 +48,17 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
 
 def test_executed_notebooks_have_no_errors_and_the_sources_no_outputs(quick_report):
     for ds in paths.DATASETS:
-        for nb in report.notebooks_for(ds):
+        for nb in chapters.notebooks_for(ds):
             executed = nbformat.read(quick_report["out"] / ds / f"{nb}.ipynb", as_version=4)
             errors = [o for c in executed.cells if c.cell_type == "code" for o in c.get("outputs", [])
                       if o.get("output_type") == "error"]
             assert not errors, (ds, nb)
-    for nb in report.NOTEBOOKS:
+    for nb in chapters.NOTEBOOKS:
         source = nbformat.read(paths.NOTEBOOKS / f"{nb}.ipynb", as_version=4)
         assert all(not c.get("outputs") for c in source.cells if c.cell_type == "code"), nb
         tagged = [c for c in source.cells if "parameters" in c.metadata.get("tags", [])]
         assert len(tagged) == 1 and "profile: str" in tagged[0].source
-        assert nb in report.ONCE or "dataset: str" in tagged[0].source
+        assert nb in chapters.ONCE or "dataset: str" in tagged[0].source
 
 
 def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
@@ -71,7 +72,7 @@ def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
 
 def test_same_seed_same_numbers(quick_report, tmp_path):
     """Run the uav-sim chain again into another folder: identical results."""
-    report.run(profile="quick", datasets=["uav-sim"], out=tmp_path / "r", data_root=tmp_path / "d", jobs=1)
+    build.run(profile="quick", datasets=["uav-sim"], out=tmp_path / "r", data_root=tmp_path / "d", jobs=1)
     for name in ("frozen", "rlstm"):
         a = pd.read_parquet(quick_report["out"] / "results" / "uav-sim" / f"{name}.parquet")
         b = pd.read_parquet(tmp_path / "r" / "results" / "uav-sim" / f"{name}.parquet")
@@ -98,14 +99,14 @@ def test_a_failing_notebook_stops_the_report(tmp_path):
 
 
 def test_a_normalisation_variant_runs_the_chapters_it_changes_and_the_manifest_records_relative_paths():
-    assert report.paper_chapters(None) == report.NOTEBOOKS
-    assert report.paper_chapters({"normalisation": "history"}) == report.NOTEBOOKS[:5]
-    assert report._relative(str(paths.REPORTS / "history")) == "reports/history"
-    assert report._relative("") == "" and report._relative("/elsewhere/x") == "/elsewhere/x"
+    assert build.paper_chapters(None) == chapters.NOTEBOOKS
+    assert build.paper_chapters({"normalisation": "history"}) == chapters.NOTEBOOKS[:5]
+    assert build._relative(str(paths.REPORTS / "history")) == "reports/history"
+    assert build._relative("") == "" and build._relative("/elsewhere/x") == "/elsewhere/x"
 
 
 def test_index_links_other_runs_of_a_dataset(tmp_path):
-    from rlstm_utils import index
+    from rlstm_utils.report import index
 
     (tmp_path / "uav-sim-300").mkdir()
     (tmp_path / "uav-sim-300" / "manifest.json").write_text(json.dumps(dict(
@@ -117,7 +118,7 @@ def test_index_links_other_runs_of_a_dataset(tmp_path):
 
 
 def test_index_names_the_chapter_parameters_a_run_was_given():
-    from rlstm_utils import index
+    from rlstm_utils.report import index
 
     m = dict(parameters={"uav-sim": {"dataset": "uav-sim", "profile": "paper", "extra_test": 300}})
     assert "extra_test = 300" in index._given(m)

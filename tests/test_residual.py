@@ -5,10 +5,12 @@ import pandas as pd
 import pytest
 import torch
 
-from rlstm_utils import baselines, beyond, evaluate, geo, models
-from rlstm_utils.config import BeyondConfig
-from rlstm_utils.predictors import MotionPredictor
+from rlstm_utils.core.config import BeyondConfig
+from rlstm_utils.data import geo
+from rlstm_utils.learning import models
+from rlstm_utils.predictors import MotionPredictor, baselines
 from rlstm_utils.predictors.residual import LocalFrame, ResidualPredictor, rotate
+from rlstm_utils.studies import beyond, evaluate
 
 
 def _track(lat0, lon0, heading_deg=30.0, n=40, seed=0, turn_deg_s=0.0):

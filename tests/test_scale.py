@@ -12,9 +12,11 @@ import time
 import pandas as pd
 import pytest
 
-from rlstm_utils import beyond, cli, simulate, user_data
-from rlstm_utils.config import EvalConfig
+from rlstm_utils import cli
+from rlstm_utils.core.config import EvalConfig
+from rlstm_utils.data import simulate
 from rlstm_utils.scale import evaluate_partitioned, inputs, read_predictions
+from rlstm_utils.studies import beyond, user_data
 
 MODELS = ("cv", "kf", "res-rlstm")
 
@@ -143,12 +145,14 @@ def test_identical_results_in_process_on_a_cluster_and_any_partition_size(sim, d
 
 def tiny_checkpoint(root, df):
     """An untrained 2-copy paper checkpoint: RLSTM's online loop makes a task slow enough to kill."""
-    from rlstm_utils import baselines, checkpoints, models, normalise
+    from rlstm_utils.data import normalise
+    from rlstm_utils.learning import checkpoints, models
+    from rlstm_utils.predictors import baselines, kinematics
 
     frame = normalise.ZScore.fit(df)
     frame.save(root / "scaler.json")
     checkpoints.save(models.build("lstm", 2, seeds=[1, 2]), root / "models" / "lstm", seeds=[1, 2], scaler=frame)
-    baselines.save({"cv": baselines.ConstantVelocity()}, root / "models" / "physics.json", 2)
+    baselines.save({"cv": kinematics.ConstantVelocity()}, root / "models" / "physics.json", 2)
     return root
 
 

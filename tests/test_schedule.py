@@ -3,8 +3,8 @@ import sys
 
 import pytest
 
-from rlstm_utils import schedule
-from rlstm_utils.errors import ReportError
+from rlstm_utils.core.errors import ReportError
+from rlstm_utils.report import schedule
 
 CHAPTERS = ["01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond"]
 COSTS = {("adsb-real", "01_data_cleaning"): 23, ("adsb-real", "02_normalisation"): 9, ("adsb-real", "03_baselines"): 49,

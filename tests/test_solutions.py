@@ -6,7 +6,8 @@ import re
 import nbformat
 import pytest
 
-from rlstm_utils import paths, report
+from rlstm_utils.core import paths
+from rlstm_utils.report import chapters
 
 SOLUTIONS = paths.NOTEBOOKS / "solutions"
 
@@ -29,7 +30,7 @@ def exercises(nb) -> int:
     return len(re.findall(r"^\d+\. ", cell.source.split("Exercises", 1)[1], flags=re.M))
 
 
-@pytest.mark.parametrize("chapter", report.NOTEBOOKS)
+@pytest.mark.parametrize("chapter", chapters.NOTEBOOKS)
 def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chapter):
     chap = nbformat.read(paths.NOTEBOOKS / f"{chapter}.ipynb", as_version=4)
     sol = nbformat.read(SOLUTIONS / f"{chapter}_solutions.ipynb", as_version=4)
@@ -41,7 +42,7 @@ def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chap
 
 
 @pytest.mark.slow      # runs every solutions notebook after the quick report (~4 min, most of it the fixture)
-@pytest.mark.parametrize("chapter", report.NOTEBOOKS)
+@pytest.mark.parametrize("chapter", chapters.NOTEBOOKS)
 def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path):
     import papermill as pm
 

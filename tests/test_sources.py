@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import simulate, sources
-from rlstm_utils.schema import REQUIRED, DataError
+from rlstm_utils.data import simulate, sources
+from rlstm_utils.data.schema import REQUIRED, DataError
 
 
 def test_adsb_real_schema_and_units():

@@ -3,8 +3,8 @@ import pandas as pd
 import pytest
 from conftest import make_traj
 
-from rlstm_utils import cleaning, normalise, simulate, split
-from rlstm_utils.errors import DataError
+from rlstm_utils.core.errors import DataError
+from rlstm_utils.data import cleaning, normalise, simulate, split
 
 
 def corpus():

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from rlstm_utils.cli import main
-from rlstm_utils.errors import FeedError
+from rlstm_utils.core.errors import FeedError
 from rlstm_utils.surveillance import cli, feed, predict, sbs, scenario
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
@@ -221,7 +221,7 @@ def test_saved_radii_are_reused_only_for_what_they_were_calibrated_for(tmp_path,
 
 
 def test_describe_tells_networks_apart_by_their_weights():
-    from rlstm_utils import models
+    from rlstm_utils.learning import models
 
     class Net:
         name = "net"

@@ -1,7 +1,7 @@
 """The online mixture as a live predictor: per-track weights from the reports that arrive."""
 import numpy as np
 
-from rlstm_utils import geo, heldout
+from rlstm_utils.data import geo, heldout
 from rlstm_utils.predictors import MotionPredictor
 from rlstm_utils.predictors.mixture import OnlineMixture
 from rlstm_utils.predictors.residual import Hold

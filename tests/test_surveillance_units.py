@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from rlstm_utils import baselines
+from rlstm_utils.predictors import baselines, kinematics
 from rlstm_utils.surveillance import conflicts, predict, sbs
 from rlstm_utils.surveillance.sbs import Position
 from rlstm_utils.surveillance.tracks import Tracks
@@ -52,7 +52,7 @@ def test_predict_at_matches_motion_model_at_mean_interval(traj):
     T = df.t.to_numpy()[None, :15]
     for name in ("cv", "kf"):
         model = baselines.PHYSICS[name](horizon=2)
-        tau = baselines.future_times(T - T[:, -1:], 2)
+        tau = kinematics.future_times(T - T[:, -1:], 2)
         np.testing.assert_allclose(predict.predict_at(model, X, T, tau), model.predict(X, T), atol=1e-9)
     out = predict.motion("cv").predict_at(X, T, np.array([[30.0]]))
     assert abs((out[0, 0, 0] - X[0, -1, 0]) * 111_000 - 300) < 5     # 10 m/s north for 30 s

@@ -11,11 +11,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils import baselines, checkpoints, cli, models, normalise, simulate, user_data
-from rlstm_utils.config import EvalConfig
-from rlstm_utils.errors import ConfigError
+from rlstm_utils import cli
+from rlstm_utils.core.config import EvalConfig
+from rlstm_utils.core.errors import ConfigError
+from rlstm_utils.data import normalise, simulate
+from rlstm_utils.learning import checkpoints, models
+from rlstm_utils.predictors import baselines, kinematics
 from rlstm_utils.scale import task
 from rlstm_utils.scale.sweep import expand, read_sweep, sweep
+from rlstm_utils.studies import user_data
 
 GRID = {"online_iters": [1, 2]}
 
@@ -31,7 +35,7 @@ def sim(tmp_path_factory):
     ck.mkdir()
     frame.save(ck / "scaler.json")
     checkpoints.save(models.build("lstm", 2, seeds=[1, 2]), ck / "models" / "lstm", seeds=[1, 2], scaler=frame)
-    baselines.save({"cv": baselines.ConstantVelocity()}, ck / "models" / "physics.json", 2)
+    baselines.save({"cv": kinematics.ConstantVelocity()}, ck / "models" / "physics.json", 2)
     return dict(root=root, csv=root / "sim.csv", base=EvalConfig(models=("cv", "rlstm"), checkpoint=ck))
 
 

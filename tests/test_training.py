@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlstm_utils import models, native, training
+from rlstm_utils.learning import models, native, training
 
 
 def sine_trajs(n=4, length=40):

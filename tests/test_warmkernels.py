@@ -4,7 +4,7 @@ import os
 import nbformat
 import pytest
 
-from rlstm_utils import warmkernels
+from rlstm_utils.report import warmkernels
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
 

@@ -2,7 +2,7 @@
 
 One module per command, each with ``add_parser(subparsers)`` and ``run(args) -> int``;
 :func:`main` registers them in :data:`COMMANDS` order and maps the project's
-errors (:mod:`rlstm_utils.errors`) to one message on stderr and an exit code:
+errors (:mod:`rlstm_utils.core.errors`) to one message on stderr and an exit code:
 2 bad data or settings, 3 checkpoints, 4 feed, 1 a failed report, 130 Ctrl-C.
 To add a command, write ``cli/<name>.py`` and add its name to :data:`COMMANDS`.
 """
@@ -13,7 +13,7 @@ import importlib
 import logging
 import sys
 
-from ..errors import RLSTMError
+from ..core.errors import RLSTMError
 
 COMMANDS = ("report", "index", "simulate", "evaluate", "sweep", "follow", "sbs")
 
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     try:
         import torch
 
-        from .. import validate
+        from ..core import validate
 
         # the networks are tiny: more torch threads only spin (10x slower on a busy machine);
         # the native kernels have their own threads (RLSTM_THREADS)

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import EvalConfig
-from ..errors import ConfigError
+from ..core.config import EvalConfig
+from ..core.errors import ConfigError
 from ..predictors import registry
 
 
@@ -58,7 +58,7 @@ def parse_models(text: str | None) -> tuple:
 
 def config(args) -> EvalConfig:
     """The :class:`EvalConfig` of the parsed options."""
-    from .. import sources
+    from ..data import sources
 
     return EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
                       alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
@@ -67,7 +67,7 @@ def config(args) -> EvalConfig:
 
 
 def run(args) -> int:
-    from .. import user_data
+    from ..studies import user_data
 
     cfg = config(args)
     if scale_requested(args):

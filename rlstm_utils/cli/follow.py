@@ -18,7 +18,7 @@ def run(args) -> int:
 
     learned = None
     if args.learned:
-        from ..beyond import load_default_mixture
+        from ..studies.beyond import load_default_mixture
         from ..surveillance.mixture import MixtureAdapter
 
         learned = MixtureAdapter(load_default_mixture("at"))

@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .. import paths
-from ..errors import ReportError
+from ..core import paths
+from ..core.errors import ReportError
 
 
 def add_parser(sub):
@@ -15,7 +15,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from .. import index
+    from ..report import index
 
     path = args.out / "manifest.json"
     if not path.exists():

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .. import paths
+from ..core import paths
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -27,18 +27,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def chapter_names(wanted) -> tuple | None:
     """``["01", "4", "06_beyond"]`` -> the chapters' notebook names, in the report's order."""
-    from .. import report
-    from ..errors import ConfigError
+    from ..core.errors import ConfigError
+    from ..report import chapters
 
     if not wanted:
         return None
     out = []
     for w in wanted:
-        hits = [n for n in report.NOTEBOOKS if n == w or n.split("_")[0] == w.zfill(2)]
+        hits = [n for n in chapters.NOTEBOOKS if n == w or n.split("_")[0] == w.zfill(2)]
         if not hits:
-            raise ConfigError(f"--chapters {w}: no such chapter; the chapters are {', '.join(report.NOTEBOOKS)}")
+            raise ConfigError(f"--chapters {w}: no such chapter; the chapters are {', '.join(chapters.NOTEBOOKS)}")
         out += hits
-    return tuple(n for n in report.NOTEBOOKS if n in out)
+    return tuple(n for n in chapters.NOTEBOOKS if n in out)
 
 
 def parse_params(pairs, source: Path | None = None) -> dict:
@@ -48,11 +48,11 @@ def parse_params(pairs, source: Path | None = None) -> dict:
 
     import papermill as pm
 
-    from .. import report
-    from ..errors import ConfigError
+    from ..core.errors import ConfigError
+    from ..report import chapters
 
     declared = {}
-    for name in report.NOTEBOOKS:
+    for name in chapters.NOTEBOOKS:
         for key, info in pm.inspect_notebook(str(Path(source or paths.NOTEBOOKS) / f"{name}.ipynb")).items():
             declared.setdefault(key, info)
     out = {}
@@ -60,8 +60,8 @@ def parse_params(pairs, source: Path | None = None) -> dict:
         name, sep, text = pair.partition("=")
         if not sep or not name:
             raise ConfigError(f"--param {pair!r}: write NAME=VALUE, e.g. --param extra_test=300")
-        if name not in declared or name in report.RUN_PARAMETERS:
-            known = sorted(k for k in declared if k not in report.RUN_PARAMETERS)
+        if name not in declared or name in chapters.RUN_PARAMETERS:
+            known = sorted(k for k in declared if k not in chapters.RUN_PARAMETERS)
             raise ConfigError(f"--param {name}: no chapter has this parameter (or it has an option of its own); "
                               f"the chapters' parameters are {', '.join(known)}")
         try:
@@ -72,10 +72,10 @@ def parse_params(pairs, source: Path | None = None) -> dict:
 
 
 def run(args) -> int:
-    from .. import report
+    from ..report import build
 
     params = {"normalisation": args.normalisation} if args.normalisation != "train" else {}
     params = {**params, **parse_params(args.param, args.notebooks)} or None
-    report.run(profile=args.profile, datasets=args.dataset, out=args.out, data_root=args.data_root,
+    build.run(profile=args.profile, datasets=args.dataset, out=args.out, data_root=args.data_root,
                jobs=args.jobs, source=args.notebooks, params=params, chapters=chapter_names(args.chapters))
     return 0

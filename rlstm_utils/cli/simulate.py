@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..core.errors import ConfigError
 
 
 def add_parser(sub):
@@ -19,7 +19,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from .. import simulate
+    from ..data import simulate
 
     if args.n_trajectories < 1:
         raise ConfigError(f"--n-trajectories must be >= 1, not {args.n_trajectories}")

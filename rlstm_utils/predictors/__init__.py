@@ -2,8 +2,11 @@
 
 * :mod:`.registry` -- every predictor's name, label, colour, kind (defined once);
 * :mod:`.base` -- the :class:`~.base.Predictor` protocol and the two formulations;
-* :mod:`.motion` -- motion models (constant velocity, acceleration, Kalman);
-* :mod:`.networks` -- the paper's networks, frozen, and RLSTM online.
+* :mod:`.kinematics`, :mod:`.imm` -- the motion models (constant velocity, constant acceleration, a
+  Kalman filter; the IMM tracker with turns), and :mod:`.baselines` -- them by name, their settings files;
+* :mod:`.motion` -- a motion model behind the predictor interface;
+* :mod:`.networks` -- the paper's networks, frozen, and RLSTM online;
+* :mod:`.residual`, :mod:`.mixture` -- chapter 6's residual network and online mixture.
 
 Adding a predictor is one class with ``name``, ``fit`` and ``predict`` and one
 :func:`~.registry.register` call (``docs/architecture.md``).

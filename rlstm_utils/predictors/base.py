@@ -1,6 +1,6 @@
 """The predictor interface that ``evaluate``, the chapters and the surveillance service share.
 
-A predictor sees a :class:`~rlstm_utils.windows.Windows` -- the last
+A predictor sees a :class:`~rlstm_utils.data.windows.Windows` -- the last
 ``window`` reports of every (trajectory, t) pair -- and returns geodetic
 predictions of the next ``horizon`` reports, one set per repeat::
 
@@ -22,8 +22,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..windows import Windows
+from ..core.errors import ConfigError
+from ..data.windows import Windows
 
 FORMULATIONS = ("next", "at")
 

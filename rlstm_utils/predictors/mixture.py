@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import geo
-from ..errors import ConfigError
-from ..windows import Windows
+from ..core.errors import ConfigError
+from ..data import geo
+from ..data.windows import Windows
 
 
 class OnlineMixture:

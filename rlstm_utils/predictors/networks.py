@@ -2,7 +2,7 @@
 
 * :class:`FrozenNetwork` -- a pretrained ensemble, one copy per repeat, weights fixed;
 * :class:`OnlineRLSTM` -- RLSTM: each copy retrains on each trajectory as its points
-  arrive (:func:`rlstm_utils.online.run`, lockstep over repeats x trajectories).
+  arrive (:func:`rlstm_utils.learning.online.run`, lockstep over repeats x trajectories).
 
 The networks do not take report times as input, so both formulations give
 them the same information: their predictions are the same in each.
@@ -11,22 +11,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import models, online
-from ..config import OnlineConfig
-from ..normalise import COORDS
-from ..windows import Windows, stream_key
+from ..core.config import OnlineConfig
+from ..data.normalise import COORDS
+from ..data.windows import Windows, stream_key
+from ..learning import models, online
 from .base import check_formulation
 
 
 class FrozenNetwork:
-    """A pretrained :class:`~rlstm_utils.models.Ensemble`; copy r is repeat r."""
+    """A pretrained :class:`~rlstm_utils.learning.models.Ensemble`; copy r is repeat r."""
 
     def __init__(self, model: models.Ensemble, name: str | None = None):
         self.model = model
         self.name = name or model.arch
 
     def fit(self, train: Windows) -> FrozenNetwork:
-        return self        # pretrained by rlstm_utils.training (chapter 3)
+        return self        # pretrained by rlstm_utils.learning.training (chapter 3)
 
     def predict(self, win: Windows, formulation: str = "next") -> np.ndarray:
         check_formulation(formulation)

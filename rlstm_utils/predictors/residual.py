@@ -1,7 +1,7 @@
 r"""Beyond the paper: a network that learns the correction to a motion model, in a local metric frame.
 
 **Local frame.** Every window is expressed in East-North-Up metres at its last
-input report (:func:`rlstm_utils.baselines.to_local`) and divided by a scale
+input report (:func:`rlstm_utils.predictors.kinematics.to_local`) and divided by a scale
 fitted on training windows. The same motion gives the same numbers anywhere:
 across the antimeridian, near a pole, in any region. No degree differences.
 
@@ -12,9 +12,9 @@ fitted on training windows) extrapolates the window to the future times
 .. math:: \hat{p}(\tau_h) = \mathrm{prior}(\tau_h) + s_{out}\, f_\theta\!\left(P / s_{in}\right)_h
 
 so with zero output weights it *is* the prior, and online retraining (RLSTM's
-loop, :func:`rlstm_utils.online.run`) learns this trajectory's own deviation
+loop, :func:`rlstm_utils.learning.online.run`) learns this trajectory's own deviation
 from it (turn rate, acceleration, the receiver's noise). The windows are
-ordinary :class:`~rlstm_utils.normalise.TrajectoryWindows` (3 features in, or 4 with
+ordinary :class:`~rlstm_utils.data.normalise.TrajectoryWindows` (3 features in, or 4 with
 the report times; 3 per horizon out), so the native kernels train them unchanged.
 
 **Plausibility gate.** A corrected prediction that implies a ground speed
@@ -28,14 +28,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import baselines, geo, models, online
-from ..config import OnlineConfig
-from ..normalise import TrajectoryWindows
-from ..windows import Windows, stream_key
+from ..core.config import OnlineConfig
+from ..data import geo
+from ..data.normalise import TrajectoryWindows
+from ..data.windows import Windows, stream_key
+from ..learning import models, online
+from . import baselines, kinematics
 from .base import check_formulation, future_times
 
 
-class Hold(baselines.MotionModel):
+class Hold(kinematics.MotionModel):
     """The "prior" of a network that predicts absolute positions in the local frame: stay put."""
 
     name = "hold"
@@ -51,7 +53,7 @@ PRIORS = {**baselines.PHYSICS, "hold": Hold}
 class LocalFrame:
     """Local ENU windows and residual targets around a fitted ``prior``."""
 
-    prior: baselines.MotionModel
+    prior: kinematics.MotionModel
     formulation: str = "next"           # which future times the prior and targets use
     scale_in: tuple = (1.0, 1.0, 1.0)   # metres per unit of the inputs (e, n, u)
     scale_out: tuple = (1.0, 1.0, 1.0)  # metres per unit of the correction
@@ -61,11 +63,11 @@ class LocalFrame:
 
     # -- fitting ------------------------------------------------------------
     @classmethod
-    def fit(cls, prior: baselines.MotionModel, train: Windows, formulation: str = "next",
+    def fit(cls, prior: kinematics.MotionModel, train: Windows, formulation: str = "next",
             n_features: int = 3) -> LocalFrame:
         """Scales from training windows: the std of the inputs and of the prior's residuals,
         horizontal axes pooled (so the frame has no preferred direction)."""
-        P, tau, ref = baselines.to_local(train.X, train.T)
+        P, tau, ref = kinematics.to_local(train.X, train.T)
         res = _enu(train.Y, ref) - prior._predict_local(P, tau, future_times(train, formulation))
         pooled = lambda a: (max(np.sqrt((a[..., :2] ** 2).mean()), 1.0),) * 2 + (max(a[..., 2].std(), 0.5),)  # noqa: E731
         speed = float(max(np.sqrt((_velocities(P, tau)[..., :2] ** 2).mean()), 0.5))
@@ -80,7 +82,7 @@ class LocalFrame:
     def encode_at(self, X, T, tau_f):
         """:meth:`encode` for windows ``X`` (N, W, 3), times ``T`` (N, W) and future times
         ``tau_f`` (N, H) in seconds after each window's last report."""
-        P, tau, ref = baselines.to_local(np.asarray(X, float), np.asarray(T, float))
+        P, tau, ref = kinematics.to_local(np.asarray(X, float), np.asarray(T, float))
         prior = self.prior._predict_local(P, tau, np.asarray(tau_f, float))
         heading = _heading(P, tau)
         parts = [rotate(P, -heading) / np.asarray(self.scale_in)]
@@ -96,7 +98,7 @@ class LocalFrame:
         ref, heading = refs
         z = np.asarray(z, float)[..., :3]
         local = prior + rotate(z * np.asarray(self.scale_out), heading)
-        return np.stack([baselines.to_geodetic(p, ref) for p in local.reshape(-1, *prior.shape)]).reshape(local.shape)
+        return np.stack([kinematics.to_geodetic(p, ref) for p in local.reshape(-1, *prior.shape)]).reshape(local.shape)
 
     def correction(self, z, refs) -> np.ndarray:
         """The correction in ENU metres, (..., N, H, 3)."""
@@ -173,7 +175,7 @@ class ResidualPredictor:
     """A residual network over ``frame.prior``: frozen (``online=None``) or retrained online.
 
     ``model``: a pretrained LSTM ensemble (one copy per repeat) trained on
-    ``frame.windows``; ``online``: an :class:`~rlstm_utils.config.OnlineConfig`
+    ``frame.windows``; ``online``: an :class:`~rlstm_utils.core.config.OnlineConfig`
     for RLSTM's loop (guards on when ``online.clip > 0``).
     """
 
@@ -189,7 +191,7 @@ class ResidualPredictor:
         self._last = (None, None, None)       # (windows, formulation, prediction): an online mixture reuses it
 
     def fit(self, train: Windows) -> ResidualPredictor:
-        return self          # pretrained by rlstm_utils.training on frame.windows (chapter 6)
+        return self          # pretrained by rlstm_utils.learning.training on frame.windows (chapter 6)
 
     def predict(self, win: Windows, formulation: str = "next") -> np.ndarray:
         if check_formulation(formulation) != self.frame.formulation:
@@ -229,7 +231,7 @@ class ResidualPredictor:
 
     def _plausible(self, win: Windows, z, prior, tau_f=None) -> np.ndarray:
         """(R, N): the correction is within ``gate_sigma`` and the implied speed within the gate."""
-        P, tau, _ = baselines.to_local(np.asarray(win.X, float), np.asarray(win.T, float))
+        P, tau, _ = kinematics.to_local(np.asarray(win.X, float), np.asarray(win.T, float))
         legs = np.linalg.norm(np.diff(P[..., :2], axis=1), axis=-1) / np.maximum(np.diff(tau, axis=1), 1e-3)
         vmax = self.gate_speed * legs.max(1) + 10.0                   # (N,) m/s
         tau_f = future_times(win, self.frame.formulation) if tau_f is None else tau_f

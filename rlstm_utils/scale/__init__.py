@@ -1,7 +1,7 @@
 """Beyond one machine: ``evaluate`` over partitions of whole flights, in-process or on Dask.
 
 * :mod:`.inputs` -- a file, a folder or a glob of CSV/Parquet files, indexed and split into
-  partitions of whole flights (a new Parquet reader beside :func:`rlstm_utils.sources.read_csv`);
+  partitions of whole flights (a new Parquet reader beside :func:`rlstm_utils.data.sources.read_csv`);
 * :mod:`.task` -- one partition: cleaning and every predictor in lockstep, as ``evaluate`` does;
 * :mod:`.cluster` -- ``--scheduler``: none, ``local`` (a ``LocalCluster``) or ``tcp://HOST:PORT``;
 * :mod:`.run` -- the orchestration: models shipped once, a progress bar, atomic outputs

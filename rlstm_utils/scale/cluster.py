@@ -5,7 +5,7 @@ import contextlib
 import logging
 import os
 
-from ..errors import ConfigError
+from ..core.errors import ConfigError
 
 DEFAULT_LOCAL_WORKERS = 2
 
@@ -61,7 +61,7 @@ def connect(scheduler: str | None, workers: int | None = None):
 
 def warm_up() -> None:
     """Run on every worker before the partitions: the imports a partition needs (torch, the kernels)."""
-    from .. import native
+    from ..learning import native
     from . import task  # noqa: F401
 
     native.library()

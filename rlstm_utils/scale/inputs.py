@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import sources
-from ..errors import DataError
-from ..schema import validate, with_ids
+from ..core.errors import DataError
+from ..data import sources
+from ..data.schema import validate, with_ids
 
 SUFFIXES = (".csv", ".parquet", ".pq")
 DEFAULT_PARTITION_FLIGHTS = 50
@@ -60,7 +60,7 @@ def _parquet_header(path: Path) -> list[str]:
 def read_parquet(path, columns: dict | None = None, time_unit: str = "s", alt_unit: str = "m",
                  time_origin=None) -> pd.DataFrame:
     """A Parquet file into the tidy schema, with the same column mapping, units and checks as
-    :func:`rlstm_utils.sources.read_csv` (errors name the file, the column and the row)."""
+    :func:`rlstm_utils.data.sources.read_csv` (errors name the file, the column and the row)."""
     path, columns = Path(path), dict(columns or {})
     if time_unit not in sources.TIME_UNITS:
         raise DataError(f"time_unit must be one of {list(sources.TIME_UNITS)}, not {time_unit!r}", file=path)
@@ -99,7 +99,7 @@ def read_parquet(path, columns: dict | None = None, time_unit: str = "s", alt_un
 
 
 def read_file(path, columns=None, time_unit="s", alt_unit="m", time_origin=None) -> pd.DataFrame:
-    """One file of an archive, CSV (:func:`rlstm_utils.sources.read_csv`) or Parquet (:func:`read_parquet`)."""
+    """One file of an archive, CSV (:func:`rlstm_utils.data.sources.read_csv`) or Parquet (:func:`read_parquet`)."""
     reader = read_parquet if is_parquet(path) else sources.read_csv
     return reader(path, columns=columns, time_unit=time_unit, alt_unit=alt_unit, time_origin=time_origin)
 
@@ -107,7 +107,7 @@ def read_file(path, columns=None, time_unit="s", alt_unit="m", time_origin=None)
 def index_file(path, columns=None, time_unit="s") -> dict:
     """What partitioning needs from one file, read cheaply (the id and, for datetimes, the time
     column only): its flights in order of appearance, their report counts, its earliest time."""
-    from ..user_data import _sha256
+    from ..studies.user_data import _sha256
 
     path, columns = Path(path), dict(columns or {})
     if not is_parquet(path):

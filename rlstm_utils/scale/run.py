@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from .. import user_data
-from ..errors import CheckpointError, ConfigError, DataError
+from ..core.errors import CheckpointError, ConfigError, DataError
 from ..predictors import registry
+from ..studies import user_data
 from . import cluster, cost, inputs, task
 
 log = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ def _check_out(out, overwrite: bool) -> Path:
 
 
 def _move_into_place(tmp: Path, out: Path) -> None:
-    """As :func:`rlstm_utils.user_data._move_into_place`, with the ``predictions/`` folder; an earlier
+    """As :func:`rlstm_utils.studies.user_data._move_into_place`, with the ``predictions/`` folder; an earlier
     in-process run's ``predictions.csv`` is removed so no stale result is left beside the new ones."""
     if out.is_dir() and not any(out.iterdir()):
         out.rmdir()
@@ -62,7 +62,7 @@ def _record_failure(tmp: Path, out: Path, record: dict) -> None:
 
 def _setup(checkpoint: Path | None, cfg):
     """The predictors (built once, in the client) and the checkpoint's frame, window and horizon."""
-    from .. import checkpoints
+    from ..learning import checkpoints
 
     wanted = list(cfg.models or user_data.default_models(checkpoint is not None))
     for name in wanted:
@@ -140,11 +140,12 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     Writes ``predictions/part-NNNNN.parquet`` (one per partition with results, rows sorted as
     ``predictions.csv`` is), ``summary.csv``, ``cleaning_log.csv`` and ``run.json`` (with the
     partitions, the measured cost and the cluster-size estimate) into ``out``, atomically as
-    :func:`rlstm_utils.user_data.evaluate_file` does. ``client``: an existing
+    :func:`rlstm_utils.studies.user_data.evaluate_file` does. ``client``: an existing
     ``dask.distributed.Client`` (then ``scheduler`` only names it in ``run.json``).
     Returns ``(summary, run record)``."""
-    from .. import __version__, beyond
-    from ..config import EvalConfig
+    from .. import __version__
+    from ..core.config import EvalConfig
+    from ..studies import beyond
 
     cfg = cfg or EvalConfig()
     cluster.check_scheduler(scheduler)

@@ -1,6 +1,6 @@
 """Sweeps (issue 15, item 4): ``evaluate``'s protocol for a grid of settings, on one scheduler.
 
-A grid maps :class:`~rlstm_utils.config.EvalConfig` settings to lists of values; every combination
+A grid maps :class:`~rlstm_utils.core.config.EvalConfig` settings to lists of values; every combination
 (the cartesian product, in the grid's order, the last setting changing fastest) is one *setting*.
 Each (setting, partition) pair is one task on the same client, so settings and flights both run in
 parallel, and each task is the function ``evaluate`` runs on a partition
@@ -32,10 +32,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from .. import user_data, validate
-from ..config import EvalConfig
-from ..errors import CheckpointError, ConfigError, DataError
+from ..core import validate
+from ..core.config import EvalConfig
+from ..core.errors import CheckpointError, ConfigError, DataError
 from ..predictors import registry
+from ..studies import user_data
 from . import cluster, cost, inputs, run, task
 
 log = logging.getLogger(__name__)
@@ -222,7 +223,8 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
     (in this process), ``"local"`` (a LocalCluster of ``workers``) or an address; or an existing
     ``client``. Writes the module's outputs into ``out`` and returns the summary table
     (``sweep_summary.csv``); :func:`read_sweep` reads the predictions back."""
-    from .. import __version__, beyond
+    from .. import __version__
+    from ..studies import beyond
 
     base = base_config(base)
     settings = expand(grid, base)

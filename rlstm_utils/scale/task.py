@@ -7,8 +7,9 @@ import time
 
 import pandas as pd
 
-from .. import cleaning, evaluate, hints
-from ..errors import DataError
+from ..core.errors import DataError
+from ..data import cleaning, hints
+from ..studies import evaluate
 from .inputs import Partition, load_partition
 
 # the cleaning log's rows in the order the rules run (then by trajectory): the same for any partitioning
@@ -73,7 +74,7 @@ def evaluate_partition(part: Partition, models, cfg, window: int = 15, horizon: 
     ``evaluate`` sorts them), ``cleaning_log``, and what it cost (seconds, reports, model-iterations).
 
     ``models``: the predictors, or the pickle of them (:func:`load_models`)."""
-    from ..user_data import _warn_far_from_training
+    from ..studies.user_data import _warn_far_from_training
 
     tic = time.perf_counter()
     predictors = load_models(models) if isinstance(models, bytes) else models

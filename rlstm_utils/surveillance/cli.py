@@ -18,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import baselines, paths, simulate, sources, validate
-from ..errors import FeedError
-from ..schema import DataError
+from ..core import paths, validate
+from ..core.errors import FeedError
+from ..data import simulate, sources
+from ..data.schema import DataError
+from ..predictors import baselines
 from . import feed, predict, sbs, scenario
 from .conflicts import AlertConfig, Radius, calibrate
 from .service import Service, ServiceConfig
@@ -44,6 +46,14 @@ def _floats(text: str) -> tuple[float, ...]:
     if not values or min(values) <= 0:
         raise argparse.ArgumentTypeError(f"horizons must be positive seconds, not {text!r}")
     return values
+
+
+def parser() -> argparse.ArgumentParser:
+    """The ``follow`` command's parser alone (``parser().parse_args(["follow", ...])``), for callers below the
+    command line such as :func:`.study.follow`."""
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils")
+    add_parser(p.add_subparsers(dest="cmd", required=True))
+    return p
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

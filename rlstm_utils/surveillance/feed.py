@@ -15,8 +15,8 @@ from collections.abc import Iterable, Iterator
 from datetime import datetime
 from pathlib import Path
 
-from .. import hints, sources
-from ..errors import ConfigError
+from ..core.errors import ConfigError
+from ..data import hints, sources
 from .sbs import DEFAULT_BASE, Callsign, Position, callsign, hex_idents, parse
 
 log = logging.getLogger(__name__)
@@ -55,7 +55,7 @@ def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
 
 
 def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
-    """Reports of a tidy-schema CSV (read with :func:`rlstm_utils.sources.read_csv`, ``t`` in ``time_unit``)
+    """Reports of a tidy-schema CSV (read with :func:`rlstm_utils.data.sources.read_csv`, ``t`` in ``time_unit``)
     in time order, ``t`` counted from ``base``, hex idents from ``traj_id`` as :func:`.sbs.to_sbs` assigns them."""
     df = sources.read_csv(path, time_unit=time_unit)
     hints.unit_hints(df)                      # logged: milliseconds read as seconds, feet as metres, ...
@@ -159,7 +159,7 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
 
 def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
     """``"host:port"``, ``"host"``, ``"[v6addr]:port"`` or a bare IPv6 address -> (host, port); a port
-    that is not a number in 1..65535 is a :class:`~rlstm_utils.errors.ConfigError`."""
+    that is not a number in 1..65535 is a :class:`~rlstm_utils.core.errors.ConfigError`."""
     text = text.strip()
     if text.startswith("["):                          # [::1]:30003
         host, _, rest = text[1:].partition("]")

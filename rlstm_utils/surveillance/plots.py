@@ -1,4 +1,4 @@
-"""Figures of the surveillance chapter (notebook 07), saved through :func:`rlstm_utils.plots.save`.
+"""Figures of the surveillance chapter (notebook 07), saved through :func:`rlstm_utils.report.plots.save`.
 
 Every map is drawn on the service's own plane (:class:`.tracks.Grid`: metres east and
 north of the feed's first report, shown in km), so the sub-airspace cells and ids are

@@ -11,7 +11,7 @@ tracks long enough for it and the motion model on the rest. :class:`LearnedAdapt
 puts a :class:`~rlstm_utils.predictors.residual.ResidualPredictor` (chapter 6's
 network over a motion prior) behind this interface.
 
-The motion models are those of :mod:`rlstm_utils.baselines`; they assume the
+The motion models are those of :mod:`rlstm_utils.predictors.baselines`; they assume the
 next reports come at the window's mean interval, so :func:`predict_at` asks
 their ``_predict_local`` for the given times instead.
 """
@@ -23,7 +23,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .. import baselines, geo
+from ..data import geo
+from ..predictors import baselines, kinematics
 
 WINDOW, HORIZON = 15, 2              # the paper's window and horizon
 LOOKAHEAD_S = (10.0, 20.0, 30.0)     # extra horizons long enough for conflict probing
@@ -37,19 +38,19 @@ class Predictor(Protocol):
     def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray: ...
 
 
-def predict_at(model: baselines.MotionModel, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray,
+def predict_at(model: kinematics.MotionModel, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray,
                **params) -> np.ndarray:
     """``model``'s positions (N, H, 3) at ``tau_f`` (N, H) seconds after each window's last report."""
-    P, tau, ref = baselines.to_local(np.asarray(X, float), np.asarray(T, float))
-    return baselines.to_geodetic(model._predict_local(P, tau, np.asarray(tau_f, float), **params), ref)
+    P, tau, ref = kinematics.to_local(np.asarray(X, float), np.asarray(T, float))
+    return kinematics.to_geodetic(model._predict_local(P, tau, np.asarray(tau_f, float), **params), ref)
 
 
 class MotionPredictor:
-    """A :class:`~rlstm_utils.baselines.MotionModel` behind the predictor interface."""
+    """A :class:`~rlstm_utils.predictors.kinematics.MotionModel` behind the predictor interface."""
 
     kind = "motion"
 
-    def __init__(self, model: baselines.MotionModel):
+    def __init__(self, model: kinematics.MotionModel):
         self.model = model
         self.name = model.name
 
@@ -108,12 +109,12 @@ def describe(predictor) -> dict:
     and its experts; an adapter's repeat. Recursive."""
     out = {"name": getattr(predictor, "name", type(predictor).__name__)}
     model = getattr(predictor, "model", None)
-    if isinstance(predictor, baselines.MotionModel):
+    if isinstance(predictor, kinematics.MotionModel):
         out["params"] = predictor.params
-    elif isinstance(model, baselines.MotionModel):
+    elif isinstance(model, kinematics.MotionModel):
         out["params"] = model.params
     elif model is not None and hasattr(model, "flat"):
-        out["weights"] = baselines._digest(model.flat.detach().cpu().numpy()).hex()[:16]
+        out["weights"] = kinematics._digest(model.flat.detach().cpu().numpy()).hex()[:16]
     frame = getattr(predictor, "frame", None)
     if frame is not None and hasattr(frame, "to_dict"):
         out["frame"] = frame.to_dict()
@@ -229,7 +230,7 @@ def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
     return np.concatenate(eh), np.concatenate(ev)
 
 
-def fit_at(model: baselines.MotionModel, df, lags, window: int = WINDOW) -> baselines.MotionModel:
+def fit_at(model: kinematics.MotionModel, df, lags, window: int = WINDOW) -> kinematics.MotionModel:
     """Grid-search ``model``'s settings for the least mean 3D error at ``lags`` (training data only)."""
     model.params = {k: v[0] for k, v in model.grid.items()}
     for group in model.groups or (tuple(model.grid),):

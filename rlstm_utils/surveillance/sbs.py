@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from .. import paths
+from ..core import paths
 
 FEET = 0.3048
 OTHER_RECORDS = {"SEL", "ID", "AIR", "STA", "CLK"}

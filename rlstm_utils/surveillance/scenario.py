@@ -3,8 +3,8 @@
 Every UAV flies a timed plan on one common clock: an approach leg, a turn
 30-50 s before its encounter, a straight leg through the encounter point, a
 departure. Its autopilot follows the plan with limited acceleration while gusts
-push it off (as :mod:`rlstm_utils.simulate`); ADS-B OUT is
-:func:`rlstm_utils.simulate._broadcast` (2-3 s jittered broadcasts, lost
+push it off (as :mod:`rlstm_utils.data.simulate`); ADS-B OUT is
+:func:`rlstm_utils.data.simulate._broadcast` (2-3 s jittered broadcasts, lost
 messages, correlated GNSS noise, barometric noise). Each planned pair is either
 
 * a **conflict**: crossing paths with a planned miss of 0-20 m horizontally and
@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .. import geo
-from ..simulate import CENTRE, SimConfig, _broadcast
+from ..data import geo
+from ..data.simulate import CENTRE, SimConfig, _broadcast
 from .conflicts import iso
 from .sbs import DEFAULT_BASE, hex_idents
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import simulate
+from ..data import simulate
 from . import feed, sbs, scenario
 from .service import Service, ServiceConfig
 
@@ -82,7 +82,6 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
     written to ``out_dir``, the calibrated radii to ``calibration_dir``, default ``out_dir``: runs that
     share it calibrate each predictor and level once), with ``learned`` plugged in as :func:`.cli.run`
     allows."""
-    from ..cli import parser
     from . import cli
 
     out = Path(out_dir)
@@ -93,7 +92,7 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
             "--alerts", str(out / f"alerts_{stem}.jsonl"), "--status", str(out / f"status_{stem}.json"),
             "--calibration", str(calibration_file(calibration_dir or out, predictor, level)), "--status-every", "0",
             *extra]
-    args = parser().parse_args(argv)
+    args = cli.parser().parse_args(argv)
     code = cli.run(args, learned=learned)
     if code != 0:
         raise RuntimeError(f"follow exited {code}: {' '.join(argv)}")

@@ -1,7 +1,7 @@
 """Tracks: one per hex ident, cleaned online, kept in fixed-size numpy ring buffers.
 
 Each incoming report is judged against its track with the rules of
-:mod:`rlstm_utils.cleaning` and the thresholds of its ``CleaningConfig``:
+:mod:`rlstm_utils.data.cleaning` and the thresholds of its ``CleaningConfig``:
 
 ================ ===============================================================
 rule             online form
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..cleaning import CleaningConfig
+from ..data.cleaning import CleaningConfig
 from .sbs import Position
 
 log = logging.getLogger(__name__)

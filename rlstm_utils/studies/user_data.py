@@ -1,0 +1,283 @@
+"""``evaluate``: every predictor, RLSTM included, on a user's own ADS-B file.
+
+The file is read with :func:`rlstm_utils.data.sources.read_csv` (column mapping,
+units), cleaned with the same rules and log as the notebooks, normalised with
+the scaler of the checkpoint's training set, and scored exactly like the
+test trajectories of chapters 3-4. What runs is one
+:class:`~rlstm_utils.core.config.EvalConfig`.
+"""
+from __future__ import annotations
+
+import datetime
+import json
+import logging
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..core import paths
+from ..core.config import EvalConfig, OnlineConfig
+from ..core.errors import CheckpointError, ConfigError, DataError
+from ..data import cleaning, geo, hints, sources
+from ..learning import checkpoints
+from ..predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, baselines, registry
+from . import evaluate, metrics
+
+log = logging.getLogger(__name__)
+
+
+def default_models(checkpoint: bool = True) -> tuple:
+    """What ``evaluate`` runs without ``--models``: this project's learned predictor (the online
+    mixture; the residual network alone, ``res-rlstm``, is 1.2-1.4x the Kalman filter on real flights
+    unlike its training data, so it is not in the default set) and the motion models, plus -- with a
+    paper checkpoint -- the paper's networks."""
+    paper = registry.names(family="paper") if checkpoint else []
+    return tuple(["mix"] + paper + registry.names(family="motion"))
+
+
+def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
+    """A real check for the frames that need one: distance from a ``train`` frame's region;
+    the antimeridian and the poles for frames that work in degrees."""
+    lat, lon = clean.lat.to_numpy(), clean.lon.to_numpy()
+    if frame.kind == "train":
+        d = geo.haversine_m(lat, lon, frame.mean[0], frame.mean[1])
+        radius = max(50_000.0, 3 * frame.std[0] * 111_000.0)
+        far = d > radius
+        if far.any():
+            log.warning("%.0f%% of the reports lie more than %.0f km from the centre of this checkpoint's training "
+                        "data (normalisation 'train'): its paper networks cannot be expected to work there. The "
+                        "learned predictor mix works in a local frame and is not affected.",
+                        100 * far.mean(), radius / 1000)
+    if frame.kind in ("train", "history"):
+        crosses = bool(clean.groupby("traj_id").lon.agg(lambda v: v.max() - v.min() > 180).any())
+        if crosses or (np.abs(lat) > 85).any():
+            log.warning("some trajectories %s: the paper networks work in degrees and fail there; use mix "
+                        "or a motion model", "cross the antimeridian" if crosses else "come within 5 deg of a pole")
+
+
+def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, formulation: str = "next") -> list:
+    """The predictors of ``wanted`` (registry names): the paper's from the models saved in
+    ``checkpoint``; ``mix``, ``mix-motion``, ``res-rlstm`` and -- without a checkpoint -- the motion
+    models from the default learned model (:func:`rlstm_utils.studies.beyond.load_default`)."""
+    from . import beyond
+
+    out, loaded, residual = [], {}, None
+    motion = [n for n in wanted if registry.get(n).family == "motion"]
+    if {"res-rlstm", "mix", "mix-motion"} & set(wanted) or (motion and checkpoint is None):
+        residual = beyond.load_default(formulation)        # its folder holds the fitted motion models too
+        out += [residual] if "res-rlstm" in wanted else []
+        for name in {"mix", "mix-motion"} & set(wanted):
+            mix = beyond.load_mixture(residual.folder, residual, name)
+            out.append(mix if name == "mix" else beyond.build_mixture(
+                residual, {e.name: e for e in mix.experts[1:]}, residual.choice, name, with_residual=False))
+    take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
+    for name in [n for n in wanted if registry.get(n).family == "paper"]:
+        if checkpoint is None:
+            raise CheckpointError(f"{name} is one of the paper's networks: pass --checkpoint "
+                                  f"data/processed/<dataset> (made by `make report`)")
+        arch = "lstm" if name == "rlstm" else name
+        if arch not in loaded:
+            loaded[arch] = checkpoints.load(checkpoint / "models" / arch)
+        model, ck = loaded[arch]
+        if name == "rlstm":
+            online_cfg = OnlineConfig(iters=cfg.online_iters, window=ck["window"], horizon=ck["horizon"])
+            out.append(OnlineRLSTM(take(model), ck["seeds"], online_cfg, frame))
+        else:
+            out.append(FrozenNetwork(take(model), name))
+    if motion:
+        folder = checkpoint / "models" if checkpoint else residual.folder
+        out += [MotionPredictor(m) for m in baselines.load(folder / "physics.json", motion).values()]
+    order = {n: k for k, n in enumerate(registry.ordered(wanted))}
+    return sorted(out, key=lambda p: (p.name == "rlstm", order[p.name]))   # RLSTM last, as before
+
+
+def summarise(results: pd.DataFrame) -> pd.DataFrame:
+    """``summary.csv``: one row per model, sorted by mean geodesic 3D error.
+
+    ``n_invalid`` counts the predictions that were non-finite or off the globe; they are in
+    ``n_predictions`` but left out of every mean (never scored as a placeholder error)."""
+    a = metrics.axis_summary(results).set_index("model")
+    by = results.groupby("model")
+    return pd.DataFrame({
+        "model": a.index,
+        "kind": [registry.kind(m) if m in registry.names() else "" for m in a.index],
+        "n_predictions": by.size().reindex(a.index).to_numpy(),
+        "n_invalid": a["invalid"].to_numpy(),
+        "j3d_geodesic_m": by.j3d_geodesic_m.mean().reindex(a.index).to_numpy(),
+        "mae_north_m": a.mae_north.to_numpy(), "mae_east_m": a.mae_east.to_numpy(),
+        "mae_up_m": a.mae_up.to_numpy(),
+    }).sort_values("j3d_geodesic_m")
+
+
+RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", "run.json")   # what evaluate writes
+
+
+def check_out(out, overwrite: bool = False) -> Path:
+    """Refuse an ``--out`` that cannot hold results: a file, a folder under a file, one that
+    cannot be written, or one holding earlier results (unless ``overwrite``). Makes its parent."""
+    out = Path(out)
+    for p in (out, *out.parents):
+        if p.exists() and not p.is_dir():
+            where = "is a file" if p == out else f"is under {p}, which is a file"
+            raise ConfigError(f"--out {out} {where}; give a folder")
+    if out.is_dir():
+        earlier = [f for f in RESULTS if (out / f).exists()]
+        if earlier and not overwrite:
+            raise ConfigError(f"--out {out} holds earlier results ({', '.join(earlier)}); "
+                              f"pass --overwrite to replace them, or choose another folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot create its folder ({exc.strerror or exc})") from None
+    for p in (out, out.parent):
+        if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+            raise ConfigError(f"--out {out}: {p} is not writable")
+    return out
+
+
+def _sha256(path) -> str | None:
+    try:
+        return checkpoints.sha256(path)
+    except OSError:
+        return None
+
+
+def _checkpoint_files(checkpoint: Path) -> dict:
+    files = [checkpoint / "scaler.json"]
+    if (checkpoint / "models").is_dir():
+        files += sorted(f for f in (checkpoint / "models").iterdir() if f.is_file())
+    return {str(f.relative_to(checkpoint)): _sha256(f) for f in files if f.exists()}
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _write_json(path: Path, record: dict) -> None:
+    paths.write_atomic(path, lambda tmp: tmp.write_text(json.dumps(record, indent=1, default=str) + "\n"))
+
+
+def temporary_out(out: Path) -> Path:
+    """A new temporary folder beside ``out`` (``.<name>.tmp-*``) that the results are written into and
+    then moved into place; its mode is what a folder made by ``mkdir`` would get (the umask's), not
+    ``mkdtemp``'s private 0700."""
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    return tmp
+
+
+def _move_into_place(tmp: Path, out: Path, names) -> None:
+    """Move ``names`` from ``tmp`` into ``out``: the whole folder at once when ``out`` is new or
+    empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first)."""
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    for stale in ("run.json", "summary.csv"):
+        (out / stale).unlink(missing_ok=True)
+    for name in sorted(names, key=lambda n: (n in ("summary.csv", "run.json"), n == "run.json")):
+        os.replace(tmp / name, out / name)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = False,
+                  command=None) -> pd.DataFrame:
+    """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``,
+    ``cleaning_log.csv`` and ``run.json`` into ``out``. Returns the summary.
+
+    The files are written into a temporary folder beside ``out`` and moved into place only when
+    all are complete. ``out`` holding earlier results is refused unless ``overwrite``. A run that
+    fails or is interrupted leaves no ``summary.csv`` or ``predictions.csv`` in ``out`` (earlier
+    ones are removed), only ``run.json`` with the outcome and, when cleaning ran, its
+    ``cleaning_log.csv``. ``run.json`` records the command, the checkpoint and data (paths and
+    sha256), the settings, the package version, the start and end times and the outcome.
+    """
+    from .. import __version__
+
+    out = check_out(out, overwrite)
+    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
+    if checkpoint is not None and not (checkpoint / "scaler.json").exists():
+        raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
+                              f"or pass --checkpoint data/processed/<dataset>")
+    from . import beyond
+
+    record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
+                  default_model=str(beyond.default_dir(cfg.formulation)),
+                  data=dict(path=str(Path(data).resolve()), sha256=_sha256(data) if Path(data).is_file() else None),
+                  checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
+                                  files=_checkpoint_files(checkpoint) if checkpoint else {}),
+                  config=cfg.to_dict(), started=_now(), ended=None, outcome=None)
+    tmp = temporary_out(out)
+    try:
+        summary = _evaluate_into(data, tmp, out, checkpoint, cfg)
+        record.update(ended=_now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
+                      n_invalid=int(summary.n_invalid.sum()))
+        _write_json(tmp / "run.json", record)
+        _move_into_place(tmp, out, RESULTS)
+        return summary
+    except BaseException as exc:
+        outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
+        record.update(ended=_now(), outcome=outcome)
+        try:
+            _record_failure(tmp, out, record)
+        except OSError as write_error:
+            log.debug("could not record the failure in %s: %s", out, write_error)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _record_failure(tmp: Path, out: Path, record: dict) -> None:
+    """A failed run: no results that look current in ``out``; its cleaning log and run.json."""
+    out.mkdir(exist_ok=True)
+    for stale in ("summary.csv", "predictions.csv", "cleaning_log.csv", "run.json"):
+        (out / stale).unlink(missing_ok=True)
+    if (tmp / "cleaning_log.csv").exists():
+        os.replace(tmp / "cleaning_log.csv", out / "cleaning_log.csv")
+    _write_json(out / "run.json", record)
+
+
+def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: EvalConfig) -> pd.DataFrame:
+    log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
+    wanted = list(cfg.models or default_models(checkpoint is not None))
+    for name in wanted:
+        registry.get(name)                     # unknown names: a ConfigError listing the known ones
+    raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
+    hints.unit_hints(raw)                      # logged: feet declared as metres, ms as s, ...
+    clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
+    clog.table.to_csv(tmp / "cleaning_log.csv", index=False)
+    if clean.empty:
+        raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
+    frame, window, horizon = None, 15, 2
+    if checkpoint is not None:
+        frame = checkpoints.load_scaler(checkpoint / "scaler.json")
+        _warn_far_from_training(frame, clean)
+        _, ck = checkpoints.load(checkpoint / "models" / "lstm")
+        window, horizon = ck["window"], ck["horizon"]
+        if cfg.repeats is not None and cfg.repeats > ck["n_copies"]:
+            raise ConfigError(f"--repeats {cfg.repeats}: the checkpoint {checkpoint} holds {ck['n_copies']} "
+                              f"pretrained copies; choose 1..{ck['n_copies']} or leave it out for all")
+    predictors = build_predictors(checkpoint, wanted, cfg, frame, cfg.formulation)
+    win = evaluate.make_windows(clean, window, horizon, frame, partial=True)  # 18 points suffice
+    results = evaluate.score_predictors(predictors, win, formulation=cfg.formulation)
+    results = results.drop(columns=["dataset", "test_name"], errors="ignore")
+    # rows by trajectory id, not file order: the same data in any row order give the same files
+    first = {m: k for k, m in enumerate(dict.fromkeys(results.model))}
+    results = (results.assign(_m=results.model.map(first), _id=results.traj_id.astype(str))
+               .sort_values(["_m", "repeat", "_id", "t", "step"], kind="stable")
+               .drop(columns=["_m", "_id"]).reset_index(drop=True))
+    results.to_csv(tmp / "predictions.csv", index=False)
+    summary = summarise(results).assign(formulation=cfg.formulation)
+    summary.to_csv(tmp / "summary.csv", index=False)
+    return summary
