@@ -159,7 +159,7 @@ def report(args, flops, builds, peak_before, peak_after, ref, rows):
         print(f"roofline ({build}): best native row {gf:.1f} GFLOP/s = {100 * gf / peak:.1f}% of the measured "
               f"peak, {best / ref:.0f}x the naive reference"
               + (f" ({'meets' if meets(best, ref) else 'below'} the 600,000/s and 500x "
-                 "target of issue 14)" if max(args.copies) == 1000 else ""))
+                 "throughput target)" if max(args.copies) == 1000 else ""))
 
 
 def headline(rows, build, E):
@@ -168,7 +168,7 @@ def headline(rows, build, E):
 
 
 def meets(rate, ref):
-    """Issue 14's target: 600,000 model-iterations/s and 500x the naive loop of the same run."""
+    """The throughput target: 600,000 model-iterations/s and 500x the naive loop of the same run."""
     return rate >= 600_000 and rate / ref >= 500
 
 
@@ -213,7 +213,7 @@ def main():
                   f"min {rates.min():,.0f}, median {np.median(rates):,.0f}, max {rates.max():,.0f}; x naive "
                   f"min {ratios.min():.0f}, median {np.median(ratios):.0f}, max {ratios.max():.0f}"
                   + (f"; {sum(meets(h, r) for h, r in zip(rates, refs))} of {args.repeat} runs meet "
-                     "issue 14's target" if E == 1000 else ""))
+                     "the throughput target" if E == 1000 else ""))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Issue 12, the command line and scoring: honest scores, atomic self-describing outputs, order
+"""Nothing silent on the command line and in scoring: honest scores, atomic self-describing outputs, order
 independence, 18-point flights, every bad option one line and a non-zero exit, clean interrupts.
 
 Runs on a tiny checkpoint made here (an untrained 2-copy LSTM, a fitted scaler, the CV motion

@@ -1,4 +1,4 @@
-"""Issue 15: evaluate in partitions of whole flights, in-process and on Dask, with identical results.
+"""Evaluate in partitions of whole flights, in-process and on Dask, with identical results.
 
 The cluster tests start a ``LocalCluster`` of 2 worker processes x 1 thread. ``res-rlstm`` is the
 default learned model, trained on first use into the cache (``RLSTM_CACHE``) like ``evaluate`` does.

@@ -1,4 +1,4 @@
-"""Issue 15 item 4: sweeps -- evaluate's protocol for a grid of settings on one scheduler.
+"""Sweeps -- evaluate's protocol for a grid of settings on one scheduler.
 
 Small on purpose: 3 simulated flights, the motion model ``cv`` and the paper's ``rlstm`` on a tiny
 untrained 2-copy checkpoint (so ``online_iters`` changes the predictions and there are two repeats),

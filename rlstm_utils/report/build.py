@@ -287,8 +287,8 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
 
 
 def _validation_choices(out: Path, datasets) -> dict:
-    """Chapter 6's settings chosen on validation flights, per dataset and formulation (issue: "record
-    the choice in the manifest"); from ``results/<dataset>/beyond_verdict.json`` of the datasets
+    """Chapter 6's settings chosen on validation flights, per dataset and formulation, recorded in the
+    manifest; from ``results/<dataset>/beyond_verdict.json`` of the datasets
     whose chapter 6 ran in this report."""
     found = {}
     for ds in datasets:

@@ -1,4 +1,4 @@
-"""Sweeps (issue 15, item 4): ``evaluate``'s protocol for a grid of settings, on one scheduler.
+"""Sweeps: ``evaluate``'s protocol for a grid of settings, on one scheduler.
 
 A grid maps :class:`~rlstm_utils.core.config.EvalConfig` settings to lists of values; every combination
 (the cartesian product, in the grid's order, the last setting changing fastest) is one *setting*.
