@@ -15,8 +15,9 @@ WORK_LOG = re.compile(
     r"|\bthe issue'?s?\b(?! tracker)"
     r"|\bin (?:round|session) \d",
     re.IGNORECASE)
-# text formats only; the executed report and third-party files are not the project's prose
-SKIP = ("reports/", "rlstm_utils/report/static/", "tests/data/")
+# text formats only; the executed report and third-party files are not the project's prose, and this
+# file's own examples are what the pattern must catch
+SKIP = ("reports/", "rlstm_utils/report/static/", "tests/data/", "tests/test_tree.py")
 TEXT = (".py", ".md", ".ipynb", ".toml", ".txt", ".c", ".cfg", ".yml", ".yaml", ".json", ".csv", "")
 
 
