@@ -10,6 +10,7 @@ class               exit raised for
 ``ConfigError``     2    a setting, option or notebook parameter out of range
 ``CheckpointError`` 3    saved models or scaler missing, corrupt or mismatched
 ``FeedError``       4    a live feed that cannot be reached or read
+``OutputError``     5    an output that cannot be written (full disk, locked by another run)
 ``ReportError``     1    a notebook of the report failed (names notebook and cell)
 =================== ==== ==========================================================
 """
@@ -57,6 +58,12 @@ class FeedError(RLSTMError, OSError):
     """A live ADS-B feed that cannot be reached or read."""
 
     exit_code = 4
+
+
+class OutputError(RLSTMError, OSError):
+    """An output file that cannot be written: a full disk, an I/O error, or held by another run."""
+
+    exit_code = 5
 
 
 class ReportError(RLSTMError, RuntimeError):

@@ -151,6 +151,7 @@ def _option_rules() -> dict:
         "follow": {
             "speed": _pos("a number > 0 (left out: as fast as possible)", special=_GIVEN),
             "reconnect": _int(0), "backoff": Rule("float", "a number of seconds >= 0", lo=0),
+            "idle_timeout": _pos("a number of seconds > 0"),
             "duration": _pos("a number of seconds > 0 (left out: to the end)", special=_GIVEN),
             "status_every": Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0),
             "grid_m": _pos("a number of metres > 0"),

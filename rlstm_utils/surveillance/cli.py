@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import signal
 import sys
 import time
 from contextlib import ExitStack
@@ -19,13 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from ..core import paths, validate
-from ..core.errors import FeedError
+from ..core.errors import FeedError, OutputError
 from ..data import simulate, sources
 from ..data.schema import DataError
 from ..predictors import baselines
-from . import feed, predict, sbs, scenario
+from . import feed, predict, sbs, scenario, sink
 from .conflicts import AlertConfig, Radius, calibrate
 from .service import Service, ServiceConfig
+from .signals import Signals, Stop
 from .tracks import TrackConfig
 
 log = logging.getLogger(__name__)
@@ -48,6 +50,16 @@ def _floats(text: str) -> tuple[float, ...]:
     return values
 
 
+def _origin(text: str) -> tuple[float, float]:
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, not {text!r}") from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180):
+        raise argparse.ArgumentTypeError(f"LAT must be in [-90, 90] and LON in [-180, 180], not {text!r}")
+    return lat, lon
+
+
 def parser() -> argparse.ArgumentParser:
     """The ``follow`` command's parser alone (``parser().parse_args(["follow", ...])``), for callers below the
     command line such as :func:`.study.follow`."""
@@ -68,11 +80,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--speed", type=float, default=None, help="replay N times real time (default: as fast as possible)")
     f.add_argument("--reconnect", type=int, default=0, help="failed reconnection attempts before giving up")
     f.add_argument("--backoff", type=float, default=1.0, help="first wait before reconnecting, seconds (doubles)")
+    f.add_argument("--idle-timeout", type=float, default=15.0,
+                   help="wall seconds without data after which a connection counts as dead (dropped, and retried "
+                        "per --reconnect) and the status says the feed is silent")
     f.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
-    f.add_argument("--alerts", type=Path, default=None, help="write alerts as JSON lines here ('-': stdout)")
-    f.add_argument("--status", type=Path, default=None, help="write the summary JSON here at exit ('-': stdout)")
+    f.add_argument("--alerts", type=Path, default=None,
+                   help="append alerts as JSON lines to this file, each line whole and flushed when raised; the file "
+                        "is never truncated, and one run at a time may write it (a lock); '-': stdout")
+    f.add_argument("--status", type=Path, default=None,
+                   help="write the summary JSON here at exit and on SIGHUP ('-': stdout, at exit)")
     f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
     f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
+    f.add_argument("--origin", type=_origin, default=None, metavar="LAT,LON",
+                   help="origin of the local plane and its grid (default: the first report of the first confirmed "
+                        "track)")
     f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
     f.add_argument("--min-h", type=float, default=50.0, help="horizontal separation minimum, metres")
     f.add_argument("--min-v", type=float, default=15.0, help="vertical separation minimum, metres")
@@ -189,49 +210,69 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
     ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
                            alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v),
-                           lookahead_s=tuple(args.horizons), status_every_s=args.status_every)
+                           lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
+                           live=args.sbs is not None, silent_after_s=args.idle_timeout)
     motion = _motion(args)
     radius = {motion.name: radius_for(motion, args.level, args.calibration)}
     if learned is not None:       # its own radii, cached beside the motion model's
         radius[learned.name] = radius_for(learned, args.level, learned_calibration(args.calibration, learned.name))
-    return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out)
+    return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out, origin=args.origin)
 
 
 def run(args, learned=None) -> int:
-    """``follow``: 0 at the end of the input; a missing replay file is a DataError (exit 2),
-    a feed that cannot be reached a FeedError (exit 4)."""
+    """``follow``: 0 at the end of the input or on SIGTERM, 130 on Ctrl-C (open alerts closed as
+    ``stopped`` and the status written either way); a missing replay file is a DataError (exit 2), a
+    feed that cannot be reached a FeedError (exit 4), an output that cannot be written an OutputError
+    (exit 5). The alerts file is opened only once everything that can fail at start has succeeded."""
     address = feed.parse_hostport(args.sbs) if args.sbs is not None else None   # a bad port: before any work
+    if args.replay is not None and not args.replay.exists():
+        raise DataError("replay file not found", file=args.replay)
+    service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    if args.replay is not None:
+        messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit)
+    else:
+        host, port = address
+        messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff, deadline=deadline,
+                                  events=service.stats, idle_timeout=args.idle_timeout)
+    code = 0
     with ExitStack() as stack:
-        out = None
         if args.alerts is not None:
-            out = sys.stdout if str(args.alerts) == "-" else stack.enter_context(_open_new(args.alerts))
-        service = build_service(args, out, learned)
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        if args.replay is not None:
-            if not args.replay.exists():
-                raise DataError("replay file not found", file=args.replay)
-            messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit)
-        else:
-            host, port = address
-            messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
-                                      deadline=deadline, events=service.stats)
+            service.alerts.out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
+            stack.callback(service.alerts.out.close)
+
+        def rotate():
+            log.info("SIGHUP: reopening %s and rewriting the status", args.alerts)
+            if service.alerts.out is not None:
+                service.alerts.out.reopen()
+            _write_status(args.status, service.summary(), at_exit=False)
+
+        signals = stack.enter_context(Signals(on_hup=rotate))
         try:
-            summary = service.run(messages, duration=args.duration)
+            summary = service.run(messages, duration=args.duration, guard=signals.critical)
         except ConnectionError as exc:
             raise FeedError(f"feed {args.sbs}: {exc}") from None
-    if args.status is not None:
-        text = json.dumps(summary, indent=1, default=str)
-        if str(args.status) == "-":
-            print(text)
-        else:
-            paths.write_atomic(args.status, lambda tmp: tmp.write_text(text))
-    return 0
+        except Stop as stop:
+            log.info("%s: stopping", signal.Signals(stop.signum).name)
+            summary = service.stop()
+            code = 130 if stop.signum == signal.SIGINT else 0
+    _write_status(args.status, summary)
+    if code == 130:
+        print("interrupted", file=sys.stderr)
+    return code
 
 
-def _open_new(path: Path):
-    """``path`` opened for writing, its folder made first (the options allow a folder yet to be made)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return open(path, "w")
+def _write_status(path: Path | None, summary: dict, at_exit: bool = True) -> None:
+    if path is None or (str(path) == "-" and not at_exit):
+        return
+    text = json.dumps(summary, indent=1, default=str)
+    if str(path) == "-":
+        print(text)
+        return
+    try:
+        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+    except OSError as exc:
+        raise OutputError(f"--status {path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def write_scenario(out_csv, seed: int = 0, sbs_path=None, n_pairs: int = 8, n_distractors: int = 8) -> dict:

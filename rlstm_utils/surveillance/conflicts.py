@@ -18,11 +18,10 @@ expires). Each is one JSON line.
 """
 from __future__ import annotations
 
-import json
 import math
+from collections import Counter, deque
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import TextIO
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -178,23 +177,39 @@ class AlertConfig:
 CARRIED = ("a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m", "predicted_vertical_m",
            "predictor")
 FIELDS = ("t", *CARRIED, "state")
+SCHEMA = 1        # the alert record's version: every record carries it as "schema"
+# why an alert closed ("reason" of a closed record)
+CLEARED, TRACK_LOST, END_OF_INPUT, STOPPED = "cleared", "track_lost", "end_of_input", "stopped"
+
+
+def alert_id(a: str, b: str, t_open: float) -> str:
+    """The id of the alert of pair (a, b) opened at feed time ``t_open``: the same in every run and on every
+    node that sees the same reports, and never the same for two alerts (one pair has one open alert)."""
+    return f"{a}-{b}-{iso(t_open)}"
 
 
 class AlertBook:
-    """Open alerts by pair; writes each new / update / closed alert as a JSON line to ``out``."""
+    """Open alerts by pair; each new / update / closed record goes to ``out`` as it is raised: a sink with
+    ``write_record(dict)`` (:mod:`.sink`) or a text stream (one JSON line each, flushed). Memory stays
+    bounded over days: the open alerts, counts by state, and the last ``keep`` records."""
 
-    def __init__(self, config: AlertConfig | None = None, out: TextIO | None = None):
+    def __init__(self, config: AlertConfig | None = None, out=None, keep: int = 100_000):
+        from .sink import StreamSink
+
         self.config = config or AlertConfig()
-        self.out = out
+        self.out = out if out is None or hasattr(out, "write_record") else StreamSink(out)
         self.open: dict[tuple[str, str], dict] = {}
-        self.next_id = 0
-        self.written: list[dict] = []     # every record emitted (kept for callers and tests)
+        self.counts: Counter = Counter()                 # records emitted, by state
+        self.written: deque = deque(maxlen=keep)         # the latest records (for callers and tests)
 
-    def _emit(self, alert: dict, state: str, t: float) -> dict:
-        rec = {"t": iso(t), **{k: alert[k] for k in CARRIED}, "state": state, "id": alert["id"]}
-        self.written.append(rec)
+    def _emit(self, alert: dict, state: str, t: float, reason: str | None = None) -> dict:
+        rec = {"t": iso(t), **{k: alert[k] for k in CARRIED}, "state": state, "id": alert["id"], "schema": SCHEMA}
+        if reason is not None:
+            rec["reason"] = reason
         if self.out is not None:
-            self.out.write(json.dumps(rec) + "\n")
+            self.out.write_record(rec)
+        self.written.append(rec)
+        self.counts[state] += 1
         return rec
 
     def observe(self, now: float, found: list[dict]) -> list[dict]:
@@ -207,9 +222,8 @@ class AlertBook:
             seen.add(key)
             alert = self.open.get(key)
             if alert is None:
-                alert = self.open[key] = dict(c, a=key[0], b=key[1], id=self.next_id, last_emit=c["t"],
+                alert = self.open[key] = dict(c, a=key[0], b=key[1], id=alert_id(*key, c["t"]), last_emit=c["t"],
                                               last_seen=now)
-                self.next_id += 1
                 emitted.append(self._emit(alert, "new", c["t"]))
                 continue
             alert.update(c, last_seen=now)
@@ -219,17 +233,17 @@ class AlertBook:
                 emitted.append(self._emit(alert, "update", c["t"]))
         for key in [k for k, al in self.open.items() if k not in seen
                     and now - al["last_seen"] >= self.config.close_after_s]:
-            emitted.append(self._emit(self.open.pop(key), "closed", now))
+            emitted.append(self._emit(self.open.pop(key), "closed", now, CLEARED))
         return emitted
 
     def drop(self, idents, now: float) -> list[dict]:
         """Close the alerts of tracks that are gone."""
         gone = set(idents)
-        return [self._emit(self.open.pop(k), "closed", now) for k in list(self.open)
+        return [self._emit(self.open.pop(k), "closed", now, TRACK_LOST) for k in list(self.open)
                 if k[0] in gone or k[1] in gone]
 
-    def close_all(self, now: float) -> list[dict]:
-        return [self._emit(self.open.pop(k), "closed", now) for k in list(self.open)]
+    def close_all(self, now: float, reason: str = END_OF_INPUT) -> list[dict]:
+        return [self._emit(self.open.pop(k), "closed", now, reason) for k in list(self.open)]
 
 
 __all__ = [
@@ -237,6 +251,8 @@ __all__ = [
     "FIELDS",
     "AlertBook",
     "AlertConfig",
+    "SCHEMA",
+    "alert_id",
     "Radius",
     "calibrate",
     "calibrate_radius",

@@ -107,15 +107,17 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
 
 
 def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, deadline: float | None = None,
-              timeout: float = 1.0, events: Counter | None = None) -> Iterator[bytes]:
+              timeout: float = 1.0, events: Counter | None = None, idle_timeout: float = 15.0) -> Iterator[bytes]:
     """Lines from a TCP server (e.g. dump1090/readsb SBS output on port 30003).
 
     Ends when the peer closes the connection -- unless ``reconnect`` > 0: then it
     tries again, waiting ``backoff``, 2 ``backoff``, 4 ``backoff``, ... (at most
     60 s), and gives up after ``reconnect`` failed attempts in a row (an attempt
-    fails if it cannot connect or delivers no data). Also ends at ``deadline`` (``time.monotonic()``); while
-    the peer is silent an empty line comes out every ``timeout`` seconds so the
-    caller can keep time. Raises ``ConnectionError`` if no connection was ever made.
+    fails if it cannot connect or delivers no data). A connection that delivers nothing for ``idle_timeout``
+    seconds is dropped as dead (a half-open connection: the peer stopped sending but never closed) and
+    counted as ``idle_drops``; then the same rule applies. Also ends at ``deadline`` (``time.monotonic()``);
+    while the peer is silent an empty line comes out every ``timeout`` seconds so the caller can keep time.
+    Raises ``ConnectionError`` if no connection was ever made.
     """
     events = Counter() if events is None else events
     failures, ever = 0, False
@@ -127,21 +129,27 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
                 events["connected"] += 1
                 log.info("connected to %s:%d", host, port)
                 rest = b""
+                last = time.monotonic()
                 while deadline is None or time.monotonic() < deadline:
                     try:
                         chunk = sock.recv(65536)
                     except TimeoutError:
+                        if time.monotonic() - last >= idle_timeout:
+                            events["idle_drops"] += 1
+                            log.warning("%s:%d sent nothing for %g s: dropping the connection", host, port,
+                                        idle_timeout)
+                            break
                         yield b""
                         continue
                     if not chunk:
+                        log.info("%s:%d closed the connection", host, port)
                         break
-                    got = True
+                    got, last = True, time.monotonic()
                     lines = _split(rest + chunk)
                     rest = lines.pop()[-4096:]
                     yield from lines
                 else:
                     return
-            log.info("%s:%d closed the connection", host, port)
         except OSError as exc:
             log.warning("connection to %s:%d failed: %s", host, port, exc)
         failures = 0 if got else failures + 1

@@ -2,8 +2,10 @@
 
 It is advanced one message at a time (:meth:`Service.step`, a parsed record or
 a raw SBS line) and driven by the messages' own timestamps, never the wall
-clock. Reports are gathered into batches of ``tick_s`` feed seconds; at the end
-of each batch, in a fixed order:
+clock: the feed clock (:mod:`.clock`) is the latest accepted report time, and a
+report far ahead of it (or, live, of the wall clock) is dropped as
+``future_time`` without moving it. Reports are gathered into batches of
+``tick_s`` feed seconds; at the end of each batch, in a fixed order:
 
 1. tracks silent for ``expire_s`` are dropped (their alerts closed);
 2. every track that received a report is predicted, all together
@@ -14,7 +16,9 @@ of each batch, in a fixed order:
 Latency per report is measured from the moment :meth:`step` received it to the
 end of the batch that published its prediction and conflict probe
 (``time.perf_counter``). A status line goes to the log every
-``status_every_s`` wall seconds; :meth:`summary` is the final account.
+``status_every_s`` wall seconds; :meth:`summary` is the final account. Wall
+time serves liveness only: ``feed_silent`` in the status once no data came for
+``silent_after_s`` wall seconds.
 """
 from __future__ import annotations
 
@@ -22,13 +26,15 @@ import logging
 import time
 from collections import Counter, deque
 from collections.abc import Iterable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import TextIO
 
 import numpy as np
 
 from . import predict
-from .conflicts import AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
+from .clock import ClockConfig, FeedClock
+from .conflicts import SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
 from .sbs import Callsign, Parser, Position
 from .tracks import TrackConfig, Tracks
 
@@ -45,7 +51,9 @@ class ServiceConfig:
     tick_s: float = 1.0                       # feed seconds gathered into one batch
     probe_step_s: float = 2.0                 # spacing of the common look-ahead times
     max_age_s: float = 10.0                   # tracks silent longer are not probed
-    future_s: float = 600.0                   # reports this far ahead of the feed clock are suspect
+    clock: ClockConfig = field(default_factory=ClockConfig)   # what may move the feed clock
+    live: bool = False                        # a receiver's feed: reports are also bounded by the wall clock
+    silent_after_s: float = 15.0              # wall seconds without data after which the feed is "silent"
     status_every_s: float = 10.0              # wall seconds between status lines (0: none)
 
 
@@ -78,7 +86,9 @@ class Service:
         self.s = np.arange(0.0, max(cfg.lookahead_s) + 1e-6, cfg.probe_step_s)
         if self.s[-1] < max(cfg.lookahead_s):
             self.s = np.append(self.s, max(cfg.lookahead_s))
-        self.now = -np.inf                       # feed clock: latest accepted report time
+        self.clock = FeedClock(cfg.clock, live=cfg.live)
+        self.now = self.clock.now                # feed clock: latest accepted report time
+        self.last_data = time.perf_counter()     # wall time of the latest data (liveness only)
         self.batch_end: float | None = None
         self.batch_wall: float | None = None
         self.dirty: set[int] = set()
@@ -86,7 +96,6 @@ class Service:
         self.latency: deque = deque(maxlen=200_000)
         self.batch_latency: deque = deque(maxlen=20_000)
         self.names: list[str] = []
-        self._suspect = 0
         self._size = 0
         self._resize()
         self.started = self._last_status = time.perf_counter()
@@ -122,28 +131,33 @@ class Service:
         arrival = time.perf_counter()
         emitted: list[dict] = []
         if not isinstance(message, (Position, Callsign)):
+            if message.strip():                  # an empty line is the feed's heartbeat, not data
+                self.last_data = arrival
             message = self.parser.line(message)
             if message is None:      # skipped or heartbeat: a chance to publish a waiting batch
                 if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
                     emitted = self._process()
                 self._status(arrival)
                 return emitted
+        else:
+            self.last_data = arrival
         self.stats["messages"] += 1
         if isinstance(message, Callsign):
             self.tracks.set_callsign(message.hex, message.callsign)
             return emitted
-        if message.t > self.now + self.config.future_s:
-            self._suspect += 1
-            if self._suspect < 5 and np.isfinite(self.now):   # five in a row: the feed clock jumped
-                self.skipped["future_time"] += 1
-                return emitted
-        self._suspect = 0
+        refused = self.clock.admit(message.t)
+        self.now = self.clock.now                # a persistent jump moves it (and only that)
+        if refused is not None:
+            self.skipped[refused] += 1
+            self._status(arrival)
+            return emitted
         if self.batch_end is not None and message.t >= self.batch_end:
             emitted = self._process()
         slot = self.tracks.add(message)
         if slot is not None:
             self.stats["reports"] += 1
-            self.now = max(self.now, message.t)
+            self.clock.advance(message.t)
+            self.now = self.clock.now
             if self.batch_end is None:
                 self.batch_end, self.batch_wall = message.t + self.config.tick_s, arrival
             self.dirty.add(slot)
@@ -154,12 +168,15 @@ class Service:
     def _process(self) -> list[dict]:
         t0 = time.perf_counter()
         now = self.now
-        expired = self.tracks.expire(now)
+        expired = self.tracks.expire(now, ahead=self.clock.behind())
         emitted = self.alerts.drop(expired, now)
         for ident in expired if hasattr(self.learned, "forget") else ():
             self.learned.forget(ident)           # an online learned predictor's per-track state
         self._resize()
         tr = self.tracks
+        if tr.grid.origin is None:               # no confirmed track yet: nothing to place on the plane
+            self.dirty = {s for s in self.dirty if tr.count[s] > 0}
+            return self._done(t0, emitted)
         slots = np.array(sorted(s for s in self.dirty if tr.count[s] > 0), int)
         ok = slots[tr.points(slots) >= 2]
         self.pred_ok[slots] = False
@@ -182,6 +199,9 @@ class Service:
             self.stats.update(f"predicted_by_{n}" for n in names)
         self.dirty.clear()
         emitted += self._probe(now)
+        return self._done(t0, emitted)
+
+    def _done(self, t0: float, emitted: list[dict]) -> list[dict]:
         t1 = time.perf_counter()
         self.latency.extend(t1 - a for a in self.arrivals)
         self.arrivals.clear()
@@ -226,18 +246,28 @@ class Service:
         self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
         return self.alerts.observe(now, found)
 
-    def finish(self) -> list[dict]:
-        """Publish the batch still open and close every alert (end of input)."""
+    def finish(self, reason: str | None = None) -> list[dict]:
+        """Publish the batch still open and close every alert: at the end of the input, or with
+        ``reason`` (``"stopped"``: a signal) when the service is stopped before it."""
         emitted = self._process() if self.arrivals or self.dirty else []
         if np.isfinite(self.now):
-            emitted += self.alerts.close_all(self.now)
+            emitted += self.alerts.close_all(self.now, *(() if reason is None else (reason,)))
         return emitted
 
-    def run(self, messages: Iterable, duration: float | None = None) -> dict:
-        """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary."""
+    def stop(self) -> dict:
+        """Stopped before the input ended (SIGTERM, Ctrl-C): open alerts closed as ``stopped``; the summary."""
+        self.finish(STOPPED)
+        summary = self.summary()
+        log.info("stopped: %s", self._line(summary))
+        return summary
+
+    def run(self, messages: Iterable, duration: float | None = None, guard=nullcontext) -> dict:
+        """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary.
+        Each message is handled inside ``guard()`` (:meth:`.signals.Signals.critical` holds signals)."""
         deadline = None if duration is None else time.perf_counter() + duration
         for message in messages:
-            self.step(message)
+            with guard():
+                self.step(message)
             if deadline is not None and time.perf_counter() >= deadline:
                 log.info("stopping after %.0f s (--duration)", duration)
                 break
@@ -261,7 +291,9 @@ class Service:
                           if k.startswith("predicted_by_")},
             "probed_pairs": self.stats["probed_pairs"],
             "latency_ms": _ms(self.latency), "batch_ms": _ms(self.batch_latency),
-            "alerts": dict(Counter(r["state"] for r in self.alerts.written)), "alerts_open": len(self.alerts.open),
+            "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open), "alert_schema": SCHEMA,
+            "origin": None if tr.grid.origin is None else list(tr.grid.origin), "clock_jumps": self.clock.jumps,
+            "feed_silent": time.perf_counter() - self.last_data > self.config.silent_after_s,
             "radius": {k: r.to_dict() for k, r in self.radius.items()}}
 
     @staticmethod

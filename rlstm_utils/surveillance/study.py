@@ -101,9 +101,17 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
 
 
 def origin_of(sbs_path) -> tuple[float, float]:
-    """Latitude and longitude of the first report of an SBS file: the origin of the service's grid."""
-    first = next(r for r in feed.replay(sbs_path) if isinstance(r, sbs.Position))
-    return first.lat, first.lon
+    """The origin of the service's grid for an SBS file: the first report of its first confirmed track
+    (:mod:`.tracks`), found by the same cleaning rules."""
+    from .tracks import Tracks
+
+    tracks = Tracks()
+    for r in feed.replay(sbs_path):
+        if isinstance(r, sbs.Position):
+            tracks.add(r)
+            if tracks.grid.origin is not None:
+                return tracks.grid.origin
+    raise ValueError(f"{sbs_path}: no track is confirmed in it")
 
 
 def alerts_frame(alerts, truth: pd.DataFrame | None = None, before_s: float = 120.0) -> pd.DataFrame:

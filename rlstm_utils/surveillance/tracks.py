@@ -24,10 +24,13 @@ Memory is bounded: a track silent for ``expire_s`` of feed time is dropped,
 and at most ``max_tracks`` exist (the longest-silent one makes room).
 
 Sub-airspaces (the paper's g): square cells of ``grid_m`` metres on a local
-plane around an origin (the first report unless given), each with its ADS-B
+plane around a fixed origin, each with its ADS-B
 ground station at the cell centre. The plane uses the local WGS84 metres per
 degree at each point's latitude, so separations between nearby UAVs are exact
-to well under a metre within about 100 km of the origin.
+to well under a metre within about 100 km of the origin. The origin is given
+(``follow --origin``) or taken from the first *confirmed* track -- the first kept
+report of the first track to keep ``confirm_points`` reports -- so one bogus
+report, however far away, never moves the plane; until then nothing is probed.
 """
 from __future__ import annotations
 
@@ -103,6 +106,7 @@ class TrackConfig:
     max_tracks: int = 50_000     # hard bound on tracks held at once
     grid_m: float = 2000.0       # sub-airspace size g, metres
     spike_reset: int = 3         # consecutive spikes after which the track restarts
+    confirm_points: int = 3      # kept reports that confirm a track (the first one fixes the origin)
     cleaning: CleaningConfig = field(default_factory=CleaningConfig)
 
 
@@ -167,8 +171,6 @@ class Tracks:
             return self._refuse("missing" if any(np.isnan(values)) else "non_finite")
         if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
             return self._refuse("out_of_range")
-        if self.grid.origin is None:
-            self.grid.origin = (p.lat, p.lon)
         slot = self._slot(p.hex)
         if p.t == self.t_seen[slot]:
             return self._refuse("duplicate_time")
@@ -199,6 +201,11 @@ class Tracks:
         self.head[slot] = (self.head[slot] + 1) % self.config.capacity
         self.count[slot] += 1
         self.t_last[slot] = p.t
+        if self.grid.origin is None and self.count[slot] == self.config.confirm_points:
+            first = self.buf[slot, (self.head[slot] - self.config.confirm_points) % self.config.capacity]
+            self.grid.origin = (float(first[1]), float(first[2]))
+            log.info("origin of the local plane: %.6f, %.6f (the first report of %s, the first confirmed "
+                     "track)", *self.grid.origin, p.hex)
         return slot
 
     def set_callsign(self, ident: str, call: str) -> None:
@@ -206,12 +213,15 @@ class Tracks:
         if slot is not None:
             self.callsign[slot] = call
 
-    def expire(self, now: float) -> list[str]:
-        """Drop tracks silent since ``now - expire_s`` (feed time); their hex idents."""
-        old = np.flatnonzero(self.t_seen < now - self.config.expire_s)
-        gone = [self.hex_of[s] for s in old if self.hex_of[s] is not None]
-        for ident in gone:
-            self._release(self.slot_of[ident], "expired")
+    def expire(self, now: float, ahead: float = np.inf) -> list[str]:
+        """Drop tracks silent since ``now - expire_s`` (feed time), and any whose last report is later
+        than ``ahead`` (left ahead of a feed clock that jumped back); their hex idents."""
+        gone = []
+        for mask, why in ((self.t_seen < now - self.config.expire_s, "expired"), (self.t_seen > ahead, "ahead")):
+            idents = [self.hex_of[s] for s in np.flatnonzero(mask) if self.hex_of[s] is not None]
+            for ident in idents:
+                self._release(self.slot_of[ident], why)
+            gone += idents
         return gone
 
     def points(self, slots) -> np.ndarray:

@@ -1,0 +1,76 @@
+"""The feed clock: the service's "now", in feed time, that one bad timestamp cannot move.
+
+The clock is the latest accepted report time, as before, but a report is accepted only if it is not
+far ahead of the clock (``future_s``) -- and, on a live feed, not far ahead of the wall clock either,
+since a receiver stamps its messages with its own clock. A burst of reports stamped hours ahead (a
+receiver's clock glitch) is therefore dropped and counted as ``future_time`` and the clock stays.
+
+A real jump of feed time (a replay of two recordings back to back, a receiver restarted a day later)
+looks the same at first, so the clock follows a jump only when it *persists*: when every report for
+``settle_s`` seconds of their own time (and at least ``settle_reports`` of them) agrees that time has
+moved on, with no report near the old clock in between. The same rule in the other direction undoes
+a clock that was pulled ahead by the very first reports: reports from far behind the clock that
+persist move it back. Expiry and staleness then keep working on the feed's real time.
+
+The rule depends on the messages only (and the wall clock only when ``live``), so a replay gives the
+same clock, report for report, every time.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ClockConfig:
+    future_s: float = 600.0       # a report this far ahead of the clock (or the wall clock, live) is suspect
+    settle_s: float = 10.0        # feed seconds a jump must persist before the clock follows it
+    settle_reports: int = 5       # ... and at least this many reports in a row
+
+
+class FeedClock:
+    """``now``: the latest accepted report time; :meth:`admit` says whether a report may move it."""
+
+    def __init__(self, config: ClockConfig | None = None, live: bool = False, wall=time.time):
+        self.config = config or ClockConfig()
+        self.live, self.wall = live, wall
+        self.now = -math.inf
+        self.jumps = 0                       # times the clock followed a persistent jump
+        self._run: list[float] = []          # the current run of reports far from the clock
+        self._side = 0                       # +1 ahead of the clock, -1 behind it
+
+    def admit(self, t: float) -> str | None:
+        """None if a report at ``t`` is on the feed's time (then :meth:`advance` it once it is kept), else
+        why not: ``"future_time"`` (ahead of the clock or the wall clock; the clock does not move)."""
+        cfg = self.config
+        if self.live and t > self.wall() + cfg.future_s:
+            return "future_time"             # no receiver reports from the future
+        if not math.isfinite(self.now):
+            return None
+        side = 1 if t > self.now + cfg.future_s else -1 if t < self.now - cfg.future_s else 0
+        if side == 0:
+            self._run.clear()                # a report on time: any run of outliers was a glitch
+            return None
+        if side != self._side:
+            self._run.clear()
+            self._side = side
+        self._run.append(t)
+        if len(self._run) >= cfg.settle_reports and max(self._run) - min(self._run) >= cfg.settle_s:
+            self.now = min(self._run) if side > 0 else max(self._run)   # the feed really moved: follow it
+            self.jumps += 1
+            self._run.clear()
+            return None
+        return "future_time" if side > 0 else None    # a report far behind is judged by its own track
+
+    def advance(self, t: float) -> None:
+        """A kept report at ``t``: the clock is the latest of them (never moved back but by a jump)."""
+        self.now = max(self.now, t)
+
+    def behind(self) -> float:
+        """Where a track whose last report is later than this is ahead of the clock by more than
+        ``future_s``: left over from before a jump back, dropped by the service."""
+        return self.now + self.config.future_s
+
+
+__all__ = ["ClockConfig", "FeedClock"]

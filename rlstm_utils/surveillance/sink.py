@@ -1,0 +1,115 @@
+"""Where alert records go: JSON lines, each written whole and flushed the moment it is raised.
+
+:class:`AlertFile` is the default sink of ``follow --alerts FILE``:
+
+* **append, never truncate** -- a new run adds its lines after the last run's, so a run that fails at
+  start, or a second run by mistake, never empties a file an operator relies on; the records carry
+  ids unique across runs (the pair and the opening time, :mod:`.conflicts`);
+* **one write per line** -- each record goes out as a single ``os.write`` on a file opened with
+  ``O_APPEND``: a reader in another process sees whole lines as soon as they are raised, never half
+  a line (nothing waits in a buffer);
+* **one writer** -- an exclusive ``flock`` on the file; a second ``follow`` on the same file is
+  refused with one line naming it;
+* **reopen** -- :meth:`reopen` (``follow`` calls it on SIGHUP) closes and opens the path again, for
+  log rotation (``logrotate``'s ``create`` or a ``mv`` then ``kill -HUP``);
+* an output that fails (full disk, I/O error) is an :class:`~rlstm_utils.core.errors.OutputError`
+  naming the file; the lines already written stay whole.
+
+:class:`StreamSink` writes to an open text stream (``--alerts -``: stdout), flushed per line.
+Any object with ``write_record(dict)`` and ``close()`` can stand in for either (a message queue, a
+database): :class:`~.service.Service` calls nothing else.
+"""
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import stat
+from pathlib import Path
+from typing import TextIO
+
+from ..core.errors import OutputError
+
+
+def encode(record: dict) -> bytes:
+    return (json.dumps(record) + "\n").encode()
+
+
+class AlertFile:
+    """JSON lines appended to ``path`` under an exclusive lock (see the module's docstring)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.fd: int | None = None
+        self.lines = 0
+        self.open()
+
+    def open(self) -> None:
+        path = self.path
+        if path.exists() and not (path.is_file() or stat.S_ISFIFO(path.stat().st_mode)):
+            raise OutputError(f"--alerts {path}: not a regular file")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK, 0o644)
+        except OSError as exc:
+            if exc.errno == errno.ENXIO:          # a FIFO with no reader yet
+                raise OutputError(f"--alerts {path}: a FIFO with no reader; start the reader first") from None
+            raise OutputError(f"--alerts {path}: cannot be opened ({exc.strerror})") from None
+        os.set_blocking(fd, True)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"--alerts {path}: another run is writing it (its lock is held); "
+                              "stop that run or give --alerts another file") from None
+        self.fd = fd
+
+    def write_record(self, record: dict) -> None:
+        data = encode(record)
+        try:
+            while data:                          # one write on a regular file; a pipe may take it in parts
+                n = os.write(self.fd, data)
+                data = data[n:]
+        except OSError as exc:
+            raise OutputError(f"--alerts {self.path}: cannot write an alert ({exc.strerror}); "
+                              f"{self.lines} lines written whole before it") from None
+        self.lines += 1
+
+    def reopen(self) -> None:
+        """Close and open the path again (after a rotation the path names a new file)."""
+        self.close()
+        self.open()
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)                    # also releases the lock
+            self.fd = None
+
+
+class StreamSink:
+    """JSON lines to an open text stream (stdout), flushed per line."""
+
+    def __init__(self, stream: TextIO):
+        self.stream = stream
+        self.lines = 0
+
+    def write_record(self, record: dict) -> None:
+        try:
+            self.stream.write(encode(record).decode())
+            self.stream.flush()
+        except OSError as exc:
+            raise OutputError(f"--alerts -: cannot write an alert ({exc.strerror})") from None
+        self.lines += 1
+
+    def reopen(self) -> None:
+        pass
+
+    def close(self) -> None:
+        try:
+            self.stream.flush()
+        except OSError:
+            pass
+
+
+__all__ = ["AlertFile", "StreamSink", "encode"]

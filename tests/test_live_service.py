@@ -1,0 +1,277 @@
+"""The live service's contract: alerts delivered whole when raised and never lost, a feed clock one bad
+timestamp cannot hijack, an origin one bogus report cannot move, and a silent connection that is noticed."""
+import fcntl
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+
+import pytest
+
+from rlstm_utils.core.errors import OutputError
+from rlstm_utils.surveillance import feed, sbs, scenario
+from rlstm_utils.surveillance.clock import FeedClock
+from rlstm_utils.surveillance.conflicts import AlertBook
+from rlstm_utils.surveillance.service import Service, ServiceConfig
+from rlstm_utils.surveillance.signals import Signals, Stop
+from rlstm_utils.surveillance.sink import AlertFile
+
+FOLLOW = [sys.executable, "-m", "rlstm_utils", "follow", "--level", "0", "--status-every", "0"]
+
+
+@pytest.fixture(scope="module")
+def enc(tmp_path_factory):
+    """The encounter scenario (seed 7) as SBS lines, parsed records, and a file."""
+    root = tmp_path_factory.mktemp("live")
+    df, truth = scenario.encounters(seed=7, n_pairs=4, n_distractors=4)
+    lines = list(sbs.to_sbs(df))
+    path = root / "enc.sbs"
+    path.write_text("\n".join(lines) + "\n")
+    return {"root": root, "lines": lines, "records": list(feed.replay(path)), "path": path}
+
+
+def _run(records):
+    service = Service(ServiceConfig())
+    for r in records:
+        service.step(r)
+    service.finish()
+    return service
+
+
+def _key(alerts):
+    return [(a["a"], a["b"], a["t"], a["state"], a["predicted_horizontal_m"]) for a in alerts]
+
+
+def _lines(path):
+    text = path.read_text()
+    assert text == "" or text.endswith("\n"), "a half line at the end"
+    return [json.loads(line) for line in text.splitlines()]
+
+
+# -- delivery ---------------------------------------------------------------------------------------
+
+def test_an_alert_is_readable_by_another_process_while_the_run_goes_on_and_sigterm_stops_it_cleanly(enc):
+    out, status = enc["root"] / "live.jsonl", enc["root"] / "live_status.json"
+    proc = subprocess.Popen([*FOLLOW, "--replay", enc["path"], "--speed", "40", "--alerts", out, "--status", status],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists() and out.stat().st_size:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before any alert reached the file"
+        seen = subprocess.run([sys.executable, "-c", f"print(open({str(out)!r}).read(), end='')"],
+                              capture_output=True, text=True, check=True).stdout
+        assert seen.endswith("\n") and json.loads(seen.splitlines()[0])["state"] == "new"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    alerts = _lines(out)
+    opened = {a["id"] for a in alerts if a["state"] == "new"}
+    closed = {a["id"]: a for a in alerts if a["state"] == "closed"}
+    assert opened == set(closed), "an alert left open at SIGTERM"
+    assert all(a["reason"] in ("cleared", "track_lost", "stopped") for a in closed.values())
+    summary = json.loads(status.read_text())
+    assert summary["alerts_open"] == 0 and summary["alerts"]["new"] == len(opened)
+
+
+def test_sigint_closes_the_open_alerts_writes_the_status_and_exits_130(enc, tmp_path):
+    out, status = tmp_path / "a.jsonl", tmp_path / "s.json"
+    proc = subprocess.Popen([*FOLLOW, "--replay", enc["path"], "--speed", "40", "--alerts", out, "--status", status],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out.exists() and out.stat().st_size):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and "interrupted" in err
+    alerts = _lines(out)
+    assert [a for a in alerts if a["state"] == "closed" and a["reason"] == "stopped"], "open alerts not closed"
+    assert json.loads(status.read_text())["alerts_open"] == 0
+
+
+def test_a_run_that_fails_at_start_leaves_the_alerts_file_as_it_was_and_a_new_run_appends(enc, tmp_path):
+    out = tmp_path / "alerts.jsonl"
+    out.write_text('{"earlier": "run"}\n')
+    bad = tmp_path / "physics.json"
+    bad.write_text("{not json")
+    r = subprocess.run([*FOLLOW, "--replay", enc["path"], "--alerts", out, "--motion-params", bad],
+                       capture_output=True, text=True)
+    assert r.returncode == 3 and out.read_text() == '{"earlier": "run"}\n'
+    r = subprocess.run([*FOLLOW, "--replay", enc["path"], "--alerts", out], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lines = _lines(out)
+    assert lines[0] == {"earlier": "run"} and len(lines) > 1 and lines[1]["schema"] == 1
+
+
+def test_a_second_follow_on_the_same_alerts_file_is_refused_with_one_line(enc, tmp_path):
+    out = tmp_path / "alerts.jsonl"
+    holder = AlertFile(out)                       # as a running follow holds it
+    try:
+        r = subprocess.run([*FOLLOW, "--replay", enc["path"], "--alerts", out], capture_output=True, text=True)
+    finally:
+        holder.close()
+    assert r.returncode == OutputError.exit_code
+    assert r.stderr.strip().splitlines()[-1].startswith(f"error: --alerts {out}: another run is writing it")
+    with open(out) as f:                          # released: the lock can be taken again
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def test_sighup_reopens_the_alerts_file_after_a_rotation(tmp_path):
+    path = tmp_path / "alerts.jsonl"
+    sink = AlertFile(path)
+    sink.write_record({"n": 1})
+    os.rename(path, tmp_path / "alerts.jsonl.1")          # logrotate moves it away
+    with Signals(on_hup=sink.reopen) as sigs:
+        with sigs.critical():
+            os.kill(os.getpid(), signal.SIGHUP)            # held while a message is handled
+            sink.write_record({"n": 2})                    # still the old file
+        sink.write_record({"n": 3})                        # reopened after the message: the new file
+    sink.close()
+    assert _lines(tmp_path / "alerts.jsonl.1") == [{"n": 1}, {"n": 2}]
+    assert _lines(path) == [{"n": 3}]
+
+
+def test_a_stop_signal_waits_for_the_message_being_handled():
+    done = []
+    with Signals() as sigs, pytest.raises(Stop) as stop:
+        with sigs.critical():
+            os.kill(os.getpid(), signal.SIGTERM)
+            done.append("whole message")
+    assert done == ["whole message"] and stop.value.signum == signal.SIGTERM
+
+
+def test_an_output_that_fails_is_one_error_naming_the_file_and_the_lines_before_stay_whole(tmp_path):
+    sink = AlertFile(tmp_path / "a.jsonl")
+    sink.write_record({"n": 1})
+    os.close(sink.fd)
+    sink.fd = os.open("/dev/full", os.O_WRONLY)          # every write: ENOSPC
+    with pytest.raises(OutputError, match="a.jsonl: cannot write an alert .*1 lines written whole"):
+        sink.write_record({"n": 2})
+    sink.close()
+    assert _lines(tmp_path / "a.jsonl") == [{"n": 1}]
+
+
+def test_alert_ids_are_deterministic_and_unique_and_the_book_keeps_bounded_memory(enc):
+    a, b = _run(enc["records"]), _run(enc["records"])
+    ids = [r["id"] for r in a.alerts.written if r["state"] == "new"]
+    assert ids and len(set(ids)) == len(ids)
+    assert ids == [r["id"] for r in b.alerts.written if r["state"] == "new"]
+    book = AlertBook(keep=3)
+    for k in range(10):
+        book.observe(float(k * 100), [{"a": f"A{k}", "b": "B", "t": float(k * 100), "sub_airspace": "0,0",
+                                       "time_to_conflict_s": 1.0, "predicted_horizontal_m": 1.0,
+                                       "predicted_vertical_m": 1.0, "predictor": "cv"}])
+    assert len(book.written) == 3 and book.counts["new"] == 10 and book.counts["closed"] == 9
+
+
+# -- the feed clock and the origin ------------------------------------------------------------------
+
+def test_a_burst_of_reports_stamped_hours_ahead_is_dropped_and_changes_no_alert(enc):
+    clean = _run(enc["records"])
+    recs = list(enc["records"])
+    positions = [k for k, r in enumerate(recs) if isinstance(r, sbs.Position)]
+    k = positions[len(positions) // 3]
+    glitch = [sbs.Position(recs[j].hex, recs[j].t + 5 * 3600, recs[j].lat, recs[j].lon, recs[j].alt)
+              for j in positions[len(positions) // 3 - 5: len(positions) // 3]]
+    hijacked = _run(recs[:k] + glitch + recs[k:])
+    assert hijacked.skipped["future_time"] == 5 and hijacked.clock.jumps == 0
+    assert _key(hijacked.alerts.written) == _key(clean.alerts.written)
+
+
+def test_the_clock_follows_a_jump_that_persists():
+    clock = FeedClock()
+    for t in range(0, 100, 2):
+        assert clock.admit(float(t)) is None
+        clock.advance(float(t))
+    later = [86_400.0 + t for t in range(0, 30, 2)]          # a recording of the next day
+    verdicts = [clock.admit(t) for t in later]
+    assert verdicts[0] == "future_time" and None in verdicts and clock.jumps == 1
+    assert clock.now >= 86_400.0
+
+
+def test_a_live_feed_refuses_reports_ahead_of_the_wall_clock():
+    clock = FeedClock(live=True, wall=lambda: 1_000_000.0)
+    assert clock.admit(1_000_000.0 + 3600) == "future_time"
+    assert clock.admit(1_000_000.0 - 1) is None
+
+
+def test_one_bogus_first_report_far_away_moves_neither_the_plane_nor_an_alert(enc):
+    clean = _run(enc["records"])
+    first = next(r for r in enc["records"] if isinstance(r, sbs.Position))
+    bogus = sbs.Position("BAD001", first.t - 1.0, first.lat + 40.0, first.lon + 60.0, first.alt)
+    moved = _run([bogus, *enc["records"]])
+    assert moved.tracks.grid.origin == clean.tracks.grid.origin
+    assert _key(moved.alerts.written) == _key(clean.alerts.written)
+
+
+def test_origin_given_explicitly_is_used_and_reported(enc):
+    service = Service(ServiceConfig(), origin=(36.0, 120.0))
+    for r in enc["records"][:200]:
+        service.step(r)
+    assert service.summary()["origin"] == [36.0, 120.0]
+
+
+# -- liveness ----------------------------------------------------------------------------------------
+
+class SilentServer:
+    """Accepts connections on 127.0.0.1, sends ``lines`` on each, then keeps it open and says nothing."""
+
+    def __init__(self, lines, connections=2):
+        self.lines, self.connections = lines, connections
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.sock.settimeout(10)
+        self.port = self.sock.getsockname()[1]
+        self.held = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        try:
+            for _ in range(self.connections):
+                conn, _ = self.sock.accept()
+                conn.sendall(b"".join(line.encode() + b"\r\n" for line in self.lines))
+                self.held.append(conn)            # half-open from the client's side: silent, never closed
+        except OSError:
+            pass
+
+
+def test_a_silent_half_open_connection_is_dropped_and_retried(enc):
+    server = SilentServer(enc["lines"][:50])
+    events = Counter()
+    t0 = time.monotonic()
+    lines = list(feed.tcp_lines("127.0.0.1", server.port, reconnect=1, backoff=0.05, timeout=0.1,
+                                events=events, idle_timeout=0.5))
+    assert time.monotonic() - t0 < 20
+    # two connections deliver 50 lines each and fall silent; the third (accepted by the kernel's backlog)
+    # delivers nothing: a failed attempt, and with --reconnect 1 the end
+    assert events["idle_drops"] == events["connected"] == 3 and events["reconnects"] == 2
+    assert sum(1 for line in lines if line) == 100
+    for conn in server.held:
+        conn.close()
+
+
+def test_the_status_says_when_the_feed_is_silent():
+    service = Service(ServiceConfig(silent_after_s=0.2))
+    service.step(b"")
+    assert service.summary()["feed_silent"] is False
+    time.sleep(0.3)
+    service.step(b"")                               # heartbeats are not data
+    assert service.summary()["feed_silent"] is True
+
+
+def test_a_fifo_with_no_reader_is_one_error_not_a_hang(tmp_path):
+    fifo = tmp_path / "alerts.fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputError, match="a FIFO with no reader; start the reader first"):
+        AlertFile(fifo)
