@@ -25,7 +25,7 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 
 test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), then training without a compiler
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadgroup
 	$(MAKE) test-no-native
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads

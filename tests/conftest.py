@@ -28,3 +28,12 @@ def quick_report(tmp_path_factory):
     out, data = root / "reports", root / "data"
     index = build.run(profile="quick", out=out, data_root=data, jobs=2)
     return dict(index=index, out=out, data=data)
+
+
+def pytest_collection_modifyitems(config, items):
+    """For pytest-xdist's ``--dist loadgroup`` (``make test`` runs ``-n 2``): a module's tests go to one worker,
+    so its module fixtures are made once, and every test that reads the quick report goes to one worker, so
+    the report (a session fixture, made once per worker) is made once."""
+    for item in items:
+        group = "quick_report" if "quick_report" in getattr(item, "fixturenames", ()) else item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))

@@ -13,8 +13,10 @@ The protocol, so that nothing is tuned on test data:
 """
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -237,6 +239,20 @@ def load_default(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) 
     """The default learned predictor: trained on first use on the bundled data's training flights
     (about a minute), then cached in ``~/.cache/rlstm_utils`` (``RLSTM_CACHE`` moves it)."""
     folder = default_dir(formulation, cfg)
+    with _training_lock(folder):      # two processes at first use: one trains, the other waits and loads it
+        return _load_or_train_default(folder, formulation, cfg)
+
+
+@contextmanager
+def _training_lock(folder: Path):
+    """An exclusive lock (``flock``) on ``<folder>.lock`` for the ``with`` block."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.with_name(folder.name + ".lock"), "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
+def _load_or_train_default(folder: Path, formulation: str, cfg: BeyondConfig) -> ResidualPredictor:
     if (folder / "residual.json").exists() and (folder / "physics.json").exists():
         try:
             return load(folder)
