@@ -90,7 +90,8 @@ def test_radii_that_would_silence_or_break_alerts_are_an_error(enc, tmp_path, ca
 def test_motion_params_that_are_not_ours_are_one_line(enc, tmp_path, capsys, content, message):
     path = tmp_path / "physics.json"
     path.write_bytes(content)
-    code, out = _run(capsys, "follow", "--replay", enc["sbs"], "--motion-params", path, "--level", 0)
+    code, out = _run(capsys, "follow", "--replay", enc["sbs"], "--motion-params", path, "--predictor", "cv",
+                     "--level", 0)
     assert code == 3 and message in out.err and str(path) in out.err
 
 

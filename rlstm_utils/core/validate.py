@@ -158,6 +158,8 @@ def _option_rules() -> dict:
             "expire": _pos("a number of seconds > 0"), "min_h": _pos("a number of metres > 0"),
             "min_v": _pos("a number of metres > 0"),
             "level": Rule("float", "a number >= 0 and < 1 (0: no error radius)", lo=0, hi=0.999999),
+            "p_alert": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
+            "p_clear": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
         },
     }
 

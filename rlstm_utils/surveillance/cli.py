@@ -25,14 +25,16 @@ from ..data import simulate, sources
 from ..data.schema import DataError
 from ..predictors import baselines
 from . import feed, predict, sbs, scenario, sink
-from .conflicts import AlertConfig, Radius, calibrate
+from .conflicts import CAL_LAGS, AlertConfig, Radius, calibrate
 from .service import Service, ServiceConfig
 from .signals import Signals, Stop
 from .tracks import TrackConfig
+from .uncertainty import Spread, calibrate_spread
 
 log = logging.getLogger(__name__)
 
 CALIBRATION_SEED, CALIBRATION_TRAJECTORIES = 1000, 40
+SPREAD_TRAJECTORIES, SPREAD_LEVEL = 160, 0.9     # the probability probe's calibration flights and level
 FOLLOW_DESCRIPTION = (
     "The data processing centre of the paper's Fig. 1: read SBS (BaseStation) messages from a receiver "
     "(--sbs HOST:PORT) or a recorded file (--replay: SBS text or a tidy CSV), keep one cleaned track per "
@@ -99,10 +101,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--min-v", type=float, default=15.0, help="vertical separation minimum, metres")
     f.add_argument("--horizons", type=_floats, default=predict.LOOKAHEAD_S,
                    help="look-ahead seconds after the next two reports (default 10,20,30)")
-    f.add_argument("--predictor", default="cv", choices=sorted(baselines.PHYSICS), help="motion model")
+    f.add_argument("--predictor", default="kf", choices=sorted(baselines.PHYSICS),
+                   help="motion model (default kf: chosen with --level 0 on validation encounters, "
+                        "docs/surveillance.md)")
     f.add_argument("--motion-params", type=Path, default=None,
                    help="fitted motion-model settings (baselines.save JSON, e.g. a run's physics.json)")
-    f.add_argument("--level", type=float, default=0.9, help="conformal level of the error radius (0: none)")
+    f.add_argument("--level", type=float, default=0.0,
+                   help="conformal level of the error radius added to the minima for both UAVs (default 0: the bare "
+                        "minima on the predicted paths; 0.9 alerts every pair of UAVs within ~1.2 km)")
+    f.add_argument("--probe", default="radius", choices=("radius", "probability"),
+                   help="radius: alert when the minima inflated by both error radii are infringed; probability: "
+                        "alert on the probability of losing the minima, from each track's own spread")
+    f.add_argument("--p-alert", type=float, default=0.2,
+                   help="the probability probe opens an alert at this conflict probability")
+    f.add_argument("--p-clear", type=float, default=0.05,
+                   help="... and keeps it open while the probability stays at this or more (hysteresis)")
     f.add_argument("--calibration", type=Path, default=None,
                    help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
     f.set_defaults(fn=run)
@@ -205,18 +218,55 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     return radius
 
 
+def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED,
+               n_trajectories: int = SPREAD_TRAJECTORIES) -> Spread:
+    """The probability probe's calibration of ``predictor`` (:func:`.uncertainty.calibrate_spread` on
+    ``simulate(n_trajectories, seed)``): read from ``path`` when it holds one made for this predictor and
+    these flights, else calibrated (and written there)."""
+    key = {"predictor": predict.describe(predictor), "level": SPREAD_LEVEL, "seed": int(seed),
+           "trajectories": int(n_trajectories)}
+    if path is not None and path.exists():
+        try:
+            saved = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise DataError(f"not a spread file ({exc}); delete it to recalibrate", file=path) from None
+        if isinstance(saved, dict) and saved.get("calibrated_for") == key:
+            return Spread.from_dict(saved)
+    t0 = time.perf_counter()
+    spread = calibrate_spread(predictor, calibration_data(n_trajectories, seed), CAL_LAGS, SPREAD_LEVEL)
+    log.info("calibrated %s's spread on uav-sim seed %d in %.1f s: factors %s at %s s", predictor.name, seed,
+             time.perf_counter() - t0, [round(c, 1) for c in spread.horizontal], spread.lags)
+    if path is not None:
+        text = json.dumps({**spread.to_dict(), "calibrated_for": key}, indent=1)
+        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+    return spread
+
+
+def spread_file(path: Path | None, name: str) -> Path | None:
+    """Where ``name``'s spread is cached beside the error-radii file ``path``."""
+    return None if path is None else path.with_name(f"{path.stem}_spread_{name}{path.suffix}")
+
+
 def build_service(args, alerts_out=None, learned=None) -> Service:
     """A :class:`Service` configured from ``follow``'s arguments; ``learned`` (a predictor with
     ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
-                           alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v),
+                           alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v, p_alert=args.p_alert,
+                                              p_clear=args.p_clear),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
-                           live=args.sbs is not None, silent_after_s=args.idle_timeout)
+                           live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe)
     motion = _motion(args)
-    radius = {motion.name: radius_for(motion, args.level, args.calibration)}
-    if learned is not None:       # its own radii, cached beside the motion model's
-        radius[learned.name] = radius_for(learned, args.level, learned_calibration(args.calibration, learned.name))
-    return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out, origin=args.origin)
+    predictors = [motion] if learned is None else [motion, learned]
+    radius, spread = {}, {}
+    if args.probe == "probability":
+        for p in predictors:
+            spread[p.name] = spread_for(p, spread_file(args.calibration, p.name))
+    else:
+        radius[motion.name] = radius_for(motion, args.level, args.calibration)
+        if learned is not None:       # its own radii, cached beside the motion model's
+            radius[learned.name] = radius_for(learned, args.level, learned_calibration(args.calibration, learned.name))
+    return Service(config, motion=motion, learned=learned, radius=radius, alerts_out=alerts_out, origin=args.origin,
+                   spread=spread)
 
 
 def run(args, learned=None) -> int:

@@ -171,11 +171,13 @@ class AlertConfig:
     min_v_m: float = 15.0        # vertical separation minimum, metres
     update_s: float = 5.0        # at most one update line per alert per this many feed seconds
     close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
+    p_alert: float = 0.2         # the probability probe: a pair alerts at this conflict probability ...
+    p_clear: float = 0.05        # ... and stays alerted until it falls below this one (hysteresis)
 
 
 # an alert record: its time, what the alert carries from its latest conflict, its state (then its id)
 CARRIED = ("a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m", "predicted_vertical_m",
-           "predictor")
+           "predictor", "probability")
 FIELDS = ("t", *CARRIED, "state")
 SCHEMA = 1        # the alert record's version: every record carries it as "schema"
 # why an alert closed ("reason" of a closed record)
@@ -203,7 +205,7 @@ class AlertBook:
         self.written: deque = deque(maxlen=keep)         # the latest records (for callers and tests)
 
     def _emit(self, alert: dict, state: str, t: float, reason: str | None = None) -> dict:
-        rec = {"t": iso(t), **{k: alert[k] for k in CARRIED}, "state": state, "id": alert["id"], "schema": SCHEMA}
+        rec = {"t": iso(t), **{k: alert.get(k) for k in CARRIED}, "state": state, "id": alert["id"], "schema": SCHEMA}
         if reason is not None:
             rec["reason"] = reason
         if self.out is not None:
@@ -214,13 +216,18 @@ class AlertBook:
 
     def observe(self, now: float, found: list[dict]) -> list[dict]:
         """Record the conflicts ``found`` at feed time ``now``: dicts with ``a``, ``b``, ``t`` (UNIX s of
-        the report that raised it) and the geometry fields; close alerts not seen for a while."""
+        the report that raised it), the geometry fields and ``probability`` (None from the radius probe);
+        close alerts not seen for a while. A pair with a probability opens an alert at ``p_alert`` or more;
+        an open alert is seen while it stays at ``p_clear`` or more (the probe passes those)."""
         emitted, seen = [], set()
         for c in found:
             a, b = c["a"], c["b"]
             key = (a, b) if a <= b else (b, a)
-            seen.add(key)
             alert = self.open.get(key)
+            p = c.get("probability")
+            if alert is None and p is not None and p < self.config.p_alert:
+                continue
+            seen.add(key)
             if alert is None:
                 alert = self.open[key] = dict(c, a=key[0], b=key[1], id=alert_id(*key, c["t"]), last_emit=c["t"],
                                               last_seen=now)

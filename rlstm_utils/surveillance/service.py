@@ -32,11 +32,12 @@ from typing import TextIO
 
 import numpy as np
 
-from . import predict
+from . import predict, probability
 from .clock import ClockConfig, FeedClock
 from .conflicts import SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
 from .sbs import Callsign, Parser, Position
 from .tracks import TrackConfig, Tracks
+from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,7 @@ class ServiceConfig:
     tick_s: float = 1.0                       # feed seconds gathered into one batch
     probe_step_s: float = 2.0                 # spacing of the common look-ahead times
     max_age_s: float = 10.0                   # tracks silent longer are not probed
+    probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
     clock: ClockConfig = field(default_factory=ClockConfig)   # what may move the feed clock
     live: bool = False                        # a receiver's feed: reports are also bounded by the wall clock
     silent_after_s: float = 15.0              # wall seconds without data after which the feed is "silent"
@@ -71,7 +73,8 @@ class Service:
 
     def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
                  learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
-                 alerts_out: TextIO | None = None, origin: tuple[float, float] | None = None):
+                 alerts_out: TextIO | None = None, origin: tuple[float, float] | None = None,
+                 spread: dict[str, Spread] | None = None):
         self.config = cfg = config or ServiceConfig()
         self.skipped: Counter = Counter()        # lines and reports refused, by kind
         self.stats: Counter = Counter()          # messages, reports, batches, predictions
@@ -82,6 +85,9 @@ class Service:
         if hasattr(learned, "reset"):
             learned.reset()                      # an online learned predictor starts each feed afresh
         self.radius = dict(radius or {})
+        self.spread = dict(spread or {})          # the probability probe's calibration, per predictor name
+        if cfg.probe not in ("radius", "probability"):
+            raise ValueError(f"probe must be 'radius' or 'probability', not {cfg.probe!r}")
         self.alerts = AlertBook(cfg.alerts, alerts_out)
         self.s = np.arange(0.0, max(cfg.lookahead_s) + 1e-6, cfg.probe_step_s)
         if self.s[-1] < max(cfg.lookahead_s):
@@ -108,6 +114,7 @@ class Service:
             return
         grow = n - self._size
         for name, shape, fill in (("pred_tau", (H,), 0.0), ("pred_xyz", (H, 3), 0.0), ("pred_last", (3,), 0.0),
+                                  ("pred_sh", (H,), 0.0), ("pred_sv", (H,), 0.0),
                                   ("pred_t", (), -np.inf), ("pred_version", (), -1), ("pred_name", (), 0),
                                   ("pred_ok", (), False)):
             old = getattr(self, name, None)
@@ -189,6 +196,8 @@ class Service:
             last = tr.last(ok)
             self.pred_last[ok] = np.stack([*tr.grid.xy(last[:, 1], last[:, 2]), last[:, 3]], -1)
             self.pred_t[ok] = last[:, 0]
+            if self.config.probe == "probability":
+                self.pred_sh[ok], self.pred_sv[ok] = self._scales(ok, tau)
             self.pred_version[ok] = tr.version[ok]
             for name in set(names):
                 if name not in self.names:
@@ -210,6 +219,35 @@ class Service:
         self.batch_end = self.batch_wall = None
         return emitted
 
+    def _scales(self, slots: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each track's own scale (:func:`.uncertainty.track_scale`) at its horizons ``tau``, from its last
+        ``window`` points (fewer while it has fewer), grouped by window length."""
+        tr = self.tracks
+        n_pts = np.minimum(tr.points(slots), self.config.window)
+        sh, sv = np.zeros(tau.shape), np.zeros(tau.shape)
+        for w in np.unique(n_pts):
+            k = np.flatnonzero(n_pts == w)
+            X, T = tr.windows(slots[k], int(w))
+            sh[k], sv[k] = track_scale(X, T, tau[k])
+        return sh, sv
+
+    def _spread(self, name: str) -> Spread:
+        if name not in self.spread:
+            raise ValueError(f"the probability probe has no calibration (spread) for predictor {name!r}")
+        return self.spread[name]
+
+    def _sigmas(self, act: np.ndarray, lag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-axis Gaussian sigmas (N, S) of the active tracks at ``lag``: their scales, interpolated over
+        their horizons (the floor at lag 0), times their predictor's calibrated factor."""
+        scales = np.stack([self.pred_sh[act], self.pred_sv[act], np.zeros(self.pred_sh[act].shape)], -1)
+        at0 = np.broadcast_to([FLOOR_H_M, FLOOR_V_M, 0.0], (len(act), 3))
+        scale_h, scale_v, _ = path_at(self.pred_tau[act], scales, at0, lag).transpose(2, 0, 1)
+        gh, gv = np.zeros(lag.shape), np.zeros(lag.shape)
+        for k in np.unique(self.pred_name[act]):
+            m = self.pred_name[act] == k
+            gh[m], gv[m] = self._spread(self.names[k]).sigma(lag[m], scale_h[m], scale_v[m])
+        return gh, gv
+
     def _probe(self, now: float) -> list[dict]:
         """Conflict probe of every recently reported, predicted track against the others."""
         cfg, tr = self.config, self.tracks
@@ -220,14 +258,26 @@ class Service:
         if len(act) >= 2:
             lag = (now - self.pred_t[act])[:, None] + self.s
             pos = path_at(self.pred_tau[act], self.pred_xyz[act], self.pred_last[act], lag)
+            by_probability = cfg.probe == "probability"
             rh, rv = np.zeros(lag.shape), np.zeros(lag.shape)
-            for k in np.unique(self.pred_name[act]):
-                m = self.pred_name[act] == k
-                rh[m], rv[m] = self._radius(self.names[k]).at(lag[m])
+            if by_probability:
+                gh, gv = self._sigmas(act, lag)
+                rh = 4.0 * gh                                   # beyond 4 sigmas a pair is not a candidate
+            else:
+                for k in np.unique(self.pred_name[act]):
+                    m = self.pred_name[act] == k
+                    rh[m], rv[m] = self._radius(self.names[k]).at(lag[m])
             move = np.hypot(*(pos[..., :2] - pos[:, :1, :2]).transpose(2, 0, 1)).max(1)
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             pairs = candidate_pairs(pos[:, 0, :2], reach)
-            res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
+            if by_probability:                                  # the centres' geometry, and the probability
+                res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,
+                             cfg.alerts.min_v_m)
+                prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
+                res["conflict"] = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
+                res["t_in"] = prob["t_max"]
+            else:
+                res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
             hit = np.flatnonzero(res["conflict"])
             pi, pj = pairs[hit, 0], pairs[hit, 1]
             i, j = act[pi], act[pj]
@@ -237,12 +287,13 @@ class Service:
             ttc = np.round(res["t_in"][hit] + now - t_rep, 1).tolist()
             h, v = np.round(res["h_cpa"][hit], 1).tolist(), np.round(res["v_cpa"][hit], 1).tolist()
             hexes, names = tr.hex_of, self.names
+            probs = np.round(prob["probability"][hit], 3).tolist() if by_probability else [None] * len(hit)
             found = [{"a": hexes[si], "b": hexes[sj], "t": tk, "sub_airspace": ck, "time_to_conflict_s": xk,
                       "predicted_horizontal_m": hk, "predicted_vertical_m": vk,
-                      "predictor": names[ni] if ni == nj else f"{names[ni]}+{names[nj]}"}
-                     for si, sj, tk, ck, xk, hk, vk, ni, nj in zip(
+                      "predictor": names[ni] if ni == nj else f"{names[ni]}+{names[nj]}", "probability": pk}
+                     for si, sj, tk, ck, xk, hk, vk, ni, nj, pk in zip(
                          i.tolist(), j.tolist(), t_rep.tolist(), cells, ttc, h, v,
-                         self.pred_name[i].tolist(), self.pred_name[j].tolist())]
+                         self.pred_name[i].tolist(), self.pred_name[j].tolist(), probs)]
         self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
         return self.alerts.observe(now, found)
 
@@ -294,7 +345,9 @@ class Service:
             "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open), "alert_schema": SCHEMA,
             "origin": None if tr.grid.origin is None else list(tr.grid.origin), "clock_jumps": self.clock.jumps,
             "feed_silent": time.perf_counter() - self.last_data > self.config.silent_after_s,
-            "radius": {k: r.to_dict() for k, r in self.radius.items()}}
+            "probe": self.config.probe,
+            "radius": {k: r.to_dict() for k, r in self.radius.items()},
+            "spread": {k: r.to_dict() for k, r in self.spread.items()}}
 
     @staticmethod
     def _line(s: dict) -> str:

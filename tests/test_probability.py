@@ -1,0 +1,133 @@
+"""Per-track uncertainty and the conflict probability: the formula against Monte Carlo, coverage on tracks
+with known noise, and steady parallel UAVs that must not alert."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rlstm_utils.cli import main
+from rlstm_utils.surveillance import predict, probability, sbs
+from rlstm_utils.surveillance.conflicts import CAL_LAGS
+from rlstm_utils.surveillance.uncertainty import calibrate_spread, scores_at, track_scale
+
+LAT0, LON0 = 36.0, 120.0
+KY, KX = 111_000.0, 111_000.0 * np.cos(np.radians(LAT0))
+
+
+@pytest.mark.parametrize("d_h, d_v, sig_h, sig_v", [
+    (0.0, 0.0, 30.0, 10.0),        # head-on, centres meet
+    (40.0, 5.0, 30.0, 10.0),       # a near miss
+    (80.0, 12.0, 50.0, 20.0),      # crossing with a large spread
+    (1200.0, 0.0, 30.0, 10.0),     # steady parallel neighbours 1.2 km apart
+])
+def test_the_loss_probability_matches_monte_carlo(d_h, d_v, sig_h, sig_v):
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(400_000, 3))
+    x, y, v = d_h + sig_h * z[:, 0], sig_h * z[:, 1], d_v + sig_v * z[:, 2]
+    mc = np.mean((np.hypot(x, y) < 50.0) & (np.abs(v) < 15.0))
+    p = probability.loss_probability(np.array(d_h ** 2), np.array(d_v), np.array(sig_h ** 2), np.array(sig_v),
+                                     50.0, 15.0)
+    assert abs(float(p) - mc) < 4 * np.sqrt(mc * (1 - mc) / len(z)) + 1e-4
+
+
+def test_a_fast_encounter_between_two_sample_times_is_seen_at_its_closest_approach():
+    s = np.array([0.0, 10.0])
+    pos = np.zeros((2, 2, 3))
+    pos[0, :, 0] = [-200.0, 200.0]                  # a flies east through the origin between the samples
+    pos[1, :, 1] = [5.0, 5.0]                       # b hovers 5 m north of it
+    sig = np.full((2, 2), 10.0)
+    res = probability.probe(pos, s, sig, sig, np.array([[0, 1]]))
+    at_cpa = probability.loss_probability(np.array(25.0), np.array(0.0), np.array(200.0), np.array(np.sqrt(200.0)),
+                                          50.0, 15.0)
+    at_samples = probability.loss_probability(np.array(200.0 ** 2 + 25), np.array(0.0), np.array(200.0),
+                                              np.array(np.sqrt(200.0)), 50.0, 15.0)
+    assert at_samples < 1e-6 < 0.5 < at_cpa
+    assert res["probability"][0] == pytest.approx(float(at_cpa)) and res["t_max"][0] == pytest.approx(5.0)
+
+
+def _straight(n, seed, noise_h=5.0, noise_v=2.0, dt=2.0, points=60):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(n):
+        speed, heading, x0, y0 = rng.uniform(5, 30), rng.uniform(0, 2 * np.pi), *rng.uniform(-3000, 3000, 2)
+        t = np.arange(points) * dt
+        x, y, z = x0 + speed * np.sin(heading) * t, y0 + speed * np.cos(heading) * t, 100 + 0 * t
+        rows.append(pd.DataFrame({
+            "traj_id": f"s{seed}-{k}", "flight_id": f"s{seed}-{k}", "t": t,
+            "lat": LAT0 + (y + rng.normal(0, noise_h, points)) / KY,
+            "lon": LON0 + (x + rng.normal(0, noise_h, points)) / KX,
+            "alt": z + rng.normal(0, noise_v, points),
+            "lat_true": LAT0 + y / KY, "lon_true": LON0 + x / KX, "alt_true": z}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def test_a_straight_track_has_a_smaller_scale_than_a_turning_one():
+    t = np.arange(15) * 2.0
+    straight = np.stack([LAT0 + 10.0 * t / KY, LON0 + 0 * t, 100 + 0 * t], -1)
+    turn = np.stack([LAT0 + 300 * np.sin(t / 10) / KY, LON0 + 300 * (1 - np.cos(t / 10)) / KX, 100 + 0 * t], -1)
+    tau = np.array([[10.0, 30.0]] * 2)
+    sh, sv = track_scale(np.stack([straight, turn]), np.stack([t, t]), tau)
+    assert sh[0, 1] < 10 < 5 * sh[0, 1] < sh[1, 1]
+    assert (sh[:, 1] > sh[:, 0]).all() and (sv > 0).all()
+
+
+def test_calibrated_spread_covers_at_its_level_on_tracks_it_was_not_calibrated_on():
+    cv = predict.motion("cv")
+    spread = calibrate_spread(cv, _straight(60, seed=1), CAL_LAGS, 0.9)
+    eh, ev, sh, sv = scores_at(cv, _straight(60, seed=2), CAL_LAGS)
+    ch, cvv = spread.factor(np.array(CAL_LAGS))
+    for e, scale, c in ((eh, sh, ch), (ev, sv, cvv)):
+        for k in range(len(CAL_LAGS)):
+            ok = np.isfinite(e[:, k])
+            assert ok.sum() >= 500
+            assert abs(np.mean(e[ok, k] <= c[k] * scale[ok, k]) - 0.9) <= 0.02, (k, CAL_LAGS[k])
+
+
+@pytest.fixture(scope="module")
+def parallel(tmp_path_factory):
+    """Ten UAVs flying steady and parallel 1.2 km apart (none ever within 1 km of another) and one head-on
+    pair that loses separation, as SBS text; and the head-on pair's hex idents."""
+    root = tmp_path_factory.mktemp("parallel")
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 240, 2.0)
+    rows = []
+    for k in range(10):
+        for tt in t:
+            rows.append((f"lane{k}", tt + rng.uniform(-0.2, 0.2), LAT0 + (1200.0 * k + rng.normal(0, 2.5)) / KY,
+                         LON0 + (-3000 + 12.0 * tt + rng.normal(0, 2.5)) / KX, 100 + rng.normal(0, 1)))
+    for name, x0, v in (("head_a", -2000.0, 15.0), ("head_b", 2000.0, -15.0)):
+        for tt in t:
+            rows.append((name, tt + rng.uniform(-0.2, 0.2), LAT0 + (-600 + rng.normal(0, 2.5)) / KY,
+                         LON0 + (x0 + v * tt + rng.normal(0, 2.5)) / KX, 100 + rng.normal(0, 1)))
+    df = pd.DataFrame(rows, columns=["traj_id", "t", "lat", "lon", "alt"]).sort_values("t")
+    df["flight_id"] = df.traj_id
+    path = root / "parallel.sbs"
+    sbs.write_sbs(df, path)
+    ids = sbs.hex_idents(df.traj_id.unique())
+    return {"root": root, "sbs": path, "head_on": tuple(sorted((ids["head_a"], ids["head_b"])))}
+
+
+@pytest.mark.parametrize("options", [(), ("--probe", "probability", "--predictor", "cv"),
+                                     ("--probe", "probability", "--p-alert", "0.05")])
+def test_steady_parallel_uavs_raise_no_alert_and_the_head_on_pair_does(parallel, options, tmp_path):
+    out = tmp_path / "alerts.jsonl"
+    code = main(["follow", "--replay", str(parallel["sbs"]), "--alerts", str(out), "--status-every", "0",
+                 "--calibration", str(parallel["root"] / "radius.json"), *options])
+    assert code == 0
+    new = [json.loads(line) for line in out.read_text().splitlines() if '"new"' in line]
+    assert {tuple(sorted((a["a"], a["b"]))) for a in new} == {parallel["head_on"]}
+    closest = 133.3                                              # the head-on pair meets at t = 133 s
+    first = min(pd.Timestamp(a["t"]).timestamp() - sbs.DEFAULT_BASE.timestamp() for a in new)
+    assert closest - first >= 15.0, "warned less than 15 s ahead"
+    if "probability" in options:
+        assert all(0 < a["probability"] <= 1 for a in new)
+
+
+def test_the_old_default_radius_alerts_every_neighbouring_pair(parallel, tmp_path):
+    """What the default avoids: one error radius at 90 % for every track makes steady neighbours conflict."""
+    out = tmp_path / "alerts.jsonl"
+    assert main(["follow", "--replay", str(parallel["sbs"]), "--alerts", str(out), "--status-every", "0",
+                 "--predictor", "cv", "--level", "0.9", "--calibration", str(parallel["root"] / "r9.json")]) == 0
+    pairs = {tuple(sorted((a["a"], a["b"]))) for a in map(json.loads, out.read_text().splitlines())}
+    assert len(pairs) >= 9
