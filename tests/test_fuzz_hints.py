@@ -39,8 +39,17 @@ def test_milliseconds_given_as_seconds(seed, caplog):
 def test_seconds_given_as_milliseconds(seed):
     rng = np.random.default_rng(seed)
     df = _flights(rng, dt=float(rng.uniform(0.5, 5)))
-    got = hints.unit_hints(df.assign(t=df.t / 1000))
+    got = hints.unit_hints(df.assign(t=df.t / 1000), time_unit="ms")      # declared ms, read as ms
     assert got and "--time-unit s" in got[0]
+
+
+@pytest.mark.parametrize("unit, per_second", [("us", 1e6), ("ns", 1e9)])
+@pytest.mark.parametrize("declared, declared_per_second", [("s", 1.0), ("ms", 1e3)])
+def test_micro_and_nanoseconds_are_hinted_by_their_own_unit(unit, per_second, declared, declared_per_second):
+    df = _flights(np.random.default_rng(0), dt=2.0)
+    read = df.assign(t=df.t * per_second / declared_per_second)          # what reading them in `declared` gives
+    got = hints.unit_hints(read, time_unit=declared)
+    assert got and got[0].endswith(f"use --time-unit {unit}")
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from ..core.config import EvalConfig
 from ..core.errors import ConfigError
+from ..data import sources
 from ..predictors import registry
 
 
@@ -23,7 +24,7 @@ def add_settings(e) -> None:
     """The options after ``--data`` and ``--out``: what runs and where (``sweep`` takes them too)."""
     e.add_argument("--column", action="append", default=[], metavar="FILE_NAME=SCHEMA_NAME",
                    help="rename a column, e.g. --column latitude=lat (repeatable)")
-    e.add_argument("--time-unit", default="s", choices=["s", "ms", "datetime"])
+    e.add_argument("--time-unit", default="s", choices=list(sources.TIME_UNITS))
     e.add_argument("--alt-unit", default="m", choices=["m", "ft"])
     e.add_argument("--models", default=None, help=f"comma-separated subset of {','.join(registry.names())}")
     e.add_argument("--checkpoint", type=Path, default=None,
@@ -58,8 +59,6 @@ def parse_models(text: str | None) -> tuple:
 
 def config(args) -> EvalConfig:
     """The :class:`EvalConfig` of the parsed options."""
-    from ..data import sources
-
     return EvalConfig(columns=sources.parse_column_mapping(args.column), time_unit=args.time_unit,
                       alt_unit=args.alt_unit, models=parse_models(args.models), checkpoint=args.checkpoint,
                       online_iters=args.online_iters, repeats=args.repeats, thin_every=args.thin_every,

@@ -110,7 +110,7 @@ class EvalConfig(_Config):
     """What ``evaluate`` runs on a user's file, and how the file is read."""
 
     columns: dict = field(default_factory=dict)   # file column -> schema column
-    time_unit: str = "s"                          # s, ms or datetime
+    time_unit: str = "s"                          # s, ms, us, ns or datetime
     alt_unit: str = "m"                           # m or ft
     models: tuple = ()                            # registry names; () = every default predictor
     checkpoint: Path | None = None                # a paper checkpoint; None = no paper networks
@@ -122,8 +122,8 @@ class EvalConfig(_Config):
     def __post_init__(self):
         if self.formulation not in ("next", "at"):
             raise ConfigError(f"formulation must be next or at, not {self.formulation!r}")
-        if self.time_unit not in ("s", "ms", "datetime"):
-            raise ConfigError(f"time_unit must be s, ms or datetime, not {self.time_unit!r}")
+        if self.time_unit not in ("s", "ms", "us", "ns", "datetime"):
+            raise ConfigError(f"time_unit must be s, ms, us, ns or datetime, not {self.time_unit!r}")
         if self.alt_unit not in ("m", "ft"):
             raise ConfigError(f"alt_unit must be m or ft, not {self.alt_unit!r}")
         _check_positive(self, "online_iters", "thin_every")

@@ -75,6 +75,31 @@ def _pos(text="a number > 0", **kw) -> Rule:
     return Rule("float", text, lo=0, lo_open=True, **kw)
 
 
+MAX_HORIZON_S = 300.0            # look-ahead seconds: follow --horizons, the probe's longest look-ahead
+
+# the meaningful range of each motion-model setting (cv, ca: m; kf, imm: q, r; imm: omega, p_switch), so that
+# a settings file or a caller cannot give a negative variance, a line through one point or an overflow
+MOTION_SETTINGS = {
+    "m": Rule("int", "an integer from 2 to 32 (the points a line is fitted through)", lo=2, hi=32),
+    "q_h": _pos("a process-noise density > 0 and <= 10,000 m^2/s^3", hi=1e4),
+    "q_v": _pos("a process-noise density > 0 and <= 10,000 m^2/s^3", hi=1e4),
+    "r_h": _pos("a measurement variance > 0 and <= 1,000,000 m^2", hi=1e6),
+    "r_v": _pos("a measurement variance > 0 and <= 1,000,000 m^2", hi=1e6),
+    "omega": _pos("a turn rate > 0 and <= 1 rad/s", hi=1.0),
+    "p_switch": Rule("float", "a probability in [0, 1]", lo=0, hi=1),
+}
+
+
+def motion_setting_problem(model: str, key: str, value) -> str:
+    """Why ``value`` is not a meaningful setting ``key`` of motion model ``model`` ('' if it is)."""
+    rule = MOTION_SETTINGS.get(key)
+    if rule is None:
+        return "" if finite_number(value) else f"{key!r} must be a finite number, not {value!r}"
+    if model == "ca" and key == "m" and rule.ok(value) and value < 3:
+        return f"'m' of ca must be an integer from 3 to 32 (a parabola needs 3 points), not {value!r}"
+    return "" if rule.ok(value) else f"{key!r} must be {rule.text}, not {value!r}"
+
+
 def _choice(choices, **kw) -> Rule:
     return Rule("choice", "one of " + ", ".join(map(str, choices)), choices=tuple(choices), **kw)
 
@@ -149,14 +174,17 @@ def _option_rules() -> dict:
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
         "report": {"jobs": _int(1, hi=64)},
         "follow": {
-            "speed": _pos("a number > 0 (left out: as fast as possible)", special=_GIVEN),
+            "speed": Rule("float", "a number from 0.001 to 1e6 (left out: as fast as possible)", lo=0.001, hi=1e6,
+                          special=_GIVEN),
             "reconnect": _int(0), "backoff": Rule("float", "a number of seconds >= 0", lo=0),
             "idle_timeout": _pos("a number of seconds > 0"),
             "duration": _pos("a number of seconds > 0 (left out: to the end)", special=_GIVEN),
             "status_every": Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0),
-            "grid_m": _pos("a number of metres > 0"),
-            "expire": _pos("a number of seconds > 0"), "min_h": _pos("a number of metres > 0"),
-            "min_v": _pos("a number of metres > 0"),
+            "grid_m": Rule("float", "a number of metres from 10 to 1,000,000", lo=10, hi=1e6),
+            "expire": _pos("a number of seconds > 0 and <= 86,400", hi=86_400),
+            "min_h": _pos("a number of metres > 0 and <= 100,000", hi=1e5),
+            "min_v": _pos("a number of metres > 0 and <= 10,000", hi=1e4),
+
             "level": Rule("float", "a number >= 0 and < 1 (0: no error radius)", lo=0, hi=0.999999),
             "p_alert": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
             "p_clear": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),

@@ -8,8 +8,8 @@ the option that would fix it; every hint is also logged as a warning.
 =========================== ======================================= ==================
 suspicion                   sign                                    option
 =========================== ======================================= ==================
-milliseconds given as s     median interval 200-20,000 "s"          ``--time-unit ms``
-seconds given as ms         median interval < 0.02 s                ``--time-unit s``
+times in another unit       median interval outside 0.2-20 s but    ``--time-unit s|ms|us|ns``
+                            inside it in s, ms, us or ns
 feet given as metres        altitudes on a 25-unit grid (ft levels) ``--alt-unit ft``
 feet given as metres        many vertical rates > 40 "m/s"          ``--alt-unit ft``
 longitudes in 0..360 deg    lon in (180, 360], none below 0         convert: lon - 360
@@ -25,8 +25,6 @@ import pandas as pd
 
 log = logging.getLogger(__name__)
 
-MS_AS_S = (200.0, 20_000.0)     # median interval (s) of 0.2-20 s reports read in milliseconds
-S_AS_MS = 0.02                  # median interval (s) of 1-20 s reports divided by 1000
 MAX_VRATE_MS = 40.0             # cleaning's limit; feet read as metres inflate rates 3.3 times
 FT_GRID = 25.0                  # barometric altitude is reported in steps of 25 ft
 
@@ -39,16 +37,24 @@ def _steps(df: pd.DataFrame) -> pd.DataFrame:
     return d
 
 
-def _time_hints(steps: pd.DataFrame) -> list[str]:
-    if steps.empty:
+UNIT_S = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}     # seconds per unit of --time-unit
+NAMES = {"s": "seconds", "ms": "milliseconds", "us": "microseconds", "ns": "nanoseconds"}
+PLAUSIBLE_S = (0.2, 20.0)      # median interval between ADS-B reports of one aircraft, seconds
+
+
+def _time_hints(steps: pd.DataFrame, time_unit: str = "s") -> list[str]:
+    """A hint when the median interval is implausible in the declared unit but plausible in another."""
+    if steps.empty or time_unit not in UNIT_S:
         return []
     dt = float(steps.dt.median())
-    if MS_AS_S[0] <= dt <= MS_AS_S[1]:
-        return [(f"the median interval between reports is {dt:,.0f} s: if the times are in milliseconds, "
-                f"use --time-unit ms")]
-    if dt < S_AS_MS:
-        return [(f"the median interval between reports is {dt:.4f} s: if the times are in seconds "
-                f"(not milliseconds), use --time-unit s")]
+    if PLAUSIBLE_S[0] <= dt <= PLAUSIBLE_S[1] or not dt > 0:
+        return []
+    for unit, per in UNIT_S.items():
+        real = dt * per / UNIT_S[time_unit]
+        if unit != time_unit and PLAUSIBLE_S[0] <= real <= PLAUSIBLE_S[1]:
+            shown = f"{dt:,.0f}" if dt >= 1 else f"{dt:.4g}"
+            return [f"the median interval between reports is {shown} s: if the times are in {NAMES[unit]}, "
+                    f"use --time-unit {unit}"]
     return []
 
 
@@ -99,9 +105,9 @@ def _order_hints(df: pd.DataFrame) -> list[str]:
             f"if the file is not in that order, sort it by traj_id (or flight_id) and t"]
 
 
-def unit_hints(df: pd.DataFrame, warn: bool = True) -> list[str]:
-    """Hints that ``t`` is not in seconds or ``alt`` not in metres (or the rows are not in the order
-    received); with ``warn`` each is logged as a warning.
+def unit_hints(df: pd.DataFrame, warn: bool = True, time_unit: str = "s") -> list[str]:
+    """Hints that ``t`` (read in ``time_unit`` and converted to seconds) is in another unit or ``alt`` not in
+    metres (or the rows are not in the order received); with ``warn`` each is logged as a warning.
 
     >>> t = np.arange(30) * 2000.0                      # 2 s reports, written in milliseconds
     >>> unit_hints(pd.DataFrame(dict(traj_id="a", t=t, alt=100.0)))[0].endswith("--time-unit ms")
@@ -110,7 +116,7 @@ def unit_hints(df: pd.DataFrame, warn: bool = True) -> list[str]:
     if df is None or len(df) == 0 or not {"traj_id", "t", "alt"} <= set(df.columns):
         return []
     steps = _steps(df)
-    hints = _time_hints(steps)
+    hints = _time_hints(steps, time_unit)
     hints += [h for h in _altitude_hints(df, steps) if not (hints and "vertical rates" in h)]  # time explains it
     hints += _longitude_hints(df)
     hints += _order_hints(df)
@@ -119,7 +125,7 @@ def unit_hints(df: pd.DataFrame, warn: bool = True) -> list[str]:
     return hints
 
 
-def no_trajectory_hint(raw: pd.DataFrame, clog, min_points: int) -> str:
+def no_trajectory_hint(raw: pd.DataFrame, clog, min_points: int, time_unit: str = "s") -> str:
     """Why cleaning left no trajectory of ``min_points`` points: the rules that removed most, and unit hints.
 
     ``clog`` is the :class:`rlstm_utils.data.cleaning.CleaningLog` of the run.
@@ -133,7 +139,7 @@ def no_trajectory_hint(raw: pd.DataFrame, clog, min_points: int) -> str:
     splits = int(table.loc[table.rule == "gap", "rows"].sum())
     if splits:
         parts.append(f"silences split the flights {splits:,} times")
-    parts += unit_hints(raw, warn=False)          # logged once already, before cleaning
+    parts += unit_hints(raw, warn=False, time_unit=time_unit)   # logged once already, before cleaning
     return "; ".join(parts)
 
 

@@ -76,6 +76,30 @@ def _numeric_hint(col: str, value) -> str:
     return ""
 
 
+# the coarsest step a stored number may have, per column: a float16 latitude steps by 0.03 degrees, a
+# float32 UNIX time by 128 s -- values that would be read without complaint and scored as if exact
+RESOLUTION = {"t": 0.01, "lat": 2e-5, "lon": 2e-5, "alt": 0.5}
+
+
+def _precision_problem(col: str, values: pd.Series) -> str:
+    """Why the column's stored type cannot hold its values precisely enough ('' if it can)."""
+    dtype = values.dtype
+    if pd.api.types.is_bool_dtype(dtype):
+        return f"a {dtype} column (true/false), not numbers"
+    if not pd.api.types.is_float_dtype(dtype) or col not in RESOLUTION:
+        return ""                                # text (a CSV) and integers hold what they say exactly
+    v = values.to_numpy(float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return ""
+    big = float(np.max(np.abs(v)))
+    step = float(np.spacing(np.array(big, dtype=dtype)))
+    if step > RESOLUTION[col]:
+        return (f"stored as {dtype}, which steps by {step:g} at {big:g}: too coarse for {col!r} (at most "
+                f"{RESOLUTION[col]:g}); store it as float64")
+    return ""
+
+
 def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
              line_of: Callable[[int], int] | None = None) -> pd.DataFrame:
     """Check structure and types; return a copy with ``traj_id``/``flight_id`` as str.
@@ -103,6 +127,9 @@ def validate(df: pd.DataFrame, *, file=None, row_offset: int = 0,
                         file=file, column=missing[0])
     out = df.copy()
     for col in NUMERIC:
+        problem = _precision_problem(col, out[col])
+        if problem:
+            raise DataError(problem, file=file, column=col)
         values = pd.to_numeric(out[col], errors="coerce")
         bad = values.isna() & out[col].notna()
         if bad.any():

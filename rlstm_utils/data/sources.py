@@ -119,7 +119,8 @@ def _adsb_real(max_alt_m: float, max_gs_kt: float, samples: tuple) -> pd.DataFra
 
 
 IDS = ("traj_id", "flight_id")
-TIME_UNITS, ALT_UNITS = ("s", "ms", "datetime"), ("m", "ft")
+TIME_UNITS, ALT_UNITS = ("s", "ms", "us", "ns", "datetime"), ("m", "ft")
+PER_SECOND = {"ms": 1e3, "us": 1e6, "ns": 1e9}      # units of t per second, for --time-unit
 NA_TEXT = ("", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN",
            "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null")   # pandas' defaults
 
@@ -271,7 +272,7 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     ``columns`` maps *file* column names to schema names, e.g.
     ``{"icao24": "flight_id", "time": "t", "latitude": "lat", "longitude": "lon",
     "baroaltitude": "alt"}`` (an OpenSky state-vector export). ``time_unit`` is
-    ``"s"``, ``"ms"`` or ``"datetime"`` (ISO strings); ``alt_unit`` is ``"m"`` or
+    ``"s"``, ``"ms"``, ``"us"``, ``"ns"`` or ``"datetime"`` (ISO strings); ``alt_unit`` is ``"m"`` or
     ``"ft"``. Without a ``traj_id`` column each ``flight_id`` is one trajectory.
     Identifiers are read as text. Every error is a :class:`DataError` naming the
     file, the column and the file line (the header is line 1). With ``"datetime"``,
@@ -301,8 +302,8 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
                             line=line_of(pos))
         df["t"] = (ts - (ts.min() if time_origin is None else pd.Timestamp(time_origin))).dt.total_seconds()
     out = validate(df, file=path, line_of=line_of)
-    if time_unit == "ms":
-        out["t"] = out["t"] / 1000.0
+    if time_unit in PER_SECOND:
+        out["t"] = out["t"] / PER_SECOND[time_unit]
     if alt_unit == "ft":
         out["alt"] = out["alt"] * FEET
     out["source"] = path.name

@@ -76,12 +76,36 @@ def library(build: str | None = None):
     return _library(build_mode(build))
 
 
+SYMBOLS = ("rlstm_train", "rlstm_grad", "rlstm_imm_filter")
+
+
+def built_path(build: str) -> Path:
+    """Where the compiled library of ``build`` is cached: keyed by the source, the compiler, its flags and
+    the CPU, so a changed kernel or machine never loads a stale build."""
+    cc = os.environ.get("CC", "cc")
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + flags(build)).encode() + _cpu_id().encode())
+    return paths.cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
+
+
+def _load(path: Path):
+    """The library at ``path`` with every kernel it must have; OSError if it cannot be loaded."""
+    lib = ctypes.CDLL(str(path))
+    missing = [name for name in SYMBOLS if not hasattr(lib, name)]
+    if missing:
+        raise OSError(f"{path} lacks {', '.join(missing)}")
+    return lib
+
+
+def _compile(cc: str, opts: list, tmp: Path) -> None:
+    subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"], check=True, capture_output=True, text=True)
+    _load(tmp)                      # a compiler that wrote a broken file: refused before it is cached
+
+
 @cache
 def _library(build: str):
     cc = os.environ.get("CC", "cc")
     opts = flags(build)
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + opts).encode() + _cpu_id().encode())
-    target = paths.cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
+    target = built_path(build)
     cpu = _cpu_id().split()
     if build == "portable" and cpu[:1] == ["flags"] and "fma" not in cpu:
         log.warning("this CPU has no FMA instructions: the portable kernels compute each fused multiply-add "
@@ -89,15 +113,20 @@ def _library(build: str):
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
         try:
-            paths.write_atomic(target, lambda tmp: subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"],
-                                                                  check=True, capture_output=True, text=True))
+            paths.write_atomic(target, lambda tmp: _compile(cc, opts, tmp))
         except (OSError, subprocess.CalledProcessError) as exc:
             log.warning("native kernels unavailable (%s); using the PyTorch fast path",
                         (getattr(exc, "stderr", "") or "").strip() or exc)
             return None
     # idle OpenMP threads sleep instead of spinning: two notebooks may share the cores
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    lib = ctypes.CDLL(str(target))
+    try:
+        lib = _load(target)
+    except OSError as exc:          # a cached build that is broken (cut short, another machine's): never reused
+        log.warning("the cached native kernels cannot be loaded (%s): removed %s; using the PyTorch fast path",
+                    exc, target)
+        target.unlink(missing_ok=True)
+        return None
     f, i, i64, fl = ctypes.POINTER(ctypes.c_float), ctypes.c_int, ctypes.POINTER(ctypes.c_int64), ctypes.c_float
     lib.rlstm_train.argtypes = [i, i, i, f, f, f, ctypes.c_long, f, i64, i, i, i, i, i, fl, fl, fl, fl, f, i, fl,
                                 ctypes.POINTER(i)]

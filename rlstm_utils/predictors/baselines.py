@@ -63,5 +63,7 @@ def _settings_problem(name: str, d) -> str:
     if have != want:
         return f"'params' has {sorted(have)}, expected {sorted(want)}"
     bad = [k for k, v in d["params"].items() if not validate.finite_number(v)]
-    return f"'params' {bad} must be finite numbers" if bad else ""
+    if bad:
+        return f"'params' {bad} must be finite numbers"
+    return next(filter(None, (validate.motion_setting_problem(name, k, v) for k, v in d["params"].items())), "")
 

@@ -28,6 +28,8 @@ import itertools
 
 import numpy as np
 
+from ..core import validate
+from ..core.errors import ConfigError
 from ..data import geo
 
 
@@ -100,6 +102,10 @@ class MotionModel:
     groups: tuple = ()   # settings searched jointly; () = the whole grid at once
 
     def __init__(self, horizon: int = 2, **params):
+        for key, value in params.items():          # meaningful settings only (core.validate.MOTION_SETTINGS)
+            problem = validate.motion_setting_problem(self.name, key, value)
+            if problem:
+                raise ConfigError(f"motion model {self.name}: {problem}")
         self.horizon = horizon
         self.params = params or {k: v[0] for k, v in self.grid.items()}
 

@@ -90,8 +90,8 @@ def read_parquet(path, columns: dict | None = None, time_unit: str = "s", alt_un
                             row=int(np.flatnonzero(bad.to_numpy())[0]))
         df["t"] = (ts - (ts.min() if time_origin is None else pd.Timestamp(time_origin))).dt.total_seconds()
     out = validate(df, file=path)
-    if time_unit == "ms":
-        out["t"] = out["t"] / 1000.0
+    if time_unit in sources.PER_SECOND:
+        out["t"] = out["t"] / sources.PER_SECOND[time_unit]
     if alt_unit == "ft":
         out["alt"] = out["alt"] * sources.FEET
     out["source"] = path.name

@@ -83,7 +83,7 @@ def evaluate_partition(part: Partition, models, cfg, window: int = 15, horizon: 
     root.addHandler(collect)
     try:
         raw = load_partition(part, cfg.columns or None, cfg.time_unit, cfg.alt_unit, origin)
-        hints.unit_hints(raw)
+        hints.unit_hints(raw, time_unit=cfg.time_unit)
         clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
         results, iters, n_windows = None, 0, 0
         if not clean.empty:

@@ -254,11 +254,12 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: Eva
     for name in wanted:
         registry.get(name)                     # unknown names: a ConfigError listing the known ones
     raw = sources.read_csv(data, columns=cfg.columns or None, time_unit=cfg.time_unit, alt_unit=cfg.alt_unit)
-    hints.unit_hints(raw)                      # logged: feet declared as metres, ms as s, ...
+    hints.unit_hints(raw, time_unit=cfg.time_unit)   # logged: feet declared as metres, ms as s, ...
     clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(thin_every=cfg.thin_every, min_points=18))
     clog.table.to_csv(tmp / "cleaning_log.csv", index=False)
     if clean.empty:
-        raise DataError(f"{hints.no_trajectory_hint(raw, clog, 18)} (see {out / 'cleaning_log.csv'})", file=data)
+        why = hints.no_trajectory_hint(raw, clog, 18, cfg.time_unit)
+        raise DataError(f"{why} (see {out / 'cleaning_log.csv'})", file=data)
     frame, window, horizon = None, 15, 2
     if checkpoint is not None:
         frame = checkpoints.load_scaler(checkpoint / "scaler.json")

@@ -47,8 +47,9 @@ def _floats(text: str) -> tuple[float, ...]:
         values = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated seconds, not {text!r}") from None
-    if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError(f"horizons must be positive seconds, not {text!r}")
+    if not values or not all(0 < v <= validate.MAX_HORIZON_S for v in values):
+        raise argparse.ArgumentTypeError(f"horizons must be seconds > 0 and <= {validate.MAX_HORIZON_S:g}, "
+                                         f"not {text!r}")
     return values
 
 

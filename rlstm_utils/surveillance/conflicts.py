@@ -281,6 +281,12 @@ def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
     its ``window`` points."""
     from .predict import WINDOW, errors_at
 
+    if not 0 <= level < 1:
+        raise ValueError(f"level must be in [0, 1), not {level!r}")
+    if level == 0:                         # no radius: the bare minima (not the infinite 0-th quantile)
+        zero = tuple(0.0 for _ in lags)
+        return Radius(lags=tuple(float(v) for v in lags), horizontal=zero, vertical=zero, level=0.0,
+                      predictor=predictor.name)
     if getattr(predictor, "kind", "motion") == "learned":
         w = int(getattr(predictor, "window", WINDOW))
         eh, ev = errors_at(predictor, df, lags, window=w, min_points=w)

@@ -58,7 +58,7 @@ def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> It
     """Reports of a tidy-schema CSV (read with :func:`rlstm_utils.data.sources.read_csv`, ``t`` in ``time_unit``)
     in time order, ``t`` counted from ``base``, hex idents from ``traj_id`` as :func:`.sbs.to_sbs` assigns them."""
     df = sources.read_csv(path, time_unit=time_unit)
-    hints.unit_hints(df)                      # logged: milliseconds read as seconds, feet as metres, ...
+    hints.unit_hints(df, time_unit=time_unit)   # logged: milliseconds read as seconds, feet as metres, ...
     df = df.sort_values("t", kind="stable")
     idents = hex_idents(df.traj_id.unique())
     t0 = base.timestamp()
