@@ -10,6 +10,7 @@ published prediction and probe) and per batch. The load and the measurement are
 :func:`rlstm_utils.surveillance.study.traffic` and ``measure`` (chapter 7 runs them on a few sizes).
 
     python benchmarks/follow_throughput.py [--uavs 250,500,1000,2000,4000] [--feed-s 60] [--predictor cv]
+        [--probe radius|probability]
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import logging
 import pandas as pd
 
 from rlstm_utils.data import simulate
-from rlstm_utils.surveillance import conflicts, predict
+from rlstm_utils.surveillance import cli, conflicts, predict
 from rlstm_utils.surveillance.study import INTERVAL_S, measure
 
 
@@ -29,12 +30,17 @@ def main() -> None:
     p.add_argument("--feed-s", type=float, default=60.0, help="feed seconds simulated per size")
     p.add_argument("--predictor", default="cv")
     p.add_argument("--level", type=float, default=0.9, help="conformal level of the error radius")
+    p.add_argument("--probe", default="radius", choices=("radius", "probability"))
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     motion = predict.motion(args.predictor)
-    radius = conflicts.calibrate(motion, simulate.simulate(40, seed=1000), level=args.level)
-    rows = [measure(int(n), args.feed_s, motion, {motion.name: radius}) for n in args.uavs.split(",")]
-    print(f"follow throughput, predictor {args.predictor}, radius at {args.level:.0%}, "
+    radius = {motion.name: conflicts.calibrate(motion, simulate.simulate(40, seed=1000), level=args.level)}
+    spread = None
+    if args.probe == "probability":
+        spread = {motion.name: cli.spread_for(motion)}
+    rows = [measure(int(n), args.feed_s, motion, radius, spread=spread) for n in args.uavs.split(",")]
+    what = f"radius at {args.level:.0%}" if spread is None else "the probability probe"
+    print(f"follow throughput, predictor {args.predictor}, {what}, "
           f"reports every {INTERVAL_S:g} s, {args.feed_s:g} feed seconds per row")
     print(pd.DataFrame(rows).to_string(index=False))
 

@@ -72,7 +72,8 @@ def test_radii_that_would_silence_or_break_alerts_are_an_error(enc, tmp_path, ca
     path.write_text(json.dumps({"lags": [2.0, 4.0], "horizontal": [10.0, 20.0], "vertical": [3.0, 5.0],
                                 "level": 0.5, "predictor": "cv", **change}))
     before = path.read_bytes()
-    code, out = _run(capsys, "follow", "--replay", enc["sbs"], "--calibration", path, "--level", 0.5)
+    code, out = _run(capsys, "follow", "--replay", enc["sbs"], "--calibration", path, "--probe", "radius",
+                     "--level", 0.5)
     assert code == 2 and message in out.err and str(path) in out.err
     assert path.read_bytes() == before
 

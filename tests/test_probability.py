@@ -108,8 +108,8 @@ def parallel(tmp_path_factory):
     return {"root": root, "sbs": path, "head_on": tuple(sorted((ids["head_a"], ids["head_b"])))}
 
 
-@pytest.mark.parametrize("options", [(), ("--probe", "probability", "--predictor", "cv"),
-                                     ("--probe", "probability", "--p-alert", "0.05")])
+@pytest.mark.parametrize("options", [(), ("--predictor", "cv"), ("--p-alert", "0.05"),
+                                     ("--probe", "radius", "--level", "0")])
 def test_steady_parallel_uavs_raise_no_alert_and_the_head_on_pair_does(parallel, options, tmp_path):
     out = tmp_path / "alerts.jsonl"
     code = main(["follow", "--replay", str(parallel["sbs"]), "--alerts", str(out), "--status-every", "0",
@@ -120,7 +120,7 @@ def test_steady_parallel_uavs_raise_no_alert_and_the_head_on_pair_does(parallel,
     closest = 133.3                                              # the head-on pair meets at t = 133 s
     first = min(pd.Timestamp(a["t"]).timestamp() - sbs.DEFAULT_BASE.timestamp() for a in new)
     assert closest - first >= 15.0, "warned less than 15 s ahead"
-    if "probability" in options:
+    if "radius" not in options:
         assert all(0 < a["probability"] <= 1 for a in new)
 
 
@@ -128,6 +128,7 @@ def test_the_old_default_radius_alerts_every_neighbouring_pair(parallel, tmp_pat
     """What the default avoids: one error radius at 90 % for every track makes steady neighbours conflict."""
     out = tmp_path / "alerts.jsonl"
     assert main(["follow", "--replay", str(parallel["sbs"]), "--alerts", str(out), "--status-every", "0",
-                 "--predictor", "cv", "--level", "0.9", "--calibration", str(parallel["root"] / "r9.json")]) == 0
+                 "--probe", "radius", "--predictor", "cv", "--level", "0.9",
+                 "--calibration", str(parallel["root"] / "r9.json")]) == 0
     pairs = {tuple(sorted((a["a"], a["b"]))) for a in map(json.loads, out.read_text().splitlines())}
     assert len(pairs) >= 9

@@ -294,7 +294,7 @@ def test_a_calibration_file_that_is_not_ours_is_an_error_and_left_alone(world, t
     before = path.read_bytes()
     sbs_path = tmp_path / "enc.sbs"
     sbs.write_sbs(world["df"], sbs_path)
-    assert follow("--replay", sbs_path, "--calibration", path, "--level", 0.5) == 2
+    assert follow("--replay", sbs_path, "--calibration", path, "--probe", "radius", "--level", 0.5) == 2
     err = capsys.readouterr().err
     assert str(path) in err and "error-radii file" in err and "Traceback" not in err
     assert path.read_bytes() == before

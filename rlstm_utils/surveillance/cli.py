@@ -103,19 +103,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--horizons", type=_floats, default=predict.LOOKAHEAD_S,
                    help="look-ahead seconds after the next two reports (default 10,20,30)")
     f.add_argument("--predictor", default="kf", choices=sorted(baselines.PHYSICS),
-                   help="motion model (default kf: chosen with --level 0 on validation encounters, "
-                        "docs/surveillance.md)")
+                   help="motion model (default kf: chosen on validation encounters, docs/surveillance.md)")
     f.add_argument("--motion-params", type=Path, default=None,
                    help="fitted motion-model settings (baselines.save JSON, e.g. a run's physics.json)")
     f.add_argument("--level", type=float, default=0.0,
-                   help="conformal level of the error radius added to the minima for both UAVs (default 0: the bare "
-                        "minima on the predicted paths; 0.9 alerts every pair of UAVs within ~1.2 km)")
-    f.add_argument("--probe", default="radius", choices=("radius", "probability"),
-                   help="radius: alert when the minima inflated by both error radii are infringed; probability: "
-                        "alert on the probability of losing the minima, from each track's own spread")
-    f.add_argument("--p-alert", type=float, default=0.2,
-                   help="the probability probe opens an alert at this conflict probability")
-    f.add_argument("--p-clear", type=float, default=0.05,
+                   help="with --probe radius: conformal level of the error radius added to the minima for both UAVs "
+                        "(default 0: the bare minima on the predicted paths; 0.9 alerts every pair within ~1.2 km)")
+    f.add_argument("--probe", default="probability", choices=("radius", "probability"),
+                   help="probability (default): alert on the probability of losing the minima, from each track's own "
+                        "spread; radius: alert when the minima inflated by both error radii (--level) are infringed")
+    f.add_argument("--p-alert", type=float, default=0.02,
+                   help="the probability probe opens an alert at this conflict probability (default 0.02: chosen on "
+                        "validation encounters)")
+    f.add_argument("--p-clear", type=float, default=0.005,
                    help="... and keeps it open while the probability stays at this or more (hysteresis)")
     f.add_argument("--calibration", type=Path, default=None,
                    help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
@@ -260,6 +260,9 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
     predictors = [motion] if learned is None else [motion, learned]
     radius, spread = {}, {}
     if args.probe == "probability":
+        if args.level > 0:
+            log.warning("--level %g is the radius probe's: the probability probe uses each track's own spread "
+                        "(give --probe radius to inflate the minima)", args.level)
         for p in predictors:
             spread[p.name] = spread_for(p, spread_file(args.calibration, p.name))
     else:

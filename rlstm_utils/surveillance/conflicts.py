@@ -171,8 +171,8 @@ class AlertConfig:
     min_v_m: float = 15.0        # vertical separation minimum, metres
     update_s: float = 5.0        # at most one update line per alert per this many feed seconds
     close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
-    p_alert: float = 0.2         # the probability probe: a pair alerts at this conflict probability ...
-    p_clear: float = 0.05        # ... and stays alerted until it falls below this one (hysteresis)
+    p_alert: float = 0.02        # the probability probe: a pair alerts at this conflict probability ...
+    p_clear: float = 0.005       # ... and stays alerted until it falls below this one (hysteresis)
 
 
 # an alert record: its time, what the alert carries from its latest conflict, its state (then its id)

@@ -22,16 +22,28 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import ncx2, norm
 
+NEGLIGIBLE_Z = 4.0     # a pair this many sigmas outside the minima on either axis: P < 3.2e-5, taken as 0
+
 
 def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v: np.ndarray,
                      min_h: float, min_v: float) -> np.ndarray:
-    """P(loss of separation) at one time, elementwise: squared horizontal distance ``d_h2`` and vertical
-    offset ``d_v`` of the relative mean, per-axis horizontal variance ``var_h`` and vertical sigma ``sig_v``."""
+    r"""P(loss of separation) at one time, elementwise: squared horizontal distance ``d_h2`` and vertical
+    offset ``d_v`` of the relative mean, per-axis horizontal variance ``var_h`` and vertical sigma ``sig_v``.
+
+    Where the mean lies more than ``NEGLIGIBLE_Z`` sigmas outside the minima on an axis the probability is
+    below :math:`\Phi(-4) = 3.2 \cdot 10^{-5}` (the disc lies beyond a half-plane that far away) and is
+    returned as 0 without the costly non-central chi-square: the probe's thresholds are far above that."""
     var_h = np.maximum(var_h, 1e-6)
     sig_v = np.maximum(sig_v, 1e-3)
-    ph = ncx2.cdf(min_h * min_h / var_h, 2, d_h2 / var_h)
-    pv = norm.cdf((min_v - d_v) / sig_v) - norm.cdf((-min_v - d_v) / sig_v)
-    return ph * pv
+    sig_h = np.sqrt(var_h)
+    near = (np.sqrt(d_h2) - min_h < NEGLIGIBLE_Z * sig_h) & (np.abs(d_v) - min_v < NEGLIGIBLE_Z * sig_v)
+    out = np.zeros(np.broadcast(d_h2, d_v, var_h, sig_v).shape)
+    if near.any():
+        dh2, dv, vh, sv = (np.broadcast_to(x, out.shape)[near] for x in (d_h2, d_v, var_h, sig_v))
+        ph = ncx2.cdf(min_h * min_h / vh, 2, dh2 / vh)
+        pv = norm.cdf((min_v - dv) / sv) - norm.cdf((-min_v - dv) / sv)
+        out[near] = ph * pv
+    return out
 
 
 def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray,
@@ -40,8 +52,27 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     ``s`` (S,) seconds from now, with per-axis sigmas ``sig_h``, ``sig_v`` (N, S).
 
     Returns arrays (P,): ``probability`` (max over the times and the segments' closest approaches) and
-    ``t_max`` (seconds from now at which it is reached).
+    ``t_max`` (seconds from now at which it is reached). Pairs whose centres stay more than
+    ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
+    within half its length of an end) get 0 without the full computation.
     """
+    out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
+    if not len(pairs):
+        return out
+    a, b = pairs[:, 0], pairs[:, 1]
+    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]
+    sh = np.sqrt(sig_h[a] ** 2 + sig_h[b] ** 2)
+    dist = np.hypot(dx, dy)
+    lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
+    far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
+    k = np.flatnonzero(~far)
+    if len(k):
+        p, t = _probe(pos, s, sig_h, sig_v, pairs[k], min_h, min_v)
+        out["probability"][k], out["t_max"][k] = p, t
+    return out
+
+
+def _probe(pos, s, sig_h, sig_v, pairs, min_h, min_v):
     a, b = pairs[:, 0], pairs[:, 1]
     d = pos[a] - pos[b]                                              # (P, S, 3)
     vh = sig_h[a] ** 2 + sig_h[b] ** 2
@@ -58,9 +89,9 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     p = loss_probability(D[..., 0] ** 2 + D[..., 1] ** 2, D[..., 2], np.concatenate([vh, vc], 1),
                          np.concatenate([sv, svc], 1), min_h, min_v)
     times = np.concatenate([np.broadcast_to(s, (len(pairs), len(s))), tc], 1)
-    k = np.argmax(p, 1) if len(pairs) else np.zeros(0, int)
+    k = np.argmax(p, 1)
     rows = np.arange(len(pairs))
-    return {"probability": p[rows, k], "t_max": times[rows, k]}
+    return p[rows, k], times[rows, k]
 
 
 __all__ = ["loss_probability", "probe"]

@@ -262,7 +262,7 @@ class Service:
             rh, rv = np.zeros(lag.shape), np.zeros(lag.shape)
             if by_probability:
                 gh, gv = self._sigmas(act, lag)
-                rh = 4.0 * gh                                   # beyond 4 sigmas a pair is not a candidate
+                rh = probability.NEGLIGIBLE_Z * gh              # further than that a pair cannot matter
             else:
                 for k in np.unique(self.pred_name[act]):
                     m = self.pred_name[act] == k
@@ -270,12 +270,14 @@ class Service:
             move = np.hypot(*(pos[..., :2] - pos[:, :1, :2]).transpose(2, 0, 1)).max(1)
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             pairs = candidate_pairs(pos[:, 0, :2], reach)
-            if by_probability:                                  # the centres' geometry, and the probability
+            n_probed = len(pairs)
+            if by_probability:                # the probability; the centres' geometry of the pairs it keeps
+                prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
+                keep = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
+                pairs, prob = pairs[keep], {k: v[keep] for k, v in prob.items()}
                 res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,
                              cfg.alerts.min_v_m)
-                prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
-                res["conflict"] = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
-                res["t_in"] = prob["t_max"]
+                res["conflict"], res["t_in"] = np.ones(len(pairs), bool), prob["t_max"]
             else:
                 res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m)
             hit = np.flatnonzero(res["conflict"])
@@ -294,7 +296,7 @@ class Service:
                      for si, sj, tk, ck, xk, hk, vk, ni, nj, pk in zip(
                          i.tolist(), j.tolist(), t_rep.tolist(), cells, ttc, h, v,
                          self.pred_name[i].tolist(), self.pred_name[j].tolist(), probs)]
-        self.stats["probed_pairs"] += 0 if len(act) < 2 else len(pairs)
+        self.stats["probed_pairs"] += 0 if len(act) < 2 else n_probed
         return self.alerts.observe(now, found)
 
     def finish(self, reason: str | None = None) -> list[dict]:

@@ -88,7 +88,8 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
     out.mkdir(parents=True, exist_ok=True)
     label = label or (predictor if learned is None else f"{learned.name}+{predictor}")
     stem = f"{label}_{level:g}"
-    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--level", str(level),
+    probe = () if "--probe" in extra else ("--probe", "radius")      # the chapter studies the radius probe
+    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--level", str(level), *probe,
             "--alerts", str(out / f"alerts_{stem}.jsonl"), "--status", str(out / f"status_{stem}.json"),
             "--calibration", str(calibration_file(calibration_dir or out, predictor, level)), "--status-every", "0",
             *extra]
@@ -189,13 +190,15 @@ def traffic(n: int, feed_s: float, seed: int = 0) -> pd.DataFrame:
                          "lon": lon0 + x.ravel() / mpd_e, "alt": z.ravel()})
 
 
-def measure(n: int, feed_s: float, motion, radius, learned=None) -> dict:
+def measure(n: int, feed_s: float, motion, radius, learned=None, spread=None) -> dict:
     """Feed :func:`traffic` (``n`` UAVs, ``feed_s`` seconds) as SBS lines through :meth:`Service.step`
     as fast as possible: the realtime factor (feed seconds per wall second; >= 1 keeps up), reports
     per second, latency per report and per batch (ms), pairs probed per batch, alerts raised.
-    ``radius``: error radii per predictor name."""
+    ``radius``: error radii per predictor name (the radius probe); ``spread``: the probability probe's
+    calibration per predictor name (given: that probe)."""
     lines = list(sbs.to_sbs(traffic(n, feed_s), callsign_every=10 ** 9))
-    service = Service(ServiceConfig(status_every_s=0), motion=motion, learned=learned, radius=radius)
+    config = ServiceConfig(status_every_s=0, probe="radius" if spread is None else "probability")
+    service = Service(config, motion=motion, learned=learned, radius=radius, spread=spread)
     t0 = time.perf_counter()
     for line in lines:
         service.step(line)
