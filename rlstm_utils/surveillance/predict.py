@@ -196,20 +196,16 @@ def online_windows(df, window: int = WINDOW, min_points: int = 2):
             yield w, np.concatenate(Xs), np.concatenate(Ts), np.concatenate(rows)
 
 
-def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
-              truth: bool = True, min_points: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal and vertical errors (n, len(lags)) of ``predictor`` on a tidy table,
-    at ``lags`` seconds after each report, over every window the service would see
-    (windows of at least ``min_points`` points).
+def window_errors(predictor: Predictor, df, lags, window: int = WINDOW, truth: bool = True, min_points: int = 2):
+    """For each group of windows the service would see (:func:`online_windows`): ``(X, T, tau, eh, ev)``,
+    the windows, their look-ahead times and ``predictor``'s horizontal and vertical errors (n, len(lags)).
 
-    The target is the true position (``*_true`` columns, when ``truth`` and present;
-    otherwise the reports) linearly interpolated at the future time; futures past a
-    trajectory's end are NaN.
+    The target is the true position (``*_true`` columns, when ``truth`` and present; otherwise the reports)
+    linearly interpolated at the future time; futures past a trajectory's end are NaN.
     """
     cols = ["lat_true", "lon_true", "alt_true"] if truth and "lat_true" in df else ["lat", "lon", "alt"]
     df = df.reset_index(drop=True)
     lags = np.asarray(lags, float)
-    eh, ev = [], []
     for _, X, T, rows in online_windows(df, window, min_points):
         tau = np.broadcast_to(lags, (len(T), len(lags)))
         pred = predictor.predict_at(X, T, tau)
@@ -225,9 +221,15 @@ def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
                 target[k, :, c] = np.where(inside, v, np.nan)
         e, n, _u = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
                                       target[..., 0], target[..., 1], target[..., 2])
-        eh.append(np.hypot(e, n))
-        ev.append(np.abs(pred[..., 2] - target[..., 2]))
-    return np.concatenate(eh), np.concatenate(ev)
+        yield X, T, tau, np.hypot(e, n), np.abs(pred[..., 2] - target[..., 2])
+
+
+def errors_at(predictor: Predictor, df, lags, window: int = WINDOW,
+              truth: bool = True, min_points: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal and vertical errors (n, len(lags)) of ``predictor`` on a tidy table, at ``lags`` seconds
+    after each report, over every window the service would see (:func:`window_errors`)."""
+    parts = [(eh, ev) for *_, eh, ev in window_errors(predictor, df, lags, window, truth, min_points)]
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def fit_at(model: kinematics.MotionModel, df, lags, window: int = WINDOW) -> kinematics.MotionModel:
@@ -258,5 +260,6 @@ __all__ = [
     "motion",
     "online_windows",
     "predict_at",
+    "window_errors",
     "predict_tracks",
 ]

@@ -29,10 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm
 
-from ..data import geo
 from ..predictors import kinematics
-from .conflicts import calibrate_radius
-from .predict import WINDOW, online_windows
+from .conflicts import Radius, calibrate_radius
+from .predict import WINDOW, window_errors
 
 FLOOR_H_M, FLOOR_V_M = 2.0, 1.0       # the least residual spread (GNSS noise), metres
 
@@ -65,13 +64,9 @@ def gaussian_factor(level: float) -> tuple[float, float]:
 
 
 @dataclass(frozen=True)
-class Spread:
-    """Normalised conformal factors at ``lags`` seconds after a track's last report (held beyond the last)."""
-    lags: tuple
-    horizontal: tuple
-    vertical: tuple
-    level: float = 0.9
-    predictor: str = ""
+class Spread(Radius):
+    """Normalised conformal factors (not metres) at ``lags`` seconds after a track's last report, held
+    beyond the last; the same record and file form as :class:`.conflicts.Radius`."""
 
     def factor(self, lag) -> tuple[np.ndarray, np.ndarray]:
         xp = np.asarray(self.lags, float)
@@ -83,40 +78,13 @@ class Spread:
         gh, gv = gaussian_factor(self.level)
         return ch * scale_h / gh, cv * scale_v / gv
 
-    def to_dict(self) -> dict:
-        return {"lags": list(self.lags), "horizontal": list(self.horizontal), "vertical": list(self.vertical),
-                "level": self.level, "predictor": self.predictor}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Spread:
-        return cls(tuple(d["lags"]), tuple(d["horizontal"]), tuple(d["vertical"]), d["level"], d["predictor"])
-
 
 def scores_at(predictor, df, lags, window: int = WINDOW, min_points: int = 2):
     """Errors and scales (n, len(lags)) of ``predictor`` over every window the service would see on a tidy
     table, at ``lags`` seconds after each report, against the true positions where the table has them:
     ``(eh, ev, sh, sv)``; NaN where a lag is past the trajectory's end."""
-    cols = ["lat_true", "lon_true", "alt_true"] if "lat_true" in df else ["lat", "lon", "alt"]
-    df = df.reset_index(drop=True)
-    lags = np.asarray(lags, float)
-    out = []
-    for _, X, T, rows in online_windows(df, window, min_points):
-        tau = np.broadcast_to(lags, (len(T), len(lags)))
-        pred = predictor.predict_at(X, T, tau)
-        sh, sv = track_scale(X, T, tau)
-        target = np.full(pred.shape, np.nan)
-        traj = df.traj_id.to_numpy()[rows]
-        for tid in np.unique(traj):
-            g = df[df.traj_id == tid]
-            k = traj == tid
-            tf = T[k, -1:] + lags
-            inside = tf <= g.t.iloc[-1]
-            for c, col in enumerate(cols):
-                target[k, :, c] = np.where(inside, np.interp(tf, g.t.to_numpy(float), g[col].to_numpy(float)),
-                                           np.nan)
-        e, n, _ = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
-                                     target[..., 0], target[..., 1], target[..., 2])
-        out.append((np.hypot(e, n), np.abs(pred[..., 2] - target[..., 2]), sh, sv))
+    out = [(eh, ev, *track_scale(X, T, tau)) for X, T, tau, eh, ev in window_errors(predictor, df, lags, window,
+                                                                                    min_points=min_points)]
     return tuple(np.concatenate(part) for part in zip(*out))
 
 
