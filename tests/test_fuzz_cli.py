@@ -135,6 +135,20 @@ def test_row_order_never_changes_a_result(ck, tmp_path):
         pd.testing.assert_frame_equal(summaries[name], summaries["plain"], check_exact=True)
 
 
+def test_interleaving_a_files_rows_gives_the_same_summary_bytes(ck, tmp_path):
+    """Not only equal to 15 digits: the same bytes, because the sums run in one canonical order."""
+    df = simulate.simulate(n_trajectories=30, seed=11)
+    rng = np.random.default_rng(1)
+    interleaved = pd.concat([g.assign(_k=np.arange(len(g)) + rng.random()) for _, g in
+                             df.groupby("traj_id", sort=False)]).sort_values("_k", kind="stable").drop(columns="_k")
+    written = []
+    for name, d in (("plain", df), ("interleaved", interleaved)):
+        d.to_csv(tmp_path / f"{name}.csv", index=False)
+        user_data.evaluate_file(tmp_path / f"{name}.csv", tmp_path / name, cfg(ck, models=("cv",)))
+        written.append((tmp_path / name / "summary.csv").read_bytes())
+    assert written[0] == written[1]
+
+
 def test_flights_of_exactly_18_points(ck, tmp_path):
     d18 = ck["df"].groupby("traj_id").head(18)
     d18.to_csv(tmp_path / "d18.csv", index=False)

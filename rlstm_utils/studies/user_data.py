@@ -100,7 +100,11 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     """``summary.csv``: one row per model, sorted by mean geodesic 3D error.
 
     ``n_invalid`` counts the predictions that were non-finite or off the globe; they are in
-    ``n_predictions`` but left out of every mean (never scored as a placeholder error)."""
+    ``n_predictions`` but left out of every mean (never scored as a placeholder error). The rows are summed
+    in one canonical order (model, trajectory, time, step, repeat), so the same data give the same bytes
+    however the input file orders or interleaves its rows."""
+    keys = [c for c in ("model", "traj_id", "t", "step", "repeat") if c in results]
+    results = results.sort_values(keys, kind="stable", ignore_index=True)
     a = metrics.axis_summary(results).set_index("model")
     by = results.groupby("model")
     return pd.DataFrame({
