@@ -275,3 +275,16 @@ def test_a_fifo_with_no_reader_is_one_error_not_a_hang(tmp_path):
     os.mkfifo(fifo)
     with pytest.raises(OutputError, match="a FIFO with no reader; start the reader first"):
         AlertFile(fifo)
+
+
+def test_a_last_line_cut_mid_longitude_is_counted_as_truncated_not_parsed(enc, tmp_path):
+    fields = enc["lines"][-1].split(",")                # a position line: field 16 is the longitude
+    cut = ",".join(fields[:15] + [fields[15][:3]])      # cut after its first digits, no line end
+    path = tmp_path / "cut.sbs"
+    path.write_text("\n".join(enc["lines"][:-1]) + "\n" + cut)              # no line end after it
+    counts = Counter()
+    recs = list(feed.replay(path, counts=counts))
+    assert counts["truncated"] == 1 and len(recs) == len(enc["records"]) - 1
+    path.write_text("\n".join(enc["lines"]))                                 # a whole last line, no line end
+    counts = Counter()
+    assert len(list(feed.replay(path, counts=counts))) == len(enc["records"]) and not counts

@@ -288,7 +288,7 @@ def run(args, learned=None) -> int:
     else:
         host, port = address
         messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff, deadline=deadline,
-                                  events=service.stats, idle_timeout=args.idle_timeout)
+                                  events=service.stats, idle_timeout=args.idle_timeout, counts=service.skipped)
     code = 0
     with ExitStack() as stack:
         if args.alerts is not None:

@@ -45,13 +45,30 @@ def _split(data: bytes) -> list[bytes]:
     return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").split(b"\n")
 
 
-def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
-    """Lines of a byte stream whose lines end in LF, CRLF or CR alone (a leading BOM dropped)."""
-    first = True
+SBS_FIELDS = 22      # an SBS line as readsb and dump1090 write it
+
+
+def complete(piece: bytes) -> bool:
+    """Whether what follows a stream's last line end is a whole line (an SBS line of all its fields, or not
+    SBS at all): a capture cut mid-line ends in a piece whose last field may be cut short."""
+    return not piece.startswith(b"MSG") or piece.count(b",") >= SBS_FIELDS - 1
+
+
+def _lines(chunks: Iterable[bytes], counts: Counter | None = None) -> Iterator[bytes]:
+    """Lines of a byte stream whose lines end in LF, CRLF or CR alone (a leading BOM dropped). A last piece
+    with no line end that is not a whole line is counted in ``counts`` as ``truncated``, not passed on."""
+    first, rest = True, b""
     for chunk in chunks:
         if first:
             chunk, first = chunk.removeprefix(BOM), False
-        yield from _split(chunk)
+        pieces = _split(rest + chunk)
+        rest = pieces.pop()
+        yield from pieces
+    if rest.strip():
+        if complete(rest.strip()):
+            yield rest
+        elif counts is not None:
+            counts["truncated"] += 1
 
 
 def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
@@ -99,7 +116,7 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
     if is_sbs(path):
         def lines():
             with open(path, "rb") as f:
-                yield from _lines(f)
+                yield from _lines(f, counts)
         records = parse(lines(), counts)
     else:
         records = csv_records(path, base, time_unit)
@@ -107,7 +124,8 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
 
 
 def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, deadline: float | None = None,
-              timeout: float = 1.0, events: Counter | None = None, idle_timeout: float = 15.0) -> Iterator[bytes]:
+              timeout: float = 1.0, events: Counter | None = None, idle_timeout: float = 15.0,
+              counts: Counter | None = None) -> Iterator[bytes]:
     """Lines from a TCP server (e.g. dump1090/readsb SBS output on port 30003).
 
     Ends when the peer closes the connection -- unless ``reconnect`` > 0: then it
@@ -120,6 +138,7 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
     Raises ``ConnectionError`` if no connection was ever made.
     """
     events = Counter() if events is None else events
+    counts = Counter() if counts is None else counts      # lines skipped here (``truncated`` at a close)
     failures, ever = 0, False
     while deadline is None or time.monotonic() < deadline:
         got = False
@@ -143,6 +162,10 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
                         continue
                     if not chunk:
                         log.info("%s:%d closed the connection", host, port)
+                        if rest.strip() and complete(rest.strip()):
+                            yield rest
+                        elif rest.strip():        # a line cut off by the close: counted, never parsed
+                            counts["truncated"] += 1
                         break
                     got, last = True, time.monotonic()
                     lines = _split(rest + chunk)
