@@ -149,6 +149,26 @@ def test_interleaving_a_files_rows_gives_the_same_summary_bytes(ck, tmp_path):
     assert written[0] == written[1]
 
 
+def test_a_full_disk_during_evaluate_is_one_error_naming_out_and_leaves_no_results(ck, tmp_path, monkeypatch):
+    import errno
+
+    from rlstm_utils.core.errors import OutputError
+
+    real = pd.DataFrame.to_csv
+
+    def full(self, path=None, *a, **kw):
+        if str(path).endswith("predictions.csv"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, path, *a, **kw)
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", full)
+    out = tmp_path / "out"
+    with pytest.raises(OutputError, match=f"--out {out}: cannot write the results .No space left on device."):
+        user_data.evaluate_file(ck["data"], out, cfg(ck, models=("cv",)))
+    assert not (out / "summary.csv").exists() and not (out / "predictions.csv").exists()
+    assert not list(tmp_path.glob(".out.tmp-*"))
+
+
 def test_flights_of_exactly_18_points(ck, tmp_path):
     d18 = ck["df"].groupby("traj_id").head(18)
     d18.to_csv(tmp_path / "d18.csv", index=False)

@@ -9,6 +9,7 @@ test trajectories of chapters 3-4. What runs is one
 from __future__ import annotations
 
 import datetime
+import errno
 import json
 import logging
 import os
@@ -22,7 +23,7 @@ import pandas as pd
 
 from ..core import paths
 from ..core.config import EvalConfig, OnlineConfig
-from ..core.errors import CheckpointError, ConfigError, DataError
+from ..core.errors import CheckpointError, ConfigError, DataError, OutputError, RLSTMError
 from ..data import cleaning, geo, hints, sources
 from ..learning import checkpoints
 from ..predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, baselines, registry
@@ -119,6 +120,7 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
 
 
 RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", "run.json")   # what evaluate writes
+WRITE_ERRNOS = {errno.ENOSPC, errno.EIO, errno.EDQUOT, errno.EROFS, errno.EFBIG}   # an output that fails
 
 
 def check_out(out, overwrite: bool = False) -> Path:
@@ -237,6 +239,9 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
             _record_failure(tmp, out, record)
         except OSError as write_error:
             log.debug("could not record the failure in %s: %s", out, write_error)
+        if isinstance(exc, OSError) and not isinstance(exc, RLSTMError) and exc.errno in WRITE_ERRNOS:
+            raise OutputError(f"--out {out}: cannot write the results ({exc.strerror}); nothing in it looks "
+                              f"complete") from None
         raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
