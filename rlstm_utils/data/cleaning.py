@@ -25,8 +25,12 @@ Rows keep the order they were received in; nothing is sorted or interpolated.
 
 ``spike`` and ``spoof`` come from one tracker (:func:`track_labels`): each
 report joins the most established track (most reports) that could have
-reached it from its last report at ``max_speed_ms`` / ``max_vrate_ms``, or
-starts a new track. The largest track is the trajectory; every other track is
+reached it from its last report (:func:`within_reach`), or starts a new track.
+A track's speed limit is ``max_speed_ms`` or, for a faster track, 1.5 times its
+own speed between its last two reports (a manned aircraft is not a spike), and
+the test allows for the feed's quantisation (positions to 5 decimals, altitudes
+in 25 ft steps) and receive-time jitter -- the same rule as ``follow``'s online
+tracks (:mod:`rlstm_utils.surveillance.tracks`). The largest track is the trajectory; every other track is
 dropped (one report: ``spike``; more: ``spoof``) unless it is separated from
 everything kept by a silence longer than ``max_gap_s`` *and* holds at least
 ``spoof_fraction`` of the largest track's reports -- then it is a genuine
@@ -131,29 +135,59 @@ def drop_stale(df, clog):
     return _drop(df, same, "stale_position", clog, "position repeated unchanged")
 
 
-def _reachable(e, n, u, t, last, i, cfg):
-    """Which tracks (their last reports ``last``) could have reached report ``i``."""
-    dt = t[i] - t[last]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        speed = np.hypot(e[i] - e[last], n[i] - n[last]) / dt
-        vrate = np.abs(u[i] - u[last]) / dt
-    return (dt > 0) & (speed <= cfg.max_speed_ms) & (vrate <= cfg.max_vrate_ms)   # NaN: unreachable
+POSITION_QUANTUM_M = 3.0     # two positions rounded to 5 decimals (SBS) can be this far apart for nothing
+ALTITUDE_QUANTUM_M = 7.62    # altitudes come in 25 ft steps
+TIME_JITTER_S = 0.3          # receive-time jitter on the interval between two reports
+SPEED_MARGIN = 1.5           # a track may go this much faster than its own recent speed
+FASTEST_MS = 350.0           # the own speed counted at most (airliners with a tail wind), so one bad step
+                             # can widen a track's limit to 525 m/s, not without bound
+
+
+def speed_limit(cfg: CleaningConfig, own_speed=0.0):
+    """A track's horizontal speed limit: ``max_speed_ms``, or ``SPEED_MARGIN`` x its own speed (at most
+    ``FASTEST_MS``) if faster."""
+    own = np.minimum(np.nan_to_num(np.asarray(own_speed, float)), FASTEST_MS)
+    return np.maximum(cfg.max_speed_ms, SPEED_MARGIN * own)
+
+
+def within_reach(dist_h, dz, dt, max_speed, max_vrate):
+    """Whether a report ``dist_h`` metres away (``dz`` up) could have been reached in ``dt`` seconds at
+    ``max_speed`` / ``max_vrate``, allowing for the feed's quantisation and receive-time jitter. NaN: no."""
+    span = dt + TIME_JITTER_S
+    with np.errstate(invalid="ignore"):
+        return ((dt > 0) & (dist_h - POSITION_QUANTUM_M <= max_speed * span)
+                & (np.abs(dz) - ALTITUDE_QUANTUM_M <= max_vrate * span))
+
+
+def _reachable(e, n, u, t, last, i, cfg, own=0.0):
+    """Which tracks (their last reports ``last``, their own speeds ``own``) could have reached report ``i``."""
+    return within_reach(np.hypot(e[i] - e[last], n[i] - n[last]), u[i] - u[last], t[i] - t[last],
+                        speed_limit(cfg, own), cfg.max_vrate_ms)
+
+
+def _speed(e, n, t, a, b) -> float:
+    """Horizontal speed between reports ``a`` and ``b`` (0 when not defined)."""
+    dt = t[b] - t[a]
+    return float(np.hypot(e[b] - e[a], n[b] - n[a]) / dt) if a != b and dt > 0 else 0.0
 
 
 def track_labels(e, n, u, t, cfg: CleaningConfig) -> np.ndarray:
     """Track number of every report (see the module docstring); track 0 is the first one started."""
     labels = np.zeros(len(t), int)
-    last, size = [0], [1]       # per track: its last report and its number of reports
+    last, size, own = [0], [1], [0.0]   # per track: its last report, its number of reports, its own speed
     for i in range(1, len(t)):
         big = int(np.argmax(size))
-        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg)[0]:
+        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg, own[big])[0]:
             k = big                           # the usual case: the established track goes on
         else:
-            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg))
+            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg, np.array(own)))
             k = int(ok[np.argmax(np.array(size)[ok])]) if len(ok) else len(last)
         if k == len(last):
             last.append(i)
             size.append(0)
+            own.append(0.0)
+        else:
+            own[k] = _speed(e, n, t, last[k], i)
         labels[i], last[k], size[k] = k, i, size[k] + 1
     return labels
 

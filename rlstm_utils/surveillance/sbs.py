@@ -66,6 +66,19 @@ class Callsign(NamedTuple):
     callsign: str
 
 
+class Velocity(NamedTuple):
+    """An airborne velocity message (type 4): ground speed (m/s), track (degrees), vertical rate (m/s)."""
+    hex: str
+    t: float
+    speed: float
+    track: float
+    vrate: float
+
+
+KNOT = 1852.0 / 3600.0        # m/s
+FPM = FEET / 60.0             # feet per minute in m/s
+
+
 class _Dates:
     """UNIX seconds of an SBS date, remembering the last few (a feed spans few days)."""
 
@@ -119,9 +132,9 @@ class Parser:
         if f[0] != "MSG":
             return self._skip("other_type" if f[0] in OTHER_RECORDS else "not_sbs")
         kind = f[1] if len(f) > 1 else ""
-        if kind not in ("1", "3"):
-            return self._skip("other_type" if kind in set("245678") else "not_sbs")
-        if len(f) < (11 if kind == "1" else 16):
+        if kind not in ("1", "3", "4"):
+            return self._skip("other_type" if kind in set("25678") else "not_sbs")
+        if len(f) < {"1": 11, "3": 16, "4": 17}[kind]:
             return self._skip("truncated")
         ident = f[4].upper()
         if len(ident) != 6 or not HEX.issuperset(ident):
@@ -135,6 +148,8 @@ class Parser:
             if not call or len(call) > 8 or not CALLSIGN.issuperset(call):
                 return self._skip("bad_callsign")
             return Callsign(ident, t, call)
+        if kind == "4":
+            return self._velocity(ident, t, f)
         if not f[14] or not f[15]:
             return self._skip("no_position")
         if not f[11]:
@@ -149,18 +164,32 @@ class Parser:
             return self._skip("out_of_range")
         return Position(ident, t, lat, lon, alt)
 
+    def _velocity(self, ident: str, t: float, f: list) -> Velocity | None:
+        """Fields 13, 14 and 17: ground speed (kt), track (deg), vertical rate (ft/min; may be empty)."""
+        if not f[12]:
+            return self._skip("no_velocity")
+        try:
+            speed, track = float(f[12]) * KNOT, float(f[13] or "nan")
+            vrate = float(f[16]) * FPM if f[16] else float("nan")
+        except ValueError:
+            return self._skip("bad_number")
+        if not 0 <= speed <= 1000.0:              # NaN fails too; 1,000 m/s: no aircraft
+            return self._skip("out_of_range")
+        return Velocity(ident, t, speed, track, vrate)
+
     def _skip(self, kind: str) -> None:
         self.counts[kind] += 1
 
 
 def parse(lines: Iterable, counts: Counter | None = None) -> Iterator[Position | Callsign]:
-    """Yield a :class:`Position` per usable ``MSG,3`` line and a :class:`Callsign` per ``MSG,1``.
+    """Yield a :class:`Position` per usable ``MSG,3`` line, a :class:`Callsign` per ``MSG,1`` and a
+    :class:`Velocity` per ``MSG,4``.
 
     ``lines``: str or bytes, with or without line ends. Skipped lines are counted
     in ``counts`` by kind: ``not_sbs``, ``garbled`` (not ASCII), ``truncated``,
     ``bad_ident``, ``bad_time``, ``bad_number``, ``no_position``, ``no_altitude``,
-    ``out_of_range``, ``bad_callsign``, ``other_type`` (valid, but neither type 1
-    nor 3). Heartbeats (empty lines) are not counted.
+    ``out_of_range``, ``bad_callsign``, ``no_velocity``, ``other_type`` (valid, but not type 1, 3 or 4).
+    Heartbeats (empty lines) are not counted.
     """
     parser = Parser(counts)
     for raw in lines:
@@ -242,6 +271,7 @@ __all__ = [
     "DEFAULT_BASE",
     "FEET",
     "Callsign",
+    "Velocity",
     "Parser",
     "Position",
     "callsign",

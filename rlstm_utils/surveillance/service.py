@@ -35,7 +35,7 @@ import numpy as np
 from . import predict, probability
 from .clock import ClockConfig, FeedClock
 from .conflicts import SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
-from .sbs import Callsign, Parser, Position
+from .sbs import Callsign, Parser, Position, Velocity
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
@@ -137,7 +137,7 @@ class Service:
         returns the alert records it caused."""
         arrival = time.perf_counter()
         emitted: list[dict] = []
-        if not isinstance(message, (Position, Callsign)):
+        if not isinstance(message, (Position, Callsign, Velocity)):
             if message.strip():                  # an empty line is the feed's heartbeat, not data
                 self.last_data = arrival
             message = self.parser.line(message)
@@ -151,6 +151,10 @@ class Service:
         self.stats["messages"] += 1
         if isinstance(message, Callsign):
             self.tracks.set_callsign(message.hex, message.callsign)
+            return emitted
+        if isinstance(message, Velocity):
+            self.tracks.set_velocity(message.hex, message.speed)
+            self.stats["velocities"] += 1
             return emitted
         refused = self.clock.admit(message.t)
         self.now = self.clock.now                # a persistent jump moves it (and only that)

@@ -12,10 +12,13 @@ out_of_range     \\|lat\\| > 90, \\|lon\\| > 180 or alt < -500 m: skipped
 duplicate_time   same time as the latest report received for the ident: skipped
 backwards_time   older than the latest report received: skipped
 stale_position   position repeated unchanged: skipped
-spike            speed > ``max_speed_ms`` or vertical rate > ``max_vrate_ms``
-                 from the last kept point: skipped (after 3 in a row the track
-                 restarts from the new point, so one bad first fix cannot
-                 block a track until the next gap)
+spike            not within reach of the last kept point (``cleaning.within_reach``:
+                 the track's speed limit -- ``max_speed_ms``, or 1.5 x its own
+                 speed or its reported ground speed (``MSG,4``) if faster -- and
+                 ``max_vrate_ms``, allowing quantisation and receive-time jitter):
+                 skipped (after 3 in a row the track restarts from the new point,
+                 at the speed of those reports, so one bad first fix cannot block
+                 a track and a fast manned aircraft is followed after 3 reports)
 gap              silence > ``max_gap_s``: the track restarts (its window never
                  spans a gap), as ``split_gaps`` cuts a trajectory
 ================ ===============================================================
@@ -40,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..data.cleaning import CleaningConfig
+from ..data.cleaning import CleaningConfig, speed_limit, within_reach
 from .sbs import Position
 
 log = logging.getLogger(__name__)
@@ -127,7 +130,8 @@ class Tracks:
         n = len(old)
         self.buf = np.concatenate([old, np.zeros((size - n, self.config.capacity, 4))])
         for name, fill, dtype in (("head", 0, int), ("count", 0, int), ("t_last", -np.inf, float),
-                                  ("t_seen", -np.inf, float), ("spikes", 0, int), ("version", 0, int)):
+                                  ("t_seen", -np.inf, float), ("spikes", 0, int), ("version", 0, int),
+                                  ("own_speed", 0.0, float), ("reported_speed", 0.0, float)):
             arr = getattr(self, name, np.zeros(0, dtype))
             setattr(self, name, np.concatenate([arr, np.full(size - n, fill, dtype)]))
         self.hex_of: list[str | None] = getattr(self, "hex_of", []) + [None] * (size - n)
@@ -157,6 +161,7 @@ class Tracks:
         self.hex_of[slot], self.callsign[slot] = None, ""
         self.count[slot] = self.head[slot] = self.spikes[slot] = 0
         self.t_last[slot] = self.t_seen[slot] = -np.inf
+        self.own_speed[slot] = self.reported_speed[slot] = 0.0
         self.version[slot] += 1
         self.free.append(slot)
         self.events[why] += 1
@@ -189,13 +194,17 @@ class Tracks:
             else:
                 ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
                 dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
-                speed = float(np.hypot((p.lat - lat0) * ky, dlon * kx)) / dt
-                if speed > cfg.max_speed_ms or abs(p.alt - alt0) / dt > cfg.max_vrate_ms:
+                dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
+                limit = speed_limit(cfg, max(self.own_speed[slot], self.reported_speed[slot]))
+                if not within_reach(dist, p.alt - alt0, dt, limit, cfg.max_vrate_ms):
                     self.spikes[slot] += 1
                     if self.spikes[slot] < self.config.spike_reset:
                         return self._refuse("spike")
-                    self.count[slot] = 0
+                    self.count[slot] = 0             # restart here, at the speed the refused reports showed
+                    self.own_speed[slot] = dist / dt
                     self.events["spike_reset"] += 1
+                else:
+                    self.own_speed[slot] = dist / dt
         self.spikes[slot] = 0
         self.buf[slot, self.head[slot]] = (p.t, p.lat, p.lon, p.alt)
         self.head[slot] = (self.head[slot] + 1) % self.config.capacity
@@ -207,6 +216,12 @@ class Tracks:
             log.info("origin of the local plane: %.6f, %.6f (the first report of %s, the first confirmed "
                      "track)", *self.grid.origin, p.hex)
         return slot
+
+    def set_velocity(self, ident: str, ground_speed_ms: float) -> None:
+        """A track's reported ground speed (``MSG,4``): it raises the track's speed limit."""
+        slot = self.slot_of.get(ident)
+        if slot is not None and np.isfinite(ground_speed_ms):
+            self.reported_speed[slot] = ground_speed_ms
 
     def set_callsign(self, ident: str, call: str) -> None:
         slot = self.slot_of.get(ident)
