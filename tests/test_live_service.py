@@ -288,3 +288,19 @@ def test_a_last_line_cut_mid_longitude_is_counted_as_truncated_not_parsed(enc, t
     path.write_text("\n".join(enc["lines"]))                                 # a whole last line, no line end
     counts = Counter()
     assert len(list(feed.replay(path, counts=counts))) == len(enc["records"]) and not counts
+
+
+def test_a_calibration_file_that_cannot_be_written_is_one_error(enc, tmp_path, monkeypatch, capsys):
+    import errno
+
+    from rlstm_utils.cli import main
+    from rlstm_utils.core import paths
+
+    def full(path, write):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(paths, "write_atomic", full)
+    code = main(["follow", "--replay", str(enc["path"]), "--calibration", str(tmp_path / "radius.json")])
+    err = capsys.readouterr().err
+    assert code == OutputError.exit_code and "cannot be written (No space left on device)" in err
+    assert "Traceback" not in err

@@ -214,9 +214,15 @@ def radius_for(predictor, level: float, path: Path | None = None, seed: int = CA
     log.info("calibrated %s error radii at %.0f%% on uav-sim seed %d in %.1f s: %s m at %s s", predictor.name,
              100 * level, seed, time.perf_counter() - t0, [round(r) for r in radius.horizontal], radius.lags)
     if path is not None:                      # written whole or not at all: a cut-off file would be refused
-        text = json.dumps({**radius.to_dict(), "calibrated_for": key}, indent=1)
-        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+        _write_calibration(path, {**radius.to_dict(), "calibrated_for": key})
     return radius
+
+
+def _write_calibration(path: Path, record: dict) -> None:
+    try:
+        paths.write_atomic(path, lambda tmp: tmp.write_text(json.dumps(record, indent=1)))
+    except OSError as exc:
+        raise OutputError(f"--calibration {path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED,
@@ -238,8 +244,7 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
     log.info("calibrated %s's spread on uav-sim seed %d in %.1f s: factors %s at %s s", predictor.name, seed,
              time.perf_counter() - t0, [round(c, 1) for c in spread.horizontal], spread.lags)
     if path is not None:
-        text = json.dumps({**spread.to_dict(), "calibrated_for": key}, indent=1)
-        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+        _write_calibration(path, {**spread.to_dict(), "calibrated_for": key})
     return spread
 
 
