@@ -126,15 +126,17 @@ def test_far_restart_after_a_gap_is_kept_when_large():
     assert rules(clog) == {"gap": 1} and out.traj_id.nunique() == 2 and len(out) == 80
 
 
-def test_a_report_whose_receive_time_jitters_is_kept_and_a_real_jump_is_not():
+def test_jittered_time_drops_one_report_not_the_track():
     df = make_traj(30)
-    df.loc[10, "t"] = df.loc[9, "t"] + 0.01     # 20 m in 0.01 s: within the feed's receive-time jitter
-    out, clog = cleaning.clean(df, CFG)
-    assert rules(clog) == {} and len(out) == 30
-    df = make_traj(30)
-    df.loc[10, "lat"] += 400 / 111_000           # 400 m off in 2 s: a spike, however the times jitter
+    df.loc[10, "t"] = df.loc[9, "t"] + 0.01     # 20 m in 0.01 s: one impossible report (exact times)
     out, clog = cleaning.clean(df, CFG)
     assert rules(clog) == {"spike": 1} and len(out) == 29
+
+
+def test_a_receiver_feed_is_allowed_its_quantisation_and_jitter():
+    assert not cleaning.within_reach(20.0, 0.0, 0.01, 150.0, 40.0)                 # exact times: a spike
+    assert cleaning.within_reach(20.0, 0.0, 0.01, 150.0, 40.0, quantised=True)     # SBS receive times jitter
+    assert not cleaning.within_reach(400.0, 0.0, 2.0, 150.0, 40.0, quantised=True)
 
 
 def test_gaps_split_never_bridge():
@@ -186,15 +188,6 @@ def test_noisy_traffic_samples(name):
     assert raw_speed > 1000                        # the raw data hold impossible jumps...
     dropped = rules(clog)
     assert dropped.get("spike", 0) + dropped.get("spoof", 0) > 100   # ...the tracker drops them, logged...
-    # ...and none is left: every kept step is within reach of a track at most SPEED_MARGIN times the limit,
-    # allowing the feed's quantisation and receive-time jitter (1 %: the local-frame approximation)
-    for _, g in out.groupby("traj_id"):
-        from rlstm_utils.data import geo
-
-        e, n, u = geo.geodetic_to_enu(g.lat.to_numpy(), g.lon.to_numpy(), g.alt.to_numpy(),
-                                      g.lat.iloc[0], g.lon.iloc[0], g.alt.iloc[0])
-        ok = cleaning.within_reach(np.hypot(np.diff(e), np.diff(n)) / 1.01, np.diff(u), np.diff(g.t.to_numpy()),
-                                   cleaning.SPEED_MARGIN * JET.max_speed_ms, JET.max_vrate_ms)
-        assert ok.all()
+    assert _max_speed(out) <= JET.max_speed_ms * 1.01   # ...and none is left (1 %: local-frame approximation)
     assert out.groupby("traj_id").t.diff().dropna().gt(0).all()
     assert clog.summary.points.iloc[-1] == len(out)

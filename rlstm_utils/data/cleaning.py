@@ -26,11 +26,11 @@ Rows keep the order they were received in; nothing is sorted or interpolated.
 ``spike`` and ``spoof`` come from one tracker (:func:`track_labels`): each
 report joins the most established track (most reports) that could have
 reached it from its last report (:func:`within_reach`), or starts a new track.
-A track's speed limit is ``max_speed_ms`` or, for a faster track, 1.5 times its
-own speed between its last two reports (a manned aircraft is not a spike), and
-the test allows for the feed's quantisation (positions to 5 decimals, altitudes
-in 25 ft steps) and receive-time jitter -- the same rule as ``follow``'s online
-tracks (:mod:`rlstm_utils.surveillance.tracks`). The largest track is the trajectory; every other track is
+The test is :func:`within_reach`, the one ``follow``'s online tracks use
+(:mod:`rlstm_utils.surveillance.tracks`); a table of exact positions and times
+gets the fixed ``max_speed_ms``, while a live track's limit also follows its own
+or reported speed (a manned aircraft is not a spike) and allows for a receiver
+feed's quantisation and receive-time jitter. The largest track is the trajectory; every other track is
 dropped (one report: ``spike``; more: ``spoof``) unless it is separated from
 everything kept by a silence longer than ``max_gap_s`` *and* holds at least
 ``spoof_fraction`` of the largest track's reports -- then it is a genuine
@@ -150,44 +150,38 @@ def speed_limit(cfg: CleaningConfig, own_speed=0.0):
     return np.maximum(cfg.max_speed_ms, SPEED_MARGIN * own)
 
 
-def within_reach(dist_h, dz, dt, max_speed, max_vrate):
+def within_reach(dist_h, dz, dt, max_speed, max_vrate, quantised: bool = False):
     """Whether a report ``dist_h`` metres away (``dz`` up) could have been reached in ``dt`` seconds at
-    ``max_speed`` / ``max_vrate``, allowing for the feed's quantisation and receive-time jitter. NaN: no."""
-    span = dt + TIME_JITTER_S
+    ``max_speed`` / ``max_vrate``. ``quantised``: the reports come from a receiver's feed (SBS text), so allow
+    for its quantisation (positions to 5 decimals, 25 ft altitude steps) and receive-time jitter; a table of
+    exact positions and times (the datasets, a user's file) gets none. NaN: no."""
+    q_h, q_v, jitter = (POSITION_QUANTUM_M, ALTITUDE_QUANTUM_M, TIME_JITTER_S) if quantised else (0.0, 0.0, 0.0)
+    span = dt + jitter
     with np.errstate(invalid="ignore"):
-        return ((dt > 0) & (dist_h - POSITION_QUANTUM_M <= max_speed * span)
-                & (np.abs(dz) - ALTITUDE_QUANTUM_M <= max_vrate * span))
+        return (dt > 0) & (dist_h - q_h <= max_speed * span) & (np.abs(dz) - q_v <= max_vrate * span)
 
 
-def _reachable(e, n, u, t, last, i, cfg, own=0.0):
-    """Which tracks (their last reports ``last``, their own speeds ``own``) could have reached report ``i``."""
+def _reachable(e, n, u, t, last, i, cfg):
+    """Which tracks (their last reports ``last``) could have reached report ``i``: the fixed limits, exact
+    positions and times (the datasets are tables of UAVs and light aircraft below 160 kt)."""
     return within_reach(np.hypot(e[i] - e[last], n[i] - n[last]), u[i] - u[last], t[i] - t[last],
-                        speed_limit(cfg, own), cfg.max_vrate_ms)
-
-
-def _speed(e, n, t, a, b) -> float:
-    """Horizontal speed between reports ``a`` and ``b`` (0 when not defined)."""
-    dt = t[b] - t[a]
-    return float(np.hypot(e[b] - e[a], n[b] - n[a]) / dt) if a != b and dt > 0 else 0.0
+                        cfg.max_speed_ms, cfg.max_vrate_ms)
 
 
 def track_labels(e, n, u, t, cfg: CleaningConfig) -> np.ndarray:
     """Track number of every report (see the module docstring); track 0 is the first one started."""
     labels = np.zeros(len(t), int)
-    last, size, own = [0], [1], [0.0]   # per track: its last report, its number of reports, its own speed
+    last, size = [0], [1]       # per track: its last report and its number of reports
     for i in range(1, len(t)):
         big = int(np.argmax(size))
-        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg, own[big])[0]:
+        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg)[0]:
             k = big                           # the usual case: the established track goes on
         else:
-            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg, np.array(own)))
+            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg))
             k = int(ok[np.argmax(np.array(size)[ok])]) if len(ok) else len(last)
         if k == len(last):
             last.append(i)
             size.append(0)
-            own.append(0.0)
-        else:
-            own[k] = _speed(e, n, t, last[k], i)
         labels[i], last[k], size[k] = k, i, size[k] + 1
     return labels
 

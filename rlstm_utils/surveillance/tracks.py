@@ -196,7 +196,7 @@ class Tracks:
                 dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
                 dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
                 limit = speed_limit(cfg, max(self.own_speed[slot], self.reported_speed[slot]))
-                if not within_reach(dist, p.alt - alt0, dt, limit, cfg.max_vrate_ms):
+                if not within_reach(dist, p.alt - alt0, dt, limit, cfg.max_vrate_ms, quantised=True):
                     self.spikes[slot] += 1
                     if self.spikes[slot] < self.config.spike_reset:
                         return self._refuse("spike")
