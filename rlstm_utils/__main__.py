@@ -1,9 +1,8 @@
 """``python -m rlstm_utils``: see :mod:`rlstm_utils.cli`."""
-import signal
 import sys
 
-from .cli import main, on_sigterm
+from .cli import main, startup
 
 if __name__ == "__main__":
-    signal.signal(signal.SIGTERM, on_sigterm)      # before the heavy imports of any command
+    startup()                                      # signals before the heavy imports of any command
     sys.exit(main())

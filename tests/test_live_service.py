@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 import pytest
 
@@ -304,3 +305,55 @@ def test_a_calibration_file_that_cannot_be_written_is_one_error(enc, tmp_path, m
     err = capsys.readouterr().err
     assert code == OutputError.exit_code and "cannot be written (No space left on device)" in err
     assert "Traceback" not in err
+
+
+def test_a_first_report_stamped_hours_ahead_does_not_hold_back_every_batch(enc):
+    """The clock follows the real feed back from one bogus first report, and the batch opened on the bogus
+    time ends then (it once never ended: no prediction, no alert)."""
+    clean = _run(enc["records"])
+    first = next(r for r in enc["records"] if isinstance(r, sbs.Position))
+    bogus = sbs.Position(first.hex, first.t + 5 * 3600, first.lat, first.lon, first.alt)
+    moved = _run([bogus, *enc["records"]])
+    assert moved.clock.jumps == 1
+    assert [(a["a"], a["b"], a["state"]) for a in moved.alerts.written] == \
+        [(a["a"], a["b"], a["state"]) for a in clean.alerts.written]
+
+
+def test_a_write_cut_short_by_a_full_disk_leaves_only_whole_lines(tmp_path, monkeypatch):
+    path = tmp_path / "a.jsonl"
+    sink = AlertFile(path)
+    sink.write_record({"n": 1})
+    real = os.write
+
+    def half_then_full(fd, data):
+        if len(data) > 4:
+            real(fd, data[: len(data) // 2])
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "write", half_then_full)
+    with pytest.raises(OutputError, match="No space left"):
+        sink.write_record({"n": 2, "text": "a longer record"})
+    monkeypatch.setattr(os, "write", real)
+    sink.write_record({"n": 3})                      # a next record appends cleanly
+    sink.close()
+    assert _lines(path) == [{"n": 1}, {"n": 3}]
+
+
+def test_status_is_never_written_over_a_device_a_fifo_or_another_runs_alerts_and_a_symlink_stays(tmp_path):
+    from rlstm_utils.surveillance.sink import status_target
+
+    fifo = tmp_path / "s.fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputError, match="not a regular file"):
+        status_target(fifo)
+    with pytest.raises(OutputError, match="not a regular file"):
+        status_target(Path("/dev/null"))
+    held = AlertFile(tmp_path / "other.jsonl")
+    try:
+        with pytest.raises(OutputError, match="another run is writing it"):
+            status_target(tmp_path / "other.jsonl")
+    finally:
+        held.close()
+    link = tmp_path / "link.json"
+    link.symlink_to(tmp_path / "real.json")
+    assert status_target(link) == tmp_path / "real.json"

@@ -38,8 +38,22 @@ def on_sigterm(signum, frame):
     raise KeyboardInterrupt
 
 
+def startup(argv=None) -> None:
+    """Signals before the heavy imports of any command: SIGTERM ends a run like Ctrl-C, and a live service
+    (``follow``) ignores SIGHUP until it can reopen its files (a log rotation during its start is no kill)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    if "follow" in (sys.argv[1:] if argv is None else list(argv))[:2]:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)          # imports every command: a Ctrl-C here is no traceback
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s", stream=sys.stderr)
     log.setLevel(logging.DEBUG if args.verbose else logging.INFO)     # ours at INFO, other libraries' warnings
     try:
@@ -62,8 +76,6 @@ def main(argv=None) -> int:
 
 
 def console() -> int:
-    """The ``rlstm`` command (``[project.scripts]``): :func:`main` with SIGTERM handled."""
-    import signal
-
-    signal.signal(signal.SIGTERM, on_sigterm)
+    """The ``rlstm`` command (``[project.scripts]``): :func:`main` with its signals set first (:func:`startup`)."""
+    startup()
     return main()

@@ -286,6 +286,8 @@ def run(args, learned=None) -> int:
     address = feed.parse_hostport(args.sbs) if args.sbs is not None else None   # a bad port: before any work
     if args.replay is not None and not args.replay.exists():
         raise DataError("replay file not found", file=args.replay)
+    if args.status is not None and str(args.status) != "-":
+        sink.status_target(args.status)               # a device, a folder or another run's file: now, not at exit
     service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
     deadline = None if args.duration is None else time.monotonic() + args.duration
     if args.replay is not None:
@@ -328,8 +330,9 @@ def _write_status(path: Path | None, summary: dict, at_exit: bool = True) -> Non
     if str(path) == "-":
         print(text)
         return
+    target = sink.status_target(path)
     try:
-        paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+        paths.write_atomic(target, lambda tmp: tmp.write_text(text))
     except OSError as exc:
         raise OutputError(f"--status {path}: cannot be written ({exc.strerror or exc})") from None
 

@@ -156,14 +156,18 @@ class Service:
             self.tracks.set_velocity(message.hex, message.speed)
             self.stats["velocities"] += 1
             return emitted
+        jumps = self.clock.jumps
         refused = self.clock.admit(message.t)
         self.now = self.clock.now                # a persistent jump moves it (and only that)
+        if self.clock.jumps != jumps and self.batch_end is not None:
+            emitted = self._process()            # the batch open on the old time ends here (and drops the
+                                                 # tracks left ahead of the clock), not at a time never reached
         if refused is not None:
             self.skipped[refused] += 1
             self._status(arrival)
             return emitted
         if self.batch_end is not None and message.t >= self.batch_end:
-            emitted = self._process()
+            emitted += self._process()
         slot = self.tracks.add(message)
         if slot is not None:
             self.stats["reports"] += 1

@@ -67,11 +67,18 @@ class AlertFile:
 
     def write_record(self, record: dict) -> None:
         data = encode(record)
+        regular = stat.S_ISREG(os.fstat(self.fd).st_mode)
+        start = os.fstat(self.fd).st_size if regular else 0
         try:
             while data:                          # one write on a regular file; a pipe may take it in parts
                 n = os.write(self.fd, data)
                 data = data[n:]
         except OSError as exc:
+            if regular:                          # a full disk took part of the line: cut it off again, so
+                try:                             # the file ends in whole lines and a next run appends cleanly
+                    os.ftruncate(self.fd, start)
+                except OSError:
+                    pass
             raise OutputError(f"--alerts {self.path}: cannot write an alert ({exc.strerror}); "
                               f"{self.lines} lines written whole before it") from None
         self.lines += 1
@@ -85,6 +92,23 @@ class AlertFile:
         if self.fd is not None:
             os.close(self.fd)                    # also releases the lock
             self.fd = None
+
+
+def status_target(path: Path) -> Path:
+    """Where ``--status`` may be written: through a symlink to its target (the link stays), never over a
+    device, a FIFO or a folder, nor over a file another run holds (its alerts file): an OutputError."""
+    target = Path(os.path.realpath(path))
+    if target.exists():
+        if not target.is_file():
+            raise OutputError(f"--status {path}: not a regular file")
+        try:
+            with open(target, "rb") as f:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"--status {path}: another run is writing it (its lock is held)") from None
+        except OSError:
+            pass                                 # unreadable: the write itself will say why
+    return target
 
 
 class StreamSink:
@@ -112,4 +136,4 @@ class StreamSink:
             pass
 
 
-__all__ = ["AlertFile", "StreamSink", "encode"]
+__all__ = ["AlertFile", "StreamSink", "encode", "status_target"]
