@@ -357,3 +357,14 @@ def test_status_is_never_written_over_a_device_a_fifo_or_another_runs_alerts_and
     link = tmp_path / "link.json"
     link.symlink_to(tmp_path / "real.json")
     assert status_target(link) == tmp_path / "real.json"
+
+
+def test_reports_far_from_the_planes_origin_are_counted_and_warned_about(enc, caplog):
+    import logging
+
+    service = Service(ServiceConfig(), origin=(-36.0, -60.0))          # near the antipode of the traffic
+    with caplog.at_level(logging.WARNING, logger="rlstm_utils.surveillance.tracks"):
+        for r in enc["records"][:100]:
+            service.step(r)
+    assert service.tracks.events["far_from_origin"] > 0 and caplog.text.count("give --origin near") == 1
+    assert _run(enc["records"]).tracks.events["far_from_origin"] == 0

@@ -48,6 +48,8 @@ from .sbs import Position
 
 log = logging.getLogger(__name__)
 
+FAR_KM = 200.0      # reports further from the plane's origin are kept, counted and warned about
+
 
 def metres_per_degree(lat):
     """WGS84 metres per degree of latitude and of longitude at ``lat`` (series form).
@@ -176,6 +178,12 @@ class Tracks:
             return self._refuse("missing" if any(np.isnan(values)) else "non_finite")
         if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
             return self._refuse("out_of_range")
+        if self.grid.origin is not None and self._far(p):
+            self.events["far_from_origin"] += 1        # kept, but the plane is not exact there: said once
+            if self.events["far_from_origin"] == 1:
+                log.warning("a report %.0f km from the local plane's origin %s (%s): pair geometry on the plane is "
+                            "exact to well under a metre within ~100 km of it only; give --origin near the "
+                            "traffic", self._far(p), self.grid.origin, p.hex)
         slot = self._slot(p.hex)
         if p.t == self.t_seen[slot]:
             return self._refuse("duplicate_time")
@@ -216,6 +224,13 @@ class Tracks:
             log.info("origin of the local plane: %.6f, %.6f (the first report of %s, the first confirmed "
                      "track)", *self.grid.origin, p.hex)
         return slot
+
+    def _far(self, p: Position) -> float:
+        """The report's distance from the origin in km when it is beyond ``FAR_KM`` (else 0)."""
+        lat0, lon0 = self.grid.origin
+        dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
+        km = 111.2 * float(np.hypot(p.lat - lat0, dlon * np.cos(np.radians(0.5 * (p.lat + lat0)))))
+        return km if km > FAR_KM else 0.0
 
     def set_velocity(self, ident: str, ground_speed_ms: float) -> None:
         """A track's reported ground speed (``MSG,4``): it raises the track's speed limit."""
