@@ -113,3 +113,8 @@ def test_times_in_microseconds_are_read_with_their_unit(tmp_path):
     from rlstm_utils.data import sources
 
     assert sources.read_csv(path, time_unit="us").t.diff().dropna().eq(2.0).all()
+
+
+def test_a_clear_threshold_above_the_alert_threshold_is_refused(enc, capsys):
+    code, err = _follow(capsys, "--replay", enc["sbs"], "--p-alert", "0.02", "--p-clear", "0.5")
+    assert code == 2 and "--p-clear 0.5 must be at most --p-alert 0.02" in err

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import paths, validate
-from ..core.errors import FeedError, OutputError
+from ..core.errors import ConfigError, FeedError, OutputError
 from ..data import simulate, sources
 from ..data.schema import DataError
 from ..predictors import baselines
@@ -288,6 +288,9 @@ def run(args, learned=None) -> int:
         raise DataError("replay file not found", file=args.replay)
     if args.status is not None and str(args.status) != "-":
         sink.status_target(args.status)               # a device, a folder or another run's file: now, not at exit
+    if args.p_clear > args.p_alert:
+        raise ConfigError(f"--p-clear {args.p_clear:g} must be at most --p-alert {args.p_alert:g} (an alert opens at "
+                          f"--p-alert and stays open down to --p-clear)")
     service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
     deadline = None if args.duration is None else time.monotonic() + args.duration
     if args.replay is not None:
