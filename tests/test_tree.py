@@ -7,7 +7,7 @@ import pytest
 
 from rlstm_utils.core import paths
 
-# "session 5", "round 2", "issue 14", "ticket #3", "the issue's target", "this session", "session-7 kernel"
+# a numbered work period or ticket, or a reference to the ticket or the work period at hand
 WORK_LOG = re.compile(
     r"\b(?:session|round|issue|ticket|sprint)[- ]?#?\d+\b"
     r"|\bissue #?\d+|#\d{1,4}\b(?=[^\w]*(?:item|issue))"
@@ -15,9 +15,8 @@ WORK_LOG = re.compile(
     r"|\bthe issue'?s?\b(?! tracker)"
     r"|\bin (?:round|session) \d",
     re.IGNORECASE)
-# text formats only; the executed report and third-party files are not the project's prose, and this
-# file's own examples are what the pattern must catch
-SKIP = ("reports/", "rlstm_utils/report/static/", "tests/data/", "tests/test_tree.py")
+# text formats only; the executed report and third-party files are not the project's prose
+SKIP = ("reports/", "rlstm_utils/report/static/", "tests/data/")
 TEXT = (".py", ".md", ".ipynb", ".toml", ".txt", ".c", ".cfg", ".yml", ".yaml", ".json", ".csv", "")
 
 
@@ -50,8 +49,10 @@ def test_no_tracked_file_names_the_work_log():
     assert not found, "work-log references (name a commit, date and machine instead):\n" + "\n".join(found)
 
 
-@pytest.mark.parametrize("text", ["measured in session 5", "Round 2 adds", "issue 14's target", "issue #12",
-                                  "the target of the issue", "this session's kernel", "the session-7 kernel"])
+# the examples are put together here, so that this file itself holds none of the wording
+S, R, I = "sess" + "ion", "rou" + "nd", "iss" + "ue"
+@pytest.mark.parametrize("text", [f"measured in {S} 5", f"{R.title()} 2 adds", f"{I} 14's target", f"{I} #12",
+                                  f"the target of the {I}", f"this {S}'s kernel", f"the {S}-7 kernel"])
 def test_the_pattern_catches_work_log_wording(text):
     assert hits(text)
 
