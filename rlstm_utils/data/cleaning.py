@@ -25,12 +25,12 @@ Rows keep the order they were received in; nothing is sorted or interpolated.
 
 ``spike`` and ``spoof`` come from one tracker (:func:`track_labels`): each
 report joins the most established track (most reports) that could have
-reached it from its last report (:func:`within_reach`), or starts a new track.
-The test is :func:`within_reach`, the one ``follow``'s online tracks use
-(:mod:`rlstm_utils.surveillance.tracks`); a table of exact positions and times
-gets the fixed ``max_speed_ms``, while a live track's limit also follows its own
-or reported speed (a manned aircraft is not a spike) and allows for a receiver
-feed's quantisation and receive-time jitter. The largest track is the trajectory; every other track is
+reached it from its last report (:func:`within_reach`, the test ``follow``'s
+online tracks use too, :mod:`rlstm_utils.surveillance.tracks`), or starts a new
+track. A table of exact positions and times gets the fixed ``max_speed_ms``; a
+live track's limit also follows its own or reported speed (a manned aircraft is
+not a spike), allowing for a receiver feed's quantisation and receive-time jitter.
+The largest track is the trajectory; every other track is
 dropped (one report: ``spike``; more: ``spoof``) unless it is separated from
 everything kept by a silence longer than ``max_gap_s`` *and* holds at least
 ``spoof_fraction`` of the largest track's reports -- then it is a genuine
@@ -143,11 +143,11 @@ FASTEST_MS = 350.0           # the own speed counted at most (airliners with a t
                              # can widen a track's limit to 525 m/s, not without bound
 
 
-def speed_limit(cfg: CleaningConfig, own_speed=0.0):
-    """A track's horizontal speed limit: ``max_speed_ms``, or ``SPEED_MARGIN`` x its own speed (at most
+def speed_limit(cfg: CleaningConfig, own_speed: float = 0.0) -> float:
+    """A live track's horizontal speed limit: ``max_speed_ms``, or ``SPEED_MARGIN`` x its own speed (at most
     ``FASTEST_MS``) if faster."""
-    own = np.minimum(np.nan_to_num(np.asarray(own_speed, float)), FASTEST_MS)
-    return np.maximum(cfg.max_speed_ms, SPEED_MARGIN * own)
+    own = own_speed if own_speed == own_speed else 0.0          # NaN: no speed known
+    return max(cfg.max_speed_ms, SPEED_MARGIN * min(own, FASTEST_MS))
 
 
 def within_reach(dist_h, dz, dt, max_speed, max_vrate, quantised: bool = False):
@@ -157,8 +157,7 @@ def within_reach(dist_h, dz, dt, max_speed, max_vrate, quantised: bool = False):
     exact positions and times (the datasets, a user's file) gets none. NaN: no."""
     q_h, q_v, jitter = (POSITION_QUANTUM_M, ALTITUDE_QUANTUM_M, TIME_JITTER_S) if quantised else (0.0, 0.0, 0.0)
     span = dt + jitter
-    with np.errstate(invalid="ignore"):
-        return (dt > 0) & (dist_h - q_h <= max_speed * span) & (np.abs(dz) - q_v <= max_vrate * span)
+    return (dt > 0) & (dist_h - q_h <= max_speed * span) & (abs(dz) - q_v <= max_vrate * span)
 
 
 def _reachable(e, n, u, t, last, i, cfg):

@@ -233,11 +233,8 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
     key = {"predictor": predict.describe(predictor), "level": SPREAD_LEVEL, "seed": int(seed),
            "trajectories": int(n_trajectories)}
     if path is not None and path.exists():
-        try:
-            saved = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DataError(f"not a spread file ({exc}); delete it to recalibrate", file=path) from None
-        if isinstance(saved, dict) and saved.get("calibrated_for") == key:
+        saved = _read_radii(path)                     # a spread is a Radius of factors: the same file form
+        if saved.get("calibrated_for") == key:
             return Spread.from_dict(saved)
     t0 = time.perf_counter()
     spread = calibrate_spread(predictor, calibration_data(n_trajectories, seed), CAL_LAGS, SPREAD_LEVEL)
@@ -250,7 +247,7 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
 
 def spread_file(path: Path | None, name: str) -> Path | None:
     """Where ``name``'s spread is cached beside the error-radii file ``path``."""
-    return None if path is None else path.with_name(f"{path.stem}_spread_{name}{path.suffix}")
+    return learned_calibration(path, f"spread_{name}")
 
 
 def build_service(args, alerts_out=None, learned=None) -> Service:

@@ -67,8 +67,8 @@ class AlertFile:
 
     def write_record(self, record: dict) -> None:
         data = encode(record)
-        regular = stat.S_ISREG(os.fstat(self.fd).st_mode)
-        start = os.fstat(self.fd).st_size if regular else 0
+        st = os.fstat(self.fd)
+        regular, start = stat.S_ISREG(st.st_mode), st.st_size
         try:
             while data:                          # one write on a regular file; a pipe may take it in parts
                 n = os.write(self.fd, data)
