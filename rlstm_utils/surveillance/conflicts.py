@@ -206,6 +206,8 @@ class AlertBook:
 
     def _emit(self, alert: dict, state: str, t: float, reason: str | None = None) -> dict:
         rec = {"t": iso(t), **{k: alert.get(k) for k in CARRIED}, "state": state, "id": alert["id"], "schema": SCHEMA}
+        if rec["probability"] is not None:       # compared unrounded (as the probe keeps pairs), written to 0.001
+            rec["probability"] = round(rec["probability"], 3)
         if reason is not None:
             rec["reason"] = reason
         if self.out is not None:

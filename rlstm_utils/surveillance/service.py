@@ -297,7 +297,7 @@ class Service:
             ttc = np.round(res["t_in"][hit] + now - t_rep, 1).tolist()
             h, v = np.round(res["h_cpa"][hit], 1).tolist(), np.round(res["v_cpa"][hit], 1).tolist()
             hexes, names = tr.hex_of, self.names
-            probs = np.round(prob["probability"][hit], 3).tolist() if by_probability else [None] * len(hit)
+            probs = prob["probability"][hit].tolist() if by_probability else [None] * len(hit)   # rounded when written
             found = [{"a": hexes[si], "b": hexes[sj], "t": tk, "sub_airspace": ck, "time_to_conflict_s": xk,
                       "predicted_horizontal_m": hk, "predicted_vertical_m": vk,
                       "predictor": names[ni] if ni == nj else f"{names[ni]}+{names[nj]}", "probability": pk}

@@ -1,0 +1,136 @@
+"""Operating points of the probability probe: one run of the service, every alert threshold replayed.
+
+The probability probe's alerts depend on the thresholds only through the alert book: the probe
+computes each pair's conflict probability whatever the thresholds, keeps the pairs at
+``min(p_clear, p_alert)`` or more, and :class:`.conflicts.AlertBook` opens an alert at ``p_alert``
+and keeps it while the pair stays at ``p_clear`` or more (hysteresis). So a run with both
+thresholds at a floor ``p`` and a :class:`Recorder` in place of the alert book holds everything
+that any run with thresholds at or above ``p`` would see; :func:`replay` feeds that record to a
+fresh alert book with other thresholds and returns, record for record, the alerts that run would
+have written (``tests/test_encounter_model.py`` checks it against a real run). A threshold sweep
+then costs one run of the service instead of one per threshold.
+
+:func:`sweep` scores each threshold's alerts with the open-loop classes of :mod:`.alert_classes`;
+:func:`choose` picks an operating point on *validation* encounters only.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from . import alert_classes
+from .conflicts import AlertBook, AlertConfig
+
+P_FLOOR = 0.001                      # the recording run's thresholds: every threshold swept is at or above it
+P_GRID = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)
+HYSTERESIS = 4.0                     # p_clear = p_alert / 4, as follow's defaults (0.02 and 0.005)
+
+
+class Recorder(AlertBook):
+    """An alert book that also keeps every call it gets: ``(now, found)`` of each probe, the tracks
+    dropped, the final close. Only what an alert record needs is kept of each conflict."""
+
+    KEEP = ("a", "b", "t", "probability")
+
+    def __init__(self, config: AlertConfig | None = None):
+        super().__init__(config)
+        self.events: list = []
+
+    def observe(self, now, found):
+        self.events.append(("observe", now, [{k: c.get(k) for k in self.KEEP} for c in found]))
+        return super().observe(now, found)
+
+    def drop(self, idents, now):
+        self.events.append(("drop", now, list(idents)))
+        return super().drop(idents, now)
+
+    def close_all(self, now, *reason):
+        self.events.append(("close_all", now, list(reason)))
+        return super().close_all(now, *reason)
+
+
+def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, probe: str = "probability",
+           level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR) -> tuple[list, list, dict]:
+    """Run ``follow --replay sbs_path --predictor predictor`` in process (``learned`` plugged in as
+    :func:`.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
+    :class:`Recorder` as its alert book: (its events, its alert records, its summary). The probability
+    probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep."""
+    from . import cli, feed
+
+    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--probe", probe, "--level", str(level),
+            "--p-alert", str(p_alert), "--p-clear", str(p_clear), "--status-every", "0"]
+    if calibration is not None:
+        argv += ["--calibration", str(calibration)]
+    args = cli.parser().parse_args(argv)
+    service = cli.build_service(args, None, learned)
+    service.alerts = book = Recorder(service.alerts.config)
+    summary = service.run(feed.replay(args.replay, None, service.skipped))
+    return book.events, list(book.written), summary
+
+
+def replay(events, p_alert: float, p_clear: float | None = None, config: AlertConfig | None = None) -> list[dict]:
+    """The alert records a run with thresholds ``p_alert`` / ``p_clear`` (default ``p_alert / 4``) would have
+    written, from a :class:`Recorder`'s ``events`` recorded at thresholds no higher than them."""
+    p_clear = p_alert / HYSTERESIS if p_clear is None else p_clear
+    cfg = config or AlertConfig()
+    book = AlertBook(AlertConfig(min_h_m=cfg.min_h_m, min_v_m=cfg.min_v_m, update_s=cfg.update_s,
+                                 close_after_s=cfg.close_after_s, p_alert=p_alert, p_clear=p_clear),
+                     keep=10 ** 9)
+    floor = min(p_clear, p_alert)
+    for kind, now, payload in events:
+        if kind == "observe":
+            book.observe(now, [c for c in payload if c["probability"] is None or c["probability"] >= floor])
+        elif kind == "drop":
+            book.drop(payload, now)
+        else:
+            book.close_all(now, *payload)
+    return list(book.written)
+
+
+def table(records, truth: pd.DataFrame, t_req: float = 15.0) -> pd.DataFrame:
+    """:func:`.alert_classes.classify`, each encounter with its flight patterns (``pattern_a``, ``pattern_b``;
+    empty for an alert on a pair of two encounters)."""
+    out = alert_classes.classify(records, truth, t_req=t_req)
+    key = {tuple(sorted(p)): (a, b) for p, a, b in zip(zip(truth.a_hex, truth.b_hex), truth.pattern_a,
+                                                           truth.pattern_b)}
+    out["pattern_a"] = [key.get(p, ("", ""))[0] for p in out.pair]
+    out["pattern_b"] = [key.get(p, ("", ""))[1] for p in out.pair]
+    return out
+
+
+def scores(tables: pd.DataFrame, encounters: int) -> dict:
+    """The class counts of :func:`table` rows (:func:`.alert_classes.rates`) and two rates: ``failed_rate``,
+    missed + late + short per loss of separation, and ``incorrect_rate``, incorrect alerts per encounter."""
+    out = alert_classes.rates(tables)
+    out["encounters"] = encounters
+    out["failed"] = out["missed"] + out["late"] + out["short"]
+    out["failed_rate"] = out["failed"] / max(out["losses"], 1)
+    out["incorrect_rate"] = out["incorrect"] / max(encounters, 1)
+    return out
+
+
+def sweep(runs, grid=P_GRID, t_req: float = 15.0) -> pd.DataFrame:
+    """One row per alert threshold of ``grid`` (``p_clear = p_alert / 4``): :func:`scores` of the alerts
+    replayed from ``runs``, a list of (:class:`Recorder` events, truth table) -- several feeds pooled."""
+    n = sum(len(truth) for _, truth in runs)
+    rows = []
+    for p in grid:
+        tables = pd.concat([table(replay(events, p), truth, t_req) for events, truth in runs], ignore_index=True)
+        rows.append({"p_alert": p, "p_clear": p / HYSTERESIS, **scores(tables, n)})
+    return pd.DataFrame(rows)
+
+
+def choose(curve: pd.DataFrame, incorrect_rate: float | None = None) -> float:
+    """The operating threshold on a validation ``curve`` (:func:`sweep`): the one with the fewest failed
+    alerts (missed + late + short) among those with at most ``incorrect_rate`` incorrect alerts per
+    encounter (default: no limit), the higher threshold on a tie (fewer nuisance alerts)."""
+    ok = curve if incorrect_rate is None else curve[curve.incorrect_rate <= incorrect_rate + 1e-12]
+    if not len(ok):
+        ok = curve[curve.incorrect_rate == curve.incorrect_rate.min()]
+    best = ok[ok.failed == ok.failed.min()]
+    if incorrect_rate is None:                   # no limit: the fewest failures, then the fewest incorrect
+        best = best[best.incorrect == best.incorrect.min()]
+    return float(np.max(best.p_alert))
+
+
+__all__ = ["HYSTERESIS", "P_FLOOR", "P_GRID", "Recorder", "choose", "record", "replay", "scores", "sweep", "table"]

@@ -1,0 +1,114 @@
+"""The encounter model (patterns, placement, truth) and the threshold sweep's replay of the alert book."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from rlstm_utils.data import patterns
+from rlstm_utils.surveillance import encounter_model as em
+from rlstm_utils.surveillance import operating, sbs
+
+
+@pytest.fixture(scope="module")
+def drawn():
+    paths = {}
+    df, truth = em.draw(12, seed=7, paths=paths)
+    return df, truth, paths
+
+
+def test_seed_sets_are_disjoint():
+    sets = [set(v) for v in em.SEEDS.values()]
+    assert all(not (a & b) for i, a in enumerate(sets) for b in sets[i + 1:])
+
+
+@pytest.mark.parametrize("vehicle", sorted(patterns.FOR_VEHICLE))
+def test_each_pattern_flies_at_its_vehicle_speed(vehicle):
+    rng = np.random.default_rng(0)
+    for pattern in patterns.FOR_VEHICLE[vehicle]:
+        speed = patterns.speed_for(rng, vehicle, pattern)
+        ref = patterns.reference(rng, pattern, vehicle, speed, 120.0)
+        v = np.linalg.norm(np.diff(ref, axis=0), axis=1) / patterns.DT
+        assert ref.shape == (601, 3) and v.max() <= speed + 1e-6, pattern
+        if pattern != "hover":
+            assert v.mean() > 0.3 * speed, pattern          # it moves (hover holds for most of its time)
+    with pytest.raises(ValueError, match="hover"):
+        patterns.reference(rng, "hover", "fixed-wing", 20.0, 60.0)
+
+
+def test_the_autopilot_follows_its_references():
+    rng = np.random.default_rng(1)
+    refs = np.stack([patterns.reference(rng, p, "multirotor", 8.0, 100.0) for p in ("orbit", "survey", "hover")])
+    flown = patterns.fly(rng, refs, np.full(3, patterns.ACCEL["multirotor"]))
+    err = np.linalg.norm(flown - refs, axis=2)
+    assert err.mean() < 10 and err.max() < 60
+
+
+def _brute_force(ta, pa, tb, pb, min_h=50.0, min_v=15.0):
+    """Separation at every common 0.2 s instant, by a plain loop over one flight's instants."""
+    start = None
+    lost, severity = [], []
+    for k, t in enumerate(ta):
+        j = int(round((t - tb[0]) / patterns.DT))
+        if 0 <= j < len(tb) and abs(tb[j] - t) < 1e-6:
+            h = float(np.hypot(pa[k, 0] - pb[j, 0], pa[k, 1] - pb[j, 1]))
+            v = abs(float(pa[k, 2] - pb[j, 2]))
+            severity.append(max(h / min_h, v / min_v))
+            if h < min_h and v < min_v:
+                start = t if start is None else start
+                lost.append(t)
+    return start, (lost[-1] if lost else None), min(severity)
+
+
+def test_truth_matches_a_brute_force_separation_check(drawn):
+    _, truth, paths = drawn
+    for r in truth.itertuples():
+        start, end, severity = _brute_force(*paths[r.a], *paths[r.b])
+        assert r.los == (start is not None)
+        if r.los:
+            assert r.los_start == pytest.approx(start) and r.los_end == pytest.approx(end)
+        assert max(r.h_cpa_m / 50, r.v_cpa_m / 15) == pytest.approx(severity)
+
+
+def test_conflicts_lose_separation_and_neighbours_stay_far(drawn):
+    _, truth, _ = drawn
+    assert set(truth.planned) >= {"conflict", "near", "neighbours"}
+    assert truth.query("planned == 'conflict'").los.all()
+    far = truth.query("planned == 'neighbours'")
+    assert ((far.h_cpa_m > 250) | (far.v_cpa_m > 75)).all()       # never within 5x the minima
+
+
+def test_every_flight_broadcasts_at_its_own_rate(drawn):
+    df, truth, _ = drawn
+    assert df.interval_s.between(1, 5).all() and df.interval_s.nunique() > 10
+    assert set(df.encounter) == set(truth.encounter) and df.traj_id.nunique() == 2 * len(truth)
+    assert em.draw(3, seed=7)[1].equals(em.draw(3, seed=7)[1])
+    assert not em.draw(3, seed=8)[1].miss_h_m.equals(em.draw(3, seed=7)[1].miss_h_m)
+
+
+def test_sites_too_close_are_refused():
+    with pytest.raises(RuntimeError, match="too close"):
+        em.draw(4, seed=1, model=em.EncounterModel(spacing_m=300.0, per_wave=4))
+
+
+def test_replayed_thresholds_write_what_a_run_at_them_writes(drawn, tmp_path):
+    df, truth, _ = drawn
+    path = tmp_path / "enc.sbs"
+    sbs.write_sbs(df, path)
+    cal = tmp_path / "radius_cv.json"
+    events, _, _ = operating.record(path, "cv", calibration=cal)
+    keys = ("t", "a", "b", "state", "id", "reason")
+    for p_alert, p_clear in ((0.3, 0.01),):        # p_clear: a probability rounded to it is not at it
+        _, direct, _ = operating.record(path, "cv", calibration=cal, p_alert=p_alert, p_clear=p_clear)
+        replayed = operating.replay(events, p_alert, p_clear)
+        assert [tuple(r.get(k) for k in keys) for r in replayed] == [tuple(r.get(k) for k in keys) for r in direct]
+        assert direct                                              # the comparison is of something
+    curve = operating.sweep([(events, truth)], grid=(0.001, 0.05, 0.5))
+    assert curve.losses.iloc[0] == truth.los.sum()
+    assert (np.diff(curve.incorrect) <= 0).all()                   # a higher threshold: no more nuisance
+
+
+def test_choose_takes_the_fewest_failures_within_the_nuisance_budget():
+    curve = pd.DataFrame({"p_alert": [0.01, 0.02, 0.05, 0.1], "failed": [1, 2, 2, 5], "incorrect": [9, 4, 3, 0],
+                          "incorrect_rate": [0.09, 0.04, 0.03, 0.0]})
+    assert operating.choose(curve, incorrect_rate=0.04) == 0.05       # 2 failed either way: the higher one
+    assert operating.choose(curve, incorrect_rate=0.0) == 0.1
+    assert operating.choose(curve) == 0.01
