@@ -1,0 +1,50 @@
+"""Prediction error and the coverage of the probe's spreads, per look-ahead and per flight pattern.
+
+For every window the service would show a predictor (:func:`.predict.window_errors`) on flights
+with known true positions, the error at each look-ahead ``tau``; with a calibrated
+:class:`.uncertainty.Spread`, whether the true position lies inside the track's own region at the
+spread's level -- horizontally (the error within the factor times the track's scale) and
+vertically apart. A spread that covers 90 % overall by over-covering straight flight and
+under-covering turns shows here as cells far from 90 %. Cells with fewer than ``MIN_POINTS``
+windows are reported with their count but no coverage.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .uncertainty import Spread, scores_at
+
+MIN_POINTS = 500
+LAGS = (10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0)
+
+
+def by_pattern(predictor, df: pd.DataFrame, lags=LAGS, spread: Spread | None = None, by: str = "mission",
+               min_points: int = MIN_POINTS) -> pd.DataFrame:
+    """One row per value of ``df[by]`` (and ``"all"``) and look-ahead: ``n``, mean 3D error, median and p90
+    horizontal error, mean vertical error, and (with ``spread``) ``coverage_h``, ``coverage_v``."""
+    lags = np.asarray(lags, float)
+    rows = []
+    parts = {str(k): g for k, g in df.groupby(by, sort=True)}
+    scored = {k: scores_at(predictor, g, lags) for k, g in parts.items()}
+    scored["all"] = tuple(np.concatenate(p) for p in zip(*scored.values()))
+    for key, (eh, ev, sh, sv) in scored.items():
+        for j, lag in enumerate(lags):
+            ok = np.isfinite(eh[:, j]) & np.isfinite(ev[:, j])
+            h, v = eh[ok, j], ev[ok, j]
+            row = {by: key, "lag_s": float(lag), "n": int(ok.sum()), "predictor": predictor.name,
+                   "mean_3d_m": float(np.mean(np.hypot(h, v))) if ok.any() else np.nan,
+                   "median_h_m": float(np.median(h)) if ok.any() else np.nan,
+                   "p90_h_m": float(np.percentile(h, 90)) if ok.any() else np.nan,
+                   "mean_v_m": float(np.mean(v)) if ok.any() else np.nan}
+            if spread is not None:
+                ch, cv = spread.factor(lag)
+                enough = ok.sum() >= min_points
+                row["coverage_h"] = float(np.mean(h <= ch * sh[ok, j])) if enough else np.nan
+                row["coverage_v"] = float(np.mean(v <= cv * sv[ok, j])) if enough else np.nan
+                row["level"] = spread.level
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+__all__ = ["LAGS", "MIN_POINTS", "by_pattern"]

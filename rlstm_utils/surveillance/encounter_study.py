@@ -1,0 +1,130 @@
+"""Detectors judged on pattern encounters as open-loop alerting evaluations judge them (chapter 8 and
+``benchmarks/encounters.py``).
+
+1. :func:`feeds` draws each set's encounters (:mod:`.encounter_model`, validation and test seeds apart)
+   and writes them as SBS;
+2. :func:`run` runs ``follow``'s service once per detector and feed: the probability probe recording at
+   the lowest threshold (:func:`.operating.record`), the radius probe as it is;
+3. :func:`evaluate` sweeps the thresholds on the validation encounters, chooses each detector's
+   operating point there -- the Kalman filter's at the fewest failed (missed + late + short) plus
+   incorrect alerts, every other detector's at the fewest failed alerts with no more incorrect alerts per
+   encounter than the Kalman filter's point -- and reports the test encounters at those points only:
+   classes at 15 s and 25 s of required warning, per flight pattern, warning times, trade-off curves.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from . import encounter_model, operating, sbs
+
+MOTION = ("cv", "kf", "imm")                  # motion models with the probability probe
+RADIUS = (("kf bare minima", 0.0), ("kf radius 0.9", 0.9))
+PATTERNS = ("transit", "survey", "orbit", "inspection", "delivery", "hover")
+T_REQ = (15.0, 25.0)
+PROFILES = {
+    "paper": dict(per_seed=100, motion=MOTION, learned=True, radius=True),
+    "quick": dict(per_seed=6, motion=("cv", "kf"), learned=False, radius=False),
+}
+
+
+def settings(profile: str) -> dict:
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
+    return dict(PROFILES[profile])
+
+
+def feeds(name: str, per_seed: int, folder: Path, paths: dict | None = None) -> list[tuple[Path, pd.DataFrame]]:
+    """Set ``name`` (``validation`` or ``test``): per seed, its SBS file in ``folder`` and its truth table."""
+    out = []
+    for seed in encounter_model.SEEDS[name]:
+        df, truth = encounter_model.draw(per_seed, seed, paths=paths)
+        path = Path(folder) / f"{name}_{seed}.sbs"
+        sbs.write_sbs(df, path)
+        out.append((path, truth))
+    return out
+
+
+def detectors(motion=MOTION, learned=None, radius: bool = True):
+    """(label, keyword arguments of :func:`.operating.record`) of each detector."""
+    for m in motion:
+        yield m, dict(predictor=m)
+    if learned is not None:
+        yield learned.name, dict(predictor="cv", learned=learned)
+    for label, level in RADIUS if radius else ():
+        yield label, dict(predictor="kf", probe="radius", level=level)
+
+
+def run(sets: dict, dets, folder: Path, log=print) -> tuple[dict, pd.DataFrame]:
+    """``(set, label) -> [(events or records, truth) per feed]`` and each run's wall time."""
+    out, times = {}, []
+    for name, fs in sets.items():
+        for label, kw in dets:
+            runs = []
+            for path, truth in fs:
+                t0 = time.perf_counter()
+                events, records, summary = operating.record(path, calibration=Path(folder) / f"radius_{label}.json",
+                                                            **kw)
+                times.append({"set": name, "detector": label, "feed": path.name, "reports": summary["reports"],
+                              "wall_s": round(time.perf_counter() - t0, 2)})
+                runs.append((events if kw.get("probe", "probability") == "probability" else records, truth))
+                if log is not None:
+                    log(f"  {name} {label} {path.name}: {times[-1]['wall_s']:.0f} s")
+            out[name, label] = runs
+    return out, pd.DataFrame(times)
+
+
+def tables(runs, p: float | None, t_req: float = 15.0) -> pd.DataFrame:
+    """The encounters of ``runs`` classified (:func:`.operating.table`) at threshold ``p`` (None: the
+    radius probe's own records)."""
+    return pd.concat([operating.table(operating.replay(ev, p) if p is not None else ev, tr, t_req)
+                      for ev, tr in runs], ignore_index=True)
+
+
+def per_pattern(table: pd.DataFrame, truths) -> pd.DataFrame:
+    """:func:`.operating.scores` of the encounters in which one of the UAVs flies each pattern."""
+    enc = pd.concat(truths)
+    rows = []
+    for pat in PATTERNS:
+        m = (table.pattern_a == pat) | (table.pattern_b == pat)
+        n = int(((enc.pattern_a == pat) | (enc.pattern_b == pat)).sum())
+        rows.append({"pattern": pat, **operating.scores(table[m], n)})
+    return pd.DataFrame(rows)
+
+
+def evaluate(runs: dict, labels) -> dict:
+    """Curves on both sets, operating points chosen on validation, the test encounters at those points:
+    a dict of ``curves``, ``chosen`` (label -> threshold), ``budget`` (the Kalman filter's incorrect
+    alerts per validation encounter), ``points``, ``patterns`` and ``warnings`` (tables)."""
+    probability = [lb for lb in labels if lb not in dict(RADIUS)]
+    curves = pd.concat([operating.sweep(runs[name, lb], t_req=t).assign(set=name, detector=lb, t_req_s=t)
+                        for name in ("validation", "test") for lb in probability for t in T_REQ], ignore_index=True)
+    val = curves[(curves.set == "validation") & (curves.t_req_s == 15.0)]
+    kf = val[val.detector == "kf"]
+    cost = kf.failed + kf.incorrect
+    kf_p = float(kf[cost == cost.min()].p_alert.max())
+    budget = float(kf[kf.p_alert == kf_p].incorrect_rate.iloc[0])
+    chosen = {lb: kf_p if lb == "kf" else operating.choose(val[val.detector == lb], budget) for lb in probability}
+    rows, pats, warns = [], [], []
+    for lb in labels:
+        test = runs["test", lb]
+        n = sum(len(tr) for _, tr in test)
+        for t in T_REQ:
+            tab = tables(test, chosen.get(lb), t)
+            steady = (tab.planned == "neighbours") & (tab.jitter > 0)
+            rows.append({"detector": lb, "p_alert": chosen.get(lb), "t_req_s": t, **operating.scores(tab, n),
+                         "neighbour_alerts": int(steady.sum())})
+            if t == T_REQ[0]:
+                pats.append(per_pattern(tab, [tr for _, tr in test]).assign(detector=lb))
+                warns.append(pd.DataFrame({"detector": lb, "warning_s": tab[tab.los].warning_s.to_numpy()}))
+    points = pd.DataFrame(rows)
+    kf_failed = points.query("detector == 'kf' and t_req_s == 15").failed.iloc[0]
+    points["failed_vs_kf"] = points.failed / max(kf_failed, 1)
+    return dict(curves=curves, chosen=chosen, budget=budget, points=points, patterns=pd.concat(pats, ignore_index=True),
+                warnings=pd.concat(warns, ignore_index=True))
+
+
+__all__ = ["MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "feeds", "per_pattern", "run",
+           "settings", "tables"]
