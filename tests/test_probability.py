@@ -132,3 +132,25 @@ def test_the_old_default_radius_alerts_every_neighbouring_pair(parallel, tmp_pat
                  "--calibration", str(parallel["root"] / "r9.json")]) == 0
     pairs = {tuple(sorted((a["a"], a["b"]))) for a in map(json.loads, out.read_text().splitlines())}
     assert len(pairs) >= 9
+
+
+def test_a_spread_is_calibrated_once_and_then_read_from_the_users_cache(monkeypatch, tmp_path, caplog):
+    from rlstm_utils.surveillance import cli, uncertainty
+
+    calls = []
+
+    def fake(predictor, df, lags, level):
+        calls.append(predictor.name)
+        return uncertainty.Spread(tuple(lags), (2.0,) * len(lags), (3.0,) * len(lags), level, predictor.name)
+
+    monkeypatch.setenv("RLSTM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(cli, "calibrate_spread", fake)
+    monkeypatch.setattr(cli, "calibration_data", lambda n, seed: None)
+    kf = predict.motion("kf")
+    first, second = cli.spread_for(kf), cli.spread_for(kf)
+    assert calls == ["kf"] and first == second
+    (cached,) = (tmp_path / "cache").rglob("spread_kf_*.json")
+    cli.spread_for(predict.motion("kf", q_h=0.5))                   # other settings: another file
+    assert calls == ["kf", "kf"]
+    cached.write_text("{not json")                                  # a broken cache file: recalibrated, said
+    assert cli.spread_for(kf) == first and len(calls) == 3 and "broken calibration cache" in caplog.text

@@ -1,8 +1,8 @@
 """The chapters the report runs, in order, and the parameters it sets in every one."""
 
 NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond",
-             "07_surveillance")
-ONCE = {"07_surveillance": "uav-sim"}     # chapters that do not depend on the dataset: run with this one only
+             "07_surveillance", "08_alerts")
+ONCE = {"07_surveillance": "uav-sim", "08_alerts": "uav-sim"}     # chapters that do not depend on the dataset: run with this one only
 RUN_PARAMETERS = ("dataset", "profile", "reports_root", "data_root")   # the report sets these for every notebook
 
 

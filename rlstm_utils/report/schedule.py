@@ -33,7 +33,8 @@ from ..core.errors import ReportError
 RESULT = "@result "
 WARM = ("warm", "")                # the default learned model of chapter 7 (report.warm_default_model)
 COST = {"01_data_cleaning": 20, "02_normalisation": 10, "03_baselines": 48, "04_rlstm": 60,
-        "05_error_analysis": 50, "06_beyond": 90, "07_surveillance": 110, "warm": 60}
+        "05_error_analysis": 50, "06_beyond": 90, "07_surveillance": 110, "08_alerts": 120,
+        "warm": 60}
 
 
 @dataclass

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import logging
 import signal
@@ -229,19 +230,37 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
                n_trajectories: int = SPREAD_TRAJECTORIES) -> Spread:
     """The probability probe's calibration of ``predictor`` (:func:`.uncertainty.calibrate_spread` on
     ``simulate(n_trajectories, seed)``): read from ``path`` when it holds one made for this predictor and
-    these flights, else calibrated (and written there)."""
+    these flights, else calibrated (and written there). Without ``path``, the user's cache
+    (:func:`.paths.cache_dir`) holds it, named by a digest of what it was calibrated for: the first
+    ``follow`` calibrates (5-25 s), later ones start at once."""
     key = {"predictor": predict.describe(predictor), "level": SPREAD_LEVEL, "seed": int(seed),
            "trajectories": int(n_trajectories)}
-    if path is not None and path.exists():
-        saved = _read_radii(path)                     # a spread is a Radius of factors: the same file form
+    cached = path is None
+    if cached:
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        path = paths.cache_dir() / "calibration" / f"spread_{predictor.name}_{digest}.json"
+    if path.exists():
+        try:
+            saved = _read_radii(path)                 # a spread is a Radius of factors: the same file form
+        except (ConfigError, DataError) as exc:
+            if not cached:
+                raise
+            log.warning("ignoring a broken calibration cache %s (%s)", path, exc)
+            saved = {}
         if saved.get("calibrated_for") == key:
             return Spread.from_dict(saved)
     t0 = time.perf_counter()
     spread = calibrate_spread(predictor, calibration_data(n_trajectories, seed), CAL_LAGS, SPREAD_LEVEL)
     log.info("calibrated %s's spread on uav-sim seed %d in %.1f s: factors %s at %s s", predictor.name, seed,
              time.perf_counter() - t0, [round(c, 1) for c in spread.horizontal], spread.lags)
-    if path is not None:
+    try:
+        if cached:
+            path.parent.mkdir(parents=True, exist_ok=True)
         _write_calibration(path, {**spread.to_dict(), "calibrated_for": key})
+    except (OSError, OutputError) as exc:
+        if not cached:
+            raise
+        log.warning("the calibration cache %s cannot be written (%s): the next run calibrates again", path, exc)
     return spread
 
 

@@ -18,12 +18,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import encounter_model, operating, sbs
+from . import alert_classes, encounter_model, operating, sbs
 
 MOTION = ("cv", "kf", "imm")                  # motion models with the probability probe
 RADIUS = (("kf bare minima", 0.0), ("kf radius 0.9", 0.9))
 PATTERNS = ("transit", "survey", "orbit", "inspection", "delivery", "hover")
 T_REQ = (15.0, 25.0)
+CLASSES = ("correct", "short", "late", "missed", "incorrect")
 PROFILES = {
     "paper": dict(per_seed=100, motion=MOTION, learned=True, radius=True),
     "quick": dict(per_seed=6, motion=("cv", "kf"), learned=False, radius=False),
@@ -58,15 +59,17 @@ def detectors(motion=MOTION, learned=None, radius: bool = True):
 
 
 def run(sets: dict, dets, folder: Path, log=print) -> tuple[dict, pd.DataFrame]:
-    """``(set, label) -> [(events or records, truth) per feed]`` and each run's wall time."""
+    """``(set, label) -> [(events or records, truth) per feed]`` and each run's wall time; the radius probe's
+    radii are calibrated into ``folder``."""
     out, times = {}, []
     for name, fs in sets.items():
         for label, kw in dets:
             runs = []
             for path, truth in fs:
                 t0 = time.perf_counter()
-                events, records, summary = operating.record(path, calibration=Path(folder) / f"radius_{label}.json",
-                                                            **kw)
+                radius = kw.get("probe") == "radius"      # spreads come from the user's cache (cli.spread_for)
+                events, records, summary = operating.record(
+                    path, calibration=Path(folder) / f"radius_{label}.json" if radius else None, **kw)
                 times.append({"set": name, "detector": label, "feed": path.name, "reports": summary["reports"],
                               "wall_s": round(time.perf_counter() - t0, 2)})
                 runs.append((events if kw.get("probe", "probability") == "probability" else records, truth))
@@ -92,6 +95,23 @@ def per_pattern(table: pd.DataFrame, truths) -> pd.DataFrame:
         n = int(((enc.pattern_a == pat) | (enc.pattern_b == pat)).sum())
         rows.append({"pattern": pat, **operating.scores(table[m], n)})
     return pd.DataFrame(rows)
+
+
+def examples(runs, p: float | None, paths: dict, t_req: float = 15.0) -> list:
+    """One encounter of each class of :data:`CLASSES` (where the runs have one): (class, its truth row, its
+    alerts' (up, down) in feed seconds, the two true paths), for :func:`.encounter_plots.class_examples`."""
+    out = []
+    for cls in CLASSES:
+        for events, truth in runs:
+            records = operating.replay(events, p) if p is not None else events
+            tab = operating.table(records, truth, t_req)
+            hit = tab[(tab.cls == cls) & (tab.pattern_a != "")]
+            if len(hit):
+                pair = hit.pair.iloc[0]
+                row = truth[[tuple(sorted(x)) == pair for x in zip(truth.a_hex, truth.b_hex)]].iloc[0]
+                out.append((cls, row, alert_classes.intervals(records).get(pair, []), paths[row.a], paths[row.b]))
+                break
+    return out
 
 
 def evaluate(runs: dict, labels) -> dict:
@@ -126,5 +146,38 @@ def evaluate(runs: dict, labels) -> dict:
                 warnings=pd.concat(warns, ignore_index=True))
 
 
-__all__ = ["MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "feeds", "per_pattern", "run",
-           "settings", "tables"]
+def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0) -> str:
+    """The plain reading of the test encounters at the operating points (Markdown)."""
+    p = points[points.t_req_s == t_req].set_index("detector")
+    kf = p.loc["kf"]
+    chosen = p[p.p_alert.notna()]
+    fair = chosen[chosen.incorrect_rate <= kf.incorrect_rate + 1e-12]
+    best = fair.failed.idxmin()
+    gain = 1 - fair.failed.min() / max(kf.failed, 1)
+    lines = [f"* **{int(kf.encounters):,} test encounters, {int(kf.losses):,} losses of separation.** "
+             f"At its validation-chosen threshold ({kf.p_alert:g}) the Kalman filter with the probability probe "
+             f"fails {int(kf.failed)} of them at {t_req:g} s ({kf.failed_rate:.0%}: {int(kf.missed)} missed, "
+             f"{int(kf.late)} late, {int(kf.short)} short) with {int(kf.incorrect)} incorrect alerts "
+             f"({kf.incorrect_rate:.3f} per encounter; the validation budget was {budget:.3f})."]
+    if best == "kf" or gain <= 0:
+        lines.append("* **No detector beats the Kalman filter** at its rate of incorrect alerts on the test "
+                     "encounters.")
+    else:
+        lines.append(f"* **Fewest failures at no more incorrect alerts: {best}**, {int(fair.loc[best].failed)} failed "
+                     f"({gain:.0%} fewer than the Kalman filter; the goal is 30 % fewer"
+                     f"{'' if gain >= 0.3 else ', not reached'}).")
+    for det, r in chosen.iterrows():
+        if det != "kf" and r.incorrect_rate > kf.incorrect_rate + 1e-12:
+            lines.append(f"* {det} chose its threshold on validation within the budget, but on the test encounters "
+                         f"it raised {int(r.incorrect)} incorrect alerts (the Kalman filter {int(kf.incorrect)}).")
+    steady = int(p.neighbour_alerts.sum())
+    lines.append(f"* **Steady neighbours** (side by side 300-1000 m, or stacked 80-150 m): "
+                 f"{'none alerted' if steady == 0 else f'{steady} alerted, summed over the detectors'}.")
+    for label in (lb for lb, _ in RADIUS if lb in p.index):
+        r = p.loc[label]
+        lines.append(f"* {label}: {int(r.failed)} failed, {int(r.incorrect)} incorrect.")
+    return "\n".join(lines)
+
+
+__all__ = ["CLASSES", "MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "examples",
+           "feeds", "per_pattern", "run", "settings", "tables", "verdict"]
