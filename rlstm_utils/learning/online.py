@@ -50,12 +50,13 @@ class OnlineResult:
     copies: list | None = None
     resets: np.ndarray | None = None      # (n_copies,) guard resets per copy
     iterations: np.ndarray | None = None  # (n_copies,) Adam iterations spent per copy
+    losses: dict | None = None            # (r, j): (n_steps_j, iters) training loss of each iteration (when recorded)
 
 
 def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = OnlineConfig(),
         record_before: bool = False, keep_final: bool = False, progress: bool = True,
         backend: str = "auto", traj_keys=None, threads: int | None = None,
-        partial: bool = False) -> OnlineResult:
+        partial: bool = False, record_losses: bool = False) -> OnlineResult:
     """RLSTM on every (repeat r, trajectory j) pair in lockstep.
 
     ``pretrained``: LSTM ensemble with one copy per repeat; ``trajectories``:
@@ -72,6 +73,8 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     normalised units of that window); ``stop_patience > 0`` runs the k iterations in chunks of that many
     and stops a copy once a chunk's mean loss is not ``stop_tol`` below its best chunk's. Each copy keeps
     its own Adam step count then, so it trains as it would alone. ``iterations`` counts what was spent.
+    ``record_losses``: keep the loss (eq. 12) of every training iteration, before its update, in ``losses``
+    (NaN for iterations a copy did not run); the numbers are the same with or without it.
     """
     backend = resolve_backend(backend)
     R, J = pretrained.n_copies, len(trajectories)
@@ -107,6 +110,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
     adaptive = cfg.stop_patience > 0 or cfg.skip_radius > 0
     copy_steps = np.zeros(len(copies), np.int64)      # Adam steps per copy (adaptive: they differ)
     step_fn = fast.loss_and_grad if backend == "torch" else fast.autograd_loss_and_grad
+    loss_log = {c: [] for c in copies} if record_losses else None
     for t in tqdm(steps, desc="RLSTM online", disable=not progress, mininterval=10.0, file=sys.stdout):
         done = last_t[traj[alive].numpy()] < t
         if done.any():                         # trajectories that ended leave the ensemble
@@ -128,6 +132,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         n_windows = t - span + 1
         u = np.stack([rngs[c].random(cfg.iters) for c in alive], 1)  # (iters, E)
         starts = np.floor(u * n_windows).astype(np.int64)
+        step_losses = np.full((cfg.iters, len(alive)), np.nan, np.float32)
         if adaptive:
             if not cfg.carry:
                 copy_steps[alive] = 0
@@ -138,12 +143,12 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
                 train = np.linalg.norm(prev - seen, axis=1) > cfg.skip_radius
             spent[alive] += _adaptive_step(model, opt, copy_steps, alive, train, flat_data, windows_t, starts,
                                            wid, span, cfg, backend, threads, step_fn, resets,
-                                           init.flat[torch.as_tensor(alive)])
+                                           init.flat[torch.as_tensor(alive)], step_losses)
         elif backend == "native" and cfg.clip <= 0:          # the paper's loop, unguarded
-            native.train(model, opt, flat_data, (starts + wid) * span, threads)
+            step_losses = native.train(model, opt, flat_data, (starts + wid) * span, threads)
         elif backend == "native":
             bad = np.zeros(len(alive), np.int32)
-            losses = native.train(model, opt, flat_data, (starts + wid) * span, threads, cfg.clip, bad)
+            losses = step_losses = native.train(model, opt, flat_data, (starts + wid) * span, threads, cfg.clip, bad)
             resets[alive] += _reset_broken(model, opt, init.flat[torch.as_tensor(alive)], bad > 0, losses)
         else:
             ids = torch.as_tensor(starts + wid)
@@ -151,6 +156,7 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             for i in range(cfg.iters):
                 win = windows_t[ids[i]].unsqueeze(1)
                 loss = step_fn(model, win[:, :, :cfg.window], win[:, :, cfg.window:])
+                step_losses[i] = loss.numpy()
                 if cfg.clip > 0:
                     fast.guarded_step(opt, loss, cfg.clip, bad_t)
                     worst = torch.maximum(worst, torch.nan_to_num(loss, nan=0.0))
@@ -166,6 +172,8 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
         active.append(len(alive))
         for k, c in enumerate(alive):
             preds[copies[c]].append(y[k])
+            if record_losses:
+                loss_log[copies[c]].append(step_losses[:, k])
             if record_before:
                 before[copies[c]].append(y0[k])
     out_final = None
@@ -176,14 +184,16 @@ def run(pretrained: models.Ensemble, trajectories, seeds, cfg: OnlineConfig = On
             out_final.flat.copy_(final)
     stack = lambda d: {c: np.array(v) for c, v in d.items()}  # noqa: E731
     return OnlineResult(stack(preds), stack(before) if record_before else {}, steps,
-                        np.array(secs), np.array(active), out_final, copies, resets, spent)
+                        np.array(secs), np.array(active), out_final, copies, resets, spent,
+                        stack(loss_log) if record_losses else None)
 
 
 def _adaptive_step(model, opt, copy_steps, alive, train, flat_data, windows_t, starts, wid, span, cfg, backend,
-                   threads, step_fn, resets, init_flat) -> np.ndarray:
+                   threads, step_fn, resets, init_flat, record=None) -> np.ndarray:
     """One online step with early stopping: chunks of ``cfg.stop_patience`` iterations (all k at once when
     off) for the copies in ``train``, grouped by Adam step count so that each trains as it would alone.
-    Guards as in the fixed-k loop. Returns the iterations spent per member of ``alive``."""
+    Guards as in the fixed-k loop. Returns the iterations spent per member of ``alive``; ``record``
+    (iters, E), when given, receives the losses of the iterations run."""
     E = len(alive)
     chunk = cfg.stop_patience if cfg.stop_patience > 0 else cfg.iters
     best = np.full(E, np.inf)
@@ -218,6 +228,8 @@ def _adaptive_step(model, opt, copy_steps, alive, train, flat_data, windows_t, s
                 model.flat[ti] = sub.flat.detach()
                 opt.m[ti], opt.v[ti] = sub_opt.m, sub_opt.v
         copy_steps[alive[idx_all]] += n
+        if record is not None:
+            record[s0:s0 + n, idx_all] = losses[:, idx_all]
         spent[idx_all] += n
         worst[0, idx_all] = np.maximum(worst[0, idx_all], np.nan_to_num(losses[:, idx_all], nan=0.0).max(0))
         if cfg.stop_patience > 0:
