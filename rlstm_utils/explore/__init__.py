@@ -43,3 +43,10 @@ def frames(**kw):
     from .globe import explore
 
     return explore(**kw)
+
+
+def show(fig):
+    """A plotly figure as an interactive figure of the report (:func:`.display.show`)."""
+    from .display import show
+
+    return show(fig)

@@ -69,8 +69,8 @@ class Shown:
         self.box, self.figure, self.model = box, still_figure, model
 
     def _repr_mimebundle_(self, include=None, exclude=None):
-        bundle = {"text/html": still_html(self.figure),
-                  "text/plain": f"{type(self.model).__name__ if self.model is not None else 'figure'} (interactive; a still here)"}
+        what = type(self.model).__name__ if self.model is not None else "figure"
+        bundle = {"text/html": still_html(self.figure), "text/plain": f"{what} (interactive; a still here)"}
         if self.box is not None:
             data = self.box._repr_mimebundle_()
             data = data[0] if isinstance(data, tuple) else data

@@ -36,8 +36,8 @@ from ..core.errors import ReportError
 from ..learning.checkpoints import git_commit
 from .chapters import NOTEBOOKS, ONCE, notebooks_for
 
-PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "traffic", "pyproj", "filterpy",
-            "papermill", "nbconvert", "rlstm-utils")
+PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "plotly", "ipywidgets", "traffic", "pyproj",
+            "filterpy", "papermill", "nbconvert", "rlstm-utils")
 
 
 def warm_default_model() -> float:
@@ -117,6 +117,8 @@ def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, n
 
 
 MATHJAX = Path(__file__).with_name("static") / "mathjax-tex-svg.js"
+PLOTLY_JS = "plotly.min.js"            # copied from the plotly package into the report's static/ folder
+PLOT_DIV = 'class="plotly-graph-div"'  # an interactive figure (rlstm_utils.explore.display)
 MATHJAX_CONFIG = ("<script>window.MathJax = {tex: {inlineMath: [['$', '$'], ['\\\\(', '\\\\)']], "
                   "displayMath: [['$$', '$$'], ['\\\\[', '\\\\]']], processEscapes: true}};</script>")
 
@@ -149,11 +151,13 @@ def tidy_outputs(nb, stderr: bool = True):
     """The executed notebook as a reader should see it, for the HTML export (the ``.ipynb`` keeps
     everything): without progress bars (tqdm writes them to stdout or stderr, or as a widget),
     without outputs left empty (a bar's final newline, a display with no data) and, with
-    ``stderr=False``, without any stderr stream. Consecutive streams are merged, so one
-    ``print`` after a bar is one block. Returns a new notebook; ``nb`` is left as it is."""
+    ``stderr=False``, without any stderr stream; an interactive widget (:mod:`rlstm_utils.explore`) shows
+    its still, and the widget state, which needs a kernel, is dropped. Consecutive streams are merged, so
+    one ``print`` after a bar is one block. Returns a new notebook; ``nb`` is left as it is."""
     import copy
 
     nb = copy.deepcopy(nb)
+    nb.metadata.pop("widgets", None)           # widget state: nbconvert would load its manager from a CDN
     for cell in nb.cells:
         if cell.cell_type != "code":
             continue
@@ -173,6 +177,8 @@ def tidy_outputs(nb, stderr: bool = True):
                 plain = "".join(plain) if isinstance(plain, list) else plain
                 if WIDGET in data and _is_bar(plain):
                     continue                                   # tqdm.auto's widget bar
+                if WIDGET in data and "text/html" in data:
+                    del data[WIDGET]                           # an explore widget: its still (no CDN)
                 if not any(v for k, v in data.items() if k != "text/plain") and not plain.strip():
                     continue                                   # nothing to show
             outputs.append(out)
@@ -212,8 +218,10 @@ def describe_images(html: str) -> str:
     return str(soup) if changed else html
 
 
-def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
-    """HTML with and without code; equations typeset by the bundled MathJax (works offline).
+def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js",
+             plotly_url: str = f"../static/{PLOTLY_JS}"):
+    """HTML with and without code; equations typeset by the bundled MathJax, interactive figures drawn by
+    the report's copy of plotly.js (loaded only by a page that has one; both work offline).
     Both leave out progress bars and empty outputs (:func:`tidy_outputs`); the one without code,
     written for readers, leaves out stderr too."""
     import nbformat
@@ -229,7 +237,22 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js"):
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/
+        if PLOT_DIV in body:
+            body = body.replace("</head>", f'<script src="{plotly_url}"></script>\n</head>', 1)
         nb_path.with_suffix(suffix).write_text(body)
+
+
+def copy_plotly(folder: Path) -> Path:
+    """The plotly package's plotly.js into ``folder`` (once per report: every page shares it)."""
+    try:
+        import plotly
+    except ImportError:
+        raise ReportError("plotly is not installed: pip install -r requirements.txt") from None
+    src = Path(plotly.__file__).with_name("package_data") / PLOTLY_JS
+    target = Path(folder) / PLOTLY_JS
+    if not target.exists() or target.stat().st_size != src.stat().st_size:
+        shutil.copy(src, target)
+    return target
 
 
 def versions() -> dict:
@@ -264,6 +287,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     started = time.perf_counter()
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
+    copy_plotly(out / "static")
     runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters, previous)
     total = time.perf_counter() - started
     manifest = dict(
