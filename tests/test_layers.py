@@ -5,9 +5,10 @@ import ast
 from rlstm_utils.core import paths
 
 PACKAGE = paths.PROJECT_ROOT / "rlstm_utils"
-# lowest first; the layers on one rank sit side by side and do not import each other
+# lowest first; the layers on one rank sit side by side and do not import each other; explore's replay
+# drives the surveillance service, so it sits on a rank of its own above them
 RANKS = (("core",), ("data",), ("learning",), ("predictors",), ("studies",), ("report", "surveillance", "scale"),
-         ("cli",))
+         ("explore",), ("cli",))
 RANK = {layer: i for i, layers in enumerate(RANKS) for layer in layers}
 TOP = {"__init__", "__main__"}            # the package's own two files
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from pathlib import Path
 
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
@@ -40,6 +41,9 @@ def still_html(fig) -> str:
 def figure_widget(fig):
     """``fig`` as a live plotly ``FigureWidget``, or None where the widget stack is missing (then only
     the still is shown)."""
+    # the widget imports nbformat, whose jsonschema builds rfc3987_syntax's grammar (~2 s) for "iri" formats
+    # no notebook uses; marked missing, jsonschema skips it (as rlstm_utils.report.build._quiet_imports does)
+    sys.modules.setdefault("rfc3987_syntax", None)
     try:
         import plotly.graph_objects as go
 
