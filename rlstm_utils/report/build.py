@@ -86,7 +86,8 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
         pm.execute_notebook(path, target, parameters=given,
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, kernel_name="python3",
                             extra_arguments=["--IPKernelApp.log_level=ERROR"],
-                            kernel_manager_class=WarmKernelManager)   # as usual without a zygote
+                            kernel_manager_class=WarmKernelManager,   # as usual without a zygote
+                            store_widget_state=False)   # an explore widget's state holds its JavaScript (MBs)
     except pm.PapermillExecutionError as exc:
         raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
                           f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
