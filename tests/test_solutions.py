@@ -20,6 +20,7 @@ SANITY = {
     "05_error_analysis": (r"best network / best motion model: ([\d.]+)x by mean", lambda v: float(v) > 0),
     "06_beyond": (r"without the report times x([\d.]+)", lambda v: math.isfinite(float(v)) and float(v) > 0),
     "07_surveillance": (r"same alerts \(time, pair, state\): (\w+)", lambda v: v == "True"),
+    "08_alerts": (r"replayed equals run: (\w+)", lambda v: v == "True"),
 }
 DATASET = {"01_data_cleaning": "adsb-real"}      # chapter 1's exercises are about recorded ADS-B
 

@@ -2,7 +2,8 @@
 
 NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm", "05_error_analysis", "06_beyond",
              "07_surveillance", "08_alerts")
-ONCE = {"07_surveillance": "uav-sim", "08_alerts": "uav-sim"}     # chapters that do not depend on the dataset: run with this one only
+# chapters that do not depend on the dataset: run with this one only
+ONCE = {"07_surveillance": "uav-sim", "08_alerts": "uav-sim"}
 RUN_PARAMETERS = ("dataset", "profile", "reports_root", "data_root")   # the report sets these for every notebook
 
 
