@@ -1,12 +1,23 @@
-"""``evaluate``: run every predictor on your own ADS-B CSV."""
+"""``evaluate``: run every predictor on your own ADS-B CSV.
+
+With ``--horizons`` it also scores the predictors that can predict at given times (``mix`` and the
+motion models) at those look-aheads (:mod:`rlstm_utils.studies.horizons`). Their error radii are
+calibrated here, on the simulated flights ``follow`` calibrates on (:func:`.surveillance.conflicts.calibrate`):
+the surveillance layer sits above ``studies``, so the command line joins the two.
+"""
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
+from ..core import validate
 from ..core.config import EvalConfig
 from ..core.errors import ConfigError
 from ..data import sources
 from ..predictors import registry
+
+log = logging.getLogger(__name__)
+AT_MODELS = ("mix", *registry.names(family="motion"))    # what --horizons scores: predictors of positions at times
 
 
 def add_parser(sub):
@@ -16,6 +27,10 @@ def add_parser(sub):
                         "('archive/*.parquet') of CSV/Parquet files, evaluated in partitions of whole flights")
     e.add_argument("--out", required=True, type=Path,
                    help="folder for predictions.csv, summary.csv, cleaning_log.csv")
+    e.add_argument("--horizons", default=None, metavar="SECONDS",
+                   help=f"also score mix and the motion models at these look-aheads, e.g. 10,30,60,120 (each > 0 and "
+                        f"<= {validate.MAX_EVAL_HORIZON_S:g} s): error and coverage of their error radii per "
+                        f"look-ahead in horizons.csv (docs/evaluate.md)")
     add_settings(e)
     return e
 
@@ -69,7 +84,11 @@ def run(args) -> int:
     from ..studies import user_data
 
     cfg = config(args)
+    seconds = validate.horizons(args.horizons) if args.horizons is not None else None
     if scale_requested(args):
+        if seconds is not None:
+            raise ConfigError("--horizons scores one file in this process; it does not combine with --scheduler, "
+                              "--partition-flights or a folder or glob as --data")
         from .. import scale
         from ..scale import cost
 
@@ -81,10 +100,59 @@ def run(args) -> int:
         print(f"wrote {args.out / 'predictions'}/part-*.parquet, {args.out / 'summary.csv'} and "
               f"{args.out / 'run.json'}")
         return 0
-    summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite)
+    lookahead = None if seconds is None else lookahead_request(cfg, seconds)
+    summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite, lookahead=lookahead)
     print(summary.to_string(index=False))
-    print(f"wrote {args.out / 'predictions.csv'}, {args.out / 'summary.csv'} and {args.out / 'run.json'}")
+    if lookahead is not None:
+        print_horizons(args.out / "horizons.csv")
+    print(f"wrote {args.out / 'predictions.csv'}, {args.out / 'summary.csv'}"
+          f"{', ' + str(args.out / 'horizons.csv') if lookahead else ''} and {args.out / 'run.json'}")
     return 0
+
+
+def lookahead_request(cfg: EvalConfig, seconds: tuple):
+    """The :class:`~rlstm_utils.studies.horizons.Request` of ``--horizons``: the wanted predictors that predict at
+    given times (``mix`` as ``follow --learned`` runs it; the motion models with evaluate's fitted settings) and
+    their error radii at ``seconds``, calibrated on ``follow``'s simulated calibration flights."""
+    from ..studies import horizons, user_data
+
+    wanted = list(cfg.models or user_data.default_models(cfg.checkpoint is not None))
+    left = [n for n in wanted if n not in AT_MODELS]
+    if left:
+        log.warning("--horizons scores %s only (predictors of positions at given times); not %s",
+                    ",".join(AT_MODELS), ",".join(left))
+
+    def build():
+        from ..studies import beyond
+        from ..surveillance import cli as follow
+        from ..surveillance import conflicts, predict
+        from ..surveillance.mixture import MixtureAdapter
+
+        motion = [n for n in wanted if n in AT_MODELS and n != "mix"]
+        checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
+        out = [MixtureAdapter(beyond.load_default_mixture("at"))] if "mix" in wanted else []
+        out += [predict.MotionPredictor(p.model) for p in user_data.build_predictors(checkpoint, motion, cfg, None)]
+        flights = follow.calibration_data()
+        radii = {}
+        for p in out:
+            r = conflicts.calibrate(p, flights, lags=seconds, level=horizons.LEVEL)
+            radii[p.name] = (r.horizontal, r.vertical)
+            log.info("%s error radii at %.0f%% on %d simulated flights: %s m horizontally, %s m vertically at %s s",
+                     p.name, 100 * horizons.LEVEL, flights.traj_id.nunique(), [f"{v:.0f}" for v in r.horizontal],
+                     [f"{v:.0f}" for v in r.vertical], list(seconds))
+        return out, radii
+
+    return horizons.Request(seconds=tuple(seconds), predictors=build)
+
+
+def print_horizons(path: Path) -> None:
+    """The look-ahead table, the columns a reader compares first."""
+    import pandas as pd
+
+    table = pd.read_csv(path)
+    cols = ["model", "horizon_s", "n_points", "mean_3d_m", "median_3d_m", "p90_3d_m", "mean_h_m", "mean_v_m",
+            "radius_h_m", "coverage_h", "radius_v_m", "coverage_v", "n_gap", "n_past_end"]
+    print(table[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}", na_rep=""))
 
 
 def scale_requested(args) -> bool:

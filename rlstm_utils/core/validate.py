@@ -27,8 +27,9 @@ from .errors import ConfigError
 
 @dataclass(frozen=True)
 class Rule:
-    """What a value may be: ``kind`` int, float, bool, str, choice or names (comma-separated
-    choices); ``lo`` / ``hi`` bounds (``lo_open``: strictly above ``lo``); ``special``: values
+    """What a value may be: ``kind`` int, float, bool, str, choice, names (comma-separated
+    choices) or seconds (comma-separated distinct numbers, each within the bounds); ``lo`` / ``hi``
+    bounds (``lo_open``: strictly above ``lo``); ``special``: values
     allowed besides (0 or -1 meaning "the default", ``None`` "not given"); ``text``: the message."""
 
     kind: str
@@ -51,15 +52,31 @@ class Rule:
         if self.kind == "names":
             names = [n.strip() for n in v.split(",")] if isinstance(v, str) else []
             return bool(names) and all(n in self.choices for n in names)
+        if self.kind == "seconds":
+            values = _numbers(v)
+            return bool(values) and len(set(values)) == len(values) and all(self._in_range(x) for x in values)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             return False
         if self.kind == "int" and not isinstance(v, int):
             return False
+        return self._in_range(v)
+
+    def _in_range(self, v) -> bool:
         if not math.isfinite(v):
             return False
         if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
             return False
         return self.hi is None or v <= self.hi
+
+
+def _numbers(text) -> list:
+    """The comma-separated numbers of ``text`` ([] if it is not a string or a part is no number)."""
+    if not isinstance(text, str):
+        return []
+    try:
+        return [float(part) for part in text.split(",")]
+    except ValueError:
+        return []
 
 
 def finite_number(x) -> bool:
@@ -76,6 +93,27 @@ def _pos(text="a number > 0", **kw) -> Rule:
 
 
 MAX_HORIZON_S = 300.0            # look-ahead seconds: follow --horizons, the probe's longest look-ahead
+# evaluate --horizons: look-ahead seconds 0 < tau <= 10 minutes (beyond that a prediction from a 15-report
+# window says little, and every held-out piece of flight is shorter than the look-ahead)
+MAX_EVAL_HORIZON_S = 600.0
+HORIZONS = Rule("seconds", f"comma-separated look-ahead seconds, each > 0 and <= {MAX_EVAL_HORIZON_S:g}, "
+                           f"none twice (e.g. 10,30,60,120)", lo=0, lo_open=True, hi=MAX_EVAL_HORIZON_S,
+                special=(None,))
+
+
+def horizons(text: str) -> tuple[float, ...]:
+    """``evaluate --horizons`` as sorted seconds; a ConfigError naming the option and the range otherwise.
+
+    >>> horizons("30, 10")
+    (10.0, 30.0)
+    >>> horizons("1e308")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rlstm_utils.core.errors.ConfigError: --horizons must be ... each > 0 and <= 600, ... not '1e308'
+    """
+    if text is None or not HORIZONS.ok(text):
+        raise ConfigError(f"--horizons must be {HORIZONS.text}, not {text!r}")
+    return tuple(sorted(_numbers(text)))
 
 # the meaningful range of each motion-model setting (cv, ca: m; kf, imm: q, r; imm: omega, p_switch), so that
 # a settings file or a caller cannot give a negative variance, a line through one point or an overflow
@@ -167,6 +205,7 @@ def _option_rules() -> dict:
         "thin_every": _int(1),
         "partition_flights": _int(1, "an integer >= 1 (left out: 50)", special=_GIVEN),
         "workers": _int(1, "an integer >= 1 (left out: 2)", special=_GIVEN, hi=256),
+        "horizons": HORIZONS,
     }
     return {
         "evaluate": evaluate,

@@ -39,13 +39,14 @@ def _check_out(out, overwrite: bool) -> Path:
 
 def _move_into_place(tmp: Path, out: Path) -> None:
     """As :func:`rlstm_utils.studies.user_data._move_into_place`, with the ``predictions/`` folder; an earlier
-    in-process run's ``predictions.csv`` is removed so no stale result is left beside the new ones."""
+    in-process run's ``predictions.csv`` and ``horizons.csv`` are removed so no stale result is left beside the
+    new ones."""
     if out.is_dir() and not any(out.iterdir()):
         out.rmdir()
     if not out.exists():
         os.replace(tmp, out)
         return
-    for stale in ("run.json", "summary.csv", "predictions.csv"):
+    for stale in ("run.json", "summary.csv", "predictions.csv", "horizons.csv"):
         (out / stale).unlink(missing_ok=True)
     shutil.rmtree(out / "predictions", ignore_errors=True)
     for name in ("predictions", "cleaning_log.csv", "summary.csv", "run.json"):

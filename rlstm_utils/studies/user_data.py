@@ -4,7 +4,8 @@ The file is read with :func:`rlstm_utils.data.sources.read_csv` (column mapping,
 units), cleaned with the same rules and log as the notebooks, normalised with
 the scaler of the checkpoint's training set, and scored exactly like the
 test trajectories of chapters 3-4. What runs is one
-:class:`~rlstm_utils.core.config.EvalConfig`.
+:class:`~rlstm_utils.core.config.EvalConfig`; ``--horizons`` adds the
+look-ahead table of :mod:`.horizons` on the same windows.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from ..core.errors import CheckpointError, ConfigError, DataError, OutputError, 
 from ..data import cleaning, geo, hints, sources
 from ..learning import checkpoints
 from ..predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, baselines, registry
-from . import evaluate, metrics
+from . import evaluate, horizons, metrics
 
 log = logging.getLogger(__name__)
 
@@ -119,7 +120,7 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     }).sort_values("j3d_geodesic_m")
 
 
-RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", "run.json")   # what evaluate writes
+RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", horizons.FILE, "run.json")   # what evaluate writes
 WRITE_ERRNOS = {errno.ENOSPC, errno.EIO, errno.EDQUOT, errno.EROFS, errno.EFBIG}   # an output that fails
 
 
@@ -184,13 +185,14 @@ def temporary_out(out: Path) -> Path:
 
 def _move_into_place(tmp: Path, out: Path, names) -> None:
     """Move ``names`` from ``tmp`` into ``out``: the whole folder at once when ``out`` is new or
-    empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first)."""
+    empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first,
+    and an earlier result this run does not write, such as ``horizons.csv``, removed too)."""
     if out.is_dir() and not any(out.iterdir()):
         out.rmdir()
     if not out.exists():
         os.replace(tmp, out)
         return
-    for stale in ("run.json", "summary.csv"):
+    for stale in ("run.json", "summary.csv", *(n for n in RESULTS if n not in names)):
         (out / stale).unlink(missing_ok=True)
     for name in sorted(names, key=lambda n: (n in ("summary.csv", "run.json"), n == "run.json")):
         os.replace(tmp / name, out / name)
@@ -198,9 +200,10 @@ def _move_into_place(tmp: Path, out: Path, names) -> None:
 
 
 def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = False,
-                  command=None) -> pd.DataFrame:
+                  command=None, lookahead: horizons.Request | None = None) -> pd.DataFrame:
     """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``,
-    ``cleaning_log.csv`` and ``run.json`` into ``out``. Returns the summary.
+    ``cleaning_log.csv`` and ``run.json`` into ``out`` -- and ``horizons.csv`` with ``lookahead``
+    (:mod:`.horizons`, on the same windows). Returns the summary.
 
     The files are written into a temporary folder beside ``out`` and moved into place only when
     all are complete. ``out`` holding earlier results is refused unless ``overwrite``. A run that
@@ -224,13 +227,15 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=_checkpoint_files(checkpoint) if checkpoint else {}),
                   config=cfg.to_dict(), started=_now(), ended=None, outcome=None)
+    if lookahead is not None:
+        record.update(horizons_s=list(lookahead.seconds), horizons_level=lookahead.level)
     tmp = temporary_out(out)
     try:
-        summary = _evaluate_into(data, tmp, out, checkpoint, cfg)
+        summary = _evaluate_into(data, tmp, out, checkpoint, cfg, lookahead)
         record.update(ended=_now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
                       n_invalid=int(summary.n_invalid.sum()))
         _write_json(tmp / "run.json", record)
-        _move_into_place(tmp, out, RESULTS)
+        _move_into_place(tmp, out, [n for n in RESULTS if (tmp / n).exists()])
         return summary
     except BaseException as exc:
         outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
@@ -250,14 +255,15 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
 def _record_failure(tmp: Path, out: Path, record: dict) -> None:
     """A failed run: no results that look current in ``out``; its cleaning log and run.json."""
     out.mkdir(exist_ok=True)
-    for stale in ("summary.csv", "predictions.csv", "cleaning_log.csv", "run.json"):
+    for stale in ("summary.csv", "predictions.csv", "cleaning_log.csv", horizons.FILE, "run.json"):
         (out / stale).unlink(missing_ok=True)
     if (tmp / "cleaning_log.csv").exists():
         os.replace(tmp / "cleaning_log.csv", out / "cleaning_log.csv")
     _write_json(out / "run.json", record)
 
 
-def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: EvalConfig) -> pd.DataFrame:
+def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: EvalConfig,
+                   lookahead: horizons.Request | None = None) -> pd.DataFrame:
     log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
     wanted = list(cfg.models or default_models(checkpoint is not None))
     for name in wanted:
@@ -290,4 +296,7 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: Eva
     results.to_csv(tmp / "predictions.csv", index=False)
     summary = summarise(results).assign(formulation=cfg.formulation)
     summary.to_csv(tmp / "summary.csv", index=False)
+    if lookahead is not None:
+        at, radii = lookahead.predictors()
+        horizons.table(at, win, lookahead.seconds, radii, lookahead.level).to_csv(tmp / horizons.FILE, index=False)
     return summary
