@@ -71,14 +71,17 @@ def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
     csv = tmp_path / "uavs.csv"
     assert cli("simulate", "--out", csv, "--seed", 4, "--n-trajectories", 3).returncode == 0
     env = {**os.environ, "RLSTM_CACHE": str(tmp_path / "cache")}
-    for formulation in ("next", "at"):
+    for formulation, extra in (("next", ()), ("at", ("--horizons", "30"))):     # --horizons: the at-model again
         out = tmp_path / formulation
-        r = cli("evaluate", "--data", csv, "--out", out, "--formulation", formulation, env=env)
+        r = cli("evaluate", "--data", csv, "--out", out, "--formulation", formulation, *extra, env=env)
         assert r.returncode == 0, r.stderr
         summary = pd.read_csv(out / "summary.csv")
         assert set(summary.model) == set(user_data.default_models(checkpoint=False))
         assert set(summary.kind) == {"learned", "motion"} and set(summary.formulation) == {formulation}
         assert summary.n_invalid.sum() == 0
+    table = pd.read_csv(tmp_path / "at" / "horizons.csv")
+    assert set(table.model) == set(user_data.default_models(checkpoint=False)) and (table.n_points > 0).all()
+    assert table.mean_3d_m.notna().all() and table.coverage_h.notna().all() and table.n_invalid.sum() == 0
     assert (tmp_path / "cache" / "rlstm_utils").is_dir()
 
 

@@ -17,6 +17,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -297,6 +298,10 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: Eva
     summary = summarise(results).assign(formulation=cfg.formulation)
     summary.to_csv(tmp / "summary.csv", index=False)
     if lookahead is not None:
+        t0 = time.perf_counter()
         at, radii = lookahead.predictors()
+        t1 = time.perf_counter()
         horizons.table(at, win, lookahead.seconds, radii, lookahead.level).to_csv(tmp / horizons.FILE, index=False)
+        log.info("--horizons: %d predictors at %d look-aheads from %d points in %.1f s (radii %.1f s)", len(at),
+                 len(lookahead.seconds), len(win), time.perf_counter() - t0, t1 - t0)
     return summary
