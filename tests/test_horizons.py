@@ -132,6 +132,8 @@ def test_evaluate_horizons_end_to_end(traj, tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and err.count("\n") == 1 and "--horizons must be" in err and "<= 600" in err
         assert not (tmp_path / "o").exists()
+    assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "lstm",
+                 "--horizons", "10"]) == 2 and "has none of them" in capsys.readouterr().err
     code = main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "cv",
                  "--horizons", "30,10"])
     printed = capsys.readouterr().out

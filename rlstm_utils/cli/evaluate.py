@@ -118,6 +118,9 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
 
     wanted = list(cfg.models or user_data.default_models(cfg.checkpoint is not None))
     left = [n for n in wanted if n not in AT_MODELS]
+    if len(left) == len(wanted):
+        raise ConfigError(f"--horizons scores {','.join(AT_MODELS)} (predictors of positions at given times); "
+                          f"--models {','.join(wanted)} has none of them")
     if left:
         log.warning("--horizons scores %s only (predictors of positions at given times); not %s",
                     ",".join(AT_MODELS), ",".join(left))
