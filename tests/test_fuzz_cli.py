@@ -78,7 +78,8 @@ def test_a_diverged_copy_is_counted_not_averaged(ck, tmp_path):
 def test_run_json_and_refusal_of_earlier_results(ck, tmp_path):
     out = tmp_path / "out"
     summary = user_data.evaluate_file(ck["data"], out, cfg(ck), command=["test"])
-    assert sorted(p.name for p in out.iterdir()) == sorted(user_data.RESULTS)
+    written = sorted(n for n in user_data.RESULTS if n != "horizons.csv")      # horizons.csv: with --horizons only
+    assert sorted(p.name for p in out.iterdir()) == written
     run = json.loads((out / "run.json").read_text())
     assert run["outcome"] == "ok" and run["command"] == ["test"] and run["version"]
     assert run["data"]["sha256"] == checkpoints.sha256(ck["data"])
