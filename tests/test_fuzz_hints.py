@@ -82,3 +82,17 @@ def test_longitudes_in_the_0_360_convention_are_named():
     got = hints.unit_hints(turn.assign(lon=turn.lon % 360))
     assert any("0..360 convention" in h for h in got)
     assert not any("0..360" in h for h in hints.unit_hints(turn))        # -180..180 across the antimeridian: fine
+
+
+@pytest.mark.parametrize("per_second, unit", [(1, "s"), (1000, "ms")])
+def test_numbers_read_as_datetimes_name_their_unit_not_feet(tmp_path, per_second, unit):
+    from rlstm_utils.data import sources
+    from rlstm_utils.data.schema import DataError
+
+    df = make_traj(40).assign(t=lambda d: (1_767_261_600 + d.t) * per_second)      # UNIX times, numbers
+    path = tmp_path / "unix.csv"
+    df.to_csv(path, index=False)
+    with pytest.raises(DataError, match=f"the times are numbers.*use --time-unit {unit} .*line 2") as err:
+        sources.read_csv(path, time_unit="datetime")
+    assert "--alt-unit" not in str(err.value)
+    assert len(sources.read_csv(path, time_unit=unit)) == 40

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from rlstm_utils.core.errors import OutputError
+from rlstm_utils.core.errors import FeedLost, OutputError
 from rlstm_utils.surveillance import feed, sbs, scenario
 from rlstm_utils.surveillance.clock import FeedClock
 from rlstm_utils.surveillance.conflicts import AlertBook
@@ -227,10 +227,11 @@ def test_origin_given_explicitly_is_used_and_reported(enc):
 # -- liveness ----------------------------------------------------------------------------------------
 
 class SilentServer:
-    """Accepts connections on 127.0.0.1, sends ``lines`` on each, then keeps it open and says nothing."""
+    """Accepts connections on 127.0.0.1, sends ``lines`` on each (and ``tail``, no line end), then keeps it
+    open and says nothing."""
 
-    def __init__(self, lines, connections=2):
-        self.lines, self.connections = lines, connections
+    def __init__(self, lines, connections=2, tail=b""):
+        self.lines, self.connections, self.tail = lines, connections, tail
         self.sock = socket.create_server(("127.0.0.1", 0))
         self.sock.settimeout(10)
         self.port = self.sock.getsockname()[1]
@@ -241,7 +242,7 @@ class SilentServer:
         try:
             for _ in range(self.connections):
                 conn, _ = self.sock.accept()
-                conn.sendall(b"".join(line.encode() + b"\r\n" for line in self.lines))
+                conn.sendall(b"".join(line.encode() + b"\r\n" for line in self.lines) + self.tail)
                 self.held.append(conn)            # half-open from the client's side: silent, never closed
         except OSError:
             pass
@@ -250,12 +251,14 @@ class SilentServer:
 def test_a_silent_half_open_connection_is_dropped_and_retried(enc):
     server = SilentServer(enc["lines"][:50])
     events = Counter()
-    t0 = time.monotonic()
-    lines = list(feed.tcp_lines("127.0.0.1", server.port, reconnect=1, backoff=0.05, timeout=0.1,
-                                events=events, idle_timeout=0.5))
+    t0, lines = time.monotonic(), []
+    with pytest.raises(FeedLost, match="lost after 100 lines"):
+        for line in feed.tcp_lines("127.0.0.1", server.port, reconnect=1, backoff=0.05, timeout=0.1,
+                                   events=events, idle_timeout=0.5):
+            lines.append(line)
     assert time.monotonic() - t0 < 20
     # two connections deliver 50 lines each and fall silent; the third (accepted by the kernel's backlog)
-    # delivers nothing: a failed attempt, and with --reconnect 1 the end
+    # delivers nothing: a failed attempt, and with --reconnect 1 the end: the feed is lost
     assert events["idle_drops"] == events["connected"] == 3 and events["reconnects"] == 2
     assert sum(1 for line in lines if line) == 100
     for conn in server.held:
@@ -368,3 +371,100 @@ def test_reports_far_from_the_planes_origin_are_counted_and_warned_about(enc, ca
             service.step(r)
     assert service.tracks.events["far_from_origin"] > 0 and caplog.text.count("give --origin near") == 1
     assert _run(enc["records"]).tracks.events["far_from_origin"] == 0
+
+
+# -- how a live feed ends ------------------------------------------------------------------------------
+
+class ClosingServer:
+    """Accepts up to ``connections`` connections on 127.0.0.1, sends ``payload`` on each and closes it."""
+
+    def __init__(self, payload: bytes, connections: int = 1000):
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.sock.settimeout(10)
+        self.port = self.sock.getsockname()[1]
+        self.payload, self.connections = payload, connections
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        try:
+            for _ in range(self.connections):
+                conn, _ = self.sock.accept()
+                with conn:
+                    conn.sendall(self.payload)
+        except OSError:
+            pass
+        finally:
+            self.sock.close()
+
+
+QUICK = ["follow", "--probe", "radius", "--level", "0", "--status-every", "0"]
+
+
+def test_a_live_feed_lost_for_good_exits_6_with_reason_feed_lost_and_a_replay_end_stays_0(enc, tmp_path):
+    from rlstm_utils.cli import main
+
+    server = ClosingServer("".join(line + "\r\n" for line in enc["lines"]).encode(), connections=1)
+    out, status = tmp_path / "a.jsonl", tmp_path / "s.json"
+    rc = main([*QUICK, "--sbs", f"127.0.0.1:{server.port}", "--alerts", str(out), "--status", str(status)])
+    assert rc == FeedLost.exit_code == 6
+    summary = json.loads(status.read_text())
+    assert summary["reason"] == "feed_lost" and summary["reports"] == len(enc["records"]) - 78  # 78 callsigns
+    closed = [a for a in _lines(out) if a["state"] == "closed"]
+    assert closed and {a["reason"] for a in closed} <= {"cleared", "track_lost", "feed_lost"}
+    assert main([*QUICK, "--replay", str(enc["path"]), "--status", str(status)]) == 0
+    assert json.loads(status.read_text())["reason"] == "end_of_input"
+
+
+def test_a_server_that_accepts_and_closes_at_once_uses_up_the_reconnect_attempts(enc):
+    server = ClosingServer(enc["lines"][0].encode()[:30])          # half a line, then the close
+    events, counts = Counter(), Counter()
+    with pytest.raises(ConnectionError, match="sent not one whole line") as err:
+        list(feed.tcp_lines("127.0.0.1", server.port, reconnect=3, backoff=0.001, timeout=0.2, events=events,
+                            idle_timeout=1.0, counts=counts, deadline=time.monotonic() + 8))
+    assert not isinstance(err.value, FeedLost)
+    assert events["connected"] == 3 and events["reconnects"] == 2 and counts["truncated"] == 3
+
+
+def test_the_wait_before_reconnecting_doubles_is_bounded_and_jittered():
+    low, high = (lambda: 0.0), (lambda: 0.999999)
+    assert [feed.backoff_wait(1.0, k, rng=high) for k in (0, 1, 2)] == pytest.approx([1, 2, 4], rel=1e-5)
+    assert feed.backoff_wait(1.0, 2, rng=low) == 2.0 and feed.backoff_wait(1.0, 40, rng=high) <= 60.0
+
+
+def test_half_a_line_dropped_at_the_idle_timeout_is_counted_as_truncated(enc):
+    server = SilentServer(enc["lines"][:5], connections=1, tail=enc["lines"][5][:30].encode())
+    counts = Counter()
+    lines = []
+    with pytest.raises(FeedLost, match="lost after 5 lines"):
+        for line in feed.tcp_lines("127.0.0.1", server.port, timeout=0.1, idle_timeout=0.3, counts=counts):
+            lines.append(line)
+    assert counts["truncated"] == 1 and sum(1 for line in lines if line) == 5
+    for conn in server.held:
+        conn.close()
+
+
+def test_a_status_to_a_stdout_whose_reader_went_away_is_one_error_not_a_traceback(enc, monkeypatch, capsys):
+    import errno
+
+    from rlstm_utils.cli import main
+
+    class Gone:
+        def write(self, text):
+            raise BrokenPipeError(errno.EPIPE, "Broken pipe")
+
+        def flush(self):
+            pass
+
+    monkeypatch.setattr(sys, "stdout", Gone())
+    assert main([*QUICK, "--replay", str(enc["path"]), "--status", "-"]) == OutputError.exit_code
+    assert "error: --status -: cannot be written (Broken pipe)" in capsys.readouterr().err
+
+
+def test_one_stamp_a_day_ahead_holds_a_paced_replay_back_a_minute_at_most():
+    class Rec(tuple):
+        t = property(lambda self: self[0])
+
+    now = [0.0]
+    records = [Rec((t,)) for t in (0.0, 1.0, 86_400.0, 2.0, 3.0)]
+    out = list(feed.paced(records, speed=10.0, sleep=lambda s: now.__setitem__(0, now[0] + s), clock=lambda: now[0]))
+    assert out == records and now[0] == pytest.approx((1.0 + feed.MAX_STEP_S + 1.0) / 10.0)   # 0-1, the stamp, 2-3

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from rlstm_utils.cli import main
-from rlstm_utils.core.errors import FeedError
+from rlstm_utils.core.errors import FeedError, FeedLost
 from rlstm_utils.surveillance import cli, feed, predict, sbs, scenario
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
@@ -81,7 +81,7 @@ def test_loopback_feed_alerts_before_closest_approach(world):
     out, status = world["root"] / "alerts.jsonl", world["root"] / "status.json"
     rc = follow("--sbs", f"127.0.0.1:{server.port}", "--alerts", out, "--status", status,
                 "--calibration", world["calibration"], "--level", 0.5)
-    assert rc == 0
+    assert rc == FeedLost.exit_code                     # the server closed: a live feed lost, not an end
     alerts = [json.loads(line) for line in out.read_text().splitlines()]
     _check_alerts(alerts, world["truth"])
     summary = json.loads(status.read_text())
@@ -91,6 +91,7 @@ def test_loopback_feed_alerts_before_closest_approach(world):
     assert {a["state"] for a in alerts} >= {"new", "closed"}
     opened = [a["id"] for a in alerts if a["state"] == "new"]
     assert sorted(opened) == sorted(a["id"] for a in alerts if a["state"] == "closed")   # all closed at exit
+    assert summary["reason"] == "feed_lost"
 
 
 def test_dropped_connection_resumes_with_reconnect(world):
@@ -100,7 +101,7 @@ def test_dropped_connection_resumes_with_reconnect(world):
     status = world["root"] / "status2.json"
     rc = follow("--sbs", f"127.0.0.1:{server.port}", "--reconnect", 2, "--backoff", 0.05,
                 "--status", status, "--calibration", world["calibration"], "--level", 0.5)
-    assert rc == 0
+    assert rc == FeedLost.exit_code                  # both connections served, then no server: lost
     summary = json.loads(status.read_text())
     assert summary["reports"] == len(world["df"])    # the line cut at the drop is lost only if split
     server.thread.join(5)
@@ -110,8 +111,9 @@ def test_without_reconnect_a_drop_ends_the_run(world):
     lines = world["lines"]
     server = LineServer([lines[:300], lines[300:]])
     status = world["root"] / "status3.json"
-    assert follow("--sbs", f"127.0.0.1:{server.port}", "--status", status, "--level", 0) == 0
-    assert json.loads(status.read_text())["messages"] < 300
+    assert follow("--sbs", f"127.0.0.1:{server.port}", "--status", status, "--level", 0) == FeedLost.exit_code
+    summary = json.loads(status.read_text())
+    assert summary["messages"] < 300 and summary["reason"] == "feed_lost"
     socket.create_connection(("127.0.0.1", server.port)).close()   # let the server finish
     server.thread.join(5)
 

@@ -3,7 +3,7 @@
 One module per command, each with ``add_parser(subparsers)`` and ``run(args) -> int``;
 :func:`main` registers them in :data:`COMMANDS` order and maps the project's
 errors (:mod:`rlstm_utils.core.errors`) to one message on stderr and an exit code:
-2 bad data or settings, 3 checkpoints, 4 feed, 1 a failed report, 130 Ctrl-C.
+2 bad data or settings, 3 checkpoints, 4 feed, 5 output, 6 a live feed lost, 1 a failed report, 130 Ctrl-C.
 To add a command, write ``cli/<name>.py`` and add its name to :data:`COMMANDS`.
 """
 from __future__ import annotations

@@ -10,6 +10,7 @@ class               exit raised for
 ``ConfigError``     2    a setting, option or notebook parameter out of range
 ``CheckpointError`` 3    saved models or scaler missing, corrupt or mismatched
 ``FeedError``       4    a live feed that cannot be reached or read
+``FeedLost``        6    a live feed that was followed, then lost for good (status written)
 ``OutputError``     5    an output that cannot be written (full disk, locked by another run)
 ``ReportError``     1    a notebook of the report failed (names notebook and cell)
 =================== ==== ==========================================================
@@ -58,6 +59,13 @@ class FeedError(RLSTMError, OSError):
     """A live ADS-B feed that cannot be reached or read."""
 
     exit_code = 4
+
+
+class FeedLost(FeedError):
+    """A live feed that delivered data and then was lost for good: the peer closed the connection or fell
+    silent and ``--reconnect`` is used up. Not the normal end of an input: a monitor must see it."""
+
+    exit_code = 6
 
 
 class OutputError(RLSTMError, OSError):

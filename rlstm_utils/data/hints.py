@@ -10,6 +10,7 @@ suspicion                   sign                                    option
 =========================== ======================================= ==================
 times in another unit       median interval outside 0.2-20 s but    ``--time-unit s|ms|us|ns``
                             inside it in s, ms, us or ns
+numbers as datetimes        ``--time-unit datetime``, numeric ``t``  (an error) the unit that fits
 feet given as metres        altitudes on a 25-unit grid (ft levels) ``--alt-unit ft``
 feet given as metres        many vertical rates > 40 "m/s"          ``--alt-unit ft``
 longitudes in 0..360 deg    lon in (180, 360], none below 0         convert: lon - 360
@@ -56,6 +57,24 @@ def _time_hints(steps: pd.DataFrame, time_unit: str = "s") -> list[str]:
             return [f"the median interval between reports is {shown} s: if the times are in {NAMES[unit]}, "
                     f"use --time-unit {unit}"]
     return []
+
+
+def numeric_times_hint(df: pd.DataFrame) -> str:
+    """What to say when ``--time-unit datetime`` meets a ``t`` column of numbers (which pandas would read as
+    nanoseconds since 1970): the unit in which their median interval between reports is plausible."""
+    t = pd.to_numeric(df["t"], errors="coerce")
+    dt = t.groupby(df["traj_id"], sort=False).diff() if "traj_id" in df else t.diff()
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    advice = "give their unit with --time-unit s, ms, us or ns"
+    if len(dt):
+        median = float(dt.median())
+        for unit, per in UNIT_S.items():
+            if PLAUSIBLE_S[0] <= median * per <= PLAUSIBLE_S[1]:
+                advice = f"their median interval between reports reads {median * per:g} s in {NAMES[unit]}: " \
+                         f"use --time-unit {unit}"
+                break
+    return ("the times are numbers, not dates and times: --time-unit datetime reads text such as "
+            f"2026-01-01T10:00:00Z (numbers would be taken for nanoseconds since 1970); {advice}")
 
 
 def _feet_levels(alt: np.ndarray) -> bool:
@@ -143,4 +162,4 @@ def no_trajectory_hint(raw: pd.DataFrame, clog, min_points: int, time_unit: str 
     return "; ".join(parts)
 
 
-__all__ = ["no_trajectory_hint", "unit_hints"]
+__all__ = ["no_trajectory_hint", "numeric_times_hint", "unit_hints"]

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..core import paths
+from . import hints
 from . import simulate as sim
 from .schema import REQUIRED, DataError, validate, with_ids
 
@@ -294,6 +295,8 @@ def read_csv(path, columns: dict | None = None, time_unit: str = "s", alt_unit: 
     _check_ids(df, path, line_of)
     df = with_ids(df, path)
     if "t" in df and time_unit == "datetime":
+        if pd.api.types.is_numeric_dtype(df["t"]):     # to_datetime would read them as nanoseconds
+            raise DataError(hints.numeric_times_hint(df), file=path, column="t", line=line_of(0))
         ts = pd.to_datetime(df["t"], errors="coerce", utc=True)
         bad = ts.isna() & df["t"].notna()
         if bad.any():

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from ..core import paths, validate
-from ..core.errors import ConfigError, FeedError, OutputError
+from ..core.errors import ConfigError, FeedError, FeedLost, OutputError
 from ..data import simulate, sources
 from ..data.schema import DataError
 from ..predictors import baselines
 from . import feed, predict, sbs, scenario, sink
 from .conflicts import CAL_LAGS, AlertConfig, Radius, calibrate
-from .service import Service, ServiceConfig
+from .service import FEED_LOST, Service, ServiceConfig
 from .signals import Signals, Stop
 from .tracks import TrackConfig
 from .uncertainty import Spread, calibrate_spread
@@ -39,7 +39,10 @@ FOLLOW_DESCRIPTION = (
     "The data processing centre of the paper's Fig. 1: read SBS (BaseStation) messages from a receiver "
     "(--sbs HOST:PORT) or a recorded file (--replay: SBS text or a tidy CSV), keep one cleaned track per "
     "UAV, predict every UAV at each report and raise conflict alerts (JSON lines). Bad lines are counted "
-    "by kind and skipped; the exit status is 0 at the end of the input. See docs/surveillance.md.")
+    "by kind and skipped. Exit status: 0 at the end of a replay, after --duration or on SIGTERM; 2 bad data or "
+    "settings; 3 motion-model settings; 4 a feed that cannot be reached (or never sends a whole line); 5 an "
+    "output that cannot be written; 6 a live feed lost for good (closed or silent, --reconnect used up; the "
+    "final status says reason feed_lost); 130 Ctrl-C. See docs/surveillance.md.")
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -81,8 +84,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--time-unit", default="s", choices=sorted(sources.TIME_UNITS),
                    help="unit of a CSV replay's t column (SBS carries its own times)")
     f.add_argument("--speed", type=float, default=None, help="replay N times real time (default: as fast as possible)")
-    f.add_argument("--reconnect", type=int, default=0, help="failed reconnection attempts before giving up")
-    f.add_argument("--backoff", type=float, default=1.0, help="first wait before reconnecting, seconds (doubles)")
+    f.add_argument("--reconnect", type=int, default=0,
+                   help="failed attempts in a row before giving up a live feed (exit 6); an attempt fails unless its "
+                        "connection delivers at least one whole line (default 0: the first drop ends the run)")
+    f.add_argument("--backoff", type=float, default=1.0,
+                   help="wait before reconnecting, seconds: doubled per failed attempt in a row, at most 60 s, each "
+                        "wait times a random factor in [0.5, 1) (jitter)")
     f.add_argument("--idle-timeout", type=float, default=15.0,
                    help="wall seconds without data after which a connection counts as dead (dropped, and retried "
                         "per --reconnect) and the status says the feed is silent")
@@ -276,10 +283,12 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
 
 
 def run(args, learned=None) -> int:
-    """``follow``: 0 at the end of the input or on SIGTERM, 130 on Ctrl-C (open alerts closed as
-    ``stopped`` and the status written either way); a missing replay file is a DataError (exit 2), a
-    feed that cannot be reached a FeedError (exit 4), an output that cannot be written an OutputError
-    (exit 5). The alerts file is opened only once everything that can fail at start has succeeded."""
+    """``follow``: 0 at the end of a replay, after ``--duration`` or on SIGTERM, 130 on Ctrl-C (open alerts
+    closed as ``stopped`` and the status written either way); a live feed lost for good is FeedLost (exit 6:
+    open alerts closed as ``feed_lost``, the status written first, its ``reason`` ``feed_lost``); a missing
+    replay file is a DataError (exit 2), a feed that cannot be reached a FeedError (exit 4), an output that
+    cannot be written an OutputError (exit 5). The alerts file is opened only once everything that can fail
+    at start has succeeded."""
     address = feed.parse_hostport(args.sbs) if args.sbs is not None else None   # a bad port: before any work
     if args.replay is not None and not args.replay.exists():
         raise DataError("replay file not found", file=args.replay)
@@ -296,7 +305,7 @@ def run(args, learned=None) -> int:
         host, port = address
         messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff, deadline=deadline,
                                   events=service.stats, idle_timeout=args.idle_timeout, counts=service.skipped)
-    code = 0
+    code, lost = 0, None
     with ExitStack() as stack:
         if args.alerts is not None:
             service.alerts.out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
@@ -311,13 +320,20 @@ def run(args, learned=None) -> int:
         signals = stack.enter_context(Signals(on_hup=rotate))
         try:
             summary = service.run(messages, duration=args.duration, guard=signals.critical)
+            if args.sbs is not None:                  # a live feed ends normally at --duration only
+                summary["reason"] = service.reason = "duration"
+        except FeedLost as exc:
+            log.error("%s: stopping", exc)
+            lost, summary = exc, service.stop(FEED_LOST)
         except ConnectionError as exc:
             raise FeedError(f"feed {args.sbs}: {exc}") from None
         except Stop as stop:
             log.info("%s: stopping", signal.Signals(stop.signum).name)
-            summary = service.stop()
+            summary = service.stop(why="interrupted" if stop.signum == signal.SIGINT else None)
             code = 130 if stop.signum == signal.SIGINT else 0
     _write_status(args.status, summary)
+    if lost is not None:
+        raise FeedLost(f"{lost}; open alerts closed with reason {FEED_LOST}") from None
     if code == 130:
         print("interrupted", file=sys.stderr)
     return code
@@ -328,7 +344,12 @@ def _write_status(path: Path | None, summary: dict, at_exit: bool = True) -> Non
         return
     text = json.dumps(summary, indent=1, default=str)
     if str(path) == "-":
-        print(text)
+        try:
+            sys.stdout.write(text + "\n")
+            sys.stdout.flush()
+        except OSError as exc:                        # a reader that went away (EPIPE): one line, not a traceback
+            sink.quiet_stdout(exc)
+            raise OutputError(f"--status -: cannot be written ({exc.strerror or exc})") from None
         return
     target = sink.status_target(path)
     try:

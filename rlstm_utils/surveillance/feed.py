@@ -8,6 +8,7 @@ their own timestamps when ``speed`` is given. Both stop at the end of the input.
 from __future__ import annotations
 
 import logging
+import random
 import socket
 import time
 from collections import Counter
@@ -15,7 +16,7 @@ from collections.abc import Iterable, Iterator
 from datetime import datetime
 from pathlib import Path
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, FeedLost
 from ..data import hints, sources
 from .sbs import DEFAULT_BASE, Callsign, Position, callsign, hex_idents, parse
 
@@ -89,17 +90,29 @@ def csv_records(path, base: datetime = DEFAULT_BASE, time_unit: str = "s") -> It
         yield Position(idents[tid], t, lat, lon, alt)
 
 
-def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.monotonic) -> Iterator:
+MAX_STEP_S = 60.0    # feed seconds: the longest one record may hold a paced replay back
+
+
+def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.monotonic,
+          max_step_s: float = MAX_STEP_S) -> Iterator:
     """Pass ``records`` on no faster than their own timestamps allow, ``speed`` times real time
-    (None: as fast as possible). Time only moves forward: late records go out at once."""
+    (None: as fast as possible). Time only moves forward: late records go out at once. A record more
+    than ``max_step_s`` away from the latest time so far (a stamp a day ahead, two recordings back to back)
+    holds the replay back ``max_step_s`` at most and starts the count afresh: one bad stamp never stalls it."""
     if not speed:
         yield from records
         return
-    start = feed0 = None
+    start = latest = None
+    ahead = 0.0                                # feed seconds the replay has advanced
     for rec in records:
         if start is None:
-            start, feed0 = clock(), rec.t
-        wait = (rec.t - feed0) / speed - (clock() - start)
+            start, latest = clock(), rec.t
+        step = rec.t - latest
+        if abs(step) > max_step_s:             # a jump either way (or a stray stamp)
+            ahead, latest = ahead + (max_step_s if step > 0 else 0.0), rec.t
+        elif step > 0:
+            ahead, latest = ahead + step, rec.t
+        wait = ahead / speed - (clock() - start)
         if wait > 0:
             sleep(wait)
         yield rec
@@ -123,31 +136,76 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
     yield from paced(records, speed)
 
 
+MAX_LINE = 4096      # bytes; an SBS line is about 150: a longer one is no SBS and is dropped as too_long
+
+
+class Lines:
+    """Cuts a byte stream arriving in chunks into lines (LF, CRLF or CR alone). A line longer than
+    ``MAX_LINE`` is dropped and counted as ``too_long`` (it is never held in memory whole); :meth:`end`
+    passes on the piece after the last line end when it is a whole line, else counts it as ``truncated``."""
+
+    def __init__(self, counts: Counter):
+        self.counts, self.rest, self.long = counts, b"", False
+        self.whole = 0                        # whole lines passed on (a heartbeat's empty line excluded)
+
+    def feed(self, chunk: bytes) -> list[bytes]:
+        pieces = _split(self.rest + chunk)
+        self.rest = pieces.pop()
+        if self.long and pieces:              # the end of a line already counted as too long
+            pieces.pop(0)
+            self.long = False
+        if len(self.rest) > MAX_LINE:
+            if not self.long:
+                self.counts["too_long"] += 1
+            self.rest, self.long = b"", True
+        out = [p for p in pieces if len(p) <= MAX_LINE]
+        if len(out) < len(pieces):
+            self.counts["too_long"] += len(pieces) - len(out)
+        self.whole += sum(1 for p in out if p.strip())
+        return out
+
+    def end(self) -> list[bytes]:
+        rest, self.rest, self.long = self.rest.strip(), b"", False
+        if not rest:
+            return []
+        if complete(rest):
+            self.whole += 1
+            return [rest]
+        self.counts["truncated"] += 1          # a line cut off by the close or the drop: counted, never parsed
+        return []
+
+
+def backoff_wait(backoff: float, failures: int, cap: float = 60.0, rng=random.random) -> float:
+    """Seconds to wait before the next attempt after ``failures`` failed attempts in a row: ``backoff``
+    times 2 ** failures, at most ``cap``, times a random factor in [0.5, 1) (jitter: many clients of one
+    receiver do not come back in step)."""
+    return min(backoff * 2.0 ** failures, cap) * (0.5 + 0.5 * rng())
+
+
 def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, deadline: float | None = None,
               timeout: float = 1.0, events: Counter | None = None, idle_timeout: float = 15.0,
               counts: Counter | None = None) -> Iterator[bytes]:
     """Lines from a TCP server (e.g. dump1090/readsb SBS output on port 30003).
 
-    Ends when the peer closes the connection -- unless ``reconnect`` > 0: then it
-    tries again, waiting ``backoff``, 2 ``backoff``, 4 ``backoff``, ... (at most
-    60 s), and gives up after ``reconnect`` failed attempts in a row (an attempt
-    fails if it cannot connect or delivers no data). A connection that delivers nothing for ``idle_timeout``
-    seconds is dropped as dead (a half-open connection: the peer stopped sending but never closed) and
-    counted as ``idle_drops``; then the same rule applies. Also ends at ``deadline`` (``time.monotonic()``);
-    while the peer is silent an empty line comes out every ``timeout`` seconds so the caller can keep time.
-    Raises ``ConnectionError`` if no connection was ever made.
+    When the peer closes the connection, or it delivers nothing for ``idle_timeout`` seconds (a half-open
+    connection: the peer stopped sending but never closed; counted as ``idle_drops``), it tries again if
+    ``reconnect`` > 0, waiting :func:`backoff_wait` (``backoff`` doubling per failed attempt in a row, at
+    most 60 s, with jitter), and gives up after ``reconnect`` failed attempts in a row. An attempt fails if
+    it cannot connect or its connection delivers not one whole line (a server that accepts and closes at
+    once, or sends half a line, never resets the count). Giving up after a whole line came is
+    :class:`~rlstm_utils.core.errors.FeedLost`; if none ever came, ``ConnectionError``. Ends normally at
+    ``deadline`` (``time.monotonic()``) only; while the peer is silent an empty line comes out every
+    ``timeout`` seconds so the caller can keep time. Lines cut short or too long are counted in ``counts``.
     """
     events = Counter() if events is None else events
-    counts = Counter() if counts is None else counts      # lines skipped here (``truncated`` at a close)
-    failures, ever = 0, False
+    counts = Counter() if counts is None else counts      # lines skipped here: truncated, too_long
+    failures, lines_in = 0, 0
     while deadline is None or time.monotonic() < deadline:
-        got = False
+        cut = Lines(counts)
         try:
             with socket.create_connection((host, port), timeout=timeout) as sock:
-                ever = True
                 events["connected"] += 1
                 log.info("connected to %s:%d", host, port)
-                rest = b""
                 last = time.monotonic()
                 while deadline is None or time.monotonic() < deadline:
                     try:
@@ -162,30 +220,31 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
                         continue
                     if not chunk:
                         log.info("%s:%d closed the connection", host, port)
-                        if rest.strip() and complete(rest.strip()):
-                            yield rest
-                        elif rest.strip():        # a line cut off by the close: counted, never parsed
-                            counts["truncated"] += 1
                         break
-                    got, last = True, time.monotonic()
-                    lines = _split(rest + chunk)
-                    rest = lines.pop()[-4096:]
-                    yield from lines
-                else:
-                    return
+                    last = time.monotonic()
+                    yield from cut.feed(chunk)
+                yield from cut.end()
         except OSError as exc:
             log.warning("connection to %s:%d failed: %s", host, port, exc)
-        failures = 0 if got else failures + 1
-        if not reconnect or failures >= reconnect:
+        lines_in += cut.whole
+        failures = 0 if cut.whole else failures + 1
+        if (deadline is not None and time.monotonic() >= deadline) or not reconnect or failures >= reconnect:
             break
-        wait = min(backoff * 2 ** failures, 60.0)
+        wait = backoff_wait(backoff, failures)
         if deadline is not None:
             wait = min(wait, max(deadline - time.monotonic(), 0.0))
         events["reconnects"] += 1
         log.info("reconnecting in %.1f s", wait)
         time.sleep(wait)
-    if not ever:
+    if not events["connected"]:
         raise ConnectionError(f"could not connect to {host}:{port}")
+    if deadline is not None and time.monotonic() >= deadline:
+        return                                            # the deadline: a normal end
+    tries = f"{failures} failed attempt{'s' * (failures != 1)} in a row" if reconnect else "no --reconnect"
+    if not lines_in:
+        raise ConnectionError(f"{host}:{port} accepted {events['connected']} connection(s) but sent not one "
+                              f"whole line ({tries})")
+    raise FeedLost(f"feed {host}:{port} lost after {lines_in:,} lines ({tries})")
 
 
 def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
@@ -205,4 +264,4 @@ def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
     return host or "127.0.0.1", int(port) if port else default_port
 
 
-__all__ = ["csv_records", "is_sbs", "paced", "parse_hostport", "replay", "tcp_lines"]
+__all__ = ["Lines", "backoff_wait", "csv_records", "is_sbs", "paced", "parse_hostport", "replay", "tcp_lines"]

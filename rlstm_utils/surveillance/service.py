@@ -34,12 +34,14 @@ import numpy as np
 
 from . import predict, probability
 from .clock import ClockConfig, FeedClock
-from .conflicts import SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
+from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
 from .sbs import Callsign, Parser, Position, Velocity
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
 log = logging.getLogger(__name__)
+
+FEED_LOST = "feed_lost"          # why a run ended (and its open alerts closed): the live feed was lost
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,7 @@ class Service:
         self._size = 0
         self._resize()
         self.started = self._last_status = time.perf_counter()
+        self.reason: str | None = None           # why the run ended (None while it runs)
         self._status_reports = 0
 
     # -- per-slot prediction state, grown with the track pool
@@ -315,9 +318,11 @@ class Service:
             emitted += self.alerts.close_all(self.now, *(() if reason is None else (reason,)))
         return emitted
 
-    def stop(self) -> dict:
-        """Stopped before the input ended (SIGTERM, Ctrl-C): open alerts closed as ``stopped``; the summary."""
-        self.finish(STOPPED)
+    def stop(self, reason: str = STOPPED, why: str | None = None) -> dict:
+        """Stopped before the input ended (SIGTERM, Ctrl-C: ``stopped``; a live feed lost: ``feed_lost``): open
+        alerts closed with ``reason``; the summary, whose ``reason`` is ``why`` (default ``reason``)."""
+        self.finish(reason)
+        self.reason = why or reason
         summary = self.summary()
         log.info("stopped: %s", self._line(summary))
         return summary
@@ -326,13 +331,16 @@ class Service:
         """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary.
         Each message is handled inside ``guard()`` (:meth:`.signals.Signals.critical` holds signals)."""
         deadline = None if duration is None else time.perf_counter() + duration
+        ended = END_OF_INPUT
         for message in messages:
             with guard():
                 self.step(message)
             if deadline is not None and time.perf_counter() >= deadline:
                 log.info("stopping after %.0f s (--duration)", duration)
+                ended = "duration"
                 break
         self.finish()
+        self.reason = ended
         summary = self.summary()
         log.info("finished: %s", self._line(summary))
         return summary
@@ -355,6 +363,7 @@ class Service:
             "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open), "alert_schema": SCHEMA,
             "origin": None if tr.grid.origin is None else list(tr.grid.origin), "clock_jumps": self.clock.jumps,
             "feed_silent": time.perf_counter() - self.last_data > self.config.silent_after_s,
+            "reason": self.reason,
             "probe": self.config.probe,
             "radius": {k: r.to_dict() for k, r in self.radius.items()},
             "spread": {k: r.to_dict() for k, r in self.spread.items()}}
@@ -376,4 +385,4 @@ class Service:
         log.info("%.0f reports/s; %s", rate, self._line(self.summary()))
 
 
-__all__ = ["Service", "ServiceConfig"]
+__all__ = ["FEED_LOST", "Service", "ServiceConfig"]

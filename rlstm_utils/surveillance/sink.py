@@ -26,6 +26,7 @@ import fcntl
 import json
 import os
 import stat
+import sys
 from pathlib import Path
 from typing import TextIO
 
@@ -111,6 +112,19 @@ def status_target(path: Path) -> Path:
     return target
 
 
+def quiet_stdout(exc: OSError) -> None:
+    """After ``exc`` on stdout: if its reader went away (EPIPE), point it at /dev/null, so that what is left
+    in its buffer is not written again at exit (Python's "Exception ignored ... BrokenPipeError")."""
+    if exc.errno != errno.EPIPE:
+        return
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 class StreamSink:
     """JSON lines to an open text stream (stdout), flushed per line."""
 
@@ -123,6 +137,7 @@ class StreamSink:
             self.stream.write(encode(record).decode())
             self.stream.flush()
         except OSError as exc:
+            quiet_stdout(exc)
             raise OutputError(f"--alerts -: cannot write an alert ({exc.strerror})") from None
         self.lines += 1
 
@@ -136,4 +151,4 @@ class StreamSink:
             pass
 
 
-__all__ = ["AlertFile", "StreamSink", "encode", "status_target"]
+__all__ = ["AlertFile", "StreamSink", "encode", "quiet_stdout", "status_target"]
