@@ -103,7 +103,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
     f.add_argument("--origin", type=_origin, default=None, metavar="LAT,LON",
                    help="origin of the local plane and its grid (default: the first report of the first confirmed "
-                        "track)")
+                        "track); a negative latitude needs '=': --origin=-33.9,151.2")
     f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
     f.add_argument("--min-h", type=float, default=50.0, help="horizontal separation minimum, metres")
     f.add_argument("--min-v", type=float, default=15.0, help="vertical separation minimum, metres")
@@ -293,14 +293,14 @@ def run(args, learned=None) -> int:
     if args.replay is not None and not args.replay.exists():
         raise DataError("replay file not found", file=args.replay)
     if args.status is not None and str(args.status) != "-":
-        sink.status_target(args.status)               # a device, a folder or another run's file: now, not at exit
+        sink.check_writable(sink.status_target(args.status), "--status")   # now, not at exit
     if args.p_clear > args.p_alert:
         raise ConfigError(f"--p-clear {args.p_clear:g} must be at most --p-alert {args.p_alert:g} (an alert opens at "
                           f"--p-alert and stays open down to --p-clear)")
     service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
     deadline = None if args.duration is None else time.monotonic() + args.duration
     if args.replay is not None:
-        messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit)
+        messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit, deadline=deadline)
     else:
         host, port = address
         messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff, deadline=deadline,
@@ -320,7 +320,7 @@ def run(args, learned=None) -> int:
         signals = stack.enter_context(Signals(on_hup=rotate))
         try:
             summary = service.run(messages, duration=args.duration, guard=signals.critical)
-            if args.sbs is not None:                  # a live feed ends normally at --duration only
+            if deadline is not None and time.monotonic() >= deadline:     # the feed's own end was --duration
                 summary["reason"] = service.reason = "duration"
         except FeedLost as exc:
             log.error("%s: stopping", exc)

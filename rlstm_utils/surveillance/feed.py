@@ -94,11 +94,12 @@ MAX_STEP_S = 60.0    # feed seconds: the longest one record may hold a paced rep
 
 
 def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.monotonic,
-          max_step_s: float = MAX_STEP_S) -> Iterator:
+          max_step_s: float = MAX_STEP_S, deadline: float | None = None) -> Iterator:
     """Pass ``records`` on no faster than their own timestamps allow, ``speed`` times real time
     (None: as fast as possible). Time only moves forward: late records go out at once. A record more
     than ``max_step_s`` away from the latest time so far (a stamp a day ahead, two recordings back to back)
-    holds the replay back ``max_step_s`` at most and starts the count afresh: one bad stamp never stalls it."""
+    holds the replay back ``max_step_s`` at most and starts the count afresh: one bad stamp never stalls it.
+    Ends at ``deadline`` (``clock()``), even in the middle of a wait."""
     if not speed:
         yield from records
         return
@@ -113,15 +114,19 @@ def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.m
         elif step > 0:
             ahead, latest = ahead + step, rec.t
         wait = ahead / speed - (clock() - start)
+        if deadline is not None and clock() + max(wait, 0.0) >= deadline:
+            sleep(max(deadline - clock(), 0.0))
+            return
         if wait > 0:
             sleep(wait)
         yield rec
 
 
 def replay(path, speed: float | None = None, counts: Counter | None = None,
-           base: datetime = DEFAULT_BASE, time_unit: str = "s") -> Iterator[Position | Callsign]:
+           base: datetime = DEFAULT_BASE, time_unit: str = "s",
+           deadline: float | None = None) -> Iterator[Position | Callsign]:
     """Records of an SBS text file or a tidy-schema CSV (its ``t`` in ``time_unit``), paced by ``speed``
-    (None: as fast as possible).
+    (None: as fast as possible) until ``deadline`` (``time.monotonic()``) if it is given.
 
     Lines of an SBS file that cannot be used are counted in ``counts`` by kind.
     """
@@ -133,7 +138,7 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
         records = parse(lines(), counts)
     else:
         records = csv_records(path, base, time_unit)
-    yield from paced(records, speed)
+    yield from paced(records, speed, deadline=deadline)
 
 
 MAX_LINE = 4096      # bytes; an SBS line is about 150: a longer one is no SBS and is dropped as too_long

@@ -88,8 +88,8 @@ class _Dates:
     def __call__(self, date: str) -> float:
         if date not in self.cache:
             y, m, d = date.split("/")
-            if len(y) != 4 or not (1 <= int(m) <= 12 and 1 <= int(d) <= 31):
-                raise ValueError(date)
+            if len(y) != 4 or not (1 <= int(m) <= 12 and 1 <= int(d) <= calendar.monthrange(int(y), int(m))[1]):
+                raise ValueError(date)           # 2026/02/31 too: timegm would make it March 3
             if len(self.cache) > 8:
                 self.cache.clear()
             self.cache[date] = float(calendar.timegm((int(y), int(m), int(d), 0, 0, 0)))

@@ -145,8 +145,7 @@ class Service:
                 self.last_data = arrival
             message = self.parser.line(message)
             if message is None:      # skipped or heartbeat: a chance to publish a waiting batch
-                if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
-                    emitted = self._process()
+                emitted = self._stale(arrival)
                 self._status(arrival)
                 return emitted
         else:
@@ -167,6 +166,7 @@ class Service:
                                                  # tracks left ahead of the clock), not at a time never reached
         if refused is not None:
             self.skipped[refused] += 1
+            emitted += self._stale(arrival)
             self._status(arrival)
             return emitted
         if self.batch_end is not None and message.t >= self.batch_end:
@@ -180,8 +180,18 @@ class Service:
                 self.batch_end, self.batch_wall = message.t + self.config.tick_s, arrival
             self.dirty.add(slot)
             self.arrivals.append(arrival)
+        else:                        # refused by its track (a duplicate, a report back in time)
+            emitted += self._stale(arrival)
         self._status(arrival)
         return emitted
+
+    def _stale(self, arrival: float) -> list[dict]:
+        """Publish the open batch if it has waited more than ``tick_s`` wall seconds (a line that is no
+        report, or a report refused, never closes it on feed time: a feed resent from its start would hold
+        its alerts back)."""
+        if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
+            return self._process()
+        return []
 
     def _process(self) -> list[dict]:
         t0 = time.perf_counter()

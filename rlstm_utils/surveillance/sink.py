@@ -24,13 +24,17 @@ from __future__ import annotations
 import errno
 import fcntl
 import json
+import logging
 import os
 import stat
 import sys
+import tempfile
 from pathlib import Path
 from typing import TextIO
 
 from ..core.errors import OutputError
+
+log = logging.getLogger(__name__)
 
 
 def encode(record: dict) -> bytes:
@@ -69,6 +73,10 @@ class AlertFile:
     def write_record(self, record: dict) -> None:
         data = encode(record)
         st = os.fstat(self.fd)
+        if stat.S_ISREG(st.st_mode) and st.st_nlink == 0:   # removed (its folder too, maybe): never write
+            log.warning("--alerts %s was removed while this run wrote it: making it again", self.path)
+            self.reopen()                                   # into a file no one can see
+            st = os.fstat(self.fd)
         regular, start = stat.S_ISREG(st.st_mode), st.st_size
         try:
             while data:                          # one write on a regular file; a pipe may take it in parts
@@ -125,6 +133,18 @@ def quiet_stdout(exc: OSError) -> None:
         pass
 
 
+def check_writable(target: Path, option: str) -> None:
+    """A file can be made in ``target``'s folder (made if missing): an OutputError at start, not after a
+    run of days (a read-only or full file system, a folder of another user)."""
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".check")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{option} {target}: cannot be written ({exc.strerror or exc})") from None
+
+
 class StreamSink:
     """JSON lines to an open text stream (stdout), flushed per line."""
 
@@ -151,4 +171,4 @@ class StreamSink:
             pass
 
 
-__all__ = ["AlertFile", "StreamSink", "encode", "quiet_stdout", "status_target"]
+__all__ = ["AlertFile", "StreamSink", "check_writable", "encode", "quiet_stdout", "status_target"]
