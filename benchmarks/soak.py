@@ -18,6 +18,7 @@ import socket
 import threading
 import time
 
+from rlstm_utils.core.errors import FeedLost
 from rlstm_utils.surveillance import feed, predict, sbs
 from rlstm_utils.surveillance.cli import spread_for
 from rlstm_utils.surveillance.service import Service, ServiceConfig
@@ -89,10 +90,13 @@ def run(svc: Service, messages, t0: float) -> dict:
     """Step every message; memory after 5 feed minutes and at the end."""
     mem5 = None
     wall = time.perf_counter()
-    for m in messages:
-        svc.step(m)
-        if mem5 is None and svc.now >= t0 + 300.0:
-            mem5 = rss_mb()
+    try:
+        for m in messages:
+            svc.step(m)
+            if mem5 is None and svc.now >= t0 + 300.0:
+                mem5 = rss_mb()
+    except FeedLost:              # the server served its last chunk and stopped: the end of this feed
+        pass
     svc.finish()
     s = svc.summary()
     return {"wall_s": round(time.perf_counter() - wall, 1), "rss_5min_mb": round(mem5 or 0.0, 1),
