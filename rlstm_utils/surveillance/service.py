@@ -34,12 +34,14 @@ import numpy as np
 
 from . import predict, probability
 from .clock import ClockConfig, FeedClock
-from .conflicts import SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
+from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
 from .sbs import Callsign, Parser, Position, Velocity
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
 log = logging.getLogger(__name__)
+
+FEED_LOST = "feed_lost"          # why a run ended (and its open alerts closed): the live feed was lost
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,7 @@ class Service:
         self._size = 0
         self._resize()
         self.started = self._last_status = time.perf_counter()
+        self.reason: str | None = None           # why the run ended (None while it runs)
         self._status_reports = 0
 
     # -- per-slot prediction state, grown with the track pool
@@ -142,8 +145,7 @@ class Service:
                 self.last_data = arrival
             message = self.parser.line(message)
             if message is None:      # skipped or heartbeat: a chance to publish a waiting batch
-                if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
-                    emitted = self._process()
+                emitted = self._stale(arrival)
                 self._status(arrival)
                 return emitted
         else:
@@ -164,6 +166,7 @@ class Service:
                                                  # tracks left ahead of the clock), not at a time never reached
         if refused is not None:
             self.skipped[refused] += 1
+            emitted += self._stale(arrival)
             self._status(arrival)
             return emitted
         if self.batch_end is not None and message.t >= self.batch_end:
@@ -177,8 +180,18 @@ class Service:
                 self.batch_end, self.batch_wall = message.t + self.config.tick_s, arrival
             self.dirty.add(slot)
             self.arrivals.append(arrival)
+        else:                        # refused by its track (a duplicate, a report back in time)
+            emitted += self._stale(arrival)
         self._status(arrival)
         return emitted
+
+    def _stale(self, arrival: float) -> list[dict]:
+        """Publish the open batch if it has waited more than ``tick_s`` wall seconds (a line that is no
+        report, or a report refused, never closes it on feed time: a feed resent from its start would hold
+        its alerts back)."""
+        if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
+            return self._process()
+        return []
 
     def _process(self) -> list[dict]:
         t0 = time.perf_counter()
@@ -315,9 +328,11 @@ class Service:
             emitted += self.alerts.close_all(self.now, *(() if reason is None else (reason,)))
         return emitted
 
-    def stop(self) -> dict:
-        """Stopped before the input ended (SIGTERM, Ctrl-C): open alerts closed as ``stopped``; the summary."""
-        self.finish(STOPPED)
+    def stop(self, reason: str = STOPPED, why: str | None = None) -> dict:
+        """Stopped before the input ended (SIGTERM, Ctrl-C: ``stopped``; a live feed lost: ``feed_lost``): open
+        alerts closed with ``reason``; the summary, whose ``reason`` is ``why`` (default ``reason``)."""
+        self.finish(reason)
+        self.reason = why or reason
         summary = self.summary()
         log.info("stopped: %s", self._line(summary))
         return summary
@@ -326,13 +341,16 @@ class Service:
         """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary.
         Each message is handled inside ``guard()`` (:meth:`.signals.Signals.critical` holds signals)."""
         deadline = None if duration is None else time.perf_counter() + duration
+        ended = END_OF_INPUT
         for message in messages:
             with guard():
                 self.step(message)
             if deadline is not None and time.perf_counter() >= deadline:
                 log.info("stopping after %.0f s (--duration)", duration)
+                ended = "duration"
                 break
         self.finish()
+        self.reason = ended
         summary = self.summary()
         log.info("finished: %s", self._line(summary))
         return summary
@@ -355,6 +373,7 @@ class Service:
             "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open), "alert_schema": SCHEMA,
             "origin": None if tr.grid.origin is None else list(tr.grid.origin), "clock_jumps": self.clock.jumps,
             "feed_silent": time.perf_counter() - self.last_data > self.config.silent_after_s,
+            "reason": self.reason,
             "probe": self.config.probe,
             "radius": {k: r.to_dict() for k, r in self.radius.items()},
             "spread": {k: r.to_dict() for k, r in self.spread.items()}}
@@ -376,4 +395,4 @@ class Service:
         log.info("%.0f reports/s; %s", rate, self._line(self.summary()))
 
 
-__all__ = ["Service", "ServiceConfig"]
+__all__ = ["FEED_LOST", "Service", "ServiceConfig"]
