@@ -61,6 +61,22 @@ def test_spikes_are_dropped_and_the_track_continues():
     assert len(out) == 28
 
 
+def test_the_log_holds_each_dropped_report_where_and_when_it_was():
+    df = make_traj(30)
+    df.loc[10, "lat"] += 0.05                  # a spike
+    df.loc[6, ["lat", "lon", "alt"]] = df.loc[5, ["lat", "lon", "alt"]].to_numpy()   # a stale position
+    df = pd.concat([df, make_traj(40, "b")], ignore_index=True)
+    _, clog = cleaning.clean(df, cleaning.CleaningConfig(min_points=5, max_points=20))
+    log = clog.table
+    assert list(log.columns) == ["rule", "traj_id", "rows", "detail", "t", "lat", "lon", "alt"]
+    drops = log[log.rule.isin(["stale_position", "spike"])].set_index("rule")
+    for rule, row in ((r, df.loc[k]) for r, k in (("stale_position", 6), ("spike", 10))):
+        assert drops.loc[rule, ["t", "lat", "lon", "alt"]].tolist() == row[["t", "lat", "lon", "alt"]].tolist()
+    assert (drops.rows == 1).all()
+    split = log[log.rule == "segment"]                    # a split drops nothing: one row, no position
+    assert split.rows.tolist() == [28, 40] and split[["t", "lat"]].isna().all().all()
+
+
 @pytest.mark.parametrize("value", [np.inf, -np.inf])
 @pytest.mark.parametrize("column", ["t", "lat", "lon", "alt"])
 def test_non_finite_values_are_logged_drops(column, value):

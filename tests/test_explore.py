@@ -5,7 +5,7 @@ import pytest
 from conftest import make_traj
 
 from rlstm_utils.core.config import OnlineConfig
-from rlstm_utils.data import simulate
+from rlstm_utils.data import cleaning, simulate
 from rlstm_utils.data.normalise import HistoryZScore
 from rlstm_utils.data.windows import make_windows
 from rlstm_utils.explore import display, explorer, globe, stepper
@@ -45,6 +45,23 @@ def test_trajectory_view_moves_with_its_slider_and_leaves_a_still(flights):
     slider.value = 10
     assert not np.array_equal(np.array(live.data[2].x), before)
     np.testing.assert_allclose(live.data[2].x, shown.model.at(10)["window"][:, 0])
+
+
+def test_trajectory_model_marks_the_reports_cleaning_dropped_where_they_were(flights):
+    raw = flights.reset_index(drop=True)
+    first = raw.traj_id.iloc[0]
+    k = raw.index[raw.traj_id == first][30]
+    raw.loc[k, "lat"] += 0.05                                    # a spike, 5.5 km off the track
+    clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(max_points=60))
+    model = explorer.TrajectoryModel(clean, explorer.predictors_for(("cv",)), drops=clog.table)
+    hit = [tid for tid in model.ids if len(model.select(tid).drops)]
+    assert len(hit) == 1 and clean[clean.traj_id == hit[0]].flight_id.iloc[0] == raw.flight_id[k]
+    drop = model.select(hit[0]).drops[model.drops.rule == "spike"]
+    assert drop.t.tolist() == [raw.t[k]]
+    np.testing.assert_allclose(model.drops_enu[model.drops.rule == "spike"][0],
+                               model.to_enu(raw.loc[k, ["lat", "lon", "alt"]].to_numpy(float)))
+    map_trace = [tr for tr in explorer.figure(model, 0).data if tr.name == "dropped by cleaning"][0]
+    assert len(map_trace.x) == len(model.drops)
 
 
 def test_online_model_rerun_equals_the_online_loop():

@@ -1,8 +1,11 @@
 """Cleaning: drop what cannot be used, and say so.
 
 Every rule returns the rows it keeps and records what it removed in a
-:class:`CleaningLog` (rule, trajectory, rows affected, detail). The rules, in
-the order :func:`clean` applies them:
+:class:`CleaningLog`: one row per dropped report (rule, trajectory, ``rows`` = 1,
+detail, and the report's ``t``, ``lat``, ``lon``, ``alt``), and one row per split
+trajectory for ``gap`` and ``segment``, which drop nothing (``rows`` counts the
+splits or the points cut; no position). The rules, in the order :func:`clean`
+applies them:
 
 ================ ==============================================================
 rule             what it does
@@ -63,17 +66,33 @@ class CleaningConfig:
     spoof_fraction: float = 0.5   # an unreachable restart after a gap is kept only if this large
 
 
+WHERE = ["t", "lat", "lon", "alt"]                       # where and when a dropped report was
+COLUMNS = ["rule", "traj_id", "rows", "detail", *WHERE]
+
+
 class CleaningLog:
-    """What each rule removed, per trajectory, and the totals after each rule."""
+    """What each rule removed -- each dropped report, where and when it was -- and the totals after each rule."""
 
     def __init__(self):
-        self.rows: list[dict] = []
+        self.parts: list[pd.DataFrame] = []
         self.stages: list[dict] = []
 
     def record(self, rule, traj_id, n_rows, detail=""):
+        """A rule that split ``traj_id`` (``gap``, ``segment``): one row, no position."""
         if n_rows:
-            self.rows.append({"rule": rule, "traj_id": traj_id, "rows": int(n_rows), "detail": detail})
+            self.parts.append(pd.DataFrame([{"rule": rule, "traj_id": traj_id, "rows": int(n_rows),
+                                             "detail": detail}]))
             log.debug("%s: %s -> %d rows %s", rule, traj_id, n_rows, detail)
+
+    def dropped(self, rule, rows: pd.DataFrame, detail=""):
+        """The reports ``rows`` dropped by ``rule``: one row each, grouped by trajectory in the order the
+        trajectories first appear, each trajectory's reports in the order they were received."""
+        if len(rows):
+            first = pd.unique(rows.traj_id)
+            order = np.argsort(pd.Categorical(rows.traj_id, categories=first).codes, kind="stable")
+            part = rows.iloc[order][["traj_id", *WHERE]].astype({c: float for c in WHERE})
+            self.parts.append(part.assign(rule=rule, rows=1, detail=detail).reset_index(drop=True))
+            log.debug("%s: %d rows in %d trajectories %s", rule, len(rows), len(first), detail)
 
     def stage(self, rule, df):
         self.stages.append({"rule": rule, "trajectories": int(df.traj_id.nunique()),
@@ -81,8 +100,11 @@ class CleaningLog:
 
     @property
     def table(self) -> pd.DataFrame:
-        """One row per (rule, trajectory) that lost rows."""
-        return pd.DataFrame(self.rows, columns=["rule", "traj_id", "rows", "detail"])
+        """One row per dropped report (with its ``t``, ``lat``, ``lon``, ``alt``) and per (split rule,
+        trajectory); ``table.groupby("rule").rows.sum()`` counts what each rule did."""
+        if not self.parts:
+            return pd.DataFrame(columns=COLUMNS)
+        return pd.concat(self.parts, ignore_index=True).reindex(columns=COLUMNS)
 
     @property
     def summary(self) -> pd.DataFrame:
@@ -91,9 +113,8 @@ class CleaningLog:
 
 
 def _drop(df, mask, rule, clog, detail=""):
-    """Drop rows where ``mask`` is true, logging the count per trajectory."""
-    for tid, n in df.loc[mask, "traj_id"].value_counts(sort=False).items():
-        clog.record(rule, tid, n, detail)
+    """Drop rows where ``mask`` is true, logging each one."""
+    clog.dropped(rule, df.loc[mask], detail)
     return df.loc[~mask]
 
 

@@ -6,10 +6,12 @@ file), every chosen predictor's predictions of all of them at once (``predictor.
 errors by :func:`rlstm_utils.studies.evaluate.score` -- so what the slider shows at step t is exactly
 row t of what ``evaluate`` computes. :meth:`TrajectoryModel.at` turns one step into arrays in East-North-Up
 metres around the trajectory's first report. The **view** (:func:`view`) is a map, an altitude profile
-and the error along the trajectory, with a picker, predictor toggles, a time slider and a play button.
+and the error along the trajectory, with a picker, predictor toggles, a time slider and a play button;
+the reports cleaning dropped (the cleaning log's ``t``, ``lat``, ``lon``, ``alt``) are crosses where they were.
 
 The motion predictors (CV, CA, Kalman, IMM) work from a fresh clone: with their default settings, the
-settings a chapter fitted (``physics=store.models / "physics.json"``) or fitted on ``train``.
+settings a chapter fitted (``physics=store.models / "physics.json"``) or fitted on ``train``. Any other
+fitted predictor (chapter 6's residual networks and mixture) is passed as itself.
 """
 from __future__ import annotations
 
@@ -27,27 +29,59 @@ from ..studies import evaluate
 MOTION = ("cv", "ca", "kf", "imm")
 
 
-def load(data) -> pd.DataFrame:
-    """Trajectories in the tidy schema: a DataFrame as it is, or a user's file read and cleaned the way
-    ``evaluate`` reads it (:func:`rlstm_utils.data.sources.read_csv`, then the cleaning rules, 18 points
-    at least)."""
+HIDDEN_DROPS = ("thin",)     # every n-th report is kept by design, not for a fault: ``drop_rules`` shows them
+
+
+def load(data):
+    """Trajectories in the tidy schema and their cleaning log: a DataFrame as it is (no log), or a user's
+    file read and cleaned the way ``evaluate`` reads it (:func:`rlstm_utils.data.sources.read_csv`, then the
+    cleaning rules, 18 points at least)."""
     if isinstance(data, pd.DataFrame):
-        return data
+        return data, None
     raw = sources.read_csv(Path(data))
-    clean, _ = cleaning.clean(raw, cleaning.CleaningConfig(min_points=18))
-    return clean
+    clean, clog = cleaning.clean(raw, cleaning.CleaningConfig(min_points=18))
+    return clean, clog.table
+
+
+def assign_drops(df: pd.DataFrame, log: pd.DataFrame | None, rules=None) -> dict:
+    """The dropped reports of a cleaning ``log`` (:attr:`rlstm_utils.data.cleaning.CleaningLog.table`, or
+    ``cleaning_log.csv``) by cleaned trajectory of ``df``: a report joins the trajectory of its flight (the
+    id the rule saw, before any split: readers make it the flight id) nearest to it in time, 0 inside its
+    span. ``rules``: which rules (default all but ``HIDDEN_DROPS``); reports with no valid position are left out."""
+    if log is None or not len(log) or "lat" not in log:
+        return {}
+    keep = log.rule.isin(rules) if rules is not None else ~log.rule.isin(HIDDEN_DROPS)
+    log = log[keep & np.isfinite(log[["t", "lat", "lon", "alt"]].to_numpy(float)).all(1)
+              & (log.lat.abs() <= 90) & (log.lon.abs() <= 180)]
+    spans = df.groupby("traj_id", sort=False).agg(flight=("flight_id", "first"), t0=("t", "min"), t1=("t", "max"))
+    out = {}
+    for flight, d in log.groupby(log.traj_id.astype(str).str.split("#").str[0], sort=False):
+        s = spans[spans.flight == flight]
+        if s.empty:
+            continue
+        t = d.t.to_numpy(float)[:, None]
+        apart = np.maximum(s.t0.to_numpy() - t, t - s.t1.to_numpy()).clip(0)
+        for tid, g in d.groupby(s.index.to_numpy()[apart.argmin(1)], sort=False):
+            out[tid] = g.reset_index(drop=True)
+    return out
 
 
 def predictors_for(names, horizon: int = 2, physics=None, train: pd.DataFrame | None = None) -> list:
     """Motion predictors by name: settings from ``physics`` (a ``physics.json`` or {name: fitted model}),
-    fitted on ``train``'s windows, or the defaults."""
+    fitted on ``train``'s windows, or the defaults. An item that is not a name is a fitted predictor
+    (``name``, ``predict``) and is used as it is."""
     for n in names:
-        if n not in baselines.PHYSICS:
-            raise ConfigError(f"the explorer runs the motion predictors {', '.join(baselines.PHYSICS)}, not {n!r}")
+        if isinstance(n, str) and n not in baselines.PHYSICS:
+            raise ConfigError(f"the explorer runs the motion predictors {', '.join(baselines.PHYSICS)} by name, "
+                              f"not {n!r} (pass a fitted predictor itself)")
+    named = [n for n in names if isinstance(n, str)]
     if physics is not None and not isinstance(physics, dict):
-        physics = baselines.load(physics, list(names))
+        physics = baselines.load(physics, named)
     out = []
     for n in names:
+        if not isinstance(n, str):
+            out.append(n)
+            continue
         p = MotionPredictor(physics[n]) if physics and n in physics else MotionPredictor.named(n, horizon)
         if train is not None and not (physics and n in physics):
             p.fit(make_windows(train, 15, horizon))
@@ -59,9 +93,10 @@ class TrajectoryModel:
     """State -> arrays for one trajectory of ``df`` (see the module docstring)."""
 
     def __init__(self, df: pd.DataFrame, predictors, window: int = 15, horizon: int = 2,
-                 formulation: str = "next"):
+                 formulation: str = "next", drops: pd.DataFrame | None = None, drop_rules=None):
         self.df, self.window, self.horizon, self.formulation = df, window, horizon, formulation
         self.predictors = list(predictors)
+        self.all_drops = assign_drops(df, drops, drop_rules)
         sizes = df.groupby("traj_id", sort=False).size()
         self.ids = [t for t, n in sizes.items() if n >= window + horizon + 1]
         if not self.ids:
@@ -78,6 +113,9 @@ class TrajectoryModel:
         self.enu = self.to_enu(self.points[:, :3])
         self.pred = {p.name: p.predict(self.win, self.formulation)[0] for p in self.predictors}
         self.scores = {n: evaluate.score(y, self.win, n, 0) for n, y in self.pred.items()}
+        none = pd.DataFrame(columns=["rule", "t", "lat", "lon", "alt"])
+        self.drops = self.all_drops.get(traj_id, none)                  # its dropped reports, by rule and time
+        self.drops_enu = self.to_enu(self.drops[["lat", "lon", "alt"]].to_numpy(float).reshape(-1, 3))
         return self
 
     @property
@@ -142,7 +180,18 @@ def figure(model: TrajectoryModel, k: int, height: int = 520):
         err = model.errors(name)
         fig.add_trace(go.Scatter(x=model.points[err.index.to_numpy() - 1, 3], y=err.to_numpy(), mode="lines",
                                  showlegend=False, legendgroup=name, line=dict(color=c)), 2, 2)
+    text = [f"{r} at {t:.1f} s" for r, t in zip(model.drops.rule, model.drops.t)]
+    mark = dict(symbol="x", size=8, color="#9467bd")
+    fig.add_trace(go.Scatter(x=model.drops_enu[:, 0], y=model.drops_enu[:, 1], mode="markers", text=text,
+                             name="dropped by cleaning", legendgroup="drops", marker=mark), 1, 1)
+    fig.add_trace(go.Scatter(x=model.drops.t, y=model.drops.alt, mode="markers", text=text, showlegend=False,
+                             legendgroup="drops", marker=mark), 1, 2)
     fig.add_vline(x=s["time"], line=dict(color="black", width=1, dash="dash"), row=2, col=2)
+    if len(model.drops):            # the track's extent, not a far spoof's (zoom out to see those)
+        lo, hi = model.enu[:, :2].min(0), model.enu[:, :2].max(0)
+        pad = 0.1 * (hi - lo).max() + 10.0
+        fig.update_xaxes(range=[lo[0] - pad, hi[0] + pad], row=1, col=1)
+        fig.update_yaxes(range=[lo[1] - pad, hi[1] + pad], row=1, col=1)
     fig.update_yaxes(scaleanchor="x", scaleratio=1, row=1, col=1)
     fig.update_xaxes(title_text="time (s)", row=2, col=2)
     fig.update_layout(height=height, margin=dict(l=40, r=20, t=70, b=40), template="simple_white",
@@ -192,12 +241,14 @@ def view(model: TrajectoryModel, k: int = 0):
 
 
 def explore(data, predictors=MOTION, traj_id=None, physics=None, train=None, window: int = 15,
-            horizon: int = 2, formulation: str = "next", step: int = 0):
+            horizon: int = 2, formulation: str = "next", step: int = 0, drops=None, drop_rules=None):
     """``explore.trajectory``: the explorer on ``data`` (a DataFrame in the tidy schema or a user's CSV),
-    the motion ``predictors`` by name, starting at trajectory ``traj_id`` (default the first) and row
-    ``step`` of its predictions."""
-    df = load(data)
-    model = TrajectoryModel(df, predictors_for(predictors, horizon, physics, train), window, horizon, formulation)
+    ``predictors`` (motion models by name, or fitted predictors), starting at trajectory ``traj_id``
+    (default the first) and row ``step`` of its predictions. ``drops``: the cleaning log of ``data`` (a
+    CSV's own by default), whose dropped reports the map and profile mark (``drop_rules``: which rules)."""
+    df, log = load(data)
+    model = TrajectoryModel(df, predictors_for(predictors, horizon, physics, train), window, horizon, formulation,
+                            drops if drops is not None else log, drop_rules)
     if traj_id is not None:
         if traj_id not in model.ids:
             raise ConfigError(f"no trajectory {traj_id!r} with enough points; some are {model.ids[:5]}")
