@@ -120,3 +120,31 @@ def test_replay_model_raises_the_alerts_follow_writes(tmp_path):
     assert state["open_pairs"] and all(p in set(model.table.pair) for p in state["open_pairs"])
     assert not model.at(0)["open_pairs"] or k == 0
     assert len(state["hex"]) == len(state["now"]) == len(state["radius"])
+
+
+def test_alert_figure_puts_each_new_alert_at_the_pairs_midpoint_and_each_life_on_its_row():
+    from datetime import timedelta
+
+    import pandas as pd
+
+    from rlstm_utils.explore import figures
+    from rlstm_utils.surveillance import sbs, tracks
+    from rlstm_utils.surveillance.study import Run
+
+    t = np.arange(0.0, 61.0, 2.0)
+    df = pd.concat([pd.DataFrame(dict(traj_id=k, t=t, lat=47.0 + d * np.ones_like(t), lon=8.0 + 1e-5 * t, alt=100.0))
+                    for k, d in (("a", 0.0), ("b", 0.002))], ignore_index=True)
+    ha, hb = (sbs.hex_idents(["a", "b"])[k] for k in "ab")
+    stamp = lambda s: (sbs.DEFAULT_BASE + timedelta(seconds=s)).isoformat()      # noqa: E731
+    lives = ((10, "new"), (20, "update"), (30, "closed"))
+    alerts = [dict(t=stamp(s), a=ha, b=hb, state=st, id="x1") for s, st in lives]
+    truth = pd.DataFrame(dict(a_hex=[ha], b_hex=[hb], los=[True], t_cpa=[25.0], los_start=[22.0], los_end=[28.0]))
+    grid = tracks.Grid(2000.0, (47.0, 8.0))
+    fig = figures.alerts(df, [Run("cv", 0.9, alerts)], truth, grid)
+    new = [tr for tr in fig.data if tr.name == "cv @ 0.9" and tr.mode == "markers"][0]
+    xa, ya = grid.xy(47.0, 8.0 + 1e-4)
+    xb, yb = grid.xy(47.002, 8.0 + 1e-4)                                       # both at t = 10 s
+    np.testing.assert_allclose([new.x[0], new.y[0]], [(xa + xb) / 2e3, (ya + yb) / 2e3], rtol=1e-9)
+    assert list(new.marker.symbol) == ["star"]                                  # within the true loss's span
+    life = [tr for tr in fig.data if tr.name == "cv @ 0.9" and tr.mode == "lines+markers"][0]
+    assert [x for x in life.x if x == x] == [10.0, 20.0, 30.0] and len(fig.layout.shapes) == 1

@@ -93,7 +93,7 @@ class TrajectoryModel:
     """State -> arrays for one trajectory of ``df`` (see the module docstring)."""
 
     def __init__(self, df: pd.DataFrame, predictors, window: int = 15, horizon: int = 2,
-                 formulation: str = "next", drops: pd.DataFrame | None = None, drop_rules=None):
+                 formulation: str = "next", drops: pd.DataFrame | None = None, drop_rules=None, traj_id=None):
         self.df, self.window, self.horizon, self.formulation = df, window, horizon, formulation
         self.predictors = list(predictors)
         self.all_drops = assign_drops(df, drops, drop_rules)
@@ -101,7 +101,9 @@ class TrajectoryModel:
         self.ids = [t for t, n in sizes.items() if n >= window + horizon + 1]
         if not self.ids:
             raise ConfigError(f"no trajectory has the {window + horizon + 1} points a prediction needs")
-        self.select(self.ids[0])
+        if traj_id is not None and traj_id not in self.ids:
+            raise ConfigError(f"no trajectory {traj_id!r} with enough points; some are {self.ids[:5]}")
+        self.select(self.ids[0] if traj_id is None else traj_id)
 
     def select(self, traj_id) -> TrajectoryModel:
         """Make ``traj_id`` the current trajectory: its windows, predictions and errors."""
@@ -248,9 +250,5 @@ def explore(data, predictors=MOTION, traj_id=None, physics=None, train=None, win
     CSV's own by default), whose dropped reports the map and profile mark (``drop_rules``: which rules)."""
     df, log = load(data)
     model = TrajectoryModel(df, predictors_for(predictors, horizon, physics, train), window, horizon, formulation,
-                            drops if drops is not None else log, drop_rules)
-    if traj_id is not None:
-        if traj_id not in model.ids:
-            raise ConfigError(f"no trajectory {traj_id!r} with enough points; some are {model.ids[:5]}")
-        model.select(traj_id)
+                            drops if drops is not None else log, drop_rules, traj_id)
     return view(model, min(step, len(model.steps) - 1))

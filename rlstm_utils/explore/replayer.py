@@ -20,15 +20,17 @@ from ..surveillance.conflicts import path_at
 
 
 class ReplayModel:
-    """State (a batch) -> arrays for the scenario of ``seed`` under ``predictor`` at radius ``level``."""
+    """State (a batch) -> arrays for the scenario of ``seed`` under ``predictor`` at radius ``level``; the
+    SBS file goes to ``folder`` (default a fresh temporary one), the radii are read from or calibrated into
+    ``calibration`` (default ``folder``: a chapter passes the folder its ``follow`` runs calibrated in)."""
 
-    def __init__(self, seed: int = 7, predictor: str = "cv", level: float = 0.9, folder=None):
+    def __init__(self, seed: int = 7, predictor: str = "cv", level: float = 0.9, folder=None, calibration=None):
         self.seed, self.predictor, self.level = seed, predictor, level
         self.df, self.truth = scenario.encounters(seed)
         folder = Path(folder or tempfile.mkdtemp(prefix="rlstm-replay-"))
         self.sbs_path = folder / f"encounters_{seed}.sbs"
         sbs.write_sbs(self.df, self.sbs_path)
-        args = cli.parser().parse_args(self.follow_args(folder))
+        args = cli.parser().parse_args(self.follow_args(Path(calibration or folder)))
         self.service = svc = cli.build_service(args)
         self.alerts, self.snapshots = [], []
         batches = 0
@@ -42,11 +44,12 @@ class ReplayModel:
         self.times = np.array([s["t"] for s in self.snapshots])
         self.table = study.alerts_frame(self.alerts, self.truth)
 
-    def follow_args(self, folder: Path) -> list:
-        """The ``follow`` command line this replay equals (:func:`rlstm_utils.surveillance.study.follow`'s)."""
+    def follow_args(self, calibration: Path) -> list:
+        """The ``follow`` command line this replay equals (:func:`rlstm_utils.surveillance.study.follow`'s),
+        its radii in ``calibration``."""
+        radii = study.calibration_file(calibration, self.predictor, self.level)
         return ["follow", "--replay", str(self.sbs_path), "--predictor", self.predictor, "--level", str(self.level),
-                "--probe", "radius", "--calibration", str(study.calibration_file(folder, self.predictor, self.level)),
-                "--status-every", "0"]
+                "--probe", "radius", "--calibration", str(radii), "--status-every", "0"]
 
     def _snapshot(self) -> None:
         svc = self.service
@@ -169,7 +172,9 @@ def first_alert(model: ReplayModel) -> int:
     return int(min(np.searchsorted(model.times, opened.min()), len(model.times) - 1)) if len(opened) else 0
 
 
-def explore(seed: int = 7, predictor: str = "cv", level: float = 0.9, folder=None, step: int | None = None):
+def explore(seed: int = 7, predictor: str = "cv", level: float = 0.9, folder=None, step: int | None = None,
+            calibration=None):
     """``explore.replay``: the encounter scenario of ``seed`` through the service (``follow --replay``
-    with ``--predictor predictor --level level --probe radius``), in process."""
-    return view(ReplayModel(seed, predictor, level, folder), step)
+    with ``--predictor predictor --level level --probe radius``), in process; ``calibration``: a folder
+    of calibrated radii to reuse (see :class:`ReplayModel`)."""
+    return view(ReplayModel(seed, predictor, level, folder, calibration), step)
