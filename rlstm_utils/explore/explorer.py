@@ -43,11 +43,14 @@ def load(data):
     return clean, clog.table
 
 
-def assign_drops(df: pd.DataFrame, log: pd.DataFrame | None, rules=None) -> dict:
+def assign_drops(df: pd.DataFrame, log: pd.DataFrame | None, rules=None,
+                 near_s: float = cleaning.CleaningConfig.max_gap_s) -> dict:
     """The dropped reports of a cleaning ``log`` (:attr:`rlstm_utils.data.cleaning.CleaningLog.table`, or
     ``cleaning_log.csv``) by cleaned trajectory of ``df``: a report joins the trajectory of its flight (the
     id the rule saw, before any split: readers make it the flight id) nearest to it in time, 0 inside its
-    span. ``rules``: which rules (default all but ``HIDDEN_DROPS``); reports with no valid position are left out."""
+    span, if within ``near_s`` of it (a run of reports far from every kept one, say on the ground an hour
+    earlier, joins none). ``rules``: which rules (default all but ``HIDDEN_DROPS``); reports with no valid
+    position are left out."""
     if log is None or not len(log) or "lat" not in log:
         return {}
     keep = log.rule.isin(rules) if rules is not None else ~log.rule.isin(HIDDEN_DROPS)
@@ -61,7 +64,8 @@ def assign_drops(df: pd.DataFrame, log: pd.DataFrame | None, rules=None) -> dict
             continue
         t = d.t.to_numpy(float)[:, None]
         apart = np.maximum(s.t0.to_numpy() - t, t - s.t1.to_numpy()).clip(0)
-        for tid, g in d.groupby(s.index.to_numpy()[apart.argmin(1)], sort=False):
+        near = apart.min(1) <= near_s
+        for tid, g in d[near].groupby(s.index.to_numpy()[apart.argmin(1)][near], sort=False):
             out[tid] = g.reset_index(drop=True)
     return out
 
