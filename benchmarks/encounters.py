@@ -48,16 +48,23 @@ def machine() -> str:
     return f"{os.cpu_count()}-core {name}"
 
 
-def provenance(out: Path, part: str, **extra) -> None:
-    """Add this part's provenance to ``out``/manifest.json (the code's commit, and whether it was dirty)."""
-    path = out / "manifest.json"
-    manifest = json.loads(path.read_text()) if path.exists() else {}
+def code_version() -> dict:
+    """The commit of the code this process runs, and whether it had uncommitted changes: read at start."""
     git = ["git", "-C", str(Path(__file__).resolve().parents[1])]
     commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     dirty = bool(subprocess.run([*git, "status", "--porcelain", "rlstm_utils", "benchmarks"], capture_output=True,
                                 text=True).stdout.strip())
-    manifest[part] = {"commit": commit, "dirty": dirty, "date": date.today().isoformat(), "machine": machine(),
-                      **extra}
+    return {"commit": commit, "dirty": dirty, "date": date.today().isoformat(), "machine": machine()}
+
+
+VERSION = code_version()
+
+
+def provenance(out: Path, part: str, **extra) -> None:
+    """Add this part's provenance to ``out``/manifest.json (:data:`VERSION`, read when the run started)."""
+    path = out / "manifest.json"
+    manifest = json.loads(path.read_text()) if path.exists() else {}
+    manifest[part] = {**VERSION, **extra}
     path.write_text(json.dumps(manifest, indent=1))
 
 

@@ -133,9 +133,7 @@ def evaluate(runs: dict, labels) -> dict:
         n = sum(len(tr) for _, tr in test)
         for t in T_REQ:
             tab = tables(test, chosen.get(lb), t)
-            steady = (tab.planned == "neighbours") & (tab.jitter > 0)
-            rows.append({"detector": lb, "p_alert": chosen.get(lb), "t_req_s": t, **operating.scores(tab, n),
-                         "neighbour_alerts": int(steady.sum())})
+            rows.append({"detector": lb, "p_alert": chosen.get(lb), "t_req_s": t, **operating.scores(tab, n)})
             if t == T_REQ[0]:
                 pats.append(per_pattern(tab, [tr for _, tr in test]).assign(detector=lb))
                 warns.append(pd.DataFrame({"detector": lb, "warning_s": tab[tab.los].warning_s.to_numpy()}))

@@ -22,7 +22,8 @@ from . import alert_classes
 from .conflicts import AlertBook, AlertConfig
 
 P_FLOOR = 0.001                      # the recording run's thresholds: every threshold swept is at or above it
-P_GRID = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)
+P_GRID = (0.001, 0.0015, 0.002, 0.003, 0.004, 0.005, 0.007, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.5,
+          0.7, 0.9)
 HYSTERESIS = 4.0                     # p_clear = p_alert / 4, as follow's defaults (0.02 and 0.005)
 
 
@@ -100,12 +101,14 @@ def table(records, truth: pd.DataFrame, t_req: float = 15.0) -> pd.DataFrame:
 
 def scores(tables: pd.DataFrame, encounters: int) -> dict:
     """The class counts of :func:`table` rows (:func:`.alert_classes.rates`) and two rates: ``failed_rate``,
-    missed + late + short per loss of separation, and ``incorrect_rate``, incorrect alerts per encounter."""
+    missed + late + short per loss of separation, and ``incorrect_rate``, incorrect alerts per encounter;
+    ``neighbour_alerts``: the encounters of steady neighbours (never within 5x the minima) that alerted."""
     out = alert_classes.rates(tables)
     out["encounters"] = encounters
     out["failed"] = out["missed"] + out["late"] + out["short"]
     out["failed_rate"] = out["failed"] / max(out["losses"], 1)
     out["incorrect_rate"] = out["incorrect"] / max(encounters, 1)
+    out["neighbour_alerts"] = int(((tables.planned == "neighbours") & (tables.jitter > 0)).sum())
     return out
 
 
