@@ -35,6 +35,7 @@ import pandas as pd
 from ..core import validate
 from ..core.config import EvalConfig
 from ..core.errors import CheckpointError, ConfigError, DataError
+from ..data import cleaning
 from ..predictors import registry
 from ..studies import user_data
 from . import cluster, cost, inputs, run, task
@@ -290,6 +291,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
         for s in range(len(jobs)):                             # evaluate's log per setting, with its columns
             t = task.sort_log(pd.concat([t for k, _, t in sorted(logs, key=lambda x: x[:2]) if k == s],
                                         ignore_index=True))
+            t = t.astype({c: float for c in cleaning.WHERE if c in t})    # a setting that dropped no report: NaN
             clogs.append(pd.concat([pd.DataFrame(columns[s], index=t.index), t], axis=1))
         pd.concat(clogs, ignore_index=True).to_csv(tmp / "cleaning_log.csv", index=False)
         summaries = []
