@@ -23,6 +23,8 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["profile"] == "quick" and manifest["datasets"] == list(paths.DATASETS)
     assert manifest["packages"]["torch"].startswith("2.13")
+    assert manifest["size_mb"] == pytest.approx(build.folder_mb(out), abs=0.2)     # the folder, in MB
+    assert manifest["size_mb"] >= manifest["size_mb_without_parquet"] > 1.0
     for ds in paths.DATASETS:                   # chapter 6's validation choices, per formulation
         choices = manifest["validation_choices"][ds]
         assert set(choices) == {"next", "at"} and all("mixture" in c and "prior" in c for c in choices.values())
@@ -44,6 +46,13 @@ def test_report_writes_index_figures_results_and_manifest(quick_report):
         pairs = results.groupby(["model", "repeat"]).apply(lambda g: len(g), include_groups=False)
         assert pairs.nunique() == 1                     # every predictor, every repeat: same pairs
         assert results.groupby("model").repeat.nunique().loc["rlstm"] == 2
+
+
+def test_the_folder_size_counts_every_file_below_in_megabytes(tmp_path):
+    (tmp_path / "variant" / "results").mkdir(parents=True)
+    (tmp_path / "index.html").write_bytes(b"x" * 1_250_000)
+    (tmp_path / "variant" / "results" / "frozen.parquet").write_bytes(b"x" * 2_000_000)
+    assert build.folder_mb(tmp_path) == 3.2 and build.folder_mb(tmp_path, skip=".parquet") == 1.2
 
 
 def test_executed_notebooks_have_no_errors_and_the_sources_no_outputs(quick_report):

@@ -6,7 +6,7 @@ Writes under ``reports/`` (or ``--out``):
   (``.html`` with code, ``.nocode.html`` without);
 * ``figures/``, ``results/`` -- written by the notebooks themselves;
 * ``index.html`` -- one page with the headline tables and figures;
-* ``manifest.json`` -- commit, profile, parameters, package versions, wall times.
+* ``manifest.json`` -- commit, profile, parameters, package versions, wall times, the folder's size.
 
 With ``jobs > 1`` the notebooks are tasks on that many worker processes
 (:mod:`rlstm_utils.report.schedule`): a dataset's chapters in order, the datasets and
@@ -306,9 +306,19 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     from . import index
 
     (out / "index.html").write_text(index.render(out, manifest))
+    manifest.update(size_mb=folder_mb(out), size_mb_without_parquet=folder_mb(out, skip=".parquet"))
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     print(f"report: {out / 'index.html'}  ({total:.0f} s)")
     return out / "index.html"
+
+
+def folder_mb(folder: Path, skip: str | None = None) -> float:
+    """The size of every file under ``folder`` (variants in subfolders included), in MB (10^6 bytes);
+    ``skip``: leave out the files whose names end so (the per-prediction ``.parquet`` tables, which git
+    ignores, so that the other number is what a commit of the report adds)."""
+    size = sum(f.stat().st_size for f in Path(folder).rglob("*")
+               if f.is_file() and not (skip and f.name.endswith(skip)))
+    return round(size / 1e6, 1)
 
 
 def _validation_choices(out: Path, datasets) -> dict:
