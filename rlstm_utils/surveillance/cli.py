@@ -122,7 +122,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "spread; radius: alert when the minima inflated by both error radii (--level) are infringed")
     f.add_argument("--p-alert", type=float, default=0.02,
                    help="the probability probe opens an alert at this conflict probability (default 0.02: chosen on "
-                        "validation encounters)")
+                        "validation encounters; 0.002 warns earlier and alerts on steady neighbours, docs/alerts.md)")
     f.add_argument("--p-clear", type=float, default=0.005,
                    help="... and keeps it open while the probability stays at this or more (hysteresis)")
     f.add_argument("--calibration", type=Path, default=None,
