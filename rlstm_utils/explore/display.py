@@ -52,6 +52,25 @@ def figure_widget(fig):
         return None
 
 
+def controls(still):
+    """``(ipywidgets, the live FigureWidget of still)``, or None where the widget stack is missing (the view
+    then shows only the still)."""
+    try:
+        import ipywidgets as w
+    except ImportError:
+        return None
+    live = figure_widget(still)
+    return None if live is None else (w, live)
+
+
+def player(w, n: int, value: int, description: str, interval: int):
+    """A slider over ``0 .. n - 1`` and a play button that moves it in the browser (``jslink``)."""
+    slider = w.IntSlider(value=value, min=0, max=n - 1, description=description)
+    play = w.Play(value=value, min=0, max=n - 1, interval=interval)
+    w.jslink((play, "value"), (slider, "value"))
+    return slider, play
+
+
 def sync(widget, fig) -> None:
     """Copy the traces' coordinates and the layout's title and shapes of ``fig`` into ``widget`` (same
     traces, in the same order: a view builds one figure per state and shows it this way)."""

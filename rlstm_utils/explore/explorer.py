@@ -208,20 +208,14 @@ def figure(model: TrajectoryModel, k: int, height: int = 520):
 
 def view(model: TrajectoryModel, k: int = 0):
     """The explorer as a :class:`~.display.Shown`: controls over :func:`figure`."""
-    from .display import Shown, figure_widget, sync
+    from .display import Shown, controls, player, sync
 
     still = figure(model, k)
-    try:
-        import ipywidgets as w
-    except ImportError:
+    if (found := controls(still)) is None:
         return Shown(None, still, model)
-    live = figure_widget(still)
-    if live is None:
-        return Shown(None, still, model)
+    w, live = found
     pick = w.Dropdown(options=[str(t) for t in model.ids], value=str(model.traj_id), description="trajectory")
-    slider = w.IntSlider(value=k, min=0, max=len(model.steps) - 1, description="step", continuous_update=True)
-    play = w.Play(value=k, min=0, max=len(model.steps) - 1, interval=400)
-    w.jslink((play, "value"), (slider, "value"))
+    slider, play = player(w, len(model.steps), k, "step", 400)
     names = [p.name for p in model.predictors]
     toggles = {n: w.Checkbox(value=True, description=registry.label(n), indent=False) for n in names}
 

@@ -73,17 +73,13 @@ def figure(enu, times, places: dict, scaler: ZScore, height: int = 430):
 
 def view(enu, times, scaler: ZScore):
     """Sliders that move a fourth copy of the window over the globe, beside :data:`PLACES`."""
-    from .display import Shown, figure_widget, sync
+    from .display import Shown, controls, sync
 
     places = {**PLACES, "your place": PLACES["Paris"]}
     still = figure(enu, times, places, scaler)
-    try:
-        import ipywidgets as w
-    except ImportError:
+    if (found := controls(still)) is None:
         return Shown(None, still)
-    live = figure_widget(still)
-    if live is None:
-        return Shown(None, still)
+    w, live = found
     lat = w.FloatSlider(value=places["your place"][0], min=-89.999, max=89.999, step=0.5, description="latitude")
     lon = w.FloatSlider(value=places["your place"][1], min=-180.0, max=180.0, step=0.5, description="longitude")
 

@@ -141,20 +141,14 @@ def figure(model: ReplayModel, k: int, height: int = 620):
 
 def view(model: ReplayModel, k: int | None = None):
     """The replay as a :class:`~.display.Shown`: a time slider and play button over :func:`figure`."""
-    from .display import Shown, figure_widget, sync
+    from .display import Shown, controls, player, sync
 
     k = first_alert(model) if k is None else k
     still = figure(model, k)
-    try:
-        import ipywidgets as w
-    except ImportError:
+    if (found := controls(still)) is None:
         return Shown(None, still, model)
-    live = figure_widget(still)
-    if live is None:
-        return Shown(None, still, model)
-    slider = w.IntSlider(value=k, min=0, max=len(model.snapshots) - 1, description="batch")
-    play = w.Play(value=k, min=0, max=len(model.snapshots) - 1, interval=250)
-    w.jslink((play, "value"), (slider, "value"))
+    w, live = found
+    slider, play = player(w, len(model.snapshots), k, "batch", 250)
 
     def redraw(*_):
         new = figure(model, slider.value)

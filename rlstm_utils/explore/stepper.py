@@ -124,20 +124,14 @@ def figure(model: OnlineModel, k: int, height: int = 520):
 def view(model: OnlineModel, k: int = 0):
     """The stepper as a :class:`~.display.Shown`: a step slider and play button; k, window, learning rate
     and carry/reset rerun the loop."""
-    from .display import Shown, figure_widget, sync
+    from .display import Shown, controls, player, sync
 
     still = figure(model, k)
-    try:
-        import ipywidgets as w
-    except ImportError:
+    if (found := controls(still)) is None:
         return Shown(None, still, model)
-    live = figure_widget(still)
-    if live is None:
-        return Shown(None, still, model)
+    w, live = found
     cfg = model.cfg
-    step = w.IntSlider(value=k, min=0, max=len(model.steps) - 1, description="step")
-    play = w.Play(value=k, min=0, max=len(model.steps) - 1, interval=500)
-    w.jslink((play, "value"), (step, "value"))
+    step, play = player(w, len(model.steps), k, "step", 500)
     iters = w.IntSlider(value=cfg.iters, min=1, max=max(300, cfg.iters), description="k")
     window = w.IntSlider(value=cfg.window, min=3, max=30, description="window")
     lr = w.FloatLogSlider(value=cfg.lr, base=10, min=-4, max=-1, description="learning rate")
