@@ -14,6 +14,7 @@ import logging
 import signal
 import sys
 import time
+import zoneinfo
 from contextlib import ExitStack
 from functools import lru_cache
 from pathlib import Path
@@ -67,6 +68,14 @@ def _origin(text: str) -> tuple[float, float]:
     return lat, lon
 
 
+def _zone(text: str) -> str:
+    try:
+        sbs.Zone(text)
+    except (ValueError, zoneinfo.ZoneInfoNotFoundError):
+        raise argparse.ArgumentTypeError(f"expected a time zone such as UTC or Europe/Paris, not {text!r}") from None
+    return text
+
+
 def parser() -> argparse.ArgumentParser:
     """The ``follow`` command's parser alone (``parser().parse_args(["follow", ...])``), for callers below the
     command line such as :func:`.study.follow`."""
@@ -84,6 +93,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     src.add_argument("--replay", type=Path, metavar="FILE", help="SBS text file or a CSV in the tidy schema")
     f.add_argument("--time-unit", default="s", choices=sorted(sources.TIME_UNITS),
                    help="unit of a CSV replay's t column (SBS carries its own times)")
+    f.add_argument("--sbs-tz", type=_zone, default="UTC", metavar="ZONE",
+                   help="time zone of the SBS time stamps (default UTC): dump1090-mutability stamps its receiver's "
+                        "local time, e.g. Europe/Paris (reports stamped hours ahead of UTC are dropped as "
+                        "future_time)")
     f.add_argument("--speed", type=float, default=None, help="replay N times real time (default: as fast as possible)")
     f.add_argument("--reconnect", type=int, default=0,
                    help="failed attempts in a row before giving up a live feed (exit 6); an attempt fails unless its "
@@ -283,7 +296,8 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
                            alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v, p_alert=args.p_alert,
                                               p_clear=args.p_clear),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
-                           live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe)
+                           live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe,
+                           sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz)
     motion = _motion(args)
     predictors = [motion] if learned is None else [motion, learned]
     radius, spread = {}, {}
@@ -319,7 +333,8 @@ def run(args, learned=None) -> int:
     service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
     deadline = None if args.duration is None else time.monotonic() + args.duration
     if args.replay is not None:
-        messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit, deadline=deadline)
+        messages = feed.replay(args.replay, args.speed, service.skipped, time_unit=args.time_unit, deadline=deadline,
+                               zone=service.config.sbs_zone)
     else:
         host, port = address
         messages = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff, deadline=deadline,

@@ -17,9 +17,12 @@ same clock, report for report, every time.
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -39,12 +42,18 @@ class FeedClock:
         self.jumps = 0                       # times the clock followed a persistent jump
         self._run: list[float] = []          # the current run of reports far from the clock
         self._side = 0                       # +1 ahead of the clock, -1 behind it
+        self.warned = False                  # the wall-clock warning was logged
 
     def admit(self, t: float) -> str | None:
         """None if a report at ``t`` is on the feed's time (then :meth:`advance` it once it is kept), else
         why not: ``"future_time"`` (ahead of the clock or the wall clock; the clock does not move)."""
         cfg = self.config
         if self.live and t > self.wall() + cfg.future_s:
+            if not self.warned:              # said once: a whole feed this far ahead is a stamp's time zone
+                self.warned = True
+                log.warning("a report stamped %.1f h ahead of this machine's clock is dropped (future_time); if "
+                            "the whole feed is, its receiver stamps local time (dump1090-mutability): give "
+                            "follow --sbs-tz, e.g. Europe/Paris", (t - self.wall()) / 3600)
             return "future_time"             # no receiver reports from the future
         if not math.isfinite(self.now):
             return None

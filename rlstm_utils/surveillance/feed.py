@@ -124,9 +124,10 @@ def paced(records: Iterable, speed: float | None, sleep=time.sleep, clock=time.m
 
 def replay(path, speed: float | None = None, counts: Counter | None = None,
            base: datetime = DEFAULT_BASE, time_unit: str = "s",
-           deadline: float | None = None) -> Iterator[Position | Callsign]:
+           deadline: float | None = None, zone: str | None = None) -> Iterator[Position | Callsign]:
     """Records of an SBS text file or a tidy-schema CSV (its ``t`` in ``time_unit``), paced by ``speed``
-    (None: as fast as possible) until ``deadline`` (``time.monotonic()``) if it is given.
+    (None: as fast as possible) until ``deadline`` (``time.monotonic()``) if it is given. ``zone``: the
+    time zone of an SBS file's stamps (None: UTC).
 
     Lines of an SBS file that cannot be used are counted in ``counts`` by kind.
     """
@@ -135,7 +136,7 @@ def replay(path, speed: float | None = None, counts: Counter | None = None,
         def lines():
             with open(path, "rb") as f:
                 yield from _lines(f, counts)
-        records = parse(lines(), counts)
+        records = parse(lines(), counts, zone)
     else:
         records = csv_records(path, base, time_unit)
     yield from paced(records, speed, deadline=deadline)

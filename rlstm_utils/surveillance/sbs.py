@@ -11,7 +11,8 @@ heartbeat::
  1   ``MSG`` (other record types: SEL, ID, AIR, STA, CLK)
  2   transmission type: 1 identification, 3 airborne position, ...
  5   hex ident, the 24-bit ICAO address as six hex digits
- 7-8 date and time the message was generated (UTC), ``2026/12/14``, ``00:32:38.123``
+ 7-8 date and time the message was generated, ``2026/12/14``, ``00:32:38.123`` (readsb: UTC;
+     dump1090-mutability: the receiver's local time, read with ``Parser(zone=...)``)
  11  callsign (type 1)
  12  altitude, feet (barometric; a trailing ``H`` marks geometric)
  15  latitude, 16 longitude, degrees
@@ -34,9 +35,10 @@ import hashlib
 import math
 from collections import Counter
 from collections.abc import Iterable, Iterator
-from datetime import UTC, datetime
+from datetime import UTC, datetime, tzinfo
 from pathlib import Path
 from typing import NamedTuple
+from zoneinfo import ZoneInfo
 
 import pandas as pd
 
@@ -96,6 +98,30 @@ class _Dates:
         return self.cache[date]
 
 
+class Zone:
+    """Seconds to subtract from an SBS stamp read as UTC to get UTC, for stamps in local time of ``zone``
+    (an IANA name such as ``Europe/Paris``). The offset is looked up per hour of local time (zone rules
+    change on the hour); in the hour repeated when summer time ends, the first pass is assumed.
+
+    >>> paris = Zone("Europe/Paris")
+    >>> paris(calendar.timegm((2026, 12, 18, 18, 0, 0))), paris(calendar.timegm((2026, 7, 1, 12, 0, 0)))
+    (3600.0, 7200.0)
+    """
+
+    def __init__(self, zone: str | tzinfo):
+        self.zone = ZoneInfo(zone) if isinstance(zone, str) else zone
+        self.cache: dict[int, float] = {}
+
+    def __call__(self, local_as_utc: float) -> float:
+        hour = int(local_as_utc // 3600)
+        if hour not in self.cache:
+            if len(self.cache) > 64:
+                self.cache.clear()
+            wall = datetime.fromtimestamp(hour * 3600 + 1800, UTC).replace(tzinfo=self.zone)
+            self.cache[hour] = wall.utcoffset().total_seconds()
+        return self.cache[hour]
+
+
 def _seconds(clock: str) -> float:
     h, m, s = clock.split(":")
     h, m, s = int(h), int(m), float(s)
@@ -114,11 +140,13 @@ def _decode(line) -> str | None:
 
 
 class Parser:
-    """Parse one line at a time (:meth:`line`); skipped lines are counted in ``counts`` by kind."""
+    """Parse one line at a time (:meth:`line`); skipped lines are counted in ``counts`` by kind.
+    ``zone``: the time zone of the stamps (a :class:`Zone` or an IANA name; None: UTC)."""
 
-    def __init__(self, counts: Counter | None = None):
+    def __init__(self, counts: Counter | None = None, zone: Zone | str | None = None):
         self.counts = Counter() if counts is None else counts
         self.date = _Dates()
+        self.zone = Zone(zone) if isinstance(zone, str) else zone
 
     def line(self, raw) -> Position | Callsign | None:
         """The record of one line, or None (counted unless it is a heartbeat)."""
@@ -143,6 +171,8 @@ class Parser:
             t = self.date(f[6]) + _seconds(f[7])
         except ValueError:
             return self._skip("bad_time")
+        if self.zone is not None:
+            t -= self.zone(t)
         if kind == "1":
             call = f[10].strip().upper()
             if not call or len(call) > 8 or not CALLSIGN.issuperset(call):
@@ -181,7 +211,8 @@ class Parser:
         self.counts[kind] += 1
 
 
-def parse(lines: Iterable, counts: Counter | None = None) -> Iterator[Position | Callsign]:
+def parse(lines: Iterable, counts: Counter | None = None,
+          zone: Zone | str | None = None) -> Iterator[Position | Callsign]:
     """Yield a :class:`Position` per usable ``MSG,3`` line, a :class:`Callsign` per ``MSG,1`` and a
     :class:`Velocity` per ``MSG,4``.
 
@@ -189,9 +220,9 @@ def parse(lines: Iterable, counts: Counter | None = None) -> Iterator[Position |
     in ``counts`` by kind: ``not_sbs``, ``garbled`` (not ASCII), ``truncated``,
     ``bad_ident``, ``bad_time``, ``bad_number``, ``no_position``, ``no_altitude``,
     ``out_of_range``, ``bad_callsign``, ``no_velocity``, ``other_type`` (valid, but not type 1, 3 or 4).
-    Heartbeats (empty lines) are not counted.
+    Heartbeats (empty lines) are not counted. ``zone``: the stamps' time zone (None: UTC), as :class:`Parser`.
     """
-    parser = Parser(counts)
+    parser = Parser(counts, zone)
     for raw in lines:
         rec = parser.line(raw)
         if rec is not None:
@@ -274,6 +305,7 @@ __all__ = [
     "Velocity",
     "Parser",
     "Position",
+    "Zone",
     "callsign",
     "hex_ident",
     "hex_idents",

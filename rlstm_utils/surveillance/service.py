@@ -57,6 +57,7 @@ class ServiceConfig:
     probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
     clock: ClockConfig = field(default_factory=ClockConfig)   # what may move the feed clock
     live: bool = False                        # a receiver's feed: reports are also bounded by the wall clock
+    sbs_zone: str | None = None               # time zone of the SBS stamps (None: UTC; dump1090-mutability: local)
     silent_after_s: float = 15.0              # wall seconds without data after which the feed is "silent"
     status_every_s: float = 10.0              # wall seconds between status lines (0: none)
 
@@ -80,7 +81,7 @@ class Service:
         self.config = cfg = config or ServiceConfig()
         self.skipped: Counter = Counter()        # lines and reports refused, by kind
         self.stats: Counter = Counter()          # messages, reports, batches, predictions
-        self.parser = Parser(self.skipped)
+        self.parser = Parser(self.skipped, cfg.sbs_zone)
         self.tracks = Tracks(cfg.tracks, origin, self.skipped)
         self.motion = motion or predict.motion("cv")
         self.learned = learned
