@@ -1,6 +1,6 @@
 """``follow`` behind a real ADS-B receiver: recorded Mode S frames played into dump1090 as Beast binary.
 
-The frames are a whole recorded flight (``traffic``'s sample ``rs1090/full_flight_short.jsonl``: an A320,
+The frames are a whole recorded flight (``traffic``'s sample ``rs1090/full_flight_short.jsonl``: an airliner,
 ICAO 393322, Paris CDG to Toulouse, 80 min, 57,793 raw frames with their receive times). They are sent,
 Beast-framed (0x1a, type '2'/'3', the 6-byte 12 MHz timestamp, a signal byte, the frame; every 0x1a
 doubled), to ``dump1090-mutability --net-only``'s Beast input, paced at ``--speed`` times their own spacing;

@@ -1,5 +1,5 @@
 """SBS as a real receiver writes it. ``data/dump1090_paris.sbs``: 20 s of Debian's dump1090-mutability
-(1.15~20180310) SBS output, its ``MSG,1``, ``3`` and ``4`` lines, while an A320 (393322) climbed through
+(1.15~20180310) SBS output, its ``MSG,1``, ``3`` and ``4`` lines, while an airliner (393322) climbed through
 15,400 ft at 352 kt; its recorded Mode S frames were played to the receiver's Beast input at real time
 (``benchmarks/receiver_replay.py --start-min 24 --tz Europe/Paris``). dump1090-mutability stamps each line
 with its receive time in its *local* time zone, here Paris (UTC+1 in December)."""
