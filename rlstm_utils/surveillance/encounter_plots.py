@@ -107,24 +107,30 @@ def warning_times(warnings: pd.DataFrame, marks=(15.0, 25.0)):
 def by_lookahead(errors: pd.DataFrame, coverage_of: str = "kf"):
     """Mean 3D error against look-ahead per pattern (one panel each), and ``coverage_of``'s coverage."""
     pats = [p for p in errors.mission.unique() if p != "all"]
-    fig, axes = plt.subplots(1, len(pats) + 2, figsize=(2.5 * (len(pats) + 2), 3.2))
+    cols = 4
+    rows = int(np.ceil((len(pats) + 2) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(13, 3.3 * rows))
+    axes = axes.ravel()
     for ax, pat in zip(axes, pats):
         for det, g in errors[errors.mission == pat].groupby("predictor", sort=False):
             ax.plot(g.lag_s, g.mean_3d_m, "-o", ms=2.5, color=COLOURS.get(det), label=det)
-        ax.set(title=pat, xlabel="look-ahead (s)")
+        ax.set(title=f"{pat}: mean 3D error (m)", xlabel="look-ahead (s)")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("mean 3D error (m)")
     axes[0].legend(fontsize=7)
     cov = errors[errors.predictor == coverage_of]
-    for ax, col, name in ((axes[-2], "coverage_h", "horizontal"), (axes[-1], "coverage_v", "vertical")):
+    for ax, col, name in ((axes[len(pats)], "coverage_h", "horizontal"), (axes[len(pats) + 1], "coverage_v",
+                                                                         "vertical")):
         for pat, g in cov.groupby("mission", sort=False):
             ax.plot(g.lag_s, g[col], "-o", ms=2.5, lw=2.5 if pat == "all" else 1, color="k" if pat == "all" else None,
                     label=pat)
         level = float(cov.level.iloc[0])
         ax.axhspan(level - 0.02, level + 0.02, color="tab:green", alpha=0.2)
-        ax.set(title=f"{coverage_of}: {name} coverage", xlabel="look-ahead (s)", ylim=(0.4, 1.0))
+        ax.set(title=f"{coverage_of}: {name} coverage", xlabel="look-ahead (s)",
+               ylim=(0.4, 1.0))
         ax.grid(alpha=0.3)
-    axes[-1].legend(fontsize=6)
+    axes[len(pats) + 1].legend(fontsize=7, ncol=2)
+    for ax in axes[len(pats) + 2:]:
+        ax.set_visible(False)
     fig.tight_layout()
     return fig
 

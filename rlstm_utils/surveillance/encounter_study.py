@@ -144,8 +144,9 @@ def evaluate(runs: dict, labels) -> dict:
                 warnings=pd.concat(warns, ignore_index=True))
 
 
-def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0) -> str:
-    """The plain reading of the test encounters at the operating points (Markdown)."""
+def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0, neighbours: int = 0) -> str:
+    """The plain reading of the test encounters at the operating points (Markdown); ``neighbours``: how many
+    test encounters were steady neighbours."""
     p = points[points.t_req_s == t_req].set_index("detector")
     kf = p.loc["kf"]
     chosen = p[p.p_alert.notna()]
@@ -168,12 +169,14 @@ def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0) -> str:
         if det != "kf" and r.incorrect_rate > kf.incorrect_rate + 1e-12:
             lines.append(f"* {det} chose its threshold on validation within the budget, but on the test encounters "
                          f"it raised {int(r.incorrect)} incorrect alerts (the Kalman filter {int(kf.incorrect)}).")
-    steady = int(p.neighbour_alerts.sum())
-    lines.append(f"* **Steady neighbours** (side by side 300-1000 m, or stacked 80-150 m): "
-                 f"{'none alerted' if steady == 0 else f'{steady} alerted, summed over the detectors'}.")
+    counts = ", ".join(f"{det} {int(r.neighbour_alerts)}" for det, r in p.iterrows())
+    lines.append(f"* **Steady neighbours** (side by side 300-1000 m, or stacked 80-150 m) alerted, of "
+                 f"{neighbours} pairs: {counts}." if neighbours else f"* Steady neighbours alerted: {counts}.")
     for label in (lb for lb, _ in RADIUS if lb in p.index):
         r = p.loc[label]
-        lines.append(f"* {label}: {int(r.failed)} failed, {int(r.incorrect)} incorrect.")
+        note = " -- fewer failures than the probability probe, at more incorrect alerts" if (
+            r.failed < kf.failed and r.incorrect > kf.incorrect) else ""
+        lines.append(f"* {label}: {int(r.failed)} failed, {int(r.incorrect)} incorrect{note}.")
     return "\n".join(lines)
 
 
