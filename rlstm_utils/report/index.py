@@ -185,7 +185,8 @@ RLSTM (an LSTM retrained on each trajectory's own history at every new ADS-B poi
 the frozen MLP, RNN, LSTM and Bi-LSTM of the paper and four motion models the paper leaves out
 (constant velocity, constant acceleration, Kalman filter, IMM with turns); chapter 6 adds this
 project's learned predictor (a residual network over a motion prior, in a local frame), chapter 7
-the surveillance system of the paper's Fig. 1. All predictors are scored on the
+the surveillance system of the paper's Fig. 1, and chapter 8 judges its alerts on encounters flown inside
+UAV flight patterns. All predictors are scored on the
 same (trajectory, t) pairs; networks over {html.escape(str(m['parameters'][m['datasets'][0]].get('profile')))}-profile
 repeats. The headline metric is the geodesic 3D error (WGS84 East-North-Up), not the
 printed eq. 4, which measures altitude only (chapter 3).</p>
