@@ -143,6 +143,37 @@ def test_identical_results_in_process_on_a_cluster_and_any_partition_size(sim, d
         assert run["scale"]["cost"]["flights"] == sim["df"].flight_id.nunique()
 
 
+def test_the_summary_merges_exact_partition_sums_to_the_in_process_bytes(sim, tmp_path):
+    """summary.csv from per-partition sums: the same bytes for 1- and 5-flight partitions (with and
+    without prediction rows) as the in-process run, and partials merged in any order and any split of
+    the rows give the in-process summary; each mean is within 4 ulp of numpy's pairwise mean."""
+    import numpy as np
+
+    from rlstm_utils.studies import mergeable
+
+    cfg = EvalConfig(models=("cv", "kf"))
+    base = user_data.evaluate_file(sim["csv"], tmp_path / "base", cfg)
+    want = (tmp_path / "base" / "summary.csv").read_bytes()
+    for n, rows in ((1, True), (5, False)):
+        out = tmp_path / f"p{n}"
+        summary, record = evaluate_partitioned(sim["csv"], out, cfg, progress=False, partition_flights=n,
+                                               predictions=rows)
+        assert record["scale"]["partitions"] == -(-sim["df"].flight_id.nunique() // n)
+        pd.testing.assert_frame_equal(summary.reset_index(drop=True), base.reset_index(drop=True), check_exact=True)
+        assert (out / "summary.csv").read_bytes() == want
+        assert (out / "predictions").is_dir() == rows
+        assert record["n_predictions"] == len(read_predictions(tmp_path / "p1"))
+    pred = exact_csv(tmp_path / "base" / "predictions.csv")
+    shuffled = pred.sample(frac=1.0, random_state=3)
+    partials = [mergeable.partial(shuffled.iloc[k::7]) for k in range(7)]
+    merged = mergeable.finish(mergeable.merge(reversed(partials)))
+    pd.testing.assert_frame_equal(merged, user_data.summarise(pred), check_exact=True)
+    pd.testing.assert_frame_equal(merged.reset_index(drop=True),
+                                  base.drop(columns="formulation").reset_index(drop=True), check_exact=True)
+    numpy_mean = pred.groupby("model").j3d_geodesic_m.mean().reindex(merged.model).to_numpy()
+    assert np.all(np.abs(merged.j3d_geodesic_m.to_numpy() - numpy_mean) <= 4 * np.spacing(numpy_mean))
+
+
 def tiny_checkpoint(root, df):
     """An untrained 2-copy paper checkpoint: RLSTM's online loop makes a task slow enough to kill."""
     from rlstm_utils.data import normalise
@@ -213,6 +244,12 @@ def test_partitioned_run_from_the_command_line(sim, default_model, tmp_path, cap
     assert run["scale"]["scheduler"] is None and run["scale"]["workers"] == 1
     assert {"model_iterations_per_s", "worker_s_per_flight", "wall_s"} <= set(run["scale"]["cost"])
     assert [r["flights"] for r in run["scale"]["estimate"]] == [1_000, 10_000, 100_000]
+    bare = tmp_path / "bare"                                          # a single file: partitioned, no rows
+    assert cli.main([str(a) for a in ["evaluate", "--data", sim["csv"], "--out", bare, "--models", "cv,kf",
+                                      "--no-predictions"]]) == 0
+    assert "part-*.parquet" not in capsys.readouterr().out
+    assert sorted(p.name for p in bare.iterdir()) == ["cleaning_log.csv", "run.json", "summary.csv"]
+    assert (bare / "summary.csv").read_bytes() == (out / "summary.csv").read_bytes()
 
 
 @pytest.mark.parametrize("extra, message", [

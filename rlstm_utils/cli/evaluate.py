@@ -31,6 +31,9 @@ def add_parser(sub):
                    help=f"also score mix and the motion models at these look-aheads, e.g. 10,30,60,120 (each > 0 and "
                         f"<= {validate.MAX_EVAL_HORIZON_S:g} s): error and coverage of their error radii per "
                         f"look-ahead in horizons.csv (docs/evaluate.md)")
+    e.add_argument("--no-predictions", action="store_true",
+                   help="write no prediction rows, only summary.csv, cleaning_log.csv and run.json "
+                        "(the partitioned path: the rows are never sent back; docs/scale.md)")
     add_settings(e)
     return e
 
@@ -88,17 +91,18 @@ def run(args) -> int:
     if scale_requested(args):
         if seconds is not None:
             raise ConfigError("--horizons scores one file in this process; it does not combine with --scheduler, "
-                              "--partition-flights or a folder or glob as --data")
+                              "--partition-flights, --no-predictions or a folder or glob as --data")
         from .. import scale
         from ..scale import cost
 
         summary, record = scale.evaluate_partitioned(args.data, args.out, cfg, overwrite=args.overwrite,
                                                      scheduler=args.scheduler, workers=args.workers,
-                                                     partition_flights=args.partition_flights)
+                                                     partition_flights=args.partition_flights,
+                                                     predictions=not args.no_predictions)
         print(summary.to_string(index=False))
         print("\n".join(cost.lines(record["scale"]["cost"], record["scale"]["estimate"])))
-        print(f"wrote {args.out / 'predictions'}/part-*.parquet, {args.out / 'summary.csv'} and "
-              f"{args.out / 'run.json'}")
+        rows = "" if args.no_predictions else f"{args.out / 'predictions'}/part-*.parquet, "
+        print(f"wrote {rows}{args.out / 'summary.csv'} and {args.out / 'run.json'}")
         return 0
     lookahead = None if seconds is None else lookahead_request(cfg, seconds)
     summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite, lookahead=lookahead)
@@ -159,9 +163,10 @@ def print_horizons(path: Path) -> None:
 
 
 def scale_requested(args) -> bool:
-    """The partitioned path (rlstm_utils.scale): --scheduler, --partition-flights, or a folder/glob."""
+    """The partitioned path (rlstm_utils.scale): --scheduler, --partition-flights, --no-predictions, or a
+    folder/glob."""
     if args.workers is not None and args.scheduler is None:
         raise ConfigError("--workers sizes a --scheduler local cluster; add --scheduler local")
     from ..scale import wants_scale
 
-    return wants_scale(args.data, args.scheduler, args.partition_flights)
+    return getattr(args, "no_predictions", False) or wants_scale(args.data, args.scheduler, args.partition_flights)

@@ -15,7 +15,7 @@ import pandas as pd
 
 from ..core.errors import CheckpointError, ConfigError, DataError
 from ..predictors import registry
-from ..studies import user_data
+from ..studies import mergeable, user_data
 from . import cluster, cost, inputs, task
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,8 @@ def _move_into_place(tmp: Path, out: Path) -> None:
         (out / stale).unlink(missing_ok=True)
     shutil.rmtree(out / "predictions", ignore_errors=True)
     for name in ("predictions", "cleaning_log.csv", "summary.csv", "run.json"):
-        os.replace(tmp / name, out / name)
+        if (tmp / name).exists():              # no predictions/ with predictions=False
+            os.replace(tmp / name, out / name)
     shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -98,9 +99,11 @@ def ship_models(client, predictors):
     return client.submit(lambda b: b, blob, key=f"rlstm-models-{hashlib.sha256(blob).hexdigest()[:16]}")
 
 
-def submit_partitions(client, parts, models, cfg, window, horizon, frame, origin, prefix: str = "rlstm-partition"):
-    """One task per partition (:func:`task.evaluate_partition`), keyed ``{prefix}-NNNNN-{flights hash}``."""
-    return [client.submit(task.evaluate_partition, part, models, cfg, window, horizon, frame, origin,
+def submit_partitions(client, parts, models, cfg, window, horizon, frame, origin, prefix: str = "rlstm-partition",
+                      **options):
+    """One task per partition (:func:`task.evaluate_partition`, with ``options``), keyed
+    ``{prefix}-NNNNN-{flights hash}``."""
+    return [client.submit(task.evaluate_partition, part, models, cfg, window, horizon, frame, origin, **options,
                           key=f"{prefix}-{part.number:05d}-{hashlib.sha256(repr(part.flights).encode()).hexdigest()[:12]}",
                           pure=False) for part in parts]
 
@@ -113,16 +116,17 @@ def index_files(files, cfg, client) -> list[dict]:
                                     time_unit=cfg.time_unit, pure=False))
 
 
-def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result):
-    """Run every partition; ``on_result(stats)`` as each finishes (in any order)."""
+def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result, **options):
+    """Run every partition (:func:`task.evaluate_partition` with ``options``); ``on_result(stats)`` as
+    each finishes (in any order)."""
     if client is None:
         for part in _progress(parts, len(parts), progress):
-            on_result(task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin))
+            on_result(task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin, **options))
         return
     from dask.distributed import as_completed
 
     models = ship_models(client, predictors)
-    futures = submit_partitions(client, parts, models, cfg, window, horizon, frame, origin)
+    futures = submit_partitions(client, parts, models, cfg, window, horizon, frame, origin, **options)
     try:
         for fut in _progress(as_completed(futures), len(futures), progress):
             on_result(fut.result())
@@ -134,7 +138,7 @@ def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, prog
 
 def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=None, scheduler: str | None = None,
                          workers: int | None = None, partition_flights: int | None = None, progress: bool = True,
-                         client=None) -> tuple[pd.DataFrame, dict]:
+                         client=None, predictions: bool = True) -> tuple[pd.DataFrame, dict]:
     """``evaluate`` on a file, a folder or a glob of CSV/Parquet files, in partitions of
     ``partition_flights`` whole flights, in-process (``scheduler`` None) or on Dask.
 
@@ -143,6 +147,11 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     partitions, the measured cost and the cluster-size estimate) into ``out``, atomically as
     :func:`rlstm_utils.studies.user_data.evaluate_file` does. ``client``: an existing
     ``dask.distributed.Client`` (then ``scheduler`` only names it in ``run.json``).
+
+    The client keeps no prediction rows: each partition's rows are written to its Parquet part as
+    they arrive (or, with ``predictions=False``, not sent back at all: no ``predictions/``), and
+    ``summary.csv`` is merged from each partition's exact sums (:mod:`rlstm_utils.studies.mergeable`),
+    the same bits as the in-process summary whatever the partitioning and the order of completion.
     Returns ``(summary, run record)``."""
     from .. import __version__
     from ..core.config import EvalConfig
@@ -167,7 +176,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),
                   config=cfg.to_dict(), started=user_data._now(), ended=None, outcome=None,
-                  scale=dict(scheduler=scheduler, partition_flights=partition_flights))
+                  scale=dict(scheduler=scheduler, partition_flights=partition_flights, predictions=predictions))
     tmp = user_data.temporary_out(out)
     try:
         log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
@@ -191,9 +200,9 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
             log.info("%d flights in %d files: %d partitions of up to %d flights on %s",
                      sum(len(p.flights) for p in parts), len(files), len(parts), partition_flights,
                      "this process" if cl is None else f"{n_workers} worker(s) at {cl.scheduler.address}")
-            (tmp / "predictions").mkdir()
-            stats, logs, kept, warned = [], [], {}, set()
-            order = [p.name for p in predictors]
+            if predictions:
+                (tmp / "predictions").mkdir()
+            stats, logs, sums, warned = [], [], {}, set()
 
             def on_result(res):
                 for w in res.pop("warnings"):
@@ -202,21 +211,24 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
                         log.warning("%s", w)
                 logs.append((res["number"], res.pop("cleaning_log")))
                 results = res.pop("results")
-                if results is not None and len(results):
-                    name = tmp / "predictions" / f"part-{res['number']:05d}.parquet"
-                    results.to_parquet(name, index=False)
-                    kept[res["number"]] = results
+                if results is not None and len(results):          # written now and released: no rows kept
+                    results.to_parquet(tmp / "predictions" / f"part-{res['number']:05d}.parquet", index=False)
+                del results
+                if res["sums"]:
+                    sums[res["number"]] = res["sums"]
+                del res["sums"]
                 stats.append(res)
 
-            _gather(parts, predictors, cfg, frame, window, horizon, origin, cl, progress, on_result)
+            _gather(parts, predictors, cfg, frame, window, horizon, origin, cl, progress, on_result,
+                    summary=True, rows=predictions)
             wall = time.perf_counter() - tic
         clog = task.sort_log(pd.concat([t for _, t in sorted(logs, key=lambda x: x[0])], ignore_index=True))
         clog.to_csv(tmp / "cleaning_log.csv", index=False)
-        if not kept:
+        if not sums:
             raise DataError(f"no trajectory of at least 18 points after cleaning (see {out / 'cleaning_log.csv'})",
                             file=data)
-        results = task.sort_results(pd.concat([kept[k] for k in sorted(kept)], ignore_index=True), order)
-        summary = user_data.summarise(results).assign(formulation=cfg.formulation)
+        merged = mergeable.merge(sums[k] for k in sorted(sums))        # exact: any order gives the same
+        summary = mergeable.finish(merged).assign(formulation=cfg.formulation)
         summary.to_csv(tmp / "summary.csv", index=False)
         measured = cost.measure(sorted(stats, key=lambda s: s["number"]), wall, n_workers)
         table = cost.estimate(measured)

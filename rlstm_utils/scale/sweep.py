@@ -15,9 +15,9 @@ What :func:`sweep` writes into ``out``, atomically as ``evaluate`` does:
   the mean geodesic 3D error across repeats (``n_repeats``, ``j3d_geodesic_m_repeat_std``);
 * ``cleaning_log.csv`` (with the swept settings' columns) and ``run.json``.
 
-Memory: the client never holds the whole sweep. Each task's rows are written to Parquet as the task
-finishes and then released; the summary is computed at the end from the files, one setting at a time
-(so the client's peak is one setting's predictions, as for ``evaluate`` on the same data).
+Memory: the client holds no prediction rows. Each task's rows are written to Parquet as the task
+finishes and then released; each setting's summary is merged from its tasks' exact sums
+(:mod:`rlstm_utils.studies.mergeable`), as ``evaluate``'s is.
 """
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ from ..core.config import EvalConfig
 from ..core.errors import CheckpointError, ConfigError, DataError
 from ..data import cleaning
 from ..predictors import registry
-from ..studies import user_data
+from ..studies import mergeable, user_data
 from . import cluster, cost, inputs, run, task
 
 log = logging.getLogger(__name__)
@@ -175,7 +175,8 @@ def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
         with run._progress(None, total, progress, "sweep") as bar:
             for s, (cfg, predictors, frame, window, horizon) in enumerate(jobs):
                 for part in parts:
-                    on_result(s, task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin))
+                    on_result(s, task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin,
+                                                         summary=True))
                     bar.update()
         return
     from dask.distributed import as_completed
@@ -184,7 +185,7 @@ def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
     for s, (cfg, predictors, frame, window, horizon) in enumerate(jobs):   # setting-major: the order they run
         models.append(run.ship_models(client, predictors))
         futs = run.submit_partitions(client, parts, models[-1], cfg, window, horizon, frame, origin,
-                                     prefix=f"rlstm-sweep-{s:03d}-partition")
+                                     prefix=f"rlstm-sweep-{s:03d}-partition", summary=True)
         owner.update((f.key, s) for f in futs)
         tasks += futs
     try:
@@ -196,17 +197,18 @@ def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
         raise
 
 
-def repeat_spread(results: pd.DataFrame) -> pd.DataFrame:
+def repeat_spread(sums: dict) -> pd.DataFrame:
     """Per model: the repeats and the standard deviation across them of the mean geodesic 3D
-    error (NaN with one repeat, as motion models have)."""
-    per = results.groupby(["model", "repeat"]).j3d_geodesic_m.mean().groupby("model")
+    error (NaN with one repeat, as motion models have), from merged sums (:mod:`.mergeable`)."""
+    per = mergeable.repeat_means(sums).groupby(level="model")
     return pd.DataFrame({"n_repeats": per.size(), "j3d_geodesic_m_repeat_std": per.std(ddof=1)})
 
 
-def summarise_setting(results: pd.DataFrame, cfg: EvalConfig, columns: dict) -> pd.DataFrame:
-    """``evaluate``'s ``summary.csv`` of one setting's rows, its repeat spread, and the setting's columns."""
-    summary = user_data.summarise(results).assign(formulation=cfg.formulation)
-    summary = summary.join(repeat_spread(results), on="model")
+def summarise_setting(sums: dict, cfg: EvalConfig, columns: dict) -> pd.DataFrame:
+    """``evaluate``'s ``summary.csv`` of one setting's merged sums, its repeat spread, and the setting's
+    columns."""
+    summary = mergeable.finish(sums).assign(formulation=cfg.formulation)
+    summary = summary.join(repeat_spread(sums), on="model")
     summary = summary.drop(columns=[c for c in columns if c in summary])
     return pd.concat([pd.DataFrame(columns, index=summary.index), summary], axis=1)
 
@@ -269,7 +271,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
             log.info("%d settings x %d partitions of up to %d flights = %d tasks on %s", len(jobs), len(parts),
                      partition_flights, len(jobs) * len(parts),
                      "this process" if cl is None else f"{n_workers} worker(s) at {cl.scheduler.address}")
-            stats, logs, warned = [], [], set()
+            stats, logs, sums, warned = [], [], {}, set()
 
             def on_result(s, res):
                 for w in res.pop("warnings"):
@@ -283,6 +285,10 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
                     folder.mkdir(parents=True, exist_ok=True)
                     tidy = pd.concat([pd.DataFrame(columns[s], index=results.index), results], axis=1)
                     tidy.to_parquet(folder / f"part-{res['number']:05d}.parquet", index=False)
+                del results
+                if res["sums"]:
+                    sums[(s, res["number"])] = res["sums"]
+                del res["sums"]
                 stats.append(dict(res, setting=s))
 
             _run_tasks(jobs, parts, origin, cl, progress, on_result)
@@ -295,19 +301,17 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
             clogs.append(pd.concat([pd.DataFrame(columns[s], index=t.index), t], axis=1))
         pd.concat(clogs, ignore_index=True).to_csv(tmp / "cleaning_log.csv", index=False)
         summaries = []
-        for s, (cfg, predictors, *_) in enumerate(jobs):     # one setting's rows in memory at a time
-            files_s = _parts(tmp / "predictions", s)
+        for s, (cfg, *_) in enumerate(jobs):                 # no rows: each setting's merged sums
+            mine_sums = [sums[k] for k in sorted(sums) if k[0] == s]
             mine = [st for st in stats if st["setting"] == s]
             record["settings"][s].update(n_predictions=0, model_iterations=sum(st["model_iterations"] for st in mine),
                                          task_s=round(sum(st["seconds"] for st in mine), 3))
-            if not files_s:
+            if not mine_sums:
                 log.warning("setting %s: no trajectory of at least 18 points after cleaning", columns[s])
                 continue
-            results = task.sort_results(pd.concat([pd.read_parquet(f) for f in files_s], ignore_index=True),
-                                        [p.name for p in predictors])
-            summaries.append(summarise_setting(results.drop(columns=list(columns[s])), cfg, columns[s]))
-            record["settings"][s]["n_predictions"] = int(len(results))
-            del results
+            merged = mergeable.merge(mine_sums)
+            summaries.append(summarise_setting(merged, cfg, columns[s]))
+            record["settings"][s]["n_predictions"] = int(sum(r["n"] for r in merged.values()))
         if not summaries:
             raise DataError(f"no trajectory of at least 18 points after cleaning in any setting "
                             f"(see {out / 'cleaning_log.csv'})", file=data)

@@ -9,7 +9,7 @@ import pandas as pd
 
 from ..core.errors import DataError
 from ..data import cleaning, hints
-from ..studies import evaluate
+from ..studies import evaluate, mergeable
 from .inputs import Partition, load_partition
 
 # the cleaning log's rows in the order the rules run (then by trajectory): the same for any partitioning
@@ -69,9 +69,11 @@ def sort_log(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def evaluate_partition(part: Partition, models, cfg, window: int = 15, horizon: int = 2, frame=None,
-                       origin=None) -> dict:
+                       origin=None, summary: bool = False, rows: bool = True) -> dict:
     """Clean and score the flights of ``part``: ``results`` (the rows of ``predictions``, sorted as
-    ``evaluate`` sorts them), ``cleaning_log``, and what it cost (seconds, reports, model-iterations).
+    ``evaluate`` sorts them; None with ``rows=False``), ``cleaning_log``, and what it cost (seconds,
+    reports, model-iterations); with ``summary``, also ``sums``: the partition's exact summary sums
+    (:func:`rlstm_utils.studies.mergeable.partial`), which add up to ``summary.csv`` over partitions.
 
     ``models``: the predictors, or the pickle of them (:func:`load_models`)."""
     from ..studies.user_data import _warn_far_from_training
@@ -100,7 +102,12 @@ def evaluate_partition(part: Partition, models, cfg, window: int = 15, horizon: 
                 iters, n_windows = sum(online_iterations(p, win) for p in predictors), len(win)
     finally:
         root.removeHandler(collect)
-    return dict(number=part.number, results=results, cleaning_log=sort_log(clog.table),
+    extra = {}
+    if summary:
+        extra["sums"] = mergeable.partial(results) if results is not None else {}
+    if not rows:
+        results = None
+    return dict(number=part.number, results=results, cleaning_log=sort_log(clog.table), **extra,
                 flights=len(part.flights), reports=len(raw), trajectories=int(clean.traj_id.nunique()),
                 windows=n_windows,
                 model_iterations=iters, seconds=time.perf_counter() - tic, warnings=collect.messages)

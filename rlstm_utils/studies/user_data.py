@@ -29,7 +29,7 @@ from ..core.errors import CheckpointError, ConfigError, DataError, OutputError, 
 from ..data import cleaning, geo, hints, sources
 from ..learning import checkpoints
 from ..predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, baselines, registry
-from . import evaluate, horizons, metrics
+from . import evaluate, horizons, mergeable
 
 log = logging.getLogger(__name__)
 
@@ -103,22 +103,10 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     """``summary.csv``: one row per model, sorted by mean geodesic 3D error.
 
     ``n_invalid`` counts the predictions that were non-finite or off the globe; they are in
-    ``n_predictions`` but left out of every mean (never scored as a placeholder error). The rows are summed
-    in one canonical order (model, trajectory, time, step, repeat), so the same data give the same bytes
-    however the input file orders or interleaves its rows."""
-    keys = [c for c in ("model", "traj_id", "t", "step", "repeat") if c in results]
-    results = results.sort_values(keys, kind="stable", ignore_index=True)
-    a = metrics.axis_summary(results).set_index("model")
-    by = results.groupby("model")
-    return pd.DataFrame({
-        "model": a.index,
-        "kind": [registry.kind(m) if m in registry.names() else "" for m in a.index],
-        "n_predictions": by.size().reindex(a.index).to_numpy(),
-        "n_invalid": a["invalid"].to_numpy(),
-        "j3d_geodesic_m": by.j3d_geodesic_m.mean().reindex(a.index).to_numpy(),
-        "mae_north_m": a.mae_north.to_numpy(), "mae_east_m": a.mae_east.to_numpy(),
-        "mae_up_m": a.mae_up.to_numpy(),
-    }).sort_values("j3d_geodesic_m")
+    ``n_predictions`` but left out of every mean (never scored as a placeholder error). Every mean is the
+    exact mean of its terms rounded once (:mod:`.mergeable`), so the same data give the same bytes however
+    the input file orders or interleaves its rows, and a partitioned run merges to the same summary."""
+    return mergeable.finish(mergeable.partial(results))
 
 
 RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", horizons.FILE, "run.json")   # what evaluate writes
