@@ -51,7 +51,7 @@ def exact_sum(values) -> tuple[int, float]:
 def _mean(total: int, special: float, n: int) -> float:
     if n == 0:
         return math.nan
-    if special != 0.0 or math.isnan(special):
+    if special != 0.0:                                   # True for NaN too
         return special                                   # an infinite or NaN term, as numpy's mean gives
     return total / (n << SCALE)
 
@@ -62,14 +62,16 @@ def partial(results: pd.DataFrame) -> dict:
     north, east and up."""
     repeat = results["repeat"] if "repeat" in results else pd.Series(0, index=results.index)
     ok = metrics.valid(results)
-    has_j3d = results.j3d_geodesic_m.notna().to_numpy()
+    j3d = results.j3d_geodesic_m.to_numpy(float)
+    has_j3d = ~np.isnan(j3d)                             # pandas' mean skips NaN only
+    axes = {name: np.abs(results[_SUMS[name]].to_numpy(float)) for name in ("north", "east", "up")}
     out = {}
     for (model, rep), idx in results.groupby([results.model, repeat], sort=True).indices.items():
         g_ok, g_j = ok[idx], has_j3d[idx]
         rec = dict(n=len(idx), invalid=int((~g_ok).sum()), n_j3d=int(g_j.sum()), n_valid=int(g_ok.sum()))
-        rec["j3d"] = exact_sum(results.j3d_geodesic_m.to_numpy(float)[idx][g_j])
-        for name in ("north", "east", "up"):
-            rec[name] = exact_sum(np.abs(results[_SUMS[name]].to_numpy(float)[idx][g_ok]))
+        rec["j3d"] = exact_sum(j3d[idx][g_j])
+        for name, v in axes.items():
+            rec[name] = exact_sum(v[idx][g_ok])
         out[(str(model), int(rep))] = rec
     return out
 
@@ -108,4 +110,4 @@ def finish(sums: dict) -> pd.DataFrame:
                  mae_up_m=_mean(*r["up"], r["n_valid"])) for m, r in per.items()]
     cols = ["model", "kind", "n_predictions", "n_invalid", "j3d_geodesic_m", "mae_north_m", "mae_east_m", "mae_up_m"]
     table = pd.DataFrame(rows, columns=cols).astype({"n_predictions": np.int64, "n_invalid": np.int64})
-    return table.sort_values("j3d_geodesic_m")
+    return table.sort_values("j3d_geodesic_m", kind="stable")
