@@ -215,13 +215,16 @@ def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_pat
         time.sleep(0.05)
     assert victim is not None, "no partition ran on a worker"
     lost = [k for k in busy[victim] if str(k).startswith("rlstm-partition-")]
+    killed_at = time.time()
     os.kill(pids[victim], signal.SIGKILL)           # mid-run: that worker holds a partition
     thread.join(120)
     assert not errors, errors
     assert victim not in local_client.nthreads()      # that worker is gone (its nanny started another)
-    story = local_client.run_on_scheduler(lambda dask_scheduler: [s[:3] for s in dask_scheduler.story(*lost)])
-    for key in lost:                                  # sent to a worker twice: the partition was recomputed
-        assert sum(1 for k, _, finish in story if k == key and finish == "processing") >= 2, story
+    story = local_client.run_on_scheduler(lambda dask_scheduler: [(s[0], s[2], s[-1])
+                                                                  for s in dask_scheduler.story(*lost)])
+    for key in lost:     # sent to a worker twice (recomputed) -- unless it finished in the instant before the kill
+        done_before = any(k == key and finish == "memory" and at < killed_at for k, finish, at in story)
+        assert done_before or sum(1 for k, finish, _ in story if k == key and finish == "processing") >= 2, story
     pd.testing.assert_frame_equal(read_predictions(tmp_path / "killed"), read_predictions(tmp_path / "ref"),
                                   check_exact=True)
 
