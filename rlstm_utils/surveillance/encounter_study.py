@@ -27,7 +27,7 @@ T_REQ = (15.0, 25.0)
 CLASSES = ("correct", "short", "late", "missed", "incorrect")
 PROFILES = {
     "paper": dict(per_seed=100, motion=MOTION, learned=True, radius=True),
-    "quick": dict(per_seed=6, motion=("cv", "kf"), learned=False, radius=False),
+    "quick": dict(per_seed=4, motion=("cv", "kf"), learned=False, radius=False),
 }
 
 
