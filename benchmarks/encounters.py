@@ -28,6 +28,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from rlstm_utils.core import paths
+from rlstm_utils.learning import checkpoints
 from rlstm_utils.surveillance import alert_classes, encounter_model
 from rlstm_utils.surveillance import encounter_study as study
 
@@ -50,11 +52,10 @@ def machine() -> str:
 
 def code_version() -> dict:
     """The commit of the code this process runs, and whether it had uncommitted changes: read at start."""
-    git = ["git", "-C", str(Path(__file__).resolve().parents[1])]
-    commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = bool(subprocess.run([*git, "status", "--porcelain", "rlstm_utils", "benchmarks"], capture_output=True,
-                                text=True).stdout.strip())
-    return {"commit": commit, "dirty": dirty, "date": date.today().isoformat(), "machine": machine()}
+    dirty = bool(subprocess.run(["git", "status", "--porcelain", "rlstm_utils", "benchmarks"], cwd=paths.PROJECT_ROOT,
+                                capture_output=True, text=True).stdout.strip())
+    return {"commit": checkpoints.git_commit()[:7], "dirty": dirty, "date": date.today().isoformat(),
+            "machine": machine()}
 
 
 VERSION = code_version()

@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .predict import WINDOW
-from .uncertainty import Spread, scores_at
+from .uncertainty import Spread, scores_at, shown_windows
 
 MIN_POINTS = 500
 LAGS = (10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0)
@@ -27,9 +26,7 @@ def by_pattern(predictor, df: pd.DataFrame, lags=LAGS, spread: Spread | None = N
     lags = np.asarray(lags, float)
     rows = []
     parts = {str(k): g for k, g in df.groupby(by, sort=True)}
-    w = int(getattr(predictor, "window", WINDOW))            # a learned predictor sees full windows only (as
-    full = getattr(predictor, "kind", "motion") == "learned"  # the service shows it, and its spread is calibrated)
-    kw = dict(window=w, min_points=w) if full else {}
+    kw = shown_windows(predictor)                             # as the service shows it and its spread was calibrated
     scored = {k: scores_at(predictor, g, lags, **kw) for k, g in parts.items()}
     scored["all"] = tuple(np.concatenate(p) for p in zip(*scored.values()))
     for key, (eh, ev, sh, sv) in scored.items():

@@ -123,8 +123,7 @@ def evaluate(runs: dict, labels) -> dict:
                         for name in ("validation", "test") for lb in probability for t in T_REQ], ignore_index=True)
     val = curves[(curves.set == "validation") & (curves.t_req_s == 15.0)]
     kf = val[val.detector == "kf"]
-    cost = kf.failed + kf.incorrect
-    kf_p = float(kf[cost == cost.min()].p_alert.max())
+    kf_p = operating.balanced(kf)
     budget = float(kf[kf.p_alert == kf_p].incorrect_rate.iloc[0])
     chosen = {lb: kf_p if lb == "kf" else operating.choose(val[val.detector == lb], budget) for lb in probability}
     rows, pats, warns = [], [], []

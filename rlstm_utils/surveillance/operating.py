@@ -123,6 +123,13 @@ def sweep(runs, grid=P_GRID, t_req: float = 15.0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def balanced(curve: pd.DataFrame) -> float:
+    """The threshold with the fewest failed plus incorrect alerts on a :func:`sweep` curve (a failure and a
+    nuisance weigh the same), the higher threshold on a tie."""
+    cost = curve.failed + curve.incorrect
+    return float(curve[cost == cost.min()].p_alert.max())
+
+
 def choose(curve: pd.DataFrame, incorrect_rate: float | None = None) -> float:
     """The operating threshold on a validation ``curve`` (:func:`sweep`): the one with the fewest failed
     alerts (missed + late + short) among those with at most ``incorrect_rate`` incorrect alerts per
@@ -136,4 +143,5 @@ def choose(curve: pd.DataFrame, incorrect_rate: float | None = None) -> float:
     return float(np.max(best.p_alert))
 
 
-__all__ = ["HYSTERESIS", "P_FLOOR", "P_GRID", "Recorder", "choose", "record", "replay", "scores", "sweep", "table"]
+__all__ = ["HYSTERESIS", "P_FLOOR", "P_GRID", "Recorder", "balanced", "choose", "record", "replay", "scores", "sweep",
+           "table"]

@@ -88,17 +88,23 @@ def scores_at(predictor, df, lags, window: int = WINDOW, min_points: int = 2):
     return tuple(np.concatenate(part) for part in zip(*out))
 
 
+def shown_windows(predictor) -> dict:
+    """The windows the service shows ``predictor`` (:func:`scores_at`'s ``window``, ``min_points``): a motion model
+    every window from 2 points, a learned predictor (``kind == "learned"``) only full windows of its ``window``."""
+    if getattr(predictor, "kind", "motion") == "learned":
+        w = int(getattr(predictor, "window", WINDOW))
+        return dict(window=w, min_points=w)
+    return {}
+
+
 def calibrate_spread(predictor, df, lags, level: float = 0.9) -> Spread:
     """``predictor``'s normalised conformal factors at ``lags`` on the tidy table ``df`` (calibration flights,
     never test data): the split-conformal quantile at ``level`` of error / the track's scale."""
-    if getattr(predictor, "kind", "motion") == "learned":
-        w = int(getattr(predictor, "window", WINDOW))
-        eh, ev, sh, sv = scores_at(predictor, df, lags, window=w, min_points=w)
-    else:
-        eh, ev, sh, sv = scores_at(predictor, df, lags)
+    eh, ev, sh, sv = scores_at(predictor, df, lags, **shown_windows(predictor))
     return Spread(lags=tuple(float(v) for v in lags), horizontal=tuple(calibrate_radius(eh / sh, level).tolist()),
                   vertical=tuple(calibrate_radius(ev / sv, level).tolist()), level=level,
                   predictor=predictor.name)
 
 
-__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scores_at", "track_scale"]
+__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scores_at", "shown_windows",
+           "track_scale"]
