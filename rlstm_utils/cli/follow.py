@@ -1,25 +1,38 @@
 """``follow``: the data processing centre -- follow an SBS feed, predict every UAV, raise conflict alerts."""
 from __future__ import annotations
 
+LEARNED = ("mix", "lookahead")
+
 
 def add_parser(sub):
     from ..surveillance import cli
 
     p = cli.add_parser(sub)
-    p.add_argument("--learned", action="store_true",
-                   help="also run this project's learned predictor (the online mixture of chapter 6: a residual "
-                        "network and the motion models, weighted per track by their errors on its reports; trained "
-                        "on first use and cached) on tracks with enough points; the motion model covers the rest")
+    p.add_argument("--learned", nargs="?", const="mix", default=None, choices=LEARNED, metavar="{mix,lookahead}",
+                   help="also run one of this project's learned predictors on tracks with enough points (the motion "
+                        "model covers the rest): 'mix' (the default when no name is given) is chapter 6's online "
+                        "mixture, a residual network and the motion models weighted per track by their errors on its "
+                        "reports; 'lookahead' is chapter 8's network for 10-120 s ahead, a residual over the IMM seen "
+                        "through two minutes of history (tracks with fewer than 15 reports: --predictor). Both read "
+                        "or trained on first use and cached")
     return p
+
+
+def learned_predictor(name: str | None):
+    """The learned predictor ``follow --learned name`` runs (None for none)."""
+    if name is None:
+        return None
+    if name == "lookahead":
+        from ..surveillance import lookahead
+
+        return lookahead.load_default()
+    from ..studies.beyond import load_default_mixture
+    from ..surveillance.mixture import MixtureAdapter
+
+    return MixtureAdapter(load_default_mixture("at"))
 
 
 def run(args) -> int:
     from ..surveillance import cli
 
-    learned = None
-    if args.learned:
-        from ..studies.beyond import load_default_mixture
-        from ..surveillance.mixture import MixtureAdapter
-
-        learned = MixtureAdapter(load_default_mixture("at"))
-    return cli.run(args, learned=learned)
+    return cli.run(args, learned=learned_predictor(args.learned))

@@ -52,6 +52,7 @@ for _e in (
     Entry("local-rlstm", "Local-frame RLSTM", "#aec7e8", "learned", "beyond", online=True),
     Entry("local-lstm", "Local-frame LSTM, frozen", "#c5b0d5", "learned", "beyond"),
     Entry("mix-motion", "Mixture of motion models", "#393b79", "motion", "beyond", online=True),
+    Entry("lookahead", "Look-ahead network (ours)", "#e6550d", "learned", "beyond"),
     Entry("imm", "IMM (CV + turns)", "#bcbd22", "motion", "motion"),
     Entry("kf", "Kalman (CV)", "#2ca02c", "motion", "motion"),
     Entry("cv", "Const. velocity", "#17becf", "motion", "motion"),

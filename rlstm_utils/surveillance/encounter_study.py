@@ -49,11 +49,12 @@ def feeds(name: str, per_seed: int, folder: Path, paths: dict | None = None) -> 
 
 
 def detectors(motion=MOTION, learned=None, radius: bool = True):
-    """(label, keyword arguments of :func:`.operating.record`) of each detector."""
+    """(label, keyword arguments of :func:`.operating.record`) of each detector; ``learned``: one learned predictor
+    or a list, each run with its ``fallback`` motion model (``cv`` if it names none) on tracks too young for it."""
     for m in motion:
         yield m, dict(predictor=m)
-    if learned is not None:
-        yield learned.name, dict(predictor="cv", learned=learned)
+    for lp in [] if learned is None else learned if isinstance(learned, (list, tuple)) else [learned]:
+        yield lp.name, dict(predictor=getattr(lp, "fallback", "cv"), learned=lp)     # young tracks: its fallback
     for label, level in RADIUS if radius else ():
         yield label, dict(predictor="kf", probe="radius", level=level)
 

@@ -150,19 +150,26 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
     ``min_learned`` points go to ``learned`` (when given) with ``window`` points;
     the others to ``motion_model`` with all their points up to ``window`` (or the
     motion model's own ``window``, the points it looks at, if smaller).
+    A learned predictor with ``min_points`` and ``pads`` (:class:`~rlstm_utils.predictors.lookahead.LookAhead`)
+    takes tracks from its ``min_points``, all at once in windows of its own ``window`` points, padded at the start.
     Returns tau_f (n, H), positions (n, H, 3) lat/lon/alt, and the predictor name per slot.
     """
     slots = np.asarray(slots, int)
     n_pts = np.minimum(tracks.points(slots), min(window, getattr(motion_model, "window", window)))
+    pads = getattr(learned, "pads", False)
+    if pads:
+        min_learned, learned_window = learned.min_points, learned.window
+    else:
+        learned_window = window
     use_learned = np.zeros(len(slots), bool) if learned is None else tracks.points(slots) >= min_learned
     taus, preds, names = [None] * len(slots), [None] * len(slots), [""] * len(slots)
-    groups = [(learned, use_learned, window)] if learned is not None else []
+    groups = [(learned, use_learned, learned_window)] if learned is not None else []
     groups += [(motion_model, ~use_learned & (n_pts == w), w) for w in np.unique(n_pts[~use_learned])]
     for model, mask, w in groups:
         idx = np.flatnonzero(mask)
         if not len(idx):
             continue
-        X, T = tracks.windows(slots[idx], int(w))
+        X, T = tracks.windows(slots[idx], int(w), pad=pads and model is learned)
         if model is learned and hasattr(learned, "update"):
             learned.update([tracks.hex_of[s] for s in slots[idx]], X, T)
         tau = tau_of(T)

@@ -258,10 +258,14 @@ class Tracks:
         """Points kept for each slot, min(count, capacity)."""
         return np.minimum(self.count[np.asarray(slots, int)], self.config.capacity)
 
-    def windows(self, slots, w: int) -> tuple[np.ndarray, np.ndarray]:
-        """The last ``w`` points of each slot (each must have >= w): X (n, w, 3) lat/lon/alt, T (n, w)."""
+    def windows(self, slots, w: int, pad: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The last ``w`` points of each slot: X (n, w, 3) lat/lon/alt, T (n, w). Each slot must have >= w, or
+        with ``pad`` a slot with fewer starts with copies of its first kept point (at its time)."""
         slots = np.asarray(slots, int)
-        idx = (self.head[slots, None] - w + np.arange(w)) % self.config.capacity
+        back = w - np.arange(w)                                  # w, ..., 1 points back from the head
+        if pad:
+            back = np.minimum(back[None, :], self.points(slots)[:, None])
+        idx = (self.head[slots, None] - back) % self.config.capacity
         pts = self.buf[slots[:, None], idx]
         return pts[..., 1:], pts[..., 0]
 

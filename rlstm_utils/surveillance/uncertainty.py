@@ -83,17 +83,18 @@ def scores_at(predictor, df, lags, window: int = WINDOW, min_points: int = 2):
     """Errors and scales (n, len(lags)) of ``predictor`` over every window the service would see on a tidy
     table, at ``lags`` seconds after each report, against the true positions where the table has them:
     ``(eh, ev, sh, sv)``; NaN where a lag is past the trajectory's end."""
-    out = [(eh, ev, *track_scale(X, T, tau)) for X, T, tau, eh, ev in window_errors(predictor, df, lags, window,
-                                                                                    min_points=min_points)]
+    out = [(eh, ev, *track_scale(X, T, tau, m=WINDOW))              # the service's scale: its last WINDOW points
+           for X, T, tau, eh, ev in window_errors(predictor, df, lags, window, min_points=min_points)]
     return tuple(np.concatenate(part) for part in zip(*out))
 
 
 def shown_windows(predictor) -> dict:
     """The windows the service shows ``predictor`` (:func:`scores_at`'s ``window``, ``min_points``): a motion model
-    every window from 2 points, a learned predictor (``kind == "learned"``) only full windows of its ``window``."""
+    every window from 2 points, a learned predictor (``kind == "learned"``) windows of its ``window`` points, or from
+    its ``min_points`` where it has one (fewer while a track is younger)."""
     if getattr(predictor, "kind", "motion") == "learned":
         w = int(getattr(predictor, "window", WINDOW))
-        return dict(window=w, min_points=w)
+        return dict(window=w, min_points=int(getattr(predictor, "min_points", w)))
     return {}
 
 
