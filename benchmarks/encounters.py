@@ -34,11 +34,13 @@ from rlstm_utils.surveillance import alert_classes, encounter_model
 from rlstm_utils.surveillance import encounter_study as study
 
 
-def _learned():
+def _learned() -> list:
+    """Chapter 6's online mixture (what ``follow --learned`` runs) and chapter 8's look-ahead network."""
     from rlstm_utils.studies import beyond
+    from rlstm_utils.surveillance import lookahead
     from rlstm_utils.surveillance.mixture import MixtureAdapter
 
-    return MixtureAdapter(beyond.load_default_mixture("at"))
+    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead.load_default()]
 
 
 def machine() -> str:
@@ -70,20 +72,22 @@ def provenance(out: Path, part: str, **extra) -> None:
 
 
 def errors(out: Path, per_seed: int, learned) -> None:
-    """Error against look-ahead and coverage per pattern, on test seed 3001's flights."""
+    """Error against look-ahead and coverage per pattern, on test seed 3001's flights: every predictor on the same
+    (flight, time) pairs, the reports from each flight's 15th on (where the look-ahead network takes over)."""
+    from rlstm_utils.predictors.lookahead import PRIOR_POINTS
     from rlstm_utils.surveillance import cli, coverage, predict
 
     t_start = time.perf_counter()
     df, _ = encounter_model.draw(per_seed, encounter_model.SEEDS["test"][0])
     rows = []
-    models = [predict.motion(m) for m in study.MOTION] + ([] if learned is None else [learned])
+    models = [predict.motion(m) for m in study.MOTION] + list(learned or [])
     for model in models:
         t0 = time.perf_counter()
         spread = cli.spread_for(model, out / "calibration" / f"spread_{model.name}.json")
-        rows.append(coverage.by_pattern(model, df, coverage.LAGS, spread))
+        rows.append(coverage.by_pattern(model, df, coverage.LAGS, spread, from_report=PRIOR_POINTS))
         print(f"  errors {model.name}: {time.perf_counter() - t0:.0f} s", flush=True)
     pd.concat(rows, ignore_index=True).to_csv(out / "errors_by_pattern.csv", index=False)
-    provenance(out, "errors", per_seed=per_seed, seed=encounter_model.SEEDS["test"][0],
+    provenance(out, "errors", per_seed=per_seed, seed=encounter_model.SEEDS["test"][0], from_report=PRIOR_POINTS,
                wall_s=round(time.perf_counter() - t_start, 1))
 
 
@@ -114,7 +118,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--per-seed", type=int, default=500)
     ap.add_argument("--out", type=Path, default=Path("reports/results/encounters"))
-    ap.add_argument("--no-learned", action="store_true", help="leave out chapter 6's learned mixture")
+    ap.add_argument("--no-learned", action="store_true", help="leave out the learned predictors (mix, lookahead)")
     ap.add_argument("--part", choices=("alerts", "errors", "all"), default="all")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)

@@ -1,9 +1,10 @@
 """``evaluate``: run every predictor on your own ADS-B CSV.
 
-With ``--horizons`` it also scores the predictors that can predict at given times (``mix`` and the
-motion models) at those look-aheads (:mod:`rlstm_utils.studies.horizons`). Their error radii are
-calibrated here, on the simulated flights ``follow`` calibrates on (:func:`.surveillance.conflicts.calibrate`):
-the surveillance layer sits above ``studies``, so the command line joins the two.
+With ``--horizons`` it also scores the predictors that can predict at given times (``mix``, ``lookahead``
+when asked for with ``--models``, and the motion models) at those look-aheads
+(:mod:`rlstm_utils.studies.horizons`). Their error radii are calibrated here, on the simulated flights
+``follow`` calibrates on (:func:`.surveillance.conflicts.calibrate`): the surveillance layer sits above
+``studies``, so the command line joins the two.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from ..data import sources
 from ..predictors import registry
 
 log = logging.getLogger(__name__)
-AT_MODELS = ("mix", *registry.names(family="motion"))    # what --horizons scores: predictors of positions at times
+AT_MODELS = ("mix", "lookahead", *registry.names(family="motion"))   # what --horizons scores: positions at times
 
 
 def add_parser(sub):
@@ -28,7 +29,8 @@ def add_parser(sub):
     e.add_argument("--out", required=True, type=Path,
                    help="folder for predictions.csv, summary.csv, cleaning_log.csv")
     e.add_argument("--horizons", default=None, metavar="SECONDS",
-                   help=f"also score mix and the motion models at these look-aheads, e.g. 10,30,60,120 (each > 0 and "
+                   help=f"also score mix (lookahead with --models) and the motion models at these look-aheads, "
+                        f"e.g. 10,30,60,120 (each > 0 and "
                         f"<= {validate.MAX_EVAL_HORIZON_S:g} s): error and coverage of their error radii per "
                         f"look-ahead in horizons.csv (docs/evaluate.md)")
     e.add_argument("--no-predictions", action="store_true",
@@ -135,9 +137,13 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
         from ..surveillance import conflicts, predict
         from ..surveillance.mixture import MixtureAdapter
 
-        motion = [n for n in wanted if n in AT_MODELS and n != "mix"]
+        motion = [n for n in wanted if n in AT_MODELS and n not in ("mix", "lookahead")]
         checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
         out = [MixtureAdapter(beyond.load_default_mixture("at"))] if "mix" in wanted else []
+        if "lookahead" in wanted:
+            from ..surveillance import lookahead
+
+            out.append(lookahead.load_default())
         out += [predict.MotionPredictor(p.model) for p in user_data.build_predictors(checkpoint, motion, cfg, None)]
         flights = follow.calibration_data()
         radii = {}

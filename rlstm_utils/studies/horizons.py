@@ -94,6 +94,8 @@ def predictions(predictor, win: Windows, seconds) -> np.ndarray:
     tau = np.broadcast_to(np.asarray(seconds, float), (len(win), len(seconds)))
     X, T = np.asarray(win.X, float), np.asarray(win.T, float)
     w = getattr(predictor, "window", X.shape[1]) if getattr(predictor, "kind", "motion") == "learned" else X.shape[1]
+    need = getattr(predictor, "min_points", w)           # one that takes shorter windows (the look-ahead network)
+    w = min(w, X.shape[1]) if need <= X.shape[1] else w
     if w > X.shape[1]:
         raise ValueError(f"{predictor.name} needs windows of {w} reports; evaluate's hold {X.shape[1]}")
     X, T = X[:, -w:], T[:, -w:]

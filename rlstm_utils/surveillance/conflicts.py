@@ -279,9 +279,10 @@ def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
     """``predictor``'s error radii at ``lags`` seconds after a report, calibrated on the tidy
     table ``df`` (training data: true positions where it has them) over every window the
     service would show it (:func:`.predict.errors_at`): a motion model sees windows of any
-    length from 2 points, a learned predictor (``kind == "learned"``) only full windows of
-    its ``window`` points."""
-    from .predict import WINDOW, errors_at
+    length from 2 points, a learned predictor (``kind == "learned"``) full windows of its ``window``
+    points, or from its ``min_points`` (:func:`.uncertainty.shown_windows`)."""
+    from .predict import errors_at
+    from .uncertainty import shown_windows
 
     if not 0 <= level < 1:
         raise ValueError(f"level must be in [0, 1), not {level!r}")
@@ -289,10 +290,6 @@ def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
         zero = tuple(0.0 for _ in lags)
         return Radius(lags=tuple(float(v) for v in lags), horizontal=zero, vertical=zero, level=0.0,
                       predictor=predictor.name)
-    if getattr(predictor, "kind", "motion") == "learned":
-        w = int(getattr(predictor, "window", WINDOW))
-        eh, ev = errors_at(predictor, df, lags, window=w, min_points=w)
-    else:
-        eh, ev = errors_at(predictor, df, lags)
+    eh, ev = errors_at(predictor, df, lags, **shown_windows(predictor))
     return Radius(lags=tuple(float(v) for v in lags), horizontal=tuple(calibrate_radius(eh, level).tolist()),
                   vertical=tuple(calibrate_radius(ev, level).tolist()), level=level, predictor=predictor.name)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from .predict import WINDOW
 from .uncertainty import Spread, scores_at, shown_windows
 
 MIN_POINTS = 500
@@ -20,13 +21,18 @@ LAGS = (10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0)
 
 
 def by_pattern(predictor, df: pd.DataFrame, lags=LAGS, spread: Spread | None = None, by: str = "mission",
-               min_points: int = MIN_POINTS) -> pd.DataFrame:
+               min_points: int = MIN_POINTS, from_report: int | None = None) -> pd.DataFrame:
     """One row per value of ``df[by]`` (and ``"all"``) and look-ahead: ``n``, mean 3D error, median and p90
-    horizontal error, mean vertical error, and (with ``spread``) ``coverage_h``, ``coverage_v``."""
+    horizontal error, mean vertical error, and (with ``spread``) ``coverage_h``, ``coverage_v``. Every window the
+    service would show the predictor (:func:`.uncertainty.shown_windows`), or with ``from_report`` only those ending
+    at a flight's ``from_report``-th report or later: predictors shown different windows (the look-ahead network
+    takes tracks from their 15th report) are then scored on the same (flight, time) pairs."""
     lags = np.asarray(lags, float)
     rows = []
     parts = {str(k): g for k, g in df.groupby(by, sort=True)}
     kw = shown_windows(predictor)                             # as the service shows it and its spread was calibrated
+    if from_report is not None:
+        kw = {"window": kw.get("window", WINDOW), "min_points": max(kw.get("min_points", 2), from_report)}
     scored = {k: scores_at(predictor, g, lags, **kw) for k, g in parts.items()}
     scored["all"] = tuple(np.concatenate(p) for p in zip(*scored.values()))
     for key, (eh, ev, sh, sv) in scored.items():
