@@ -26,6 +26,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, required=True, help="folder holding (or to hold) heldout_real.csv")
     ap.add_argument("--horizons", default="10,30,60,120")
+    ap.add_argument("--models", default="mix,lookahead,cv,ca,kf,imm", help="predictors of positions at given times")
     args = ap.parse_args(argv)
     seconds = validate.horizons(args.horizons)
     csv = args.out / "heldout_real.csv"
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
     clean, _ = cleaning.clean(sources.read_csv(csv), cleaning.CleaningConfig(thin_every=1, min_points=18))
     win = evaluate.make_windows(clean, 15, 2, partial=True)
     t1 = time.perf_counter()
-    predictors, radii = lookahead_request(EvalConfig(), seconds).predictors()
+    predictors, radii = lookahead_request(EvalConfig(models=tuple(args.models.split(","))), seconds).predictors()
     t2 = time.perf_counter()
     horizons.targets(win, seconds)
     t3 = time.perf_counter()
