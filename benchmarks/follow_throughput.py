@@ -10,7 +10,7 @@ published prediction and probe) and per batch. The load and the measurement are
 :func:`rlstm_utils.surveillance.study.traffic` and ``measure`` (chapter 7 runs them on a few sizes).
 
     python benchmarks/follow_throughput.py [--uavs 250,500,1000,2000,4000] [--feed-s 60] [--predictor cv]
-        [--probe radius|probability]
+        [--probe radius|probability] [--learned mix|lookahead]
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ import logging
 
 import pandas as pd
 
+from rlstm_utils.cli import follow
 from rlstm_utils.data import simulate
 from rlstm_utils.surveillance import cli, conflicts, predict
 from rlstm_utils.surveillance.study import INTERVAL_S, measure
@@ -31,16 +32,20 @@ def main() -> None:
     p.add_argument("--predictor", default="cv")
     p.add_argument("--level", type=float, default=0.9, help="conformal level of the error radius")
     p.add_argument("--probe", default="radius", choices=("radius", "probability"))
+    p.add_argument("--learned", default=None, choices=("mix", "lookahead"), help="also run a learned predictor")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     motion = predict.motion(args.predictor)
     radius = {motion.name: conflicts.calibrate(motion, simulate.simulate(40, seed=1000), level=args.level)}
+    learned = follow.learned_predictor(args.learned)
+    if learned is not None:
+        radius[learned.name] = conflicts.calibrate(learned, simulate.simulate(40, seed=1000), level=args.level)
     spread = None
     if args.probe == "probability":
-        spread = {motion.name: cli.spread_for(motion)}
-    rows = [measure(int(n), args.feed_s, motion, radius, spread=spread) for n in args.uavs.split(",")]
+        spread = {p.name: cli.spread_for(p) for p in (motion, learned) if p is not None}
+    rows = [measure(int(n), args.feed_s, motion, radius, learned, spread) for n in args.uavs.split(",")]
     what = f"radius at {args.level:.0%}" if spread is None else "the probability probe"
-    print(f"follow throughput, predictor {args.predictor}, {what}, "
+    print(f"follow throughput, predictor {args.predictor}{' + ' + args.learned if learned else ''}, {what}, "
           f"reports every {INTERVAL_S:g} s, {args.feed_s:g} feed seconds per row")
     print(pd.DataFrame(rows).to_string(index=False))
 

@@ -292,8 +292,7 @@ def spread_file(path: Path | None, name: str) -> Path | None:
 def build_service(args, alerts_out=None, learned=None) -> Service:
     """A :class:`Service` configured from ``follow``'s arguments; ``learned`` (a predictor with
     ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
-    keep = max(TrackConfig.capacity, int(getattr(learned, "window", 0)))      # the history a learned one looks at
-    config = ServiceConfig(tracks=TrackConfig(capacity=keep, grid_m=args.grid_m, expire_s=args.expire),
+    config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
                            alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v, p_alert=args.p_alert,
                                               p_clear=args.p_clear),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,

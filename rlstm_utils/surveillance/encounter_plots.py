@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-COLOURS = {"cv": "tab:blue", "kf": "tab:green", "imm": "tab:purple", "mix": "tab:red",
+COLOURS = {"cv": "tab:blue", "kf": "tab:green", "imm": "tab:purple", "mix": "tab:red", "lookahead": "tab:orange",
            "kf bare minima": "0.5", "kf radius 0.9": "k"}
 CLASS_ORDER = ("correct", "short", "late", "missed", "incorrect")
 

@@ -213,19 +213,19 @@ def window_errors(predictor: Predictor, df, lags, window: int = WINDOW, truth: b
     cols = ["lat_true", "lon_true", "alt_true"] if truth and "lat_true" in df else ["lat", "lon", "alt"]
     df = df.reset_index(drop=True)
     lags = np.asarray(lags, float)
+    flights = {tid: (g.t.to_numpy(float), g[cols].to_numpy(float)) for tid, g in df.groupby("traj_id", sort=False)}
     for _, X, T, rows in online_windows(df, window, min_points):
         tau = np.broadcast_to(lags, (len(T), len(lags)))
         pred = predictor.predict_at(X, T, tau)
         target = np.full(pred.shape, np.nan)
         traj = df.traj_id.to_numpy()[rows]
         for tid in np.unique(traj):
-            g = df[df.traj_id == tid]
+            t, values = flights[tid]
             k = traj == tid
             tf = T[k, -1:] + lags
-            inside = tf <= g.t.iloc[-1]
-            for c, col in enumerate(cols):
-                v = np.interp(tf, g.t.to_numpy(float), g[col].to_numpy(float))
-                target[k, :, c] = np.where(inside, v, np.nan)
+            inside = tf <= t[-1]
+            for c in range(len(cols)):
+                target[k, :, c] = np.where(inside, np.interp(tf, t, values[:, c]), np.nan)
         e, n, _u = geo.geodetic_to_enu(pred[..., 0], pred[..., 1], pred[..., 2],
                                       target[..., 0], target[..., 1], target[..., 2])
         yield X, T, tau, np.hypot(e, n), np.abs(pred[..., 2] - target[..., 2])

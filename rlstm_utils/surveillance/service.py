@@ -27,7 +27,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterable
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TextIO
 
 import numpy as np
@@ -78,7 +78,11 @@ class Service:
                  learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
                  alerts_out: TextIO | None = None, origin: tuple[float, float] | None = None,
                  spread: dict[str, Spread] | None = None):
-        self.config = cfg = config or ServiceConfig()
+        cfg = config or ServiceConfig()
+        keep = int(getattr(learned, "window", 0))           # the history a learned predictor looks at
+        if keep > cfg.tracks.capacity:
+            cfg = replace(cfg, tracks=replace(cfg.tracks, capacity=keep))
+        self.config = cfg
         self.skipped: Counter = Counter()        # lines and reports refused, by kind
         self.stats: Counter = Counter()          # messages, reports, batches, predictions
         self.parser = Parser(self.skipped, cfg.sbs_zone)
