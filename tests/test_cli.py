@@ -65,13 +65,15 @@ def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_rep
 
 
 def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
-    """No data/processed, no cache: the learned predictor trains on first use on the bundled data."""
+    """No data/processed, no cache: the learned predictor trains on first use on the bundled data (the ``at``
+    formulation, which ``--horizons`` uses again; ``next`` trains by the same code, and test_simulate_then_evaluate
+    runs it from the user's cache)."""
     import os
 
     csv = tmp_path / "uavs.csv"
     assert cli("simulate", "--out", csv, "--seed", 4, "--n-trajectories", 3).returncode == 0
     env = {**os.environ, "RLSTM_CACHE": str(tmp_path / "cache")}
-    for formulation, extra in (("next", ()), ("at", ("--horizons", "30"))):     # --horizons: the at-model again
+    for formulation, extra in (("at", ("--horizons", "30")),):
         out = tmp_path / formulation
         r = cli("evaluate", "--data", csv, "--out", out, "--formulation", formulation, *extra, env=env)
         assert r.returncode == 0, r.stderr

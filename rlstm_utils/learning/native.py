@@ -206,10 +206,14 @@ def grad(model, data: np.ndarray, starts: np.ndarray, build: str | None = None):
     return losses, grads
 
 
+SMALL_BATCH = 256          # windows per thread at least: a live batch of a few dozen tracks runs on one thread
+
+
 def imm_filter(z: np.ndarray, tau: np.ndarray, rates: np.ndarray, trans: np.ndarray, q: float, r: float,
                v0_std: float, threads: int | None = None):
     """:func:`rlstm_utils.predictors.imm.imm_filter` in the kernels (float64): ``(x, P, mu)`` of every window, or
-    None when the kernels are unavailable."""
+    None when the kernels are unavailable. Each window is filtered on its own, so the thread count (at most one per
+    :data:`SMALL_BATCH` windows) changes only the time."""
     lib = library()
     if lib is None:
         return None
@@ -221,7 +225,8 @@ def imm_filter(z: np.ndarray, tau: np.ndarray, rates: np.ndarray, trans: np.ndar
     x, P, mu = np.empty((M, J, 4)), np.empty((M, J, 4, 4)), np.empty((M, J))
     d = ctypes.c_double
     rc = lib.rlstm_imm_filter(M, W, J, _ptr(z, d), _ptr(tau, d), _ptr(rates, d), _ptr(trans, d), float(q),
-                              float(r), float(v0_std), _ptr(x, d), _ptr(P, d), _ptr(mu, d), default_threads(threads))
+                              float(r), float(v0_std), _ptr(x, d), _ptr(P, d), _ptr(mu, d),
+                              min(default_threads(threads), max(1, M // SMALL_BATCH)))
     if rc:
         raise ValueError(f"the native IMM takes 1 to 8 modes, not {J}")
     return x, P, mu

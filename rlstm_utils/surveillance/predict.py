@@ -23,6 +23,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..core.threads import one_blas_thread
 from ..data import geo
 from ..predictors import baselines, kinematics
 
@@ -173,7 +174,8 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
         if model is learned and hasattr(learned, "update"):
             learned.update([tracks.hex_of[s] for s in slots[idx]], X, T)
         tau = tau_of(T)
-        out = model.predict_at(X, T, tau)
+        with one_blas_thread():               # a batch is small: BLAS threads would only wait on each other
+            out = model.predict_at(X, T, tau)
         for k, i in enumerate(idx):
             taus[i], preds[i], names[i] = tau[k], out[k], model.name
     H = len(taus[0]) if len(slots) else 0
