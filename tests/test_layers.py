@@ -6,9 +6,9 @@ from rlstm_utils.core import paths
 
 PACKAGE = paths.PROJECT_ROOT / "rlstm_utils"
 # lowest first; the layers on one rank sit side by side and do not import each other; explore's replay
-# drives the surveillance service, so it sits on a rank of its own above them
+# and the nodes of a multi-node deployment drive the surveillance service, so they sit on a rank above it
 RANKS = (("core",), ("data",), ("learning",), ("predictors",), ("studies",), ("report", "surveillance", "scale"),
-         ("explore",), ("cli",))
+         ("explore", "nodes"), ("cli",))
 RANK = {layer: i for i, layers in enumerate(RANKS) for layer in layers}
 TOP = {"__init__", "__main__"}            # the package's own two files
 

@@ -15,7 +15,7 @@ import sys
 
 from ..core.errors import RLSTMError
 
-COMMANDS = ("report", "index", "simulate", "evaluate", "sweep", "follow", "sbs")
+COMMANDS = ("report", "index", "simulate", "evaluate", "sweep", "follow", "sbs", "nodes")
 
 log = logging.getLogger("rlstm_utils")
 

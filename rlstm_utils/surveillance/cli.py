@@ -114,6 +114,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--status", type=Path, default=None,
                    help="write the summary JSON here at exit and on SIGHUP ('-': stdout, at exit)")
     f.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
+    f.add_argument("--tick-grid", action="store_true",
+                   help="batches on whole seconds of feed time, probed at their boundary, as the nodes of "
+                        "`nodes` batch (docs/scale.md): the single-process reference of a multi-node deployment")
+    add_service_options(f)
+    f.set_defaults(fn=run)
+    return f
+
+
+def add_service_options(f) -> None:
+    """The options that configure the service itself (plane, probe, predictor), shared by ``follow`` and
+    the nodes of a multi-node deployment."""
     f.add_argument("--grid-m", type=float, default=2000.0, help="sub-airspace size g, metres")
     f.add_argument("--origin", type=_origin, default=None, metavar="LAT,LON",
                    help="origin of the local plane and its grid (default: the first report of the first confirmed "
@@ -140,8 +151,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="... and keeps it open while the probability stays at this or more (hysteresis)")
     f.add_argument("--calibration", type=Path, default=None,
                    help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
-    f.set_defaults(fn=run)
-    return f
 
 
 def _motion(args) -> predict.MotionPredictor:
@@ -297,7 +306,8 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
                                               p_clear=args.p_clear),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
                            live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe,
-                           sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz)
+                           sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz,
+                           tick_grid=bool(getattr(args, "tick_grid", False)), tick_s=float(getattr(args, "tick", 1.0)))
     motion = _motion(args)
     predictors = [motion] if learned is None else [motion, learned]
     radius, spread = {}, {}
@@ -460,6 +470,7 @@ if __name__ == "__main__":
 
 __all__ = [
     "add_parser",
+    "add_service_options",
     "add_sbs_parser",
     "build_service",
     "calibration_data",

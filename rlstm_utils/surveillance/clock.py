@@ -82,4 +82,39 @@ class FeedClock:
         return self.now + self.config.future_s
 
 
-__all__ = ["ClockConfig", "FeedClock"]
+class TickGrid:
+    """Batches on a fixed grid of feed time: batch k holds the reports of [k tick_s, (k + 1) tick_s).
+    :meth:`cross` says which batch boundary a report closes, so that every process that sees the same
+    admitted report times (a single service, the router of several nodes) closes the same batches and
+    probes at the same instants, the boundaries.
+
+    >>> g = TickGrid(1.0)
+    >>> [g.cross(t) for t in (10.2, 10.9, 10.5, 11.0, 13.7)]
+    [None, None, None, 11.0, 12.0]
+    """
+
+    def __init__(self, tick_s: float):
+        if not tick_s > 0:
+            raise ValueError(f"tick_s must be positive, not {tick_s}")
+        self.tick_s = float(tick_s)
+        self.end: float | None = None        # the open batch's boundary (None before the first report)
+
+    def boundary(self, t: float) -> float:
+        """The end of the batch that holds feed time ``t``."""
+        return (math.floor(t / self.tick_s) + 1) * self.tick_s
+
+    def cross(self, t: float, jumped: bool = False) -> float | None:
+        """The boundary of the open batch if a report at ``t`` closes it (it lies at or beyond it, or the
+        clock just jumped), else None; a late report joins the open batch."""
+        if not math.isfinite(t):             # no time: its track refuses it, it closes nothing
+            return None
+        if self.end is None:
+            self.end = self.boundary(t)
+            return None
+        if t < self.end and not jumped:
+            return None
+        closed, self.end = self.end, self.boundary(t)
+        return closed
+
+
+__all__ = ["ClockConfig", "FeedClock", "TickGrid"]

@@ -13,6 +13,18 @@ report far ahead of it (or, live, of the wall clock) is dropped as
 3. every pair of recently reported tracks is probed for conflicts over the
    look-ahead (:func:`.conflicts.detect`) and the alert book updated.
 
+With ``tick_grid`` the batches lie on a fixed grid of feed time instead: batch k
+holds the reports of [k tick_s, (k + 1) tick_s) (:class:`.clock.TickGrid`), it is
+closed by the first admitted report at or past its boundary, and expiry, the
+probe and the alert times use the boundary as "now". Any process that sees the
+same admitted report times closes the same batches at the same instants, so
+the nodes of :mod:`rlstm_utils.nodes` (each fed its batches whole by a router,
+:meth:`Service.add_batch`) alert exactly as one service does on the whole feed.
+In this mode every admitted report moves the feed clock (whether or not its
+track keeps it), as the router's clock does, and a batch waits for the next
+report (no wall-time publishing), so a replay gives the same batches however
+slowly it runs.
+
 Latency per report is measured from the moment :meth:`step` received it to the
 end of the batch that published its prediction and conflict probe
 (``time.perf_counter``). A status line goes to the log every
@@ -33,7 +45,7 @@ from typing import TextIO
 import numpy as np
 
 from . import predict, probability
-from .clock import ClockConfig, FeedClock
+from .clock import ClockConfig, FeedClock, TickGrid
 from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
 from .sbs import Callsign, Parser, Position, Velocity
 from .tracks import TrackConfig, Tracks
@@ -52,6 +64,7 @@ class ServiceConfig:
     next_reports: int = predict.HORIZON       # the paper's next reports, at each track's mean interval
     window: int = predict.WINDOW              # points per prediction window
     tick_s: float = 1.0                       # feed seconds gathered into one batch
+    tick_grid: bool = False                   # batches on whole multiples of tick_s, probed at their boundary
     probe_step_s: float = 2.0                 # spacing of the common look-ahead times
     max_age_s: float = 10.0                   # tracks silent longer are not probed
     probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
@@ -99,6 +112,8 @@ class Service:
         self.now = self.clock.now                # feed clock: latest accepted report time
         self.last_data = time.perf_counter()     # wall time of the latest data (liveness only)
         self.batch_end: float | None = None
+        self.grid = TickGrid(cfg.tick_s) if cfg.tick_grid else None
+        self.probed_at = -np.inf                 # feed time of the latest batch processed
         self.batch_wall: float | None = None
         self.dirty: set[int] = set()
         self.arrivals: list[float] = []
@@ -162,7 +177,14 @@ class Service:
         jumps = self.clock.jumps
         refused = self.clock.admit(message.t)
         self.now = self.clock.now                # a persistent jump moves it (and only that)
-        if self.clock.jumps != jumps and self.batch_end is not None:
+        if self.grid is not None:
+            end = None if refused is not None else self.grid.cross(message.t, self.clock.jumps != jumps)
+            if end is not None:
+                emitted = self._process(end)
+            if refused is None:
+                self.clock.advance(message.t)    # every admitted report, as a router's clock
+                self.now = self.clock.now
+        elif self.clock.jumps != jumps and self.batch_end is not None:
             emitted = self._process()            # the batch open on the old time ends here (and drops the
                                                  # tracks left ahead of the clock), not at a time never reached
         if refused is not None:
@@ -170,7 +192,7 @@ class Service:
             emitted += self._stale(arrival)
             self._status(arrival)
             return emitted
-        if self.batch_end is not None and message.t >= self.batch_end:
+        if self.grid is None and self.batch_end is not None and message.t >= self.batch_end:
             emitted += self._process()
         slot = self.tracks.add(message)
         if slot is not None:
@@ -189,14 +211,42 @@ class Service:
     def _stale(self, arrival: float) -> list[dict]:
         """Publish the open batch if it has waited more than ``tick_s`` wall seconds (a line that is no
         report, or a report refused, never closes it on feed time: a feed resent from its start would hold
-        its alerts back)."""
-        if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
+        its alerts back). Never with ``tick_grid``: its batches close on feed time only."""
+        if self.grid is None and self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
             return self._process()
         return []
 
-    def _process(self) -> list[dict]:
+    def add_batch(self, records: Iterable, boundary: float, clock_now: float | None = None) -> list[dict]:
+        """One batch closed elsewhere: ``records`` (parsed, already admitted by a feed clock on the same
+        :class:`.clock.TickGrid`, in feed order) taken one by one, then the batch processed at ``boundary``.
+        ``clock_now``: that clock's time when it closed the batch (what expiry of tracks left ahead uses).
+        The alert records it caused."""
+        arrival = time.perf_counter()
+        self.last_data = arrival
+        for message in records:
+            self.stats["messages"] += 1
+            if isinstance(message, Callsign):
+                self.tracks.set_callsign(message.hex, message.callsign)
+            elif isinstance(message, Velocity):
+                self.tracks.set_velocity(message.hex, message.speed)
+                self.stats["velocities"] += 1
+            else:
+                slot = self.tracks.add(message)
+                if slot is not None:
+                    self.stats["reports"] += 1
+                    self.dirty.add(slot)
+                    self.arrivals.append(arrival)
+                self.clock.advance(message.t)
+        if clock_now is not None:
+            self.clock.now = clock_now
+        self.now = self.clock.now
+        return self._process(boundary)
+
+    def _process(self, at: float | None = None) -> list[dict]:
+        """The end of a batch, at feed time ``at`` (with ``tick_grid``, its boundary; else the feed clock)."""
         t0 = time.perf_counter()
-        now = self.now
+        now = self.now if at is None else at
+        self.probed_at = now
         expired = self.tracks.expire(now, ahead=self.clock.behind())
         emitted = self.alerts.drop(expired, now)
         for ident in expired if hasattr(self.learned, "forget") else ():
@@ -324,10 +374,18 @@ class Service:
     def finish(self, reason: str | None = None) -> list[dict]:
         """Publish the batch still open and close every alert: at the end of the input, or with
         ``reason`` (``"stopped"``: a signal) when the service is stopped before it."""
+        if self.grid is not None:
+            end, self.grid.end = self.grid.end, None
+            emitted = [] if end is None else self._process(end)
+            return emitted + self.close(self.probed_at, reason)
         emitted = self._process() if self.arrivals or self.dirty else []
-        if np.isfinite(self.now):
-            emitted += self.alerts.close_all(self.now, *(() if reason is None else (reason,)))
-        return emitted
+        return emitted + self.close(self.now, reason)
+
+    def close(self, t: float, reason: str | None = None) -> list[dict]:
+        """Close every open alert at feed time ``t`` (none before any report): ``end_of_input`` or ``reason``."""
+        if not np.isfinite(t):
+            return []
+        return self.alerts.close_all(t, *(() if reason is None else (reason,)))
 
     def stop(self, reason: str = STOPPED, why: str | None = None) -> dict:
         """Stopped before the input ended (SIGTERM, Ctrl-C: ``stopped``; a live feed lost: ``feed_lost``): open

@@ -1,0 +1,253 @@
+"""``nodes``: the surveillance service on several nodes over a NATS JetStream broker (docs/scale.md).
+
+``nodes router`` reads the feed (``--replay FILE`` or ``--sbs HOST:PORT``, as ``follow``) and publishes
+batches per block; ``nodes node --block B`` runs the service on block B and publishes the alerts it owns;
+``nodes alerts --alerts FILE`` writes them as ``follow --alerts`` does; ``nodes local`` starts a broker
+(a temporary store), the router, the nodes and the alerts consumer on this machine, on a replayed feed.
+Every process of one deployment takes the same layout and service options (``--origin`` is required: all
+share one plane and grid). Run alone as ``python -m rlstm_utils.cli.nodes`` (no torch import).
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger("rlstm_utils")
+
+SUBCOMMANDS = ("router", "node", "alerts", "local")
+CUTS = {1: ("", ""), 2: ("0", ""), 4: ("0", "0")}     # nodes local --nodes N: cuts through the origin's cell
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    from ..surveillance import cli
+
+    p.add_argument("--broker", default="nats://127.0.0.1:4222", metavar="URL",
+                   help="the NATS server (default nats://127.0.0.1:4222; tls://HOST:PORT for TLS)")
+    p.add_argument("--token", default=None, help="broker token (or NATS_TOKEN); needed off the loopback "
+                                                 "unless --user is given")
+    p.add_argument("--user", default=None, help="broker user (or NATS_USER), with --password (or NATS_PASSWORD)")
+    p.add_argument("--password", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--tls-ca", default=None, metavar="FILE", help="certificate authority of a tls:// broker")
+    p.add_argument("--cut-x", default="", metavar="COLS",
+                   help="cell columns where a new block begins, e.g. 0 or -5,5 (cells as follow's sub_airspace)")
+    p.add_argument("--cut-y", default="", metavar="ROWS", help="cell rows where a new block begins")
+    p.add_argument("--halo", type=int, default=None, metavar="CELLS",
+                   help="cells each node sees around its block (default: from --max-speed, the look-ahead and "
+                        "the prediction window, docs/scale.md)")
+    p.add_argument("--max-speed", type=float, default=40.0, help="largest UAV speed the halo is sized for, m/s")
+    p.add_argument("--report-interval", type=float, default=3.0,
+                   help="longest interval between a UAV's reports the halo is sized for, seconds")
+    p.add_argument("--halo-radius", type=float, default=500.0,
+                   help="allowance in the halo for the probe's error radius or 4 sigmas of its spread, metres")
+    p.add_argument("--tick", type=float, default=1.0, help="feed seconds per batch (the batch grid)")
+    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
+    cli.add_service_options(p)
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("nodes", help="the surveillance service on several nodes over a NATS JetStream broker",
+                       description=__doc__.splitlines()[0] + " See docs/scale.md.")
+    s = p.add_subparsers(dest="role", required=True)
+    r = s.add_parser("router", help="read the feed, publish its batches per block")
+    src = r.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP feed")
+    src.add_argument("--replay", type=Path, metavar="FILE", help="SBS text file or a CSV in the tidy schema")
+    r.add_argument("--speed", type=float, default=None, help="replay N times real time (default: at once)")
+    r.add_argument("--time-unit", default="s", help="unit of a CSV replay's t column")
+    r.add_argument("--sbs-tz", default="UTC", metavar="ZONE", help="time zone of the SBS time stamps")
+    n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
+    n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
+    n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
+    a = s.add_parser("alerts", help="write the nodes' alerts as JSON lines (as follow --alerts)")
+    a.add_argument("--alerts", type=Path, required=True, help="append alerts to this file ('-': stdout)")
+    a.add_argument("--nodes", type=int, default=None, help="end once this many nodes are done (default: the "
+                                                          "layout's blocks)")
+    loc = s.add_parser("local", help="broker, router, nodes and alerts consumer on this machine, on a replay")
+    loc.add_argument("--replay", type=Path, required=True, metavar="FILE", help="SBS text file or a tidy CSV")
+    loc.add_argument("--alerts", type=Path, required=True, help="append alerts to this file")
+    loc.add_argument("--nodes", type=int, default=None, choices=sorted(CUTS),
+                     help="cut the plane through the origin's cell into this many blocks (or give --cut-x/--cut-y)")
+    loc.add_argument("--status", type=Path, default=None, help="a folder for each process's summary JSON and log")
+    for q in (r, n, a, loc):
+        _common(q)
+    p.set_defaults(fn=run)
+    return p
+
+
+def _layout(args):
+    from ..core.errors import ConfigError
+    from ..nodes.layout import Layout, halo_cells, halo_m
+    from ..surveillance.predict import WINDOW
+    from ..surveillance.service import ServiceConfig
+
+    if args.origin is None:
+        raise ConfigError("nodes need --origin LAT,LON: the router and every node share one plane and grid")
+    if getattr(args, "nodes", None) in CUTS and args.role == "local" and not (args.cut_x or args.cut_y):
+        args.cut_x, args.cut_y = CUTS[args.nodes]
+    halo = args.halo
+    if halo is None:
+        width = halo_m(max(args.horizons), ServiceConfig.max_age_s, WINDOW, args.report_interval, args.max_speed,
+                       args.halo_radius, args.min_h)
+        halo = halo_cells(width, args.grid_m)
+    try:
+        return Layout.parse(args.cut_x, args.cut_y, halo)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _creds(args) -> dict:
+    from ..nodes import broker
+
+    return broker.credentials(args.token, args.user, args.password, args.tls_ca)
+
+
+def _write_json(path: Path | None, summary: dict) -> None:
+    from ..core import paths
+
+    text = json.dumps(summary, indent=1, default=str)
+    if path is None:
+        return
+    if str(path) == "-":
+        print(text)
+        return
+    paths.write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def run(args) -> int:
+    layout = _layout(args)
+    return {"router": _router, "node": _node, "alerts": _alerts, "local": _local}[args.role](args, layout)
+
+
+def _router(args, layout) -> int:
+    from ..core.errors import DataError
+    from ..nodes import router
+    from ..surveillance import feed
+
+    if args.replay is not None:
+        if not args.replay.exists():
+            raise DataError("replay file not found", file=args.replay)
+        zone = None if args.sbs_tz == "UTC" else args.sbs_tz
+        records = feed.replay(args.replay, args.speed, None, time_unit=args.time_unit, zone=zone)
+    else:
+        from collections import Counter
+
+        from ..surveillance import sbs
+
+        host, port = feed.parse_hostport(args.sbs)
+        skipped: Counter = Counter()
+        records = sbs.parse(feed.tcp_lines(host, port, counts=skipped), skipped,
+                            None if args.sbs_tz == "UTC" else args.sbs_tz)
+    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None)
+    log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
+             args.grid_m)
+    summary = asyncio.run(router.route(records, r, args.broker, _creds(args), args.status_every))
+    print(json.dumps(summary))
+    return 0
+
+
+def _node(args, layout) -> int:
+    from ..core.errors import ConfigError
+    from ..nodes import node
+    from ..surveillance import cli
+
+    args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid = None, 15.0, "UTC", True
+    service = cli.build_service(args)
+    try:
+        n = node.Node(args.block, layout, service, args.max_speed)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    log.info("node %s: halo %d cells of %.0f m", args.block, layout.halo, args.grid_m)
+    summary = asyncio.run(node.run(n, args.broker, _creds(args)))
+    _write_json(args.status, summary)
+    return 0
+
+
+def _alerts(args, layout) -> int:
+    from ..nodes import alerts
+    from ..surveillance import sink
+
+    out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
+    try:
+        writer = alerts.Writer(out, alerts.written_keys(None if str(args.alerts) == "-" else args.alerts))
+        expected = args.nodes or len(layout.blocks())
+        summary = asyncio.run(alerts.run(writer, args.broker, expected, _creds(args)))
+    finally:
+        out.close()
+    log.info("alerts: %s", summary)
+    return 0
+
+
+def _local(args, layout) -> int:
+    """Start a broker on the loopback, the router, one node per block and the alerts consumer, each its own
+    process, on a replayed feed; wait for them all."""
+    from ..nodes import broker
+
+    tail = _tail(args, layout)
+    status = args.status
+    if status is not None:
+        status.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with broker.local_server(log_file=None if status is None else status / "nats-server.log") as url:
+        base = [sys.executable, "-m", "rlstm_utils.cli.nodes"]
+        common = ["--broker", url, *tail]
+
+        def start(name, extra):
+            out = subprocess.DEVNULL if status is None else open(status / f"{name}.log", "wb")
+            return subprocess.Popen([*base, *extra, *common], stdout=out, stderr=out)
+
+        procs = {"alerts": start("alerts", ["alerts", "--alerts", str(args.alerts)])}
+        for b in layout.blocks():
+            extra = ["node", "--block", b] + ([] if status is None else ["--status", str(status / f"node-{b}.json")])
+            procs[f"node-{b}"] = start(f"node-{b}", extra)
+        procs["router"] = start("router", ["router", "--replay", str(args.replay)])
+        codes = {name: p.wait() for name, p in procs.items()}
+    bad = {k: v for k, v in codes.items() if v}
+    log.info("nodes local: %d blocks, %.1f s, exit codes %s", len(layout.blocks()), time.perf_counter() - t0, codes)
+    return 1 if bad else 0
+
+
+def _tail(args, layout) -> list[str]:
+    """The layout and service options every process of the deployment is given."""
+    out = ["--cut-x", ",".join(map(str, layout.cuts_x)), "--cut-y", ",".join(map(str, layout.cuts_y)),
+           "--halo", str(layout.halo), "--max-speed", str(args.max_speed), "--tick", str(args.tick),
+           f"--origin={args.origin[0]!r},{args.origin[1]!r}", "--grid-m", str(args.grid_m),
+           "--expire", str(args.expire), "--min-h", str(args.min_h), "--min-v", str(args.min_v),
+           "--horizons", ",".join(map(repr, args.horizons)), "--predictor", args.predictor,
+           "--level", str(args.level), "--probe", args.probe, "--p-alert", str(args.p_alert),
+           "--p-clear", str(args.p_clear), "--status-every", str(args.status_every)]
+    for opt in ("motion_params", "calibration"):
+        if getattr(args, opt) is not None:
+            out += [f"--{opt.replace('_', '-')}", str(getattr(args, opt))]
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m rlstm_utils.cli.nodes ROLE ...``: the same as ``python -m rlstm_utils nodes ROLE ...``."""
+    import signal
+
+    from ..core.errors import RLSTMError
+    from . import on_sigterm
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    p = argparse.ArgumentParser(prog="python -m rlstm_utils.cli.nodes")
+    add_parser(p.add_subparsers(dest="cmd", required=True))
+    args = p.parse_args(["nodes", *(sys.argv[1:] if argv is None else argv)])
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
+    try:
+        return args.fn(args)
+    except RLSTMError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,177 @@
+"""The broker: NATS with JetStream. Streams, subjects, the connection, and a local ``nats-server``.
+
+Two streams, file storage: ``RLSTM_REPORTS`` (``rlstm.reports.<block>``, one message per batch and block)
+and ``RLSTM_ALERTS`` (``rlstm.alerts.records``, one message per alert record; ``rlstm.alerts.done``, one
+per node that reached the end of the input). Every message carries a de-duplication id
+(``Nats-Msg-Id``): a batch ``<block>/<n>``, an alert record its id, state and time, so a publisher that
+repeats itself after a crash stores nothing twice within the streams' ``duplicate_window``.
+
+Authentication: ``--token`` or ``--user``/``--password`` (or ``NATS_TOKEN``, ``NATS_USER``,
+``NATS_PASSWORD``); a broker that is not on the loopback is refused without them, and ``tls://`` URLs use
+TLS with the system's certificate authorities (``--tls-ca FILE`` for a private one).
+"""
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import os
+import shutil
+import socket
+import ssl
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from ..core.errors import ConfigError, FeedError
+
+REPORTS, ALERTS = "RLSTM_REPORTS", "RLSTM_ALERTS"
+ALERT_SUBJECT, DONE_SUBJECT = "rlstm.alerts.records", "rlstm.alerts.done"
+DUPLICATE_WINDOW_S = 600.0          # seconds the broker remembers de-duplication ids
+RETAIN_S = 24 * 3600.0              # seconds the streams keep messages (the replay a restarted node needs)
+SERVER = "nats-server"              # Debian package nats-server
+
+
+class BrokerError(FeedError):
+    """The broker cannot be reached, or refused to store a message (exit 4)."""
+
+
+def report_subject(block: str) -> str:
+    return f"rlstm.reports.{block}"
+
+
+def _loopback(url: str) -> bool:
+    host = urlsplit(url if "://" in url else f"nats://{url}").hostname or "localhost"
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def credentials(token: str | None = None, user: str | None = None, password: str | None = None,
+                tls_ca: str | None = None) -> dict:
+    """The connection's credentials, from the options or the environment (``NATS_TOKEN``, ``NATS_USER``,
+    ``NATS_PASSWORD``)."""
+    out = {"token": token or os.environ.get("NATS_TOKEN"), "user": user or os.environ.get("NATS_USER"),
+           "password": password or os.environ.get("NATS_PASSWORD"), "tls_ca": tls_ca}
+    return {k: v for k, v in out.items() if v}
+
+
+async def connect(url: str, name: str, token: str | None = None, user: str | None = None,
+                  password: str | None = None, tls_ca: str | None = None):
+    """A NATS connection to ``url``; without credentials only a broker on the loopback is accepted."""
+    import nats
+    from nats.errors import NoServersError
+
+    if not (token or user) and not _loopback(url):
+        raise ConfigError(f"the broker {url} is not on the loopback: give --token or --user/--password (or "
+                          "NATS_TOKEN / NATS_USER, NATS_PASSWORD), and use tls:// across machines")
+    options = {"name": name, "connect_timeout": 5, "max_reconnect_attempts": 10, "allow_reconnect": True}
+    if token:
+        options["token"] = token
+    if user:
+        options["user"], options["password"] = user, password
+    if url.startswith("tls://"):
+        options["tls"] = ssl.create_default_context(cafile=tls_ca)
+    try:
+        return await nats.connect(url, **options)
+    except (TimeoutError, NoServersError, OSError) as exc:
+        raise BrokerError(f"broker {url}: cannot connect ({type(exc).__name__}: {exc})") from None
+
+
+async def ensure_streams(js) -> None:
+    """Create the two streams if they do not exist (an existing one is left as it is)."""
+    from nats.js.api import StorageType, StreamConfig
+    from nats.js.errors import NotFoundError
+
+    for name, subjects in ((REPORTS, ["rlstm.reports.>"]), (ALERTS, ["rlstm.alerts.>"])):
+        try:
+            await js.stream_info(name)
+        except NotFoundError:
+            await js.add_stream(StreamConfig(name=name, subjects=subjects, storage=StorageType.FILE,
+                                             duplicate_window=DUPLICATE_WINDOW_S, max_age=RETAIN_S))
+
+
+def consumer_config(durable: str | None, ack: bool = True, start: int = 1):
+    """A pull consumer's settings: ``durable`` (None: ephemeral), explicit acks or none, from stream
+    sequence ``start``."""
+    from nats.js.api import AckPolicy, ConsumerConfig, DeliverPolicy
+
+    by_seq = start > 1
+    return ConsumerConfig(durable_name=durable, ack_policy=AckPolicy.EXPLICIT if ack else AckPolicy.NONE,
+                          deliver_policy=DeliverPolicy.BY_START_SEQUENCE if by_seq else DeliverPolicy.ALL,
+                          opt_start_seq=start if by_seq else None, ack_wait=30.0, max_ack_pending=1024,
+                          inactive_threshold=None if durable else 60.0)
+
+
+async def ack_floor(js, durable: str, stream: str = REPORTS) -> int:
+    """The last stream sequence the consumer ``durable`` acknowledged with all before it (0: none, or no
+    such consumer yet)."""
+    from nats.js.errors import NotFoundError
+
+    try:
+        info = await js.consumer_info(stream, durable)
+    except NotFoundError:
+        return 0
+    return int(info.ack_floor.stream_seq or 0)
+
+
+async def durable(js, subject: str, name: str, start: int, stream: str = REPORTS):
+    """The durable pull consumer ``name`` on ``subject``, made afresh from stream sequence ``start`` (what a
+    restarted reader has not acknowledged is delivered at once, not after the acknowledgement wait)."""
+    from nats.js.errors import NotFoundError
+
+    with contextlib.suppress(NotFoundError):
+        await js.delete_consumer(stream, name)
+    return await js.pull_subscribe(subject, durable=name, stream=stream, config=consumer_config(name, True, start))
+
+
+def server_path() -> str | None:
+    return shutil.which(SERVER) or next((p for p in ("/usr/sbin/nats-server", "/usr/bin/nats-server")
+                                         if os.access(p, os.X_OK)), None)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def local_server(store: Path | None = None, port: int | None = None, log_file: Path | None = None):
+    """A ``nats-server -js`` on the loopback (a free port; a temporary store unless ``store``); its URL."""
+    path = server_path()
+    if path is None:
+        raise ConfigError(f"{SERVER} is not installed (Debian: apt-get install {SERVER})")
+    port = port or free_port()
+    with contextlib.ExitStack() as stack:
+        store = store or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlstm-nats-")))
+        out = open(log_file, "ab") if log_file else subprocess.DEVNULL
+        proc = subprocess.Popen([path, "-js", "-sd", str(store), "-a", "127.0.0.1", "-p", str(port)],
+                                stdout=out, stderr=out)
+        stack.callback(_stop, proc)
+        deadline = time.monotonic() + 10
+        while True:
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                break
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise BrokerError(f"{SERVER} did not start on port {port} (exit {proc.poll()})")
+            time.sleep(0.05)
+        yield f"nats://127.0.0.1:{port}"
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "REPORTS", "ack_floor", "connect",
+           "consumer_config", "credentials", "durable", "ensure_streams", "free_port", "local_server",
+           "report_subject", "server_path"]

@@ -1,0 +1,150 @@
+"""A node: the surveillance service on one block and its halo, publishing the alerts it owns.
+
+Each batch message from the router (:mod:`.router`) goes whole into the node's
+:class:`~rlstm_utils.surveillance.service.Service` (:meth:`~.service.Service.add_batch`), which probes at
+the batch's boundary on the shared plane. The service keeps the alert book of every pair it sees; a
+record leaves the node only if the node owns it: the cell of the pair's midpoint (the record's
+``sub_airspace``) lies in the node's block. A pair near a block edge is therefore seen by both nodes,
+which keep the same book for it (the same reports, the same instants), and each of its records is
+published by exactly one of them: the alert is handed over when its midpoint crosses the edge.
+
+Restart (:func:`run`): the node's durable consumer on the broker remembers the last batch whose alerts
+were stored (a batch is acknowledged only after its alerts are). A restarted node rebuilds its tracks
+and alert book by replaying its subject from the stream's first message up to that batch, publishing
+nothing, then goes on from the next one; a batch delivered twice is skipped by its number.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections import Counter
+
+import numpy as np
+
+from ..surveillance.service import Service
+from . import broker, wire
+from .layout import Layout
+
+log = logging.getLogger(__name__)
+
+
+class Node:
+    """The service of block ``block``; :meth:`take` one batch message, get the alert records it owns.
+    ``v_max``: the largest speed the halo was sized for (a track faster is counted and warned about once)."""
+
+    def __init__(self, block: str, layout: Layout, service: Service, v_max: float | None = None):
+        self.block, self.layout, self.service = layout.check(block), layout, service
+        self.v_max = v_max
+        if service.config.tick_grid is False:
+            raise ValueError("a node's service needs tick_grid=True (batches closed by the router)")
+        if service.tracks.grid.origin is None:
+            raise ValueError("a node needs the shared plane's origin (follow --origin)")
+        service.alerts.out = self                  # the alert book writes every record here
+        self.outbox: list[dict] = []
+        self.counts: Counter = Counter()           # batches, records published / not owned / muted, gaps
+        self.n = 0                                 # the last batch taken
+        self.muted = False                         # replaying: rebuild the state, publish nothing
+        self.ended = False
+        self.fast: set[str] = set()
+
+    def write_record(self, record: dict) -> None:
+        if self.layout.block_of(record["sub_airspace"]) != self.block:
+            self.counts["alerts_not_owned"] += 1
+        elif self.muted:
+            self.counts["alerts_replayed"] += 1
+        else:
+            self.outbox.append(record)
+
+    def take(self, batch: dict) -> list[dict]:
+        """One decoded batch message; the alert records this node publishes for it."""
+        n = batch["n"]
+        if n <= self.n:
+            self.counts["batches_repeated"] += 1   # delivered again (at least once): already taken
+            return []
+        if n != self.n + 1:
+            self.counts["batches_missing"] += n - self.n - 1
+            log.error("node %s: batches %d to %d never arrived (the stream lost them): its alerts may differ "
+                      "from one service's until its tracks refill", self.block, self.n + 1, n - 1)
+        self.n = n
+        self.counts["batches"] += 1
+        svc = self.service
+        if batch["end"] is not None:
+            svc.add_batch(batch["records"], batch["end"], batch["clock"])
+        if batch["last"]:
+            svc.close(svc.probed_at)
+            self.ended = True
+        self._speeds()
+        out, self.outbox = self.outbox, []
+        self.counts["alerts_published"] += len(out)
+        return out
+
+    def _speeds(self) -> None:
+        if self.v_max is None:
+            return
+        tr = self.service.tracks
+        for s in np.flatnonzero(tr.own_speed > self.v_max):
+            ident = tr.hex_of[s]
+            if ident is not None and ident not in self.fast:
+                if not self.fast:
+                    log.warning("node %s: %s flies %.0f m/s, faster than the %.0f m/s its halo was sized for: "
+                                "its alerts near the block edge may differ from one service's (counted as "
+                                "too_fast)", self.block, ident, tr.own_speed[s], self.v_max)
+                self.fast.add(ident)
+                self.counts["too_fast"] += 1
+
+    def summary(self) -> dict:
+        return {"block": self.block, "last_batch": self.n, **dict(self.counts), "service": self.service.summary()}
+
+
+async def _replay(js, node: Node, upto: int) -> None:
+    """Take the node's batches up to stream sequence ``upto`` again, publishing nothing."""
+    sub = await js.pull_subscribe(broker.report_subject(node.block), stream=broker.REPORTS,
+                                  config=broker.consumer_config(None, ack=False))
+    node.muted = True
+    try:
+        seq = 0
+        while seq < upto:
+            for msg in await sub.fetch(256, timeout=5):
+                seq = msg.metadata.sequence.stream
+                if seq <= upto:
+                    node.take(wire.decode_batch(msg.data))
+    finally:
+        node.muted = False
+        await sub.unsubscribe()
+    log.info("node %s: rebuilt from its stream up to batch %d", node.block, node.n)
+
+
+async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Event | None = None,
+              fetch: int = 64) -> dict:
+    """Serve ``node`` from the broker until the router's last batch (or ``stop``); its summary."""
+    nc = await broker.connect(url, f"node-{node.block}", **(creds or {}))
+    t0 = time.perf_counter()
+    try:
+        js = nc.jetstream()
+        await broker.ensure_streams(js)
+        durable = f"node-{node.block}"
+        floor = await broker.ack_floor(js, durable)
+        if floor:
+            await _replay(js, node, floor)
+        sub = await broker.durable(js, broker.report_subject(node.block), durable, floor + 1)
+        while not node.ended and not (stop is not None and stop.is_set()):
+            try:
+                msgs = await sub.fetch(fetch, timeout=1)
+            except TimeoutError:
+                continue
+            for msg in msgs:
+                for rec in node.take(wire.decode_batch(msg.data)):
+                    await js.publish(broker.ALERT_SUBJECT, wire.encode_alert(rec),
+                                     headers={"Nats-Msg-Id": wire.alert_key(rec)})
+                await msg.ack()                      # after its alerts are stored: at least once
+        if node.ended:
+            await js.publish(broker.DONE_SUBJECT, node.block.encode(), headers={"Nats-Msg-Id": f"done/{node.block}"})
+        summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
+        log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
+        return summary
+    finally:
+        await nc.close()
+
+
+__all__ = ["Node", "run"]

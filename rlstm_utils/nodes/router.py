@@ -1,0 +1,160 @@
+"""The router: the ground stations' reports cut into batches on the feed-time grid and sent to the blocks
+that must see them.
+
+It applies the feed clock (:class:`rlstm_utils.surveillance.clock.FeedClock`: a report far ahead is dropped
+as ``future_time`` and counted) and the batch grid (:class:`~rlstm_utils.surveillance.clock.TickGrid`)
+once, for every node, exactly as one ``follow`` would. When a report closes a batch, every block gets one
+message with that batch's reports for it (possibly none: the node still probes at the boundary, as one
+service would). A position goes to every block whose block-plus-halo holds its cell; a velocity or
+identification message (``MSG,4``, ``MSG,1``) follows its UAV's last position (before any position it is
+dropped and counted as ``before_position``: one service ignores it too).
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections import Counter, deque
+from collections.abc import Iterable
+
+from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
+from ..surveillance.sbs import Callsign, Position, Velocity
+from ..surveillance.tracks import metres_per_degree
+from . import broker, wire
+from .layout import Layout
+
+log = logging.getLogger(__name__)
+
+
+class Router:
+    """Batches of records per block (:meth:`take`, :meth:`end`): lists of ``(block, n, payload)``."""
+
+    def __init__(self, layout: Layout, origin: tuple[float, float], grid_m: float, tick_s: float = 1.0,
+                 clock: ClockConfig | None = None, live: bool = False):
+        self.layout, self.grid_m = layout, float(grid_m)
+        self.lat0, self.lon0 = origin
+        self.ky = float(metres_per_degree(self.lat0)[0])
+        self.clock = FeedClock(clock, live=live)
+        self.ticks = TickGrid(tick_s)
+        self.pending: dict[str, list] = {b: [] for b in layout.blocks()}
+        self.seen_by: dict[str, tuple] = {}          # hex ident -> the blocks that saw its last position
+        self.counts: Counter = Counter()             # records routed, copies sent, drops by reason
+        self.n = 0                                   # batches closed so far
+
+    def cell(self, lat: float, lon: float) -> str | None:
+        """The cell of a position on the plane (as :meth:`.tracks.Grid.cells`), None if it has none."""
+        if not (math.isfinite(lat) and math.isfinite(lon)):
+            return None
+        kx = 111412.84 * math.cos(math.radians(lat)) - 93.5 * math.cos(3 * math.radians(lat)) \
+            + 0.118 * math.cos(5 * math.radians(lat))
+        x = ((lon - self.lon0 + 180.0) % 360.0 - 180.0) * kx
+        y = (lat - self.lat0) * self.ky
+        return f"{math.floor(x / self.grid_m + 0.5)},{math.floor(y / self.grid_m + 0.5)}"
+
+    def _close(self, end: float | None, last: bool = False) -> list[tuple]:
+        self.n += 1
+        out = [(b, self.n, wire.encode_batch(end, self.clock.now, self.n, recs, last))
+               for b, recs in self.pending.items()]
+        for recs in self.pending.values():
+            recs.clear()
+        return out
+
+    def take(self, rec) -> list[tuple]:
+        """Route one record; the batch messages it closes (none, or one per block)."""
+        self.counts["records"] += 1
+        if isinstance(rec, (Callsign, Velocity)):
+            blocks = self.seen_by.get(rec.hex)
+            if blocks is None:
+                self.counts["before_position"] += 1
+                return []
+        elif isinstance(rec, Position):
+            jumps = self.clock.jumps
+            refused = self.clock.admit(rec.t)
+            if refused is not None:
+                self.counts[refused] += 1
+                return []
+            end = self.ticks.cross(rec.t, self.clock.jumps != jumps)
+            out = [] if end is None else self._close(end)
+            self.clock.advance(rec.t)
+            cell = self.cell(rec.lat, rec.lon)
+            if cell is None:                     # its track refuses it (missing): it only moved the clock
+                self.counts["no_position"] += 1
+                return out
+            blocks = self.seen_by[rec.hex] = self.layout.viewers(cell)
+            self._send(rec, blocks)
+            return out
+        else:
+            raise TypeError(f"not a record: {rec!r}")
+        self._send(rec, blocks)
+        return []
+
+    def _send(self, rec, blocks) -> None:
+        for b in blocks:
+            self.pending[b].append(rec)
+        self.counts["routed"] += 1
+        self.counts["copies"] += len(blocks)
+
+    def end(self) -> list[tuple]:
+        """The open batch, closed at the end of the input, marked ``last``."""
+        return self._close(self.ticks.end, last=True)
+
+    def summary(self) -> dict:
+        return {"batches": self.n, **dict(self.counts)}
+
+
+class Publisher:
+    """Publishes batch messages, each with its de-duplication id, keeping at most ``window`` batches waiting
+    for the broker's acknowledgement: the router reads no further input until the oldest is stored (its
+    backpressure: a slow broker slows the router, never drops a batch). A refusal is an error naming the block."""
+
+    def __init__(self, js, window: int = 32):
+        self.js, self.window = js, window
+        self.waiting: deque = deque()
+
+    async def send(self, messages: list[tuple]) -> None:
+        for b, n, payload in messages:
+            ack = self.js.publish(broker.report_subject(b), payload, headers={"Nats-Msg-Id": f"{b}/{n}"})
+            self.waiting.append(((b, n), asyncio.ensure_future(ack)))
+        while len(self.waiting) > self.window * max(1, len(messages)):
+            await self._oldest()
+
+    async def _oldest(self) -> None:
+        (b, n), fut = self.waiting.popleft()
+        try:
+            await fut
+        except Exception as exc:                 # the broker's refusal or a lost connection
+            raise broker.BrokerError(f"batch {n} for block {b} was not stored by the broker: {exc}") from None
+
+    async def drain(self) -> None:
+        while self.waiting:
+            await self._oldest()
+
+
+async def route(records: Iterable, router: Router, url: str, creds: dict | None = None,
+                status_every_s: float = 10.0) -> dict:
+    """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input."""
+    nc = await broker.connect(url, "router", **(creds or {}))
+    try:
+        js = nc.jetstream()
+        await broker.ensure_streams(js)
+        pub = Publisher(js)
+        t0 = last = time.perf_counter()
+        for rec in records:
+            out = router.take(rec)
+            if out:
+                await pub.send(out)
+                now = time.perf_counter()
+                if status_every_s and now - last >= status_every_s:
+                    last = now
+                    log.info("router: %s", router.summary())
+        await pub.send(router.end())
+        await pub.drain()
+        summary = {**router.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
+        log.info("router finished: %s", summary)
+        return summary
+    finally:
+        await nc.close()
+
+
+__all__ = ["Publisher", "Router", "route"]
