@@ -1,0 +1,110 @@
+"""Several nodes alert exactly as one service: the layout and its halo, the router's batches, the nodes'
+ownership of pairs and their handover, without a broker (tests/test_broker.py runs the same through one)."""
+import logging
+from collections import defaultdict
+
+import nodefeed
+import pytest
+
+from rlstm_utils.nodes import wire
+from rlstm_utils.nodes.layout import Layout, halo_cells, halo_m
+from rlstm_utils.nodes.node import Node
+from rlstm_utils.nodes.router import Router
+from rlstm_utils.surveillance.clock import TickGrid
+from rlstm_utils.surveillance.sbs import Callsign, Position, Velocity
+
+
+def test_cells_have_one_owner_and_the_halo_reaches_the_neighbours():
+    lay = Layout.parse("0,10", "0", halo=2)
+    assert lay.blocks() == ["0-0", "0-1", "1-0", "1-1", "2-0", "2-1"]
+    assert [lay.block_of(c) for c in ("-1,-1", "0,0", "9,-50", "10,3", "1000,-1000")] == \
+        ["0-0", "1-1", "1-0", "2-1", "2-0"]
+    assert lay.viewers("-3,5") == ("0-1",)                    # 3 cells from the edge: its owner only
+    assert lay.viewers("-2,5") == ("0-1", "1-1")              # 2 cells: the neighbour's halo too
+    assert set(lay.viewers("0,0")) == {"0-0", "0-1", "1-0", "1-1"}
+    with pytest.raises(ValueError, match="no block '3-0'"):
+        lay.check("3-0")
+    with pytest.raises(ValueError, match="--cut-x"):
+        Layout.parse("a")
+
+
+def test_the_halo_follows_from_the_look_ahead_the_window_and_the_largest_speed():
+    width = halo_m(30.0, 10.0, 15, 3.0, 40.0, radius_m=500.0, min_h_m=50.0)
+    assert width == 40.0 * (30 + 10 + 45) + 500 + 25
+    assert halo_cells(width, 2000.0) == 2 and halo_cells(width, 1000.0) == 4 and halo_cells(4000.0, 2000.0) == 2
+    with pytest.raises(ValueError, match="positive"):
+        halo_m(30.0, 10.0, 15, 3.0, 0.0)
+
+
+def test_a_batch_message_carries_its_records_bit_for_bit():
+    recs = [Position("ABC123", 1.1 + 2e-16, 36.123456789012345, 120.1, 97.53), Callsign("ABC123", 2.0, "UAV1"),
+            Velocity("ABC123", 3.0, 14.2, 271.0, float("nan"))]
+    back = wire.decode_batch(wire.encode_batch(4.0, 3.5, 7, recs, last=True))
+    assert back["end"] == 4.0 and back["n"] == 7 and back["last"] and back["clock"] == 3.5
+    assert back["records"][:2] == recs[:2] and isinstance(back["records"][2], Velocity)
+    assert back["records"][2][:4] == recs[2][:4]
+    with pytest.raises(ValueError, match="not a batch message"):
+        wire.decode_batch(b'{"end": 1}')
+
+
+def test_batches_lie_on_the_feed_time_grid():
+    g = TickGrid(2.0)
+    assert [g.cross(t) for t in (11.0, 11.9, 12.0, 12.5, 11.5, 19.0, float("nan"), 19.5)] == \
+        [None, None, 12.0, None, None, 14.0, None, None]
+    assert g.cross(3.0, jumped=True) == 20.0 and g.end == 4.0          # a jump back closes the batch too
+
+
+@pytest.mark.parametrize("cuts", [("", ""), ("0", "")], ids=["1 node", "2 nodes"])
+def test_nodes_raise_exactly_the_alerts_of_one_service(cuts):
+    ref = nodefeed.single()
+    assert sum(r["state"] == "new" for r in ref) >= 4
+    layout = Layout.parse(*cuts, halo=nodefeed.HALO)
+    out, nodes = nodefeed.in_process(layout)
+    assert nodefeed.canon(out) == nodefeed.canon(ref)
+    if len(nodes) > 1:
+        # an encounter on the edge: both nodes keep its alert, the one owning its midpoint publishes each record
+        assert all(n.counts["alerts_not_owned"] > 0 and n.counts["alerts_published"] > 0 for n in nodes.values())
+        owners = defaultdict(set)
+        for r in ref:
+            owners[r["id"]].add(layout.block_of(r["sub_airspace"]))
+        assert any(len(o) == 2 for o in owners.values()), "no alert handed over from one block to the other"
+        assert all(n.counts["batches"] == nodes["0-0"].counts["batches"] for n in nodes.values())
+
+
+def test_without_the_halo_the_nodes_miss_alerts_on_the_edges():
+    out, _ = nodefeed.in_process(Layout.parse("0", "", halo=0))
+    assert nodefeed.canon(out) != nodefeed.canon(nodefeed.single())
+
+
+def test_the_router_counts_what_it_cannot_route_and_drops_reports_from_the_future():
+    r = Router(Layout.parse("0", "", 1), nodefeed.ORIGIN, nodefeed.GRID_M)
+    lat, lon = nodefeed.ORIGIN
+    assert r.take(Velocity("AAAAAA", 100.0, 10.0, 0.0, 0.0)) == []          # before any position
+    assert r.take(Position("AAAAAA", 100.0, lat, lon, 100.0)) == []
+    assert r.take(Position("AAAAAA", 5000.0, lat, lon, 100.0)) == []         # 80 minutes ahead
+    out = r.take(Position("AAAAAA", 101.5, lat, lon + 1e-4, 100.0))
+    assert [(b, n) for b, n, _ in out] == [("0-0", 1), ("1-0", 1)]           # batch 1 to both blocks
+    assert r.summary()["before_position"] == 1 and r.summary()["future_time"] == 1
+    first = wire.decode_batch(out[0][2])
+    assert first["end"] == 101.0 and [p.t for p in first["records"]] == [100.0]
+
+
+def test_a_node_says_when_batches_are_missing_and_skips_a_batch_delivered_twice(caplog):
+    layout = Layout.parse("", "", 0)
+    node = Node("0-0", layout, nodefeed.service())
+    batch = {"end": 2.0, "clock": 1.0, "n": 1, "last": False, "records": []}
+    node.take(batch)
+    node.take(batch)
+    with caplog.at_level(logging.ERROR):
+        node.take({**batch, "n": 4, "end": 5.0})
+    assert node.counts["batches_repeated"] == 1 and node.counts["batches_missing"] == 2
+    assert "batches 2 to 3 never arrived" in caplog.text
+
+
+def test_a_node_needs_the_shared_origin_and_the_batch_grid():
+    from rlstm_utils.surveillance.service import Service, ServiceConfig
+
+    with pytest.raises(ValueError, match="origin"):
+        Node("0-0", Layout(), Service(ServiceConfig(tick_grid=True)))
+    with pytest.raises(ValueError, match="tick_grid"):
+        Node("0-0", Layout(), Service(ServiceConfig(), origin=nodefeed.ORIGIN))
