@@ -231,6 +231,7 @@ def main(argv=None) -> int:
     """``python -m rlstm_utils.cli.nodes ROLE ...``: the same as ``python -m rlstm_utils nodes ROLE ...``."""
     import signal
 
+    from ..core import validate
     from ..core.errors import RLSTMError
     from . import on_sigterm
 
@@ -240,6 +241,7 @@ def main(argv=None) -> int:
     args = p.parse_args(["nodes", *(sys.argv[1:] if argv is None else argv)])
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
     try:
+        validate.check_options("nodes", vars(args))
         return args.fn(args)
     except RLSTMError as exc:
         print(f"error: {exc}", file=sys.stderr)

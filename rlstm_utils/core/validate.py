@@ -207,7 +207,7 @@ def _option_rules() -> dict:
         "workers": _int(1, "an integer >= 1 (left out: 2)", special=_GIVEN, hi=256),
         "horizons": HORIZONS,
     }
-    return {
+    rules = {
         "evaluate": evaluate,
         "sweep": evaluate,        # the base settings; each swept value is checked by option_rule
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
@@ -229,6 +229,15 @@ def _option_rules() -> dict:
             "p_clear": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
         },
     }
+    rules["nodes"] = {**{k: rules["follow"][k] for k in ("status_every", "grid_m", "expire", "min_h", "min_v",
+                                                         "level", "p_alert", "p_clear")},
+                      "halo": _int(0, "an integer number of cells >= 0 (left out: from --max-speed)", special=_GIVEN),
+                      "max_speed": _pos("a speed > 0 and <= 1,000 m/s", hi=1000),
+                      "report_interval": _pos("a number of seconds > 0 and <= 60", hi=60),
+                      "halo_radius": Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5),
+                      "tick": _pos("a number of seconds > 0 and <= 60", hi=60),
+                      "speed": rules["follow"]["speed"]}
+    return rules
 
 
 def option_rule(command: str, dest: str) -> Rule | None:

@@ -1,0 +1,163 @@
+"""The nodes through a real broker: a nats-server on the loopback (a free port, a temporary store), the
+router, the nodes and the alerts consumer. Four nodes write exactly one service's alerts; a node killed
+mid-stream and restarted, and an alerts consumer stopped and restarted, lose no alert and repeat none.
+Runs when nats-server and nats-py are installed; under ``RLSTM_REQUIRE_ALL=1`` (CI) a missing one fails
+naming its package."""
+import asyncio
+import json
+import os
+import signal
+import sys
+
+import nodefeed
+import pytest
+
+from rlstm_utils.core import paths
+from rlstm_utils.nodes import alerts, broker, node, router
+from rlstm_utils.nodes.layout import Layout
+from rlstm_utils.surveillance.sink import AlertFile
+
+
+def _missing() -> str | None:
+    if broker.server_path() is None:
+        return "nats-server is not installed (Debian package nats-server)"
+    try:
+        import nats  # noqa: F401
+    except ImportError:
+        return "nats-py is not installed (pip install -r requirements.txt: nats-py)"
+    return None
+
+
+@pytest.fixture
+def url(tmp_path):
+    missing = _missing()
+    if missing:
+        if os.environ.get("RLSTM_REQUIRE_ALL") == "1":
+            pytest.fail(f"the broker tests are required (RLSTM_REQUIRE_ALL=1): {missing}")
+        pytest.skip(missing)
+    with broker.local_server(tmp_path / "store") as address:
+        yield address
+
+
+def _lines(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+async def _stored(url, stream):
+    nc = await broker.connect(url, "test")
+    try:
+        return (await nc.jetstream().stream_info(stream)).state.messages
+    finally:
+        await nc.close()
+
+
+def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_path):
+    layout = Layout.parse("0", "0", nodefeed.HALO)
+    out = tmp_path / "alerts.jsonl"
+
+    async def deployment():
+        nodes = [node.Node(b, layout, nodefeed.service(), 40.0) for b in layout.blocks()]
+        sink = AlertFile(out)
+        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes]
+        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, len(nodes)))
+        routed = await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url)
+        done = await asyncio.gather(*tasks, consumer)
+        sink.close()
+        return routed, done
+
+    routed, done = asyncio.run(deployment())
+    got = _lines(out)
+    assert nodefeed.canon(got) == nodefeed.canon(nodefeed.single())
+    assert done[-1]["nodes_done"] == layout.blocks() and done[-1]["written"] == len(got)
+    assert sum(d["alerts_published"] for d in done[:-1]) == len(got)
+    assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
+
+    async def again():                # the router's first batch sent again: the broker stores nothing new
+        r = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)
+        first = next(m for rec in nodefeed.records() for m in [r.take(rec)] if m)
+        nc = await broker.connect(url, "again")
+        pub = router.Publisher(nc.jetstream())
+        await pub.send(first)
+        await pub.drain()
+        await nc.close()
+
+    asyncio.run(again())
+    assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
+
+
+def _node_process(url, block, status, log):
+    origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
+    env = {**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT)}
+    return asyncio.create_subprocess_exec(
+        sys.executable, "-m", "rlstm_utils.cli.nodes", "node", "--block", block, "--broker", url, "--cut-x", "0",
+        "--halo", str(nodefeed.HALO), "--grid-m", str(nodefeed.GRID_M), f"--origin={origin}", "--probe", "radius",
+        "--level", "0", "--status-every", "0", "--status", str(status), stderr=open(log, "ab"), env=env)
+
+
+async def _caught_up(url, durable):
+    """Wait until the consumer ``durable`` has acknowledged every batch there is."""
+    nc = await broker.connect(url, "watch")
+    js = nc.jetstream()
+    try:
+        while True:
+            try:
+                info = await js.consumer_info(broker.REPORTS, durable)
+                if info.num_pending == 0 and info.num_ack_pending == 0 and info.delivered.stream_seq > 0:
+                    return info.ack_floor.stream_seq
+            except Exception:                    # not made yet
+                pass
+            await asyncio.sleep(0.05)
+    finally:
+        await nc.close()
+
+
+def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(url, tmp_path):
+    layout = Layout.parse("0", "", nodefeed.HALO)
+    records = nodefeed.records()
+    half = len(records) // 2
+    out, status, log = tmp_path / "alerts.jsonl", tmp_path / "node.json", tmp_path / "node.log"
+    ref = nodefeed.single("radius")
+
+    async def deployment():
+        nc = await broker.connect(url, "router")
+        js = nc.jetstream()
+        await broker.ensure_streams(js)
+        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js)
+        for rec in records[:half]:
+            await pub.send(r.take(rec))
+        await pub.drain()
+        other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), 40.0), url))
+        stop = asyncio.Event()
+        sink = AlertFile(out)
+        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, 2, stop=stop))
+        proc = await _node_process(url, "0-0", status, log)
+        await asyncio.wait_for(_caught_up(url, "node-0-0"), 60)
+        proc.send_signal(signal.SIGKILL)                   # mid-stream: half the feed is still to come
+        assert await proc.wait() == -signal.SIGKILL
+        await asyncio.sleep(0.3)
+        stop.set()
+        await first
+        sink.close()
+        before = _lines(out)
+        for rec in records[half:]:
+            await pub.send(r.take(rec))
+        await pub.send(r.end())
+        await pub.drain()
+        await nc.close()
+        sink = AlertFile(out)                              # the consumer restarted too
+        second = asyncio.create_task(alerts.run(alerts.Writer(sink, alerts.written_keys(out)), url, 2))
+        proc = await _node_process(url, "0-0", status, log)
+        assert await proc.wait() == 0
+        done = await asyncio.gather(other, second)
+        sink.close()
+        return before, done
+
+    before, done = asyncio.run(asyncio.wait_for(deployment(), 120))
+    got = _lines(out)
+    assert nodefeed.canon(got) == nodefeed.canon(ref)             # none lost, none twice
+    owned = [layout.block_of(r["sub_airspace"]) == "0-0" for r in ref]
+    assert 0 < sum(layout.block_of(r["sub_airspace"]) == "0-0" for r in before) < sum(owned)   # it died mid-way
+    restarted = json.loads(status.read_text())
+    assert "rebuilt from its stream up to batch" in log.read_text()
+    assert restarted["alerts_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
+    assert asyncio.run(_stored(url, broker.ALERTS)) == len(got) + 2           # each record stored once, 2 done
