@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report report-history test test-no-native benchmark lab clean
+.PHONY: report report-history test test-no-native benchmark nodes lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -36,6 +36,17 @@ test-no-native: $(STAMP)  ## training and the online loop as on a machine withou
 
 benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer
 	$(BIN)/python benchmarks/online_throughput.py
+
+# the encounter scenario replayed through a local nats-server, the router and NODES nodes (1, 2 or 4), then
+# checked against one follow --tick-grid on the same replay (docs/scale.md); needs nats-server
+NODES ?= 4
+NODES_DIR := data/processed/nodes
+nodes: $(STAMP)  ## the multi-node deployment on one machine: broker, router, NODES nodes, alerts (NODES=1|2|4)
+	$(BIN)/python -m rlstm_utils simulate --scenario encounters --seed 3 --out $(NODES_DIR)/encounters.csv \
+		--sbs $(NODES_DIR)/encounters.sbs
+	rm -f $(NODES_DIR)/alerts.jsonl
+	$(BIN)/python -m rlstm_utils nodes local --replay $(NODES_DIR)/encounters.sbs --alerts $(NODES_DIR)/alerts.jsonl \
+		--nodes $(NODES) --origin=36.0,120.0 --status $(NODES_DIR)/status --check
 
 lab: $(STAMP)  ## open the notebooks in JupyterLab
 	$(BIN)/jupyter lab notebooks/

@@ -62,8 +62,9 @@ def _canon(records) -> list:
     return sorted(json.dumps(r, sort_keys=True) for r in records)
 
 
-async def _through_broker(url: str, messages: list, blocks: list) -> dict:
-    """Publish ``messages`` and consume them per block at once; wall time and per-batch transit."""
+async def _through_broker(url: str, messages: list, blocks: list, pace: float | None = None, tag: str = "") -> dict:
+    """Publish ``messages`` and consume them per block at once; wall time and per-batch transit. ``pace``:
+    publish each batch at its boundary's feed time, ``pace`` times real time (None: as fast as possible)."""
     nc = await broker.connect(url, "bench")
     js = nc.jetstream()
     await broker.ensure_streams(js)
@@ -72,7 +73,8 @@ async def _through_broker(url: str, messages: list, blocks: list) -> dict:
     total = sum(1 for _ in messages)
 
     async def consume(block):
-        sub = await js.pull_subscribe(broker.report_subject(block), durable=f"bench-{block}", stream=broker.REPORTS)
+        sub = await js.pull_subscribe(broker.report_subject(block), durable=f"bench{tag}-{block}",
+                                      stream=broker.REPORTS, config=broker.consumer_config(None, start=first))
         got = 0
         while got < total // len(blocks):
             for msg in await sub.fetch(64, timeout=10):
@@ -81,11 +83,17 @@ async def _through_broker(url: str, messages: list, blocks: list) -> dict:
                 await msg.ack()
                 got += 1
 
+    first = (await js.stream_info(broker.REPORTS)).state.last_seq + 1
+    ends = [wire.decode_batch(messages[k][2])["end"] for k in range(0, len(messages), len(blocks))]
     t0 = time.perf_counter()
     readers = [asyncio.create_task(consume(b)) for b in blocks]
     pub = Publisher(js)
     for k in range(0, len(messages), len(blocks)):
         chunk = messages[k:k + len(blocks)]
+        if pace and ends[k // len(blocks)] is not None:
+            wait = (ends[k // len(blocks)] - ends[0]) / pace - (time.perf_counter() - t0)
+            if wait > 0:
+                await asyncio.sleep(wait)
         now = time.perf_counter()
         for b, n, _ in chunk:
             sent[(b, n)] = now
@@ -118,6 +126,7 @@ def main() -> None:
     p.add_argument("--grid-m", type=float, default=2000.0)
     p.add_argument("--predictor", default="kf")
     p.add_argument("--max-speed", type=float, default=40.0)
+    p.add_argument("--pace", type=float, default=10.0, help="times real time of the paced broker run")
     p.add_argument("--processes", action="store_true", help="also run nodes local per layout (every process at once)")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -154,6 +163,7 @@ def main() -> None:
         routed = time.perf_counter() - t0
         with broker.local_server() as url:
             bk = asyncio.run(_through_broker(url, messages, layout.blocks()))
+            paced = asyncio.run(_through_broker(url, messages, layout.blocks(), args.pace, "paced"))
         out, rows = [], []
         for b in layout.blocks():
             node = Node(b, layout, _service(args, spread), args.max_speed)
@@ -165,10 +175,12 @@ def main() -> None:
             sm = node.service.summary()
             rows.append((b, sm["reports"], wall, sm["latency_ms"]))
         same = _canon(out) == ref
+        copies = router.counts["copies"] / router.counts["routed"]
         print(f"\n{n_nodes} node(s), halo {halo} cells: router {1e6 * routed / n_rep:.1f} us/report "
-              f"({router.counts['copies'] / router.counts['routed']:.2f} copies per report); broker publish + "
-              f"consume {1e6 * bk['wall_s'] / n_rep:.1f} us/report (publish alone {1e6 * bk['publish_s'] / n_rep:.1f}), "
-              f"batch transit p50/p99 {bk['transit_ms'][0]}/{bk['transit_ms'][1]} ms; alerts equal one service's: {same}")
+              f"({copies:.2f} copies per report); broker publish + consume {1e6 * bk['wall_s'] / n_rep:.1f} "
+              f"us/report (publish alone {1e6 * bk['publish_s'] / n_rep:.1f}), batch transit p50/p99 "
+              f"{bk['transit_ms'][0]}/{bk['transit_ms'][1]} ms (paced at {args.pace:g}x real time: "
+              f"{paced['transit_ms'][0]}/{paced['transit_ms'][1]} ms); alerts equal one service's: {same}")
         overhead = (routed + bk["wall_s"]) / one
         print(f"  router + broker per report: {100 * overhead:.1f} % of one service's per-report cost")
         for b, reps, wall, lat in rows:

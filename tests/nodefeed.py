@@ -68,15 +68,20 @@ def single(probe: str = "probability") -> list[dict]:
     return [dict(r) for r in _single(probe)]
 
 
-def in_process(layout: Layout, probe: str = "probability") -> tuple[list[dict], dict]:
+def in_process(layout: Layout, probe: str = "probability", restart: tuple | None = None) -> tuple[list[dict], dict]:
     """The router and one node per block without a broker (the messages as bytes, in order): the records
-    published, and the nodes."""
+    published, and the nodes. ``restart`` (block, n): that node is replaced after batch n by a new one made
+    from its snapshot."""
     router = Router(layout, ORIGIN, GRID_M)
     nodes = {b: Node(b, layout, service(probe), v_max=40.0) for b in layout.blocks()}
     out = []
     for rec in [*_records(), None]:
-        for block, _, payload in router.take(rec) if rec is not None else router.end():
+        for block, n, payload in router.take(rec) if rec is not None else router.end():
             out += nodes[block].take(wire.decode_batch(payload))
+            if restart == (block, n):
+                snap = nodes[block].snapshot()
+                nodes[block] = Node(block, layout, service(probe), v_max=40.0)
+                nodes[block].restore(snap)
     return out, nodes
 
 

@@ -157,7 +157,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
     assert nodefeed.canon(got) == nodefeed.canon(ref)             # none lost, none twice
     owned = [layout.block_of(r["sub_airspace"]) == "0-0" for r in ref]
     assert 0 < sum(layout.block_of(r["sub_airspace"]) == "0-0" for r in before) < sum(owned)   # it died mid-way
-    restarted = json.loads(status.read_text())
-    assert "rebuilt from its stream up to batch" in log.read_text()
-    assert restarted["alerts_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
+    restarted, said = json.loads(status.read_text()), log.read_text()
+    assert "restored its snapshot of batch 120" in said and "rebuilt from its stream, batches 121 to" in said
+    assert restarted["batches_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
     assert asyncio.run(_stored(url, broker.ALERTS)) == len(got) + 2           # each record stored once, 2 done

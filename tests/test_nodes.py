@@ -71,6 +71,14 @@ def test_nodes_raise_exactly_the_alerts_of_one_service(cuts):
         assert all(n.counts["batches"] == nodes["0-0"].counts["batches"] for n in nodes.values())
 
 
+def test_a_node_made_again_from_its_snapshot_goes_on_as_if_nothing_happened():
+    out, nodes = nodefeed.in_process(Layout.parse("0", "", halo=nodefeed.HALO), restart=("0-0", 120))
+    assert nodes["0-0"].counts["restored_at_batch"] == 120
+    assert nodefeed.canon(out) == nodefeed.canon(nodefeed.single())
+    with pytest.raises(ValueError, match="a snapshot of block 0-0, not 1-0"):
+        nodes["1-0"].restore(nodes["0-0"].snapshot())
+
+
 def test_without_the_halo_the_nodes_miss_alerts_on_the_edges():
     out, _ = nodefeed.in_process(Layout.parse("0", "", halo=0))
     assert nodefeed.canon(out) != nodefeed.canon(nodefeed.single())

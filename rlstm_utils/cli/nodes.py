@@ -64,6 +64,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
+    n.add_argument("--snapshot-every", type=int, default=60, metavar="BATCHES",
+                   help="store the node's state in the broker every this many batches, so that a restart replays "
+                        "only the batches since (default 60; 0: never, a restart replays the whole stream)")
     a = s.add_parser("alerts", help="write the nodes' alerts as JSON lines (as follow --alerts)")
     a.add_argument("--alerts", type=Path, required=True, help="append alerts to this file ('-': stdout)")
     a.add_argument("--nodes", type=int, default=None, help="end once this many nodes are done (default: the "
@@ -74,6 +77,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     loc.add_argument("--nodes", type=int, default=None, choices=sorted(CUTS),
                      help="cut the plane through the origin's cell into this many blocks (or give --cut-x/--cut-y)")
     loc.add_argument("--status", type=Path, default=None, help="a folder for each process's summary JSON and log")
+    loc.add_argument("--check", action="store_true",
+                     help="then run one service on the same replay here (follow --tick-grid) and say whether its "
+                          "alerts are the nodes' (exit 1 if not)")
     for q in (r, n, a, loc):
         _common(q)
     p.set_defaults(fn=run)
@@ -163,7 +169,7 @@ def _node(args, layout) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     log.info("node %s: halo %d cells of %.0f m", args.block, layout.halo, args.grid_m)
-    summary = asyncio.run(node.run(n, args.broker, _creds(args)))
+    summary = asyncio.run(node.run(n, args.broker, _creds(args), snapshot_every=args.snapshot_every))
     _write_json(args.status, summary)
     return 0
 
@@ -189,6 +195,7 @@ def _local(args, layout) -> int:
     from ..nodes import broker
 
     tail = _tail(args, layout)
+    start = args.alerts.stat().st_size if args.alerts.exists() else 0
     status = args.status
     if status is not None:
         status.mkdir(parents=True, exist_ok=True)
@@ -209,7 +216,27 @@ def _local(args, layout) -> int:
         codes = {name: p.wait() for name, p in procs.items()}
     bad = {k: v for k, v in codes.items() if v}
     log.info("nodes local: %d blocks, %.1f s, exit codes %s", len(layout.blocks()), time.perf_counter() - t0, codes)
-    return 1 if bad else 0
+    if bad or not args.check:
+        return 1 if bad else 0
+    with open(args.alerts, "rb") as f:
+        f.seek(start)
+        nodes = sorted(json.dumps(json.loads(line), sort_keys=True) for line in f.read().decode().splitlines())
+    one = _one_service(args)
+    same = nodes == one
+    print(f"{len(nodes)} alert records from {len(layout.blocks())} node(s); one follow --tick-grid on the same "
+          f"replay: {len(one)}; the same records: {'yes' if same else 'NO'}")
+    return 0 if same else 1
+
+
+def _one_service(args) -> list[str]:
+    from ..surveillance import cli, feed
+
+    args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid, args.time_unit = None, 15.0, "UTC", True, "s"
+    service = cli.build_service(args)
+    for rec in feed.replay(args.replay):
+        service.step(rec)
+    service.finish()
+    return sorted(json.dumps(r, sort_keys=True) for r in service.alerts.written)
 
 
 def _tail(args, layout) -> list[str]:

@@ -6,6 +6,10 @@ per node that reached the end of the input). Every message carries a de-duplicat
 (``Nats-Msg-Id``): a batch ``<block>/<n>``, an alert record its id, state and time, so a publisher that
 repeats itself after a crash stores nothing twice within the streams' ``duplicate_window``.
 
+The nodes' snapshots (their service's whole state at a batch, :mod:`.node`) lie in the object store
+``rlstm_snapshots``. They are pickles: only processes that may write the nodes' subjects may write there
+(the broker's credentials guard both).
+
 Authentication: ``--token`` or ``--user``/``--password`` (or ``NATS_TOKEN``, ``NATS_USER``,
 ``NATS_PASSWORD``); a broker that is not on the loopback is refused without them, and ``tls://`` URLs use
 TLS with the system's certificate authorities (``--tls-ca FILE`` for a private one).
@@ -26,7 +30,7 @@ from urllib.parse import urlsplit
 
 from ..core.errors import ConfigError, FeedError
 
-REPORTS, ALERTS = "RLSTM_REPORTS", "RLSTM_ALERTS"
+REPORTS, ALERTS, SNAPSHOTS = "RLSTM_REPORTS", "RLSTM_ALERTS", "rlstm_snapshots"
 ALERT_SUBJECT, DONE_SUBJECT = "rlstm.alerts.records", "rlstm.alerts.done"
 DUPLICATE_WINDOW_S = 600.0          # seconds the broker remembers de-duplication ids
 RETAIN_S = 24 * 3600.0              # seconds the streams keep messages (the replay a restarted node needs)
@@ -80,6 +84,16 @@ async def connect(url: str, name: str, token: str | None = None, user: str | Non
         return await nats.connect(url, **options)
     except (TimeoutError, NoServersError, OSError) as exc:
         raise BrokerError(f"broker {url}: cannot connect ({type(exc).__name__}: {exc})") from None
+
+
+async def snapshots(js):
+    """The object store of the nodes' snapshots (made if it does not exist)."""
+    from nats.js.errors import BucketNotFoundError
+
+    try:
+        return await js.object_store(SNAPSHOTS)
+    except BucketNotFoundError:
+        return await js.create_object_store(SNAPSHOTS)
 
 
 async def ensure_streams(js) -> None:
@@ -172,6 +186,6 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "REPORTS", "ack_floor", "connect",
-           "consumer_config", "credentials", "durable", "ensure_streams", "free_port", "local_server",
-           "report_subject", "server_path"]
+__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "REPORTS", "SNAPSHOTS", "ack_floor",
+           "connect", "consumer_config", "credentials", "durable", "ensure_streams", "free_port", "local_server",
+           "report_subject", "server_path", "snapshots"]

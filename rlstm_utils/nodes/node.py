@@ -9,16 +9,20 @@ which keep the same book for it (the same reports, the same instants), and each 
 published by exactly one of them: the alert is handed over when its midpoint crosses the edge.
 
 Restart (:func:`run`): the node's durable consumer on the broker remembers the last batch whose alerts
-were stored (a batch is acknowledged only after its alerts are). A restarted node rebuilds its tracks
-and alert book by replaying its subject from the stream's first message up to that batch, publishing
-nothing, then goes on from the next one; a batch delivered twice is skipped by its number.
+were stored (a batch is acknowledged only after its alerts are). Every ``snapshot_every`` batches the node
+stores its service's whole state (tracks, predictions, alert book, feed clock) in the broker's object
+store. A restarted node loads its latest snapshot and replays its subject from the batch after it up to
+the acknowledged one, publishing nothing (without a snapshot: from the stream's first message), then goes
+on from the next batch; a batch delivered twice is skipped by its number. The state it resumes with is the
+one it had, so its alerts are those it would have raised.
 """
 from __future__ import annotations
 
 import asyncio
 import logging
+import pickle
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
@@ -93,31 +97,78 @@ class Node:
                 self.fast.add(ident)
                 self.counts["too_fast"] += 1
 
+    def snapshot(self) -> bytes:
+        """The node's state between two batches, as bytes (:meth:`restore` takes them back)."""
+        svc = self.service
+        kept = svc.alerts.out, svc.alerts.written, svc.latency, svc.batch_latency
+        svc.alerts.out, svc.alerts.written = None, deque(maxlen=kept[1].maxlen)     # the recent records and the
+        svc.latency, svc.batch_latency = deque(maxlen=kept[2].maxlen), deque(maxlen=kept[3].maxlen)  # latencies
+        try:                                                                         # are not state
+            return pickle.dumps({"block": self.block, "n": self.n, "service": svc}, protocol=5)
+        finally:
+            svc.alerts.out, svc.alerts.written, svc.latency, svc.batch_latency = kept
+
+    def restore(self, data: bytes) -> None:
+        """Take the state of a :meth:`snapshot` of this block's node."""
+        state = pickle.loads(data)
+        if state["block"] != self.block:
+            raise ValueError(f"a snapshot of block {state['block']}, not {self.block}")
+        self.n, self.service = state["n"], state["service"]
+        self.service.alerts.out = self
+        self.service.started = time.perf_counter()
+        self.counts["restored_at_batch"] = self.n
+
     def summary(self) -> dict:
         return {"block": self.block, "last_batch": self.n, **dict(self.counts), "service": self.service.summary()}
 
 
-async def _replay(js, node: Node, upto: int) -> None:
-    """Take the node's batches up to stream sequence ``upto`` again, publishing nothing."""
-    sub = await js.pull_subscribe(broker.report_subject(node.block), stream=broker.REPORTS,
-                                  config=broker.consumer_config(None, ack=False))
-    node.muted = True
+async def _restore(js, node: Node) -> int:
+    """Load the node's latest snapshot if there is one; the stream sequence of its batch (0: none)."""
+    from nats.js.errors import ObjectNotFoundError
+
+    store = await broker.snapshots(js)
     try:
-        seq = 0
+        got = await store.get(f"node-{node.block}")
+    except ObjectNotFoundError:
+        return 0
+    seq = int(got.info.headers.get("Stream-Seq", ["0"])[0]) if got.info.headers else 0
+    node.restore(got.data)
+    log.info("node %s: restored its snapshot of batch %d", node.block, node.n)
+    return seq
+
+
+async def _snapshot(js, node: Node, seq: int) -> None:
+    from nats.js.api import ObjectMeta
+
+    store = await broker.snapshots(js)
+    await store.put(f"node-{node.block}", node.snapshot(), meta=ObjectMeta(headers={"Stream-Seq": [str(seq)]}))
+    node.counts["snapshots"] += 1
+
+
+async def _replay(js, node: Node, after: int, upto: int) -> None:
+    """Take the node's batches after stream sequence ``after`` up to ``upto`` again, publishing nothing."""
+    sub = await js.pull_subscribe(broker.report_subject(node.block), stream=broker.REPORTS,
+                                  config=broker.consumer_config(None, ack=False, start=after + 1))
+    node.muted = True
+    first = node.n
+    try:
+        seq = after
         while seq < upto:
             for msg in await sub.fetch(256, timeout=5):
                 seq = msg.metadata.sequence.stream
                 if seq <= upto:
                     node.take(wire.decode_batch(msg.data))
+                    node.counts["batches_replayed"] += 1
     finally:
         node.muted = False
         await sub.unsubscribe()
-    log.info("node %s: rebuilt from its stream up to batch %d", node.block, node.n)
+    log.info("node %s: rebuilt from its stream, batches %d to %d replayed", node.block, first + 1, node.n)
 
 
 async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Event | None = None,
-              fetch: int = 64) -> dict:
-    """Serve ``node`` from the broker until the router's last batch (or ``stop``); its summary."""
+              fetch: int = 64, snapshot_every: int = 60) -> dict:
+    """Serve ``node`` from the broker until the router's last batch (or ``stop``), storing a snapshot every
+    ``snapshot_every`` batches (0: never); its summary."""
     nc = await broker.connect(url, f"node-{node.block}", **(creds or {}))
     t0 = time.perf_counter()
     try:
@@ -126,7 +177,9 @@ async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Eve
         durable = f"node-{node.block}"
         floor = await broker.ack_floor(js, durable)
         if floor:
-            await _replay(js, node, floor)
+            start = await _restore(js, node) if snapshot_every else 0
+            if start < floor:
+                await _replay(js, node, start, floor)
         sub = await broker.durable(js, broker.report_subject(node.block), durable, floor + 1)
         while not node.ended and not (stop is not None and stop.is_set()):
             try:
@@ -138,6 +191,8 @@ async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Eve
                     await js.publish(broker.ALERT_SUBJECT, wire.encode_alert(rec),
                                      headers={"Nats-Msg-Id": wire.alert_key(rec)})
                 await msg.ack()                      # after its alerts are stored: at least once
+                if snapshot_every and node.n % snapshot_every == 0 and not node.ended:
+                    await _snapshot(js, node, msg.metadata.sequence.stream)
         if node.ended:
             await js.publish(broker.DONE_SUBJECT, node.block.encode(), headers={"Nats-Msg-Id": f"done/{node.block}"})
         summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
