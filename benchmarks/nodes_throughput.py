@@ -62,7 +62,7 @@ def _canon(records) -> list:
     return sorted(json.dumps(r, sort_keys=True) for r in records)
 
 
-async def _through_broker(url: str, messages: list, blocks: list, pace: float | None = None, tag: str = "") -> dict:
+async def _through_broker(url: str, messages: list, blocks: list, pace: float | None = None) -> dict:
     """Publish ``messages`` and consume them per block at once; wall time and per-batch transit. ``pace``:
     publish each batch at its boundary's feed time, ``pace`` times real time (None: as fast as possible)."""
     nc = await broker.connect(url, "bench")
@@ -73,8 +73,8 @@ async def _through_broker(url: str, messages: list, blocks: list, pace: float | 
     total = sum(1 for _ in messages)
 
     async def consume(block):
-        sub = await js.pull_subscribe(broker.report_subject(block), durable=f"bench{tag}-{block}",
-                                      stream=broker.REPORTS, config=broker.consumer_config(None, start=first))
+        sub = await js.pull_subscribe(broker.report_subject(block), durable=f"bench-{block}",
+                                      stream=broker.REPORTS)
         got = 0
         while got < total // len(blocks):
             for msg in await sub.fetch(64, timeout=10):
@@ -83,7 +83,6 @@ async def _through_broker(url: str, messages: list, blocks: list, pace: float | 
                 await msg.ack()
                 got += 1
 
-    first = (await js.stream_info(broker.REPORTS)).state.last_seq + 1
     ends = [wire.decode_batch(messages[k][2])["end"] for k in range(0, len(messages), len(blocks))]
     t0 = time.perf_counter()
     readers = [asyncio.create_task(consume(b)) for b in blocks]
@@ -163,7 +162,8 @@ def main() -> None:
         routed = time.perf_counter() - t0
         with broker.local_server() as url:
             bk = asyncio.run(_through_broker(url, messages, layout.blocks()))
-            paced = asyncio.run(_through_broker(url, messages, layout.blocks(), args.pace, "paced"))
+        with broker.local_server() as url:       # a fresh broker: the same ids again would be de-duplicated
+            paced = asyncio.run(_through_broker(url, messages, layout.blocks(), args.pace))
         out, rows = [], []
         for b in layout.blocks():
             node = Node(b, layout, _service(args, spread), args.max_speed)

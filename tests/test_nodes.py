@@ -116,3 +116,16 @@ def test_a_node_needs_the_shared_origin_and_the_batch_grid():
         Node("0-0", Layout(), Service(ServiceConfig(tick_grid=True)))
     with pytest.raises(ValueError, match="tick_grid"):
         Node("0-0", Layout(), Service(ServiceConfig(), origin=nodefeed.ORIGIN))
+
+
+def test_the_nodes_command_needs_the_origin_and_credentials_off_the_loopback(capsys):
+    from rlstm_utils.cli import nodes
+
+    assert nodes.main(["alerts", "--alerts", "-"]) == 2
+    assert "nodes need --origin LAT,LON" in capsys.readouterr().err
+    assert nodes.main(["alerts", "--alerts", "-", "--origin=36,120", "--broker", "nats://10.1.2.3:4222"]) == 2
+    assert "not on the loopback: give --token or --user/--password" in capsys.readouterr().err
+    assert nodes.main(["node", "--block", "2-0", "--origin=36,120", "--cut-x", "0"]) == 2
+    assert "no block '2-0' in this layout: choose from 0-0, 1-0" in capsys.readouterr().err
+    assert nodes.main(["node", "--block", "0-0", "--origin=36,120", "--max-speed", "0"]) == 2
+    assert "--max-speed must be a speed > 0" in capsys.readouterr().err

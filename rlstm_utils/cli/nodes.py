@@ -131,25 +131,22 @@ def run(args) -> int:
 
 
 def _router(args, layout) -> int:
+    from collections import Counter
+
     from ..core.errors import DataError
     from ..nodes import router
-    from ..surveillance import feed
+    from ..surveillance import feed, sbs
 
+    skipped: Counter = Counter()
+    zone = None if args.sbs_tz == "UTC" else args.sbs_tz
     if args.replay is not None:
         if not args.replay.exists():
             raise DataError("replay file not found", file=args.replay)
-        zone = None if args.sbs_tz == "UTC" else args.sbs_tz
-        records = feed.replay(args.replay, args.speed, None, time_unit=args.time_unit, zone=zone)
+        records = feed.replay(args.replay, args.speed, skipped, time_unit=args.time_unit, zone=zone)
     else:
-        from collections import Counter
-
-        from ..surveillance import sbs
-
         host, port = feed.parse_hostport(args.sbs)
-        skipped: Counter = Counter()
-        records = sbs.parse(feed.tcp_lines(host, port, counts=skipped), skipped,
-                            None if args.sbs_tz == "UTC" else args.sbs_tz)
-    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None)
+        records = sbs.parse(feed.tcp_lines(host, port, counts=skipped), skipped, zone)
+    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None, skipped=skipped)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
     summary = asyncio.run(router.route(records, r, args.broker, _creds(args), args.status_every))
@@ -213,7 +210,13 @@ def _local(args, layout) -> int:
             extra = ["node", "--block", b] + ([] if status is None else ["--status", str(status / f"node-{b}.json")])
             procs[f"node-{b}"] = start(f"node-{b}", extra)
         procs["router"] = start("router", ["router", "--replay", str(args.replay)])
-        codes = {name: p.wait() for name, p in procs.items()}
+        try:
+            codes = _wait(procs)
+        finally:                                     # interrupted: no process is left behind
+            for p in procs.values():
+                if p.poll() is None:
+                    p.terminate()
+                    p.wait()
     bad = {k: v for k, v in codes.items() if v}
     log.info("nodes local: %d blocks, %.1f s, exit codes %s", len(layout.blocks()), time.perf_counter() - t0, codes)
     if bad or not args.check:
@@ -239,6 +242,22 @@ def _one_service(args) -> list[str]:
     return sorted(json.dumps(r, sort_keys=True) for r in service.alerts.written)
 
 
+def _wait(procs: dict) -> dict:
+    """Wait for every process; once one fails, stop the others (they would wait for it forever)."""
+    while True:
+        codes = {name: p.poll() for name, p in procs.items()}
+        failed = [name for name, c in codes.items() if c not in (None, 0)]
+        if failed:
+            log.error("nodes local: %s failed (exit %s): stopping the others", failed[0], codes[failed[0]])
+            for p in procs.values():
+                if p.poll() is None:
+                    p.terminate()
+            return {name: p.wait() for name, p in procs.items()}
+        if all(c is not None for c in codes.values()):
+            return codes
+        time.sleep(0.1)
+
+
 def _tail(args, layout) -> list[str]:
     """The layout and service options every process of the deployment is given."""
     out = ["--cut-x", ",".join(map(str, layout.cuts_x)), "--cut-y", ",".join(map(str, layout.cuts_y)),
@@ -256,13 +275,9 @@ def _tail(args, layout) -> list[str]:
 
 def main(argv=None) -> int:
     """``python -m rlstm_utils.cli.nodes ROLE ...``: the same as ``python -m rlstm_utils nodes ROLE ...``."""
-    import signal
-
     from ..core import validate
     from ..core.errors import RLSTMError
-    from . import on_sigterm
 
-    signal.signal(signal.SIGTERM, on_sigterm)
     p = argparse.ArgumentParser(prog="python -m rlstm_utils.cli.nodes")
     add_parser(p.add_subparsers(dest="cmd", required=True))
     args = p.parse_args(["nodes", *(sys.argv[1:] if argv is None else argv)])
@@ -279,4 +294,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    import signal
+
+    from rlstm_utils.cli import on_sigterm
+
+    signal.signal(signal.SIGTERM, on_sigterm)       # SIGTERM ends a process like Ctrl-C (exit 130)
     sys.exit(main())

@@ -40,7 +40,7 @@ class Node:
     def __init__(self, block: str, layout: Layout, service: Service, v_max: float | None = None):
         self.block, self.layout, self.service = layout.check(block), layout, service
         self.v_max = v_max
-        if service.config.tick_grid is False:
+        if not service.config.tick_grid:
             raise ValueError("a node's service needs tick_grid=True (batches closed by the router)")
         if service.tracks.grid.origin is None:
             raise ValueError("a node needs the shared plane's origin (follow --origin)")

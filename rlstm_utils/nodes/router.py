@@ -31,7 +31,7 @@ class Router:
     """Batches of records per block (:meth:`take`, :meth:`end`): lists of ``(block, n, payload)``."""
 
     def __init__(self, layout: Layout, origin: tuple[float, float], grid_m: float, tick_s: float = 1.0,
-                 clock: ClockConfig | None = None, live: bool = False):
+                 clock: ClockConfig | None = None, live: bool = False, skipped: Counter | None = None):
         self.layout, self.grid_m = layout, float(grid_m)
         self.lat0, self.lon0 = origin
         self.ky = float(metres_per_degree(self.lat0)[0])
@@ -40,6 +40,7 @@ class Router:
         self.pending: dict[str, list] = {b: [] for b in layout.blocks()}
         self.seen_by: dict[str, tuple] = {}          # hex ident -> the blocks that saw its last position
         self.counts: Counter = Counter()             # records routed, copies sent, drops by reason
+        self.skipped = Counter() if skipped is None else skipped   # the feed's lines its parser skipped, by kind
         self.n = 0                                   # batches closed so far
 
     def cell(self, lat: float, lon: float) -> str | None:
@@ -100,7 +101,7 @@ class Router:
         return self._close(self.ticks.end, last=True)
 
     def summary(self) -> dict:
-        return {"batches": self.n, **dict(self.counts)}
+        return {"batches": self.n, **dict(self.counts), "skipped": dict(sorted(self.skipped.items()))}
 
 
 class Publisher:
