@@ -19,7 +19,8 @@ from rlstm_utils.surveillance.uncertainty import Spread
 
 GRID_M = 1000.0
 ORIGIN = tuple(float(v) for v in Grid(GRID_M, CENTRE[:2]).latlon(500.0, 500.0))
-HALO = 3                    # cells: the formula's 3.1 km at 30 m/s is ~3 cells (docs/scale.md)
+HALO = 3      # cells: the formula at the scenario's fastest 25 m/s, 25 x (30 + 10 + 45) + 500 + 25 = 2.65 km
+V_MAX = 40.0  # the nodes warn above this: GNSS noise makes a 25 m/s UAV's own speed read up to ~33 m/s
 SPREAD = {"kf": Spread(lags=(2.0, 10.0, 40.0), horizontal=(1.5, 2.0, 3.0), vertical=(1.5, 2.0, 3.0), level=0.9)}
 
 
@@ -73,14 +74,14 @@ def in_process(layout: Layout, probe: str = "probability", restart: tuple | None
     published, and the nodes. ``restart`` (block, n): that node is replaced after batch n by a new one made
     from its snapshot."""
     router = Router(layout, ORIGIN, GRID_M)
-    nodes = {b: Node(b, layout, service(probe), v_max=40.0) for b in layout.blocks()}
+    nodes = {b: Node(b, layout, service(probe), v_max=V_MAX) for b in layout.blocks()}
     out = []
     for rec in [*_records(), None]:
         for block, n, payload in router.take(rec) if rec is not None else router.end():
             out += nodes[block].take(wire.decode_batch(payload))
             if restart == (block, n):
                 snap = nodes[block].snapshot()
-                nodes[block] = Node(block, layout, service(probe), v_max=40.0)
+                nodes[block] = Node(block, layout, service(probe), v_max=V_MAX)
                 nodes[block].restore(snap)
     return out, nodes
 

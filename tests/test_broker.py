@@ -56,7 +56,7 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
     out = tmp_path / "alerts.jsonl"
 
     async def deployment():
-        nodes = [node.Node(b, layout, nodefeed.service(), 40.0) for b in layout.blocks()]
+        nodes = [node.Node(b, layout, nodefeed.service(), nodefeed.V_MAX) for b in layout.blocks()]
         sink = AlertFile(out)
         tasks = [asyncio.create_task(node.run(n, url)) for n in nodes]
         consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, len(nodes)))
@@ -126,7 +126,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         for rec in records[:half]:
             await pub.send(r.take(rec))
         await pub.drain()
-        other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), 40.0), url))
+        other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
         stop = asyncio.Event()
         sink = AlertFile(out)
         first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, 2, stop=stop))

@@ -129,3 +129,13 @@ def test_the_nodes_command_needs_the_origin_and_credentials_off_the_loopback(cap
     assert "no block '2-0' in this layout: choose from 0-0, 1-0" in capsys.readouterr().err
     assert nodes.main(["node", "--block", "0-0", "--origin=36,120", "--max-speed", "0"]) == 2
     assert "--max-speed must be a speed > 0" in capsys.readouterr().err
+
+
+def test_a_track_faster_than_the_halo_was_sized_for_is_counted_and_warned_about(caplog):
+    node = Node("0-0", Layout(), nodefeed.service(), v_max=40.0)
+    lat, lon = nodefeed.ORIGIN
+    with caplog.at_level(logging.WARNING):
+        for k in range(4):                       # 100 m north per second: 100 m/s
+            rec = Position("ABCDEF", 10.0 + k, lat + k * 100 / 111_000, lon, 100.0)
+            node.take({"end": 11.0 + k, "clock": rec.t, "n": k + 1, "last": False, "records": [rec]})
+    assert node.counts["too_fast"] == 1 and "ABCDEF flies 100 m/s, faster than the 40 m/s" in caplog.text
