@@ -83,6 +83,8 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
 
     asyncio.run(again())
     assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
+    with pytest.raises(broker.BrokerError, match="holds a whole input already"):     # the same deployment again
+        asyncio.run(router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url))
 
 
 def _node_process(url, block, status, log):
@@ -112,9 +114,12 @@ async def _caught_up(url, durable):
 
 
 def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(url, tmp_path):
+    """The router stops halfway (as if killed) and a new one goes on from the report that opened its last
+    batch; the node of block 0-0 is SIGKILLed there and restarted, and so is the alerts consumer."""
     layout = Layout.parse("0", "", nodefeed.HALO)
     records = nodefeed.records()
-    half = len(records) // 2
+    probe = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)
+    half = next(k for k, rec in enumerate(records) if probe.take(rec) and k > len(records) // 2) + 1
     out, status, log = tmp_path / "alerts.jsonl", tmp_path / "node.json", tmp_path / "node.log"
     ref = nodefeed.single("radius")
 
@@ -123,9 +128,10 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         js = nc.jetstream()
         await broker.ensure_streams(js)
         r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js)
-        for rec in records[:half]:
+        for rec in records[:half]:                         # its last report opened a batch it never sends
             await pub.send(r.take(rec))
         await pub.drain()
+        await nc.close()
         other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
         stop = asyncio.Event()
         sink = AlertFile(out)
@@ -139,11 +145,9 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         await first
         sink.close()
         before = _lines(out)
-        for rec in records[half:]:
-            await pub.send(r.take(rec))
-        await pub.send(r.end())
-        await pub.drain()
-        await nc.close()
+        again = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)      # a new router numbers on
+        routed = await router.route(records[half - 1:], again, url)
+        assert again.n == routed["batches"] > r.n
         sink = AlertFile(out)                              # the consumer restarted too
         second = asyncio.create_task(alerts.run(alerts.Writer(sink, alerts.written_keys(out)), url, 2))
         proc = await _node_process(url, "0-0", status, log)

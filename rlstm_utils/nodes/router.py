@@ -132,17 +132,47 @@ class Publisher:
             await self._oldest()
 
 
+async def resume(js, router: Router) -> float | None:
+    """Number ``router``'s batches on from the last one the stream holds (a router restarted on a live feed);
+    the boundary of that batch (None: the stream holds none). A stream whose last batch was the end of an
+    input is an error: that deployment is over (give the broker a fresh store, or purge the streams)."""
+    from nats.js.errors import NotFoundError
+
+    try:
+        last = wire.decode_batch((await js.get_last_msg(broker.REPORTS, broker.report_subject(
+            router.layout.blocks()[0]))).data)
+    except NotFoundError:
+        return None
+    if last["last"]:
+        raise broker.BrokerError(f"the broker's stream {broker.REPORTS} holds a whole input already (its last batch, "
+                                 f"{last['n']}, ended it): start the broker on a fresh store or purge its streams")
+    router.n = last["n"]
+    log.info("router: the stream holds batches 1 to %d (to feed time %s): numbering on from there", last["n"],
+             last["end"])
+    return last["end"]
+
+
 async def route(records: Iterable, router: Router, url: str, creds: dict | None = None,
                 status_every_s: float = 10.0) -> dict:
-    """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input."""
+    """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input.
+    A router restarted on a live feed numbers on from the stream's last batch (:func:`resume`); a feed that
+    starts before that batch's boundary (the same recording again) is refused."""
     nc = await broker.connect(url, "router", **(creds or {}))
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
+        after = await resume(js, router)
         pub = Publisher(js)
         t0 = last = time.perf_counter()
         for rec in records:
             out = router.take(rec)
+            if out and after is not None:
+                end = wire.decode_batch(out[0][2])["end"]
+                if end <= after:
+                    raise broker.BrokerError(f"this feed's first batch ends at feed time {end}, not after the "
+                                             f"stream's last batch ({after}): the same recording again? Start the "
+                                             "broker on a fresh store or purge its streams")
+                after = None
             if out:
                 await pub.send(out)
                 now = time.perf_counter()
@@ -158,4 +188,4 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
         await nc.close()
 
 
-__all__ = ["Publisher", "Router", "route"]
+__all__ = ["Publisher", "Router", "resume", "route"]
