@@ -1,12 +1,14 @@
 """The nodes through a real broker: a nats-server on the loopback (a free port, a temporary store), the
 router, the nodes and the alerts consumer. Four nodes write exactly one service's alerts; a node killed
-mid-stream and restarted, and an alerts consumer stopped and restarted, lose no alert and repeat none.
+mid-stream and restarted, and an alerts consumer stopped and restarted, lose no alert and repeat none;
+``nodes local --check`` runs a deployment of processes as a user would.
 Runs when nats-server and nats-py are installed; under ``RLSTM_REQUIRE_ALL=1`` (CI) a missing one fails
 naming its package."""
 import asyncio
 import json
 import os
 import signal
+import subprocess
 import sys
 
 import nodefeed
@@ -29,12 +31,16 @@ def _missing() -> str | None:
 
 
 @pytest.fixture
-def url(tmp_path):
+def tools():
     missing = _missing()
     if missing:
         if os.environ.get("RLSTM_REQUIRE_ALL") == "1":
             pytest.fail(f"the broker tests are required (RLSTM_REQUIRE_ALL=1): {missing}")
         pytest.skip(missing)
+
+
+@pytest.fixture
+def url(tools, tmp_path):
     with broker.local_server(tmp_path / "store") as address:
         yield address
 
@@ -165,3 +171,20 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
     assert "restored its snapshot of batch 120" in said and "rebuilt from its stream, batches 121 to" in said
     assert restarted["batches_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
     assert asyncio.run(_stored(url, broker.ALERTS)) == len(got) + 2           # each record stored once, 2 done
+
+
+@pytest.mark.slow
+def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path):
+    feed, out = tmp_path / "feed.sbs", tmp_path / "alerts.jsonl"
+    feed.write_text("\n".join(nodefeed.lines()) + "\n")
+    origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
+    run = subprocess.run([sys.executable, "-m", "rlstm_utils.cli.nodes", "local", "--replay", str(feed), "--alerts",
+                          str(out), "--nodes", "1", f"--origin={origin}", "--grid-m", str(nodefeed.GRID_M), "--halo",
+                          str(nodefeed.HALO), "--probe", "radius", "--level", "0", "--status-every", "0", "--check",
+                          "--status", str(tmp_path / "status")], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT)})
+    assert run.returncode == 0, run.stderr[-2000:]
+    n = len(nodefeed.single("radius"))
+    assert f"{n} alert records from 1 node(s); one follow --tick-grid on the same replay: {n}; the same records: yes" \
+        in run.stdout
+    assert [p.name for p in (tmp_path / "status").glob("*.json")] == ["node-0-0.json"]

@@ -192,7 +192,7 @@ def _local(args, layout) -> int:
     from ..nodes import broker
 
     tail = _tail(args, layout)
-    start = args.alerts.stat().st_size if args.alerts.exists() else 0
+    offset = args.alerts.stat().st_size if args.alerts.exists() else 0
     status = args.status
     if status is not None:
         status.mkdir(parents=True, exist_ok=True)
@@ -222,7 +222,7 @@ def _local(args, layout) -> int:
     if bad or not args.check:
         return 1 if bad else 0
     with open(args.alerts, "rb") as f:
-        f.seek(start)
+        f.seek(offset)
         nodes = sorted(json.dumps(json.loads(line), sort_keys=True) for line in f.read().decode().splitlines())
     one = _one_service(args)
     same = nodes == one
