@@ -49,6 +49,14 @@ def _lines(path):
     return [json.loads(line) for line in path.read_text().splitlines()]
 
 
+def _instants(records):
+    """Each alert's records in the order they were written: its states, in file order."""
+    out = {}
+    for r in records:
+        out.setdefault(r["id"], []).append((r["state"], r["t"]))
+    return out
+
+
 async def _stored(url, stream):
     nc = await broker.connect(url, "test")
     try:
@@ -65,7 +73,7 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
         nodes = [node.Node(b, layout, nodefeed.service(), nodefeed.V_MAX) for b in layout.blocks()]
         sink = AlertFile(out)
         tasks = [asyncio.create_task(node.run(n, url)) for n in nodes]
-        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, len(nodes)))
+        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks()))
         routed = await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url)
         done = await asyncio.gather(*tasks, consumer)
         sink.close()
@@ -74,6 +82,7 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
     routed, done = asyncio.run(deployment())
     got = _lines(out)
     assert nodefeed.canon(got) == nodefeed.canon(nodefeed.single())
+    assert _instants(got) == _instants(nodefeed.single())          # in the order one service wrote them
     assert done[-1]["nodes_done"] == layout.blocks() and done[-1]["written"] == len(got)
     assert sum(d["alerts_published"] for d in done[:-1]) == len(got)
     assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
@@ -141,7 +150,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
         stop = asyncio.Event()
         sink = AlertFile(out)
-        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, 2, stop=stop))
+        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), stop=stop))
         proc = await _node_process(url, "0-0", status, log)
         await asyncio.wait_for(_caught_up(url, "node-0-0"), 60)
         proc.send_signal(signal.SIGKILL)                   # mid-stream: half the feed is still to come
@@ -155,7 +164,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         routed = await router.route(records[half - 1:], again, url)
         assert again.n == routed["batches"] > r.n
         sink = AlertFile(out)                              # the consumer restarted too
-        second = asyncio.create_task(alerts.run(alerts.Writer(sink, alerts.written_keys(out)), url, 2))
+        second = asyncio.create_task(alerts.run(alerts.Writer(sink, alerts.written_keys(out)), url, layout.blocks()))
         proc = await _node_process(url, "0-0", status, log)
         assert await proc.wait() == 0
         done = await asyncio.gather(other, second)
@@ -170,7 +179,8 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
     restarted, said = json.loads(status.read_text()), log.read_text()
     assert "restored its snapshot of batch 120" in said and "rebuilt from its stream, batches 121 to" in said
     assert restarted["batches_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
-    assert asyncio.run(_stored(url, broker.ALERTS)) == len(got) + 2           # each record stored once, 2 done
+    stored = asyncio.run(_stored(url, broker.ALERTS))                 # each record once, a mark per batch, 2 done
+    assert stored == len(got) + 2 * (done[0]["last_batch"] - 1) + 2
 
 
 @pytest.mark.slow

@@ -139,3 +139,20 @@ def test_a_track_faster_than_the_halo_was_sized_for_is_counted_and_warned_about(
             rec = Position("ABCDEF", 10.0 + k, lat + k * 100 / 111_000, lon, 100.0)
             node.take({"end": 11.0 + k, "clock": rec.t, "n": k + 1, "last": False, "records": [rec]})
     assert node.counts["too_fast"] == 1 and "ABCDEF flies 100 m/s, faster than the 40 m/s" in caplog.text
+
+
+def test_the_alerts_consumer_writes_in_the_order_of_the_instants_once_every_node_is_past_them():
+    from rlstm_utils.nodes.alerts import Order
+
+    order = Order(["0-0", "1-0"])
+    order.hold({"id": "b", "state": "update"}, 12.0)     # from the node that runs ahead (1-0)
+    order.reached("1-0", 12.0)
+    assert order.ready() == []                            # 0-0 has not got there
+    order.hold({"id": "b", "state": "new"}, 11.0)         # the alert's opening, from 0-0, before its handover
+    order.hold({"id": "a", "state": "closed"}, 11.0)
+    order.reached("0-0", 11.0)
+    assert [(r["id"], r["state"]) for r, _ in order.ready()] == [("a", "closed"), ("b", "new")]
+    order.reached("0-0", float("inf"))                    # done
+    assert [(r["id"], r["state"]) for r, _ in order.ready()] == [("b", "update")]
+    with pytest.raises(ValueError, match="not in this layout"):
+        order.reached("2-0", 1.0)

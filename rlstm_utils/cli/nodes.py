@@ -69,8 +69,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "only the batches since (default 60; 0: never, a restart replays the whole stream)")
     a = s.add_parser("alerts", help="write the nodes' alerts as JSON lines (as follow --alerts)")
     a.add_argument("--alerts", type=Path, required=True, help="append alerts to this file ('-': stdout)")
-    a.add_argument("--nodes", type=int, default=None, help="end once this many nodes are done (default: the "
-                                                          "layout's blocks)")
     loc = s.add_parser("local", help="broker, router, nodes and alerts consumer on this machine, on a replay")
     loc.add_argument("--replay", type=Path, required=True, metavar="FILE", help="SBS text file or a tidy CSV")
     loc.add_argument("--alerts", type=Path, required=True, help="append alerts to this file")
@@ -178,8 +176,7 @@ def _alerts(args, layout) -> int:
     out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
     try:
         writer = alerts.Writer(out, alerts.written_keys(None if str(args.alerts) == "-" else args.alerts))
-        expected = args.nodes or len(layout.blocks())
-        summary = asyncio.run(alerts.run(writer, args.broker, expected, _creds(args)))
+        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), _creds(args)))
     finally:
         out.close()
     log.info("alerts: %s", summary)

@@ -1,17 +1,24 @@
 """The alerts consumer: the nodes' alert records, written as ``follow --alerts`` writes them.
 
-One durable consumer (``alerts``) reads ``RLSTM_ALERTS`` in the order the broker stored the records and
-hands each to a sink (:class:`rlstm_utils.surveillance.sink.AlertFile`: appended whole and flushed, one
-writer). Delivery is at least once, so a record is written only if its key (:func:`.wire.alert_key`: id,
-state, time) was not written before: the keys of the file's last lines are read back at start, so a
-consumer restarted between writing a record and acknowledging it does not write it twice. It ends when
-every expected node has said it reached the end of the input (or at ``stop``).
+One durable consumer (``alerts``) reads ``RLSTM_ALERTS`` and hands each record to a sink
+(:class:`rlstm_utils.surveillance.sink.AlertFile`: appended whole and flushed, one writer) **in the order of
+the probing instants that raised them**, as one ``follow`` writes them: each record travels with its
+batch's boundary (the header ``Rlstm-Batch-End``), after each batch every node says how far it got
+(``progress``), and a record is written once every node has got past its instant (the slowest node's
+progress is the watermark; within one instant, by alert id and state). So an alert handed over from one node to a node
+that runs ahead never shows its update before its opening. Delivery is at least once: a record is
+acknowledged only once written, and written only if its key (:func:`.wire.alert_key`: id, state, time)
+was not written before -- the keys of the file's last lines are read back at start, so a consumer
+restarted between writing a record and acknowledging it does not write it twice. It ends when every node
+has said it reached the end of the input (or at ``stop``).
 """
 from __future__ import annotations
 
 import asyncio
+import heapq
 import json
 import logging
+import math
 from collections import Counter, deque
 from pathlib import Path
 
@@ -58,32 +65,73 @@ def written_keys(path: Path | None, last: int = REMEMBER) -> list[str]:
     return list(keys)
 
 
-async def run(writer: Writer, url: str, nodes: int, creds: dict | None = None,
+RANK = {"new": 0, "update": 1, "closed": 2}
+
+
+class Order:
+    """Holds records until every node of ``blocks`` has got past the instant that raised them; :meth:`ready`
+    releases them."""
+
+    def __init__(self, blocks):
+        self.progress = {b: -math.inf for b in blocks}
+        self.held: list = []
+        self.k = 0
+
+    def hold(self, record: dict, end: float, msg=None) -> None:
+        """``record``, raised at the probing instant ``end`` (feed seconds)."""
+        self.k += 1
+        heapq.heappush(self.held, (end, record["id"], RANK.get(record["state"], 3), self.k, record, msg))
+
+    def reached(self, block: str, t: float) -> None:
+        if block not in self.progress:
+            raise ValueError(f"progress from block {block!r}, which is not in this layout ({sorted(self.progress)})")
+        self.progress[block] = max(self.progress[block], t)
+
+    def ready(self) -> list[tuple]:
+        """(record, message) pairs whose instant every node has reached, in the order of their instants."""
+        mark = min(self.progress.values())
+        out = []
+        while self.held and self.held[0][0] <= mark:
+            *_, record, msg = heapq.heappop(self.held)
+            out.append((record, msg))
+        return out
+
+
+async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
               stop: asyncio.Event | None = None) -> dict:
-    """Write the alert records from the broker until ``nodes`` nodes are done (or ``stop``); the counts."""
+    """Write the alert records of the nodes of ``blocks`` from the broker, in feed-time order, until every
+    one of them is done (or ``stop``); the counts."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
         floor = await broker.ack_floor(js, "alerts", broker.ALERTS)
-        sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS)
-        done: set = set()
-        while len(done) < nodes and not (stop is not None and stop.is_set()):
+        sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS, max_pending=-1)
+        order, done = Order(blocks), set()
+        while len(done) < len(order.progress) and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(256, timeout=1)
             except TimeoutError:
                 continue
             for msg in msgs:
+                if msg.subject == broker.ALERT_SUBJECT:
+                    order.hold(json.loads(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg)
+                    continue
+                block, _, t = msg.data.decode().partition(" ")
                 if msg.subject == broker.DONE_SUBJECT:
-                    done.add(msg.data.decode())
+                    done.add(block)
+                    order.reached(block, math.inf)
                 else:
-                    writer.take(json.loads(msg.data))
+                    order.reached(block, float(t))
+                await msg.ack()                       # a mark: read again after a restart from the floor
+            for record, msg in order.ready():
+                writer.take(record)
                 await msg.ack()
-        summary = {**dict(writer.counts), "nodes_done": sorted(done)}
+        summary = {**dict(writer.counts), "held": len(order.held), "nodes_done": sorted(done)}
         log.info("alerts consumer finished: %s", summary)
         return summary
     finally:
         await nc.close()
 
 
-__all__ = ["Writer", "run", "written_keys"]
+__all__ = ["Order", "Writer", "run", "written_keys"]

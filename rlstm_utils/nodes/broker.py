@@ -1,8 +1,9 @@
 """The broker: NATS with JetStream. Streams, subjects, the connection, and a local ``nats-server``.
 
 Two streams, file storage: ``RLSTM_REPORTS`` (``rlstm.reports.<block>``, one message per batch and block)
-and ``RLSTM_ALERTS`` (``rlstm.alerts.records``, one message per alert record; ``rlstm.alerts.done``, one
-per node that reached the end of the input). Every message carries a de-duplication id
+and ``RLSTM_ALERTS`` (``rlstm.alerts.records``, one message per alert record; ``rlstm.alerts.progress``,
+``"<block> <feed time>"`` after each batch a node took; ``rlstm.alerts.done``, one per node that reached
+the end of the input). Every message carries a de-duplication id
 (``Nats-Msg-Id``): a batch ``<block>/<n>``, an alert record its id, state and time, so a publisher that
 repeats itself after a crash stores nothing twice within the streams' ``duplicate_window``.
 
@@ -31,7 +32,7 @@ from urllib.parse import urlsplit
 from ..core.errors import ConfigError, FeedError
 
 REPORTS, ALERTS, SNAPSHOTS = "RLSTM_REPORTS", "RLSTM_ALERTS", "rlstm_snapshots"
-ALERT_SUBJECT, DONE_SUBJECT = "rlstm.alerts.records", "rlstm.alerts.done"
+ALERT_SUBJECT, DONE_SUBJECT, PROGRESS_SUBJECT = "rlstm.alerts.records", "rlstm.alerts.done", "rlstm.alerts.progress"
 DUPLICATE_WINDOW_S = 600.0          # seconds the broker remembers de-duplication ids
 RETAIN_S = 24 * 3600.0              # seconds the streams keep messages (the replay a restarted node needs)
 SERVER = "nats-server"              # Debian package nats-server
@@ -109,15 +110,15 @@ async def ensure_streams(js) -> None:
                                              duplicate_window=DUPLICATE_WINDOW_S, max_age=RETAIN_S))
 
 
-def consumer_config(durable: str | None, ack: bool = True, start: int = 1):
+def consumer_config(durable: str | None, ack: bool = True, start: int = 1, max_pending: int = 1024):
     """A pull consumer's settings: ``durable`` (None: ephemeral), explicit acks or none, from stream
-    sequence ``start``."""
+    sequence ``start``, at most ``max_pending`` messages delivered and not acknowledged (-1: no limit)."""
     from nats.js.api import AckPolicy, ConsumerConfig, DeliverPolicy
 
     by_seq = start > 1
     return ConsumerConfig(durable_name=durable, ack_policy=AckPolicy.EXPLICIT if ack else AckPolicy.NONE,
                           deliver_policy=DeliverPolicy.BY_START_SEQUENCE if by_seq else DeliverPolicy.ALL,
-                          opt_start_seq=start if by_seq else None, ack_wait=30.0, max_ack_pending=1024,
+                          opt_start_seq=start if by_seq else None, ack_wait=30.0, max_ack_pending=max_pending,
                           inactive_threshold=None if durable else 60.0)
 
 
@@ -133,14 +134,15 @@ async def ack_floor(js, durable: str, stream: str = REPORTS) -> int:
     return int(info.ack_floor.stream_seq or 0)
 
 
-async def durable(js, subject: str, name: str, start: int, stream: str = REPORTS):
+async def durable(js, subject: str, name: str, start: int, stream: str = REPORTS, max_pending: int = 1024):
     """The durable pull consumer ``name`` on ``subject``, made afresh from stream sequence ``start`` (what a
     restarted reader has not acknowledged is delivered at once, not after the acknowledgement wait)."""
     from nats.js.errors import NotFoundError
 
     with contextlib.suppress(NotFoundError):
         await js.delete_consumer(stream, name)
-    return await js.pull_subscribe(subject, durable=name, stream=stream, config=consumer_config(name, True, start))
+    return await js.pull_subscribe(subject, durable=name, stream=stream,
+                                   config=consumer_config(name, True, start, max_pending))
 
 
 def server_path() -> str | None:
@@ -186,6 +188,6 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "REPORTS", "SNAPSHOTS", "ack_floor",
-           "connect", "consumer_config", "credentials", "durable", "ensure_streams", "free_port", "local_server",
-           "report_subject", "server_path", "snapshots"]
+__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "PROGRESS_SUBJECT", "REPORTS", "SNAPSHOTS",
+           "ack_floor", "connect", "consumer_config", "credentials", "durable", "ensure_streams", "free_port",
+           "local_server", "report_subject", "server_path", "snapshots"]

@@ -187,14 +187,20 @@ async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Eve
             except TimeoutError:
                 continue
             for msg in msgs:
-                for rec in node.take(wire.decode_batch(msg.data)):
+                batch = wire.decode_batch(msg.data)
+                for rec in node.take(batch):
                     await js.publish(broker.ALERT_SUBJECT, wire.encode_alert(rec),
-                                     headers={"Nats-Msg-Id": wire.alert_key(rec)})
+                                     headers={"Nats-Msg-Id": wire.alert_key(rec),
+                                              "Rlstm-Batch-End": repr(node.service.probed_at)})
+                if batch["end"] is not None and not node.ended:      # how far this node got: the alerts
+                    await js.publish(broker.PROGRESS_SUBJECT, f"{node.block} {batch['end']!r}".encode(),
+                                     headers={"Nats-Msg-Id": f"progress/{node.block}/{batch['n']}"})  # consumer's order
                 await msg.ack()                      # after its alerts are stored: at least once
                 if snapshot_every and node.n % snapshot_every == 0 and not node.ended:
                     await _snapshot(js, node, msg.metadata.sequence.stream)
         if node.ended:
-            await js.publish(broker.DONE_SUBJECT, node.block.encode(), headers={"Nats-Msg-Id": f"done/{node.block}"})
+            await js.publish(broker.DONE_SUBJECT, f"{node.block} end".encode(),
+                             headers={"Nats-Msg-Id": f"done/{node.block}"})
         summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
         log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
         return summary
