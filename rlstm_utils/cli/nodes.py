@@ -32,7 +32,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", default=None, help="broker token (or NATS_TOKEN); needed off the loopback "
                                                  "unless --user is given")
     p.add_argument("--user", default=None, help="broker user (or NATS_USER), with --password (or NATS_PASSWORD)")
-    p.add_argument("--password", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--password", default=None,
+                   help="broker password with --user (better NATS_PASSWORD: an option shows in the process list)")
     p.add_argument("--tls-ca", default=None, metavar="FILE", help="certificate authority of a tls:// broker")
     p.add_argument("--cut-x", default="", metavar="COLS",
                    help="cell columns where a new block begins, e.g. 0 or -5,5 (cells as follow's sub_airspace)")

@@ -101,7 +101,9 @@ class Router:
         return self._close(self.ticks.end, last=True)
 
     def summary(self) -> dict:
-        return {"batches": self.n, **dict(self.counts), "skipped": dict(sorted(self.skipped.items()))}
+        return {"batches": self.n, **dict(self.counts), "skipped": dict(sorted(self.skipped.items())),
+                "origin": [self.lat0, self.lon0], "grid_m": self.grid_m, "blocks": self.layout.blocks(),
+                "halo_cells": self.layout.halo}
 
 
 class Publisher:

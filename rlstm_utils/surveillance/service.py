@@ -240,7 +240,9 @@ class Service:
         if clock_now is not None:
             self.clock.now = clock_now
         self.now = self.clock.now
-        return self._process(boundary)
+        emitted = self._process(boundary)
+        self._status(arrival)
+        return emitted
 
     def _process(self, at: float | None = None) -> list[dict]:
         """The end of a batch, at feed time ``at`` (with ``tick_grid``, its boundary; else the feed clock)."""
