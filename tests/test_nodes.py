@@ -156,3 +156,15 @@ def test_the_alerts_consumer_writes_in_the_order_of_the_instants_once_every_node
     assert [(r["id"], r["state"]) for r, _ in order.ready()] == [("b", "update")]
     with pytest.raises(ValueError, match="not in this layout"):
         order.reached("2-0", 1.0)
+
+
+def test_a_node_that_says_nothing_holds_the_others_alerts_back_for_a_while_only(caplog):
+    from rlstm_utils.nodes.alerts import Order
+
+    order = Order(["0-0", "1-0"], wait_s=10.0)
+    order.hold({"id": "a", "state": "new"}, 20.0, wall=100.0)
+    order.reached("1-0", 20.0)                            # 0-0 silent (stopped, cut off)
+    assert order.ready(wall=105.0) == []
+    with caplog.at_level(logging.WARNING):
+        assert [r["id"] for r, _ in order.ready(wall=110.0)] == ["a"]
+    assert order.early == 1 and "nodes ['0-0'] are behind feed time 20.0 by more than 10 s" in caplog.text

@@ -19,6 +19,7 @@ import heapq
 import json
 import logging
 import math
+import time
 from collections import Counter, deque
 from pathlib import Path
 
@@ -70,29 +71,44 @@ RANK = {"new": 0, "update": 1, "closed": 2}
 
 class Order:
     """Holds records until every node of ``blocks`` has got past the instant that raised them; :meth:`ready`
-    releases them."""
+    releases them. A node that says nothing for ``wait_s`` wall seconds (stopped, cut off) holds nothing back
+    longer: the records waiting that long go out, counted as ``written_early`` and with one warning naming the
+    nodes behind (their records may then come out of order)."""
 
-    def __init__(self, blocks):
+    def __init__(self, blocks, wait_s: float = 10.0):
         self.progress = {b: -math.inf for b in blocks}
+        self.wait_s = wait_s
         self.held: list = []
         self.k = 0
+        self.early = 0
+        self.warned: set = set()
 
-    def hold(self, record: dict, end: float, msg=None) -> None:
-        """``record``, raised at the probing instant ``end`` (feed seconds)."""
+    def hold(self, record: dict, end: float, msg=None, wall: float = 0.0) -> None:
+        """``record``, raised at the probing instant ``end`` (feed seconds), received at ``wall`` seconds."""
         self.k += 1
-        heapq.heappush(self.held, (end, record["id"], RANK.get(record["state"], 3), self.k, record, msg))
+        heapq.heappush(self.held, (end, record["id"], RANK.get(record["state"], 3), self.k, wall, record, msg))
 
     def reached(self, block: str, t: float) -> None:
         if block not in self.progress:
             raise ValueError(f"progress from block {block!r}, which is not in this layout ({sorted(self.progress)})")
         self.progress[block] = max(self.progress[block], t)
 
-    def ready(self) -> list[tuple]:
-        """(record, message) pairs whose instant every node has reached, in the order of their instants."""
+    def ready(self, wall: float = 0.0) -> list[tuple]:
+        """(record, message) pairs whose instant every node has reached (or that waited ``wait_s`` by ``wall``),
+        in the order of their instants."""
         mark = min(self.progress.values())
+        waited = max((h[0] for h in self.held if wall - h[4] >= self.wait_s), default=-math.inf)
+        if waited > mark:
+            behind = sorted(b for b, t in self.progress.items() if t < waited)
+            if set(behind) - self.warned:
+                log.warning("alerts: nodes %s are behind feed time %s by more than %.0f s: writing the alerts of "
+                            "the others without waiting for them (theirs may come out of order)", behind,
+                            waited, self.wait_s)
+                self.warned.update(behind)
         out = []
-        while self.held and self.held[0][0] <= mark:
-            *_, record, msg = heapq.heappop(self.held)
+        while self.held and self.held[0][0] <= max(mark, waited):
+            end, *_, record, msg = heapq.heappop(self.held)
+            self.early += end > mark
             out.append((record, msg))
         return out
 
@@ -112,10 +128,10 @@ async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
             try:
                 msgs = await sub.fetch(256, timeout=1)
             except TimeoutError:
-                continue
+                msgs = []                             # nothing new: records may still have waited long enough
             for msg in msgs:
                 if msg.subject == broker.ALERT_SUBJECT:
-                    order.hold(json.loads(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg)
+                    order.hold(json.loads(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg, time.monotonic())
                     continue
                 block, _, t = msg.data.decode().partition(" ")
                 if msg.subject == broker.DONE_SUBJECT:
@@ -124,10 +140,11 @@ async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
                 else:
                     order.reached(block, float(t))
                 await msg.ack()                       # a mark: read again after a restart from the floor
-            for record, msg in order.ready():
+            for record, msg in order.ready(time.monotonic()):
                 writer.take(record)
                 await msg.ack()
-        summary = {**dict(writer.counts), "held": len(order.held), "nodes_done": sorted(done)}
+        summary = {**dict(writer.counts), "written_early": order.early, "held": len(order.held),
+                   "nodes_done": sorted(done)}
         log.info("alerts consumer finished: %s", summary)
         return summary
     finally:
