@@ -68,6 +68,11 @@ def test_nodes_raise_exactly_the_alerts_of_one_service(cuts):
         for r in ref:
             owners[r["id"]].add(layout.block_of(r["sub_airspace"]))
         assert any(len(o) == 2 for o in owners.values()), "no alert handed over from one block to the other"
+        router, seen = Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), defaultdict(set)
+        for p in nodefeed.records():
+            if isinstance(p, Position):
+                seen[p.hex].add(layout.block_of(router.cell(p.lat, p.lon)))
+        assert sum(len(b) > 1 for b in seen.values()) >= 3, "too few tracks cross from one block to another"
         assert all(n.counts["batches"] == nodes["0-0"].counts["batches"] for n in nodes.values())
 
 
