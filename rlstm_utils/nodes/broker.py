@@ -68,12 +68,14 @@ def credentials(token: str | None = None, user: str | None = None, password: str
 async def connect(url: str, name: str, token: str | None = None, user: str | None = None,
                   password: str | None = None, tls_ca: str | None = None):
     """A NATS connection to ``url``; without credentials only a broker on the loopback is accepted."""
-    import nats
-    from nats.errors import NoServersError
-
     if not (token or user) and not _loopback(url):
         raise ConfigError(f"the broker {url} is not on the loopback: give --token or --user/--password (or "
                           "NATS_TOKEN / NATS_USER, NATS_PASSWORD), and use tls:// across machines")
+    try:
+        import nats
+        from nats.errors import NoServersError
+    except ImportError:
+        raise ConfigError("the NATS client is not installed: pip install -r requirements.txt (nats-py)") from None
     options = {"name": name, "connect_timeout": 5, "max_reconnect_attempts": 10, "allow_reconnect": True}
     if token:
         options["token"] = token
