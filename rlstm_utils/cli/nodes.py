@@ -62,6 +62,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r.add_argument("--speed", type=float, default=None, help="replay N times real time (default: at once)")
     r.add_argument("--time-unit", default="s", help="unit of a CSV replay's t column")
     r.add_argument("--sbs-tz", default="UTC", metavar="ZONE", help="time zone of the SBS time stamps")
+    r.add_argument("--reconnect", type=int, default=0, help="failed attempts in a row before giving up a live feed "
+                                                             "(as follow --reconnect)")
+    r.add_argument("--backoff", type=float, default=1.0, help="wait before reconnecting, seconds (as follow)")
+    r.add_argument("--idle-timeout", type=float, default=15.0,
+                   help="wall seconds without data after which a connection counts as dead (as follow)")
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
@@ -144,7 +149,9 @@ def _router(args, layout) -> int:
         records = feed.replay(args.replay, args.speed, skipped, time_unit=args.time_unit, zone=zone)
     else:
         host, port = feed.parse_hostport(args.sbs)
-        records = sbs.parse(feed.tcp_lines(host, port, counts=skipped), skipped, zone)
+        lines = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
+                               idle_timeout=args.idle_timeout, counts=skipped)
+        records = sbs.parse(lines, skipped, zone)
     r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None, skipped=skipped)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)

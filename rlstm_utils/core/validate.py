@@ -237,7 +237,7 @@ def _option_rules() -> dict:
                       "halo_radius": Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5),
                       "tick": _pos("a number of seconds > 0 and <= 60", hi=60),
                       "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)"),
-                      "speed": rules["follow"]["speed"]}
+                      **{k: rules["follow"][k] for k in ("speed", "reconnect", "backoff", "idle_timeout")}}
     return rules
 
 

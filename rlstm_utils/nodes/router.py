@@ -12,6 +12,7 @@ dropped and counted as ``before_position``: one service ignores it too).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -166,23 +167,30 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
         after = await resume(js, router)
         pub = Publisher(js)
         t0 = last = time.perf_counter()
-        for rec in records:
-            out = router.take(rec)
-            if out and after is not None:
-                end = wire.decode_batch(out[0][2])["end"]
-                if end <= after:
-                    raise broker.BrokerError(f"this feed's first batch ends at feed time {end}, not after the "
-                                             f"stream's last batch ({after}): the same recording again? Start the "
-                                             "broker on a fresh store or purge its streams")
-                after = None
-            if out:
-                await pub.send(out)
-                now = time.perf_counter()
-                if status_every_s and now - last >= status_every_s:
-                    last = now
-                    log.info("router: %s", router.summary())
-        await pub.send(router.end())
-        await pub.drain()
+        try:
+            for rec in records:
+                out = router.take(rec)
+                if out and after is not None:
+                    end = wire.decode_batch(out[0][2])["end"]
+                    if end <= after:
+                        raise broker.BrokerError(f"this feed's first batch ends at feed time {end}, not after the "
+                                                 f"stream's last batch ({after}): the same recording again? Start "
+                                                 "the broker on a fresh store or purge its streams")
+                    after = None
+                if out:
+                    await pub.send(out)
+                    now = time.perf_counter()
+                    if status_every_s and now - last >= status_every_s:
+                        last = now
+                        log.info("router: %s", router.summary())
+            await pub.send(router.end())
+            await pub.drain()
+        except BaseException:                 # a feed lost, a signal: what was sent is stored before we go
+            with contextlib.suppress(Exception):
+                await pub.drain()
+            log.info("router stopped: %s (its open batch, %d reports, not sent)", router.summary(),
+                     sum(map(len, router.pending.values())))
+            raise
         summary = {**router.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
         log.info("router finished: %s", summary)
         return summary
