@@ -82,6 +82,9 @@ def test_a_node_made_again_from_its_snapshot_goes_on_as_if_nothing_happened():
     assert nodefeed.canon(out) == nodefeed.canon(nodefeed.single())
     with pytest.raises(ValueError, match="a snapshot of block 0-0, not 1-0"):
         nodes["1-0"].restore(nodes["0-0"].snapshot())
+    other = Node("0-0", Layout.parse("0", "", nodefeed.HALO), nodefeed.service("radius"))
+    with pytest.raises(ValueError, match=r"made with other service settings \(config\)"):
+        other.restore(nodes["0-0"].snapshot())
 
 
 def test_without_the_halo_the_nodes_miss_alerts_on_the_edges():

@@ -26,6 +26,8 @@ from collections import Counter, deque
 
 import numpy as np
 
+from ..core.errors import ConfigError
+from ..surveillance import predict
 from ..surveillance.service import Service
 from . import broker, wire
 from .layout import Layout
@@ -109,10 +111,17 @@ class Node:
             svc.alerts.out, svc.alerts.written, svc.latency, svc.batch_latency = kept
 
     def restore(self, data: bytes) -> None:
-        """Take the state of a :meth:`snapshot` of this block's node."""
+        """Take the state of a :meth:`snapshot` of this block's node, made with the same service settings
+        (else a ValueError saying which differ: the node would go on with the old ones)."""
         state = pickle.loads(data)
         if state["block"] != self.block:
             raise ValueError(f"a snapshot of block {state['block']}, not {self.block}")
+        old, new = _settings(state["service"]), _settings(self.service)
+        if old != new:
+            differ = sorted(k for k in new if old.get(k) != new[k])
+            raise ValueError(f"node {self.block}'s snapshot was made with other service settings "
+                             f"({', '.join(differ)}): start it with the options it had, or delete its snapshot "
+                             "(and replay the whole stream)")
         self.n, self.service = state["n"], state["service"]
         self.service.alerts.out = self
         self.service.started = time.perf_counter()
@@ -120,6 +129,13 @@ class Node:
 
     def summary(self) -> dict:
         return {"block": self.block, "last_batch": self.n, **dict(self.counts), "service": self.service.summary()}
+
+
+def _settings(service: Service) -> dict:
+    """What a service's alerts depend on besides its input: its config, motion model, radii and spreads."""
+    return {"config": service.config, "motion": predict.describe(service.motion),
+            "radius": {k: r.to_dict() for k, r in service.radius.items()},
+            "spread": {k: r.to_dict() for k, r in service.spread.items()}}
 
 
 async def _restore(js, node: Node) -> int:
@@ -132,7 +148,10 @@ async def _restore(js, node: Node) -> int:
     except ObjectNotFoundError:
         return 0
     seq = int(got.info.headers.get("Stream-Seq", ["0"])[0]) if got.info.headers else 0
-    node.restore(got.data)
+    try:
+        node.restore(got.data)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     log.info("node %s: restored its snapshot of batch %d", node.block, node.n)
     return seq
 
