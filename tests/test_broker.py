@@ -8,7 +8,6 @@ import asyncio
 import json
 import os
 import signal
-import subprocess
 import sys
 
 import nodefeed
@@ -184,17 +183,21 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
 
 
 @pytest.mark.slow
-def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path):
+def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path, capsys,
+                                                                                          monkeypatch):
+    from rlstm_utils.cli import nodes
+
     feed, out = tmp_path / "feed.sbs", tmp_path / "alerts.jsonl"
     feed.write_text("\n".join(nodefeed.lines()) + "\n")
     origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
-    run = subprocess.run([sys.executable, "-m", "rlstm_utils.cli.nodes", "local", "--replay", str(feed), "--alerts",
-                          str(out), "--nodes", "1", f"--origin={origin}", "--grid-m", str(nodefeed.GRID_M), "--halo",
-                          str(nodefeed.HALO), "--probe", "radius", "--level", "0", "--status-every", "0", "--check",
-                          "--status", str(tmp_path / "status")], capture_output=True, text=True, timeout=120,
-                         env={**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT)})
-    assert run.returncode == 0, run.stderr[-2000:]
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(paths.PROJECT_ROOT),   # its processes
+                                                                 os.environ.get("PYTHONPATH")])))  # import the package
+    rc = nodes.main(["local", "--replay", str(feed), "--alerts", str(out), "--nodes", "1", f"--origin={origin}",
+                     "--grid-m", str(nodefeed.GRID_M), "--halo", str(nodefeed.HALO), "--probe", "radius", "--level",
+                     "0", "--status-every", "0", "--check", "--status", str(tmp_path / "status")])
+    said = capsys.readouterr()
+    assert rc == 0, said.err[-2000:]
     n = len(nodefeed.single("radius"))
     assert f"{n} alert records from 1 node(s); one follow --tick-grid on the same replay: {n}; the same records: yes" \
-        in run.stdout
+        in said.out
     assert [p.name for p in (tmp_path / "status").glob("*.json")] == ["node-0-0.json"]
