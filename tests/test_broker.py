@@ -83,6 +83,7 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
     assert nodefeed.canon(got) == nodefeed.canon(nodefeed.single())
     assert _instants(got) == _instants(nodefeed.single())          # in the order one service wrote them
     assert done[-1]["nodes_done"] == layout.blocks() and done[-1]["written"] == len(got)
+    assert "without_opening" not in done[-1]
     assert sum(d["alerts_published"] for d in done[:-1]) == len(got)
     assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
 
@@ -149,7 +150,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
         stop = asyncio.Event()
         sink = AlertFile(out)
-        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), stop=stop))
+        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), stop=stop, wait_s=120))
         proc = await _node_process(url, "0-0", status, log)
         await asyncio.wait_for(_caught_up(url, "node-0-0"), 60)
         proc.send_signal(signal.SIGKILL)                   # mid-stream: half the feed is still to come
@@ -163,7 +164,8 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         routed = await router.route(records[half - 1:], again, url)
         assert again.n == routed["batches"] > r.n
         sink = AlertFile(out)                              # the consumer restarted too
-        second = asyncio.create_task(alerts.run(alerts.Writer(sink, alerts.written_keys(out)), url, layout.blocks()))
+        second = asyncio.create_task(alerts.run(alerts.Writer(sink, *alerts.read_back(out)), url, layout.blocks(),
+                                                 wait_s=120))      # the restarting node is slow, not silent
         proc = await _node_process(url, "0-0", status, log)
         assert await proc.wait() == 0
         done = await asyncio.gather(other, second)
@@ -173,6 +175,7 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
     before, done = asyncio.run(asyncio.wait_for(deployment(), 120))
     got = _lines(out)
     assert nodefeed.canon(got) == nodefeed.canon(ref)             # none lost, none twice
+    assert "without_opening" not in done[1] and done[1]["written_early"] == 0   # it knew what was open
     owned = [layout.block_of(r["sub_airspace"]) == "0-0" for r in ref]
     assert 0 < sum(layout.block_of(r["sub_airspace"]) == "0-0" for r in before) < sum(owned)   # it died mid-way
     restarted, said = json.loads(status.read_text()), log.read_text()

@@ -176,3 +176,21 @@ def test_a_node_that_says_nothing_holds_the_others_alerts_back_for_a_while_only(
     with caplog.at_level(logging.WARNING):
         assert [r["id"] for r, _ in order.ready(wall=110.0)] == ["a"]
     assert order.early == 1 and "nodes ['0-0'] are behind feed time 20.0 by more than 10 s" in caplog.text
+
+
+def test_an_update_of_an_alert_that_never_opened_in_the_file_is_written_counted_and_warned_about(caplog, tmp_path):
+    from rlstm_utils.nodes.alerts import Writer, read_back
+    from rlstm_utils.surveillance.sink import AlertFile
+
+    path = tmp_path / "alerts.jsonl"
+    sink = AlertFile(path)
+    w = Writer(sink)
+    rec = {"t": "2026-12-22T00:00:01.000Z", "id": "A-B-x", "state": "new"}
+    assert w.take(rec) and not w.take(rec)                       # the second time: a duplicate, not written
+    w.take({**rec, "t": "2026-12-22T00:00:06.000Z", "state": "update"})
+    with caplog.at_level(logging.WARNING):
+        w.take({**rec, "id": "A-B-y", "state": "update"})        # opened by a node that did not see it open
+    sink.close()
+    assert w.counts["without_opening"] == 1 and w.counts["duplicates"] == 1 and "never opened here" in caplog.text
+    keys, opened = read_back(path)
+    assert len(keys) == 3 and opened == {"A-B-x"}                 # opened, updated, still open

@@ -183,7 +183,7 @@ def _alerts(args, layout) -> int:
 
     out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
     try:
-        writer = alerts.Writer(out, alerts.written_keys(None if str(args.alerts) == "-" else args.alerts))
+        writer = alerts.Writer(out, *alerts.read_back(None if str(args.alerts) == "-" else args.alerts))
         summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), _creds(args)))
     finally:
         out.close()

@@ -8,8 +8,9 @@ batch's boundary (the header ``Rlstm-Batch-End``), after each batch every node s
 progress is the watermark; within one instant, by alert id and state). So an alert handed over from one node to a node
 that runs ahead never shows its update before its opening. Delivery is at least once: a record is
 acknowledged only once written, and written only if its key (:func:`.wire.alert_key`: id, state, time)
-was not written before -- the keys of the file's last lines are read back at start, so a consumer
-restarted between writing a record and acknowledging it does not write it twice. It ends when every node
+was not written before -- the keys of the file's last lines are read back at start (:func:`read_back`),
+so a consumer restarted between writing a record and acknowledging it does not write it twice. An update
+or closing of an alert that never opened in the file is written, counted and warned about. It ends when every node
 has said it reached the end of the input (or at ``stop``).
 """
 from __future__ import annotations
@@ -30,12 +31,15 @@ REMEMBER = 1_000_000        # keys kept for de-duplication
 
 
 class Writer:
-    """Writes each record once to ``sink`` (``write_record``); ``counts``: written, duplicates."""
+    """Writes each record once to ``sink`` (``write_record``); ``counts``: written, duplicates, and records of an
+    alert that never opened in the file (``without_opening``: an alert that travelled further than the halo
+    while open reached a node that did not see it open -- warned about once, docs/scale.md)."""
 
-    def __init__(self, sink, seen=()):
+    def __init__(self, sink, seen=(), opened=()):
         self.sink = sink
         self.order: deque = deque(seen, maxlen=REMEMBER)
         self.seen = set(self.order)
+        self.opened = set(opened)                  # alerts open in the file
         self.counts: Counter = Counter()
 
     def take(self, record: dict) -> bool:
@@ -47,23 +51,44 @@ class Writer:
             self.seen.discard(self.order[0])
         self.order.append(key)
         self.seen.add(key)
+        self._check(record)
         self.sink.write_record(record)
         self.counts["written"] += 1
         return True
 
+    def _check(self, record: dict) -> None:
+        if record["state"] == "new":
+            self.opened.add(record["id"])
+            return
+        if record["id"] not in self.opened:
+            if not self.counts["without_opening"]:
+                log.warning("alerts: %s record of alert %s, which never opened here: it stayed open while its pair "
+                            "travelled further than the halo (give the nodes a wider --halo); counted as "
+                            "without_opening", record["state"], record["id"])
+            self.counts["without_opening"] += 1
+        if record["state"] == "closed":
+            self.opened.discard(record["id"])
 
-def written_keys(path: Path | None, last: int = REMEMBER) -> list[str]:
-    """The keys of the last ``last`` alert records of a file (none if it does not exist)."""
-    if path is None or not Path(path).is_file():
-        return []
+
+def read_back(path: Path | None, last: int = REMEMBER) -> tuple[list[str], set]:
+    """The keys of the last ``last`` alert records of a file and the alerts open at its end (none if it
+    does not exist): what a restarted consumer must not write again, and what it may update."""
     keys: deque = deque(maxlen=last)
+    opened: set = set()
+    if path is None or not Path(path).is_file():
+        return [], opened
     with open(path, encoding="utf-8") as f:
         for line in f:
             try:
-                keys.append(wire.alert_key(json.loads(line)))
+                record = json.loads(line)
+                keys.append(wire.alert_key(record))
             except (ValueError, KeyError, TypeError):
                 continue                           # not a record of ours: nothing to de-duplicate against
-    return list(keys)
+            if record["state"] == "new":
+                opened.add(record["id"])
+            elif record["state"] == "closed":
+                opened.discard(record["id"])
+    return list(keys), opened
 
 
 RANK = {"new": 0, "update": 1, "closed": 2}
@@ -114,16 +139,17 @@ class Order:
 
 
 async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
-              stop: asyncio.Event | None = None) -> dict:
-    """Write the alert records of the nodes of ``blocks`` from the broker, in feed-time order, until every
-    one of them is done (or ``stop``); the counts."""
+              stop: asyncio.Event | None = None, wait_s: float = 10.0) -> dict:
+    """Write the alert records of the nodes of ``blocks`` from the broker in the order of their instants,
+    waiting ``wait_s`` wall seconds at most for a silent node (:class:`Order`), until every one of them is
+    done (or ``stop``); the counts."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
         floor = await broker.ack_floor(js, "alerts", broker.ALERTS)
         sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS, max_pending=-1)
-        order, done = Order(blocks), set()
+        order, done = Order(blocks, wait_s), set()
         while len(done) < len(order.progress) and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(256, timeout=1)
@@ -151,4 +177,4 @@ async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
         await nc.close()
 
 
-__all__ = ["Order", "Writer", "run", "written_keys"]
+__all__ = ["Order", "Writer", "read_back", "run"]
