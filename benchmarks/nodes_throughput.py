@@ -105,6 +105,28 @@ async def _through_broker(url: str, messages: list, blocks: list, pace: float | 
     return {"publish_s": published, "wall_s": wall, "transit_ms": _ms(transit)}
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far (Linux /proc)."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _server_cpu(messages, blocks) -> tuple[dict, float]:
+    """The flood run against a nats-server of our own: its result and the server's CPU seconds."""
+    port = broker.free_port()
+    with tempfile.TemporaryDirectory() as store:
+        proc = subprocess.Popen([broker.server_path(), "-js", "-sd", store, "-a", "127.0.0.1", "-p", str(port)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            time.sleep(0.5)
+            before = _cpu_s(proc.pid)
+            out = asyncio.run(_through_broker(f"nats://127.0.0.1:{port}", messages, blocks))
+            return out, _cpu_s(proc.pid) - before
+        finally:
+            proc.terminate()
+            proc.wait()
+
+
 def _processes(args, n_nodes: int, sbs_path: Path, layout: Layout) -> float:
     """``nodes local --nodes N`` on the SBS file: wall seconds of the whole run (processes' start included)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -160,8 +182,7 @@ def main() -> None:
         t0 = time.perf_counter()
         messages = [m for r in records for m in router.take(r)] + router.end()
         routed = time.perf_counter() - t0
-        with broker.local_server() as url:
-            bk = asyncio.run(_through_broker(url, messages, layout.blocks()))
+        bk, server_s = _server_cpu(messages, layout.blocks())
         with broker.local_server() as url:       # a fresh broker: the same ids again would be de-duplicated
             paced = asyncio.run(_through_broker(url, messages, layout.blocks(), args.pace))
         out, rows = [], []
@@ -182,7 +203,9 @@ def main() -> None:
               f"{bk['transit_ms'][0]}/{bk['transit_ms'][1]} ms (paced at {args.pace:g}x real time: "
               f"{paced['transit_ms'][0]}/{paced['transit_ms'][1]} ms); alerts equal one service's: {same}")
         overhead = (routed + bk["wall_s"]) / one
-        print(f"  router + broker per report: {100 * overhead:.1f} % of one service's per-report cost")
+        print(f"  router + broker per report: {100 * overhead:.1f} % of one service's per-report cost; the "
+              f"nats-server process itself {1e6 * server_s / n_rep:.1f} us CPU per report "
+              f"({100 * server_s / one:.1f} %)")
         for b, reps, wall, lat in rows:
             print(f"  node {b}: {reps} reports ({100 * reps / n_rep:.0f} % of the feed), {wall:.2f} s alone, "
                   f"{reps / wall:.0f} reports/s, {args.feed_s / wall:.1f}x real time, latency p50 {lat['p50']} "
