@@ -1,0 +1,230 @@
+"""A node: the surveillance service on one block and its halo, publishing the alerts it owns.
+
+Each batch message from the router (:mod:`.router`) goes whole into the node's
+:class:`~rlstm_utils.surveillance.service.Service` (:meth:`~.service.Service.add_batch`), which probes at
+the batch's boundary on the shared plane. The service keeps the alert book of every pair it sees; a
+record leaves the node only if the node owns it: the cell of the pair's midpoint (the record's
+``sub_airspace``) lies in the node's block. A pair near a block edge is therefore seen by both nodes,
+which keep the same book for it (the same reports, the same instants), and each of its records is
+published by exactly one of them: the alert is handed over when its midpoint crosses the edge.
+
+Restart (:func:`run`): the node's durable consumer on the broker remembers the last batch whose alerts
+were stored (a batch is acknowledged only after its alerts are). Every ``snapshot_every`` batches the node
+stores its service's whole state (tracks, predictions, alert book, feed clock) in the broker's object
+store. A restarted node loads its latest snapshot and replays its subject from the batch after it up to
+the acknowledged one, publishing nothing (without a snapshot: from the stream's first message), then goes
+on from the next batch; a batch delivered twice is skipped by its number. The state it resumes with is the
+one it had, so its alerts are those it would have raised.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import pickle
+import time
+from collections import Counter, deque
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..surveillance import predict
+from ..surveillance.service import Service
+from . import broker, wire
+from .layout import Layout
+
+log = logging.getLogger(__name__)
+
+
+class Node:
+    """The service of block ``block``; :meth:`take` one batch message, get the alert records it owns.
+    ``v_max``: the largest speed the halo was sized for (a track faster is counted and warned about once)."""
+
+    def __init__(self, block: str, layout: Layout, service: Service, v_max: float | None = None):
+        self.block, self.layout, self.service = layout.check(block), layout, service
+        self.v_max = v_max
+        if not service.config.tick_grid:
+            raise ValueError("a node's service needs tick_grid=True (batches closed by the router)")
+        if service.tracks.grid.origin is None:
+            raise ValueError("a node needs the shared plane's origin (follow --origin)")
+        service.alerts.out = self                  # the alert book writes every record here
+        self.outbox: list[dict] = []
+        self.counts: Counter = Counter()           # batches, records published / not owned / muted, gaps
+        self.n = 0                                 # the last batch taken
+        self.muted = False                         # replaying: rebuild the state, publish nothing
+        self.ended = False
+        self.fast: set[str] = set()
+
+    def write_record(self, record: dict) -> None:
+        if self.layout.block_of(record["sub_airspace"]) != self.block:
+            self.counts["alerts_not_owned"] += 1
+        elif self.muted:
+            self.counts["alerts_replayed"] += 1
+        else:
+            self.outbox.append(record)
+
+    def take(self, batch: dict) -> list[dict]:
+        """One decoded batch message; the alert records this node publishes for it."""
+        n = batch["n"]
+        if n <= self.n:
+            self.counts["batches_repeated"] += 1   # delivered again (at least once): already taken
+            return []
+        if n != self.n + 1:
+            self.counts["batches_missing"] += n - self.n - 1
+            log.error("node %s: batches %d to %d never arrived (the stream lost them): its alerts may differ "
+                      "from one service's until its tracks refill", self.block, self.n + 1, n - 1)
+        self.n = n
+        self.counts["batches"] += 1
+        svc = self.service
+        if batch["end"] is not None:
+            svc.add_batch(batch["records"], batch["end"], batch["clock"])
+        if batch["last"]:
+            svc.close(svc.probed_at)
+            self.ended = True
+        self._speeds()
+        out, self.outbox = self.outbox, []
+        self.counts["alerts_published"] += len(out)
+        return out
+
+    def _speeds(self) -> None:
+        if self.v_max is None:
+            return
+        tr = self.service.tracks
+        for s in np.flatnonzero(tr.own_speed > self.v_max):
+            ident = tr.hex_of[s]
+            if ident is not None and ident not in self.fast:
+                if not self.fast:
+                    log.warning("node %s: %s flies %.0f m/s, faster than the %.0f m/s its halo was sized for: "
+                                "its alerts near the block edge may differ from one service's (counted as "
+                                "too_fast)", self.block, ident, tr.own_speed[s], self.v_max)
+                self.fast.add(ident)
+                self.counts["too_fast"] += 1
+
+    def snapshot(self) -> bytes:
+        """The node's state between two batches, as bytes (:meth:`restore` takes them back)."""
+        svc = self.service
+        kept = svc.alerts.out, svc.alerts.written, svc.latency, svc.batch_latency
+        svc.alerts.out, svc.alerts.written = None, deque(maxlen=kept[1].maxlen)     # the recent records and the
+        svc.latency, svc.batch_latency = deque(maxlen=kept[2].maxlen), deque(maxlen=kept[3].maxlen)  # latencies
+        try:                                                                         # are not state
+            return pickle.dumps({"block": self.block, "n": self.n, "service": svc}, protocol=5)
+        finally:
+            svc.alerts.out, svc.alerts.written, svc.latency, svc.batch_latency = kept
+
+    def restore(self, data: bytes) -> None:
+        """Take the state of a :meth:`snapshot` of this block's node, made with the same service settings
+        (else a ValueError saying which differ: the node would go on with the old ones)."""
+        state = pickle.loads(data)
+        if state["block"] != self.block:
+            raise ValueError(f"a snapshot of block {state['block']}, not {self.block}")
+        old, new = _settings(state["service"]), _settings(self.service)
+        if old != new:
+            differ = sorted(k for k in new if old.get(k) != new[k])
+            raise ValueError(f"node {self.block}'s snapshot was made with other service settings "
+                             f"({', '.join(differ)}): start it with the options it had, or delete its snapshot "
+                             "(and replay the whole stream)")
+        self.n, self.service = state["n"], state["service"]
+        self.service.alerts.out = self
+        self.service.started = time.perf_counter()
+        self.counts["restored_at_batch"] = self.n
+
+    def summary(self) -> dict:
+        return {"block": self.block, "last_batch": self.n, **dict(self.counts), "service": self.service.summary()}
+
+
+def _settings(service: Service) -> dict:
+    """What a service's alerts depend on besides its input: its config, motion model, radii and spreads."""
+    return {"config": service.config, "motion": predict.describe(service.motion),
+            "radius": {k: r.to_dict() for k, r in service.radius.items()},
+            "spread": {k: r.to_dict() for k, r in service.spread.items()}}
+
+
+async def _restore(js, node: Node) -> int:
+    """Load the node's latest snapshot if there is one; the stream sequence of its batch (0: none)."""
+    from nats.js.errors import ObjectNotFoundError
+
+    store = await broker.snapshots(js)
+    try:
+        got = await store.get(f"node-{node.block}")
+    except ObjectNotFoundError:
+        return 0
+    seq = int(got.info.headers.get("Stream-Seq", ["0"])[0]) if got.info.headers else 0
+    try:
+        node.restore(got.data)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    log.info("node %s: restored its snapshot of batch %d", node.block, node.n)
+    return seq
+
+
+async def _snapshot(js, node: Node, seq: int) -> None:
+    from nats.js.api import ObjectMeta
+
+    store = await broker.snapshots(js)
+    await store.put(f"node-{node.block}", node.snapshot(), meta=ObjectMeta(headers={"Stream-Seq": [str(seq)]}))
+    node.counts["snapshots"] += 1
+
+
+async def _replay(js, node: Node, after: int, upto: int) -> None:
+    """Take the node's batches after stream sequence ``after`` up to ``upto`` again, publishing nothing."""
+    sub = await js.pull_subscribe(broker.report_subject(node.block), stream=broker.REPORTS,
+                                  config=broker.consumer_config(None, ack=False, start=after + 1))
+    node.muted = True
+    first = node.n
+    try:
+        seq = after
+        while seq < upto:
+            for msg in await sub.fetch(256, timeout=5):
+                seq = msg.metadata.sequence.stream
+                if seq <= upto:
+                    node.take(wire.decode_batch(msg.data))
+                    node.counts["batches_replayed"] += 1
+    finally:
+        node.muted = False
+        await sub.unsubscribe()
+    log.info("node %s: rebuilt from its stream, batches %d to %d replayed", node.block, first + 1, node.n)
+
+
+async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Event | None = None,
+              fetch: int = 64, snapshot_every: int = 60) -> dict:
+    """Serve ``node`` from the broker until the router's last batch (or ``stop``), storing a snapshot every
+    ``snapshot_every`` batches (0: never); its summary."""
+    nc = await broker.connect(url, f"node-{node.block}", **(creds or {}))
+    t0 = time.perf_counter()
+    try:
+        js = nc.jetstream()
+        await broker.ensure_streams(js)
+        durable = f"node-{node.block}"
+        floor = await broker.ack_floor(js, durable)
+        if floor:
+            start = await _restore(js, node) if snapshot_every else 0
+            if start < floor:
+                await _replay(js, node, start, floor)
+        sub = await broker.durable(js, broker.report_subject(node.block), durable, floor + 1)
+        while not node.ended and not (stop is not None and stop.is_set()):
+            try:
+                msgs = await sub.fetch(fetch, timeout=1)
+            except TimeoutError:
+                continue
+            for msg in msgs:
+                batch = wire.decode_batch(msg.data)
+                for rec in node.take(batch):
+                    await js.publish(broker.ALERT_SUBJECT, wire.encode_alert(rec),
+                                     headers={"Nats-Msg-Id": wire.alert_key(rec),
+                                              "Rlstm-Batch-End": repr(node.service.probed_at)})
+                if batch["end"] is not None and not node.ended:      # how far this node got: the alerts
+                    await js.publish(broker.PROGRESS_SUBJECT, f"{node.block} {batch['end']!r}".encode(),
+                                     headers={"Nats-Msg-Id": f"progress/{node.block}/{batch['n']}"})  # consumer's order
+                await msg.ack()                      # after its alerts are stored: at least once
+                if snapshot_every and node.n % snapshot_every == 0 and not node.ended:
+                    await _snapshot(js, node, msg.metadata.sequence.stream)
+        if node.ended:
+            await js.publish(broker.DONE_SUBJECT, f"{node.block} end".encode(),
+                             headers={"Nats-Msg-Id": f"done/{node.block}"})
+        summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
+        log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
+        return summary
+    finally:
+        await nc.close()
+
+
+__all__ = ["Node", "run"]
