@@ -280,9 +280,8 @@ def calibrate(predictor, df, lags=CAL_LAGS, level: float = 0.9) -> Radius:
     table ``df`` (training data: true positions where it has them) over every window the
     service would show it (:func:`.predict.errors_at`): a motion model sees windows of any
     length from 2 points, a learned predictor (``kind == "learned"``) full windows of its ``window``
-    points, or from its ``min_points`` (:func:`.uncertainty.shown_windows`)."""
-    from .predict import errors_at
-    from .uncertainty import shown_windows
+    points, or from its ``min_points`` (:func:`.predict.shown_windows`)."""
+    from .predict import errors_at, shown_windows
 
     if not 0 <= level < 1:
         raise ValueError(f"level must be in [0, 1), not {level!r}")

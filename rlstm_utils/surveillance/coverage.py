@@ -24,7 +24,7 @@ def by_pattern(predictor, df: pd.DataFrame, lags=LAGS, spread: Spread | None = N
                min_points: int = MIN_POINTS, from_report: int | None = None) -> pd.DataFrame:
     """One row per value of ``df[by]`` (and ``"all"``) and look-ahead: ``n``, mean 3D error, median and p90
     horizontal error, mean vertical error, and (with ``spread``) ``coverage_h``, ``coverage_v``. Every window the
-    service would show the predictor (:func:`.uncertainty.shown_windows`), or with ``from_report`` only those ending
+    service would show the predictor (:func:`.predict.shown_windows`), or with ``from_report`` only those ending
     at a flight's ``from_report``-th report or later: predictors shown different windows (the look-ahead network
     takes tracks from their 15th report) are then scored on the same (flight, time) pairs."""
     lags = np.asarray(lags, float)

@@ -182,6 +182,16 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
     return (np.array(taus).reshape(len(slots), H), np.array(preds).reshape(len(slots), H, 3), names)
 
 
+def shown_windows(predictor) -> dict:
+    """The windows the service shows ``predictor`` (``window``, ``min_points`` of :func:`window_errors`): a motion
+    model every window from 2 points, a learned predictor (``kind == "learned"``) windows of its ``window`` points,
+    or from its ``min_points`` where it has one (fewer while a track is younger)."""
+    if getattr(predictor, "kind", "motion") == "learned":
+        w = int(getattr(predictor, "window", WINDOW))
+        return dict(window=w, min_points=int(getattr(predictor, "min_points", w)))
+    return {}
+
+
 def online_windows(df, window: int = WINDOW, min_points: int = 2):
     """Every window the service sees along each trajectory of a tidy table, grouped by length.
 
@@ -271,4 +281,5 @@ __all__ = [
     "predict_at",
     "window_errors",
     "predict_tracks",
+    "shown_windows",
 ]

@@ -31,7 +31,7 @@ from scipy.stats import norm
 
 from ..predictors import kinematics
 from .conflicts import Radius, calibrate_radius
-from .predict import WINDOW, window_errors
+from .predict import WINDOW, shown_windows, window_errors
 
 FLOOR_H_M, FLOOR_V_M = 2.0, 1.0       # the least residual spread (GNSS noise), metres
 
@@ -86,16 +86,6 @@ def scores_at(predictor, df, lags, window: int = WINDOW, min_points: int = 2):
     out = [(eh, ev, *track_scale(X, T, tau, m=WINDOW))              # the service's scale: its last WINDOW points
            for X, T, tau, eh, ev in window_errors(predictor, df, lags, window, min_points=min_points)]
     return tuple(np.concatenate(part) for part in zip(*out))
-
-
-def shown_windows(predictor) -> dict:
-    """The windows the service shows ``predictor`` (:func:`scores_at`'s ``window``, ``min_points``): a motion model
-    every window from 2 points, a learned predictor (``kind == "learned"``) windows of its ``window`` points, or from
-    its ``min_points`` where it has one (fewer while a track is younger)."""
-    if getattr(predictor, "kind", "motion") == "learned":
-        w = int(getattr(predictor, "window", WINDOW))
-        return dict(window=w, min_points=int(getattr(predictor, "min_points", w)))
-    return {}
 
 
 def calibrate_spread(predictor, df, lags, level: float = 0.9) -> Spread:
