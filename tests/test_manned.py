@@ -65,3 +65,13 @@ def test_a_uav_gps_jump_is_still_a_spike():
         lines.append(f"MSG,3,1,1,ABC123,1,{day},{clock},{day},{clock},,300,,,{lat:.6f},120.000000,,,0,0,0,0")
     s = _run(lines)
     assert s.skipped.get("spike", 0) == 1 and s.stats["reports"] == 39
+
+
+def test_an_airliner_reporting_every_10_s_is_tracked_without_velocity():
+    """Its second report is a spike at the UAV limit (2.3 km in 10 s); the third comes 20 s after the last kept
+    one, past the 10 s gap: the track restarts at the speed the refused report showed, not at none (which
+    refused every other report for ever)."""
+    s = _run(_airliner(n=60, interval=10.0, climb=0.0, jitter=0.0, velocity=False))
+    assert s.skipped.get("spike", 0) == 1
+    assert s.stats["reports"] == 59
+    assert s.tracks.events["gap"] == 1

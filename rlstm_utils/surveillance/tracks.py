@@ -20,7 +20,10 @@ spike            not within reach of the last kept point (``cleaning.within_reac
                  at the speed of those reports, so one bad first fix cannot block
                  a track and a fast manned aircraft is followed after 3 reports)
 gap              silence > ``max_gap_s``: the track restarts (its window never
-                 spans a gap), as ``split_gaps`` cuts a trajectory
+                 spans a gap), as ``split_gaps`` cuts a trajectory; if the reports
+                 in between were refused as spikes, at the speed they showed (an
+                 airliner reporting every 10 s, its second report a "spike" at the
+                 UAV limit, would otherwise restart and spike in turn for ever)
 ================ ===============================================================
 
 Memory is bounded: a track silent for ``expire_s`` of feed time is dropped,
@@ -194,15 +197,18 @@ class Tracks:
         if self.count[slot]:
             t0, lat0, lon0, alt0 = self.buf[slot, (self.head[slot] - 1) % self.config.capacity]
             dt = p.t - t0
+            ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
+            dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
+            dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
             if dt > cfg.max_gap_s:
                 self.count[slot] = 0
                 self.events["gap"] += 1
+                if self.spikes[slot]:   # heard all along but refused as spikes: restart at the speed they showed
+                    self.own_speed[slot] = dist / dt
+                    self.events["gap_after_spikes"] += 1
             elif lat0 == p.lat and lon0 == p.lon and alt0 == p.alt:
                 return self._refuse("stale_position")
             else:
-                ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
-                dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
-                dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
                 limit = speed_limit(cfg, max(self.own_speed[slot], self.reported_speed[slot]))
                 if not within_reach(dist, p.alt - alt0, dt, limit, cfg.max_vrate_ms, quantised=True):
                     self.spikes[slot] += 1
