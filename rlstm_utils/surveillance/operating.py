@@ -51,15 +51,17 @@ class Recorder(AlertBook):
 
 
 def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, probe: str = "probability",
-           level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR) -> tuple[list, list, dict]:
+           level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR,
+           extra: tuple = ()) -> tuple[list, list, dict]:
     """Run ``follow --replay sbs_path --predictor predictor`` in process (``learned`` plugged in as
     :func:`.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
     :class:`Recorder` as its alert book: (its events, its alert records, its summary). The probability
-    probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep."""
+    probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep.
+    ``extra``: more ``follow`` options, e.g. ``("--min-h", "9260", "--horizons", "30,60")``."""
     from . import cli, feed
 
     argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--probe", probe, "--level", str(level),
-            "--p-alert", str(p_alert), "--p-clear", str(p_clear), "--status-every", "0"]
+            "--p-alert", str(p_alert), "--p-clear", str(p_clear), "--status-every", "0", *map(str, extra)]
     if calibration is not None:
         argv += ["--calibration", str(calibration)]
     args = cli.parser().parse_args(argv)
@@ -88,10 +90,11 @@ def replay(events, p_alert: float, p_clear: float | None = None, config: AlertCo
     return list(book.written)
 
 
-def table(records, truth: pd.DataFrame, t_req: float = 15.0) -> pd.DataFrame:
+def table(records, truth: pd.DataFrame, t_req: float = 15.0, **minima) -> pd.DataFrame:
     """:func:`.alert_classes.classify`, each encounter with its flight patterns (``pattern_a``, ``pattern_b``;
-    empty for an alert on a pair of two encounters)."""
-    out = alert_classes.classify(records, truth, t_req=t_req)
+    empty for an alert on a pair of two encounters); ``minima``: ``min_h``, ``min_v`` for the allowed zone
+    (default the UAV minima, 50 m and 15 m)."""
+    out = alert_classes.classify(records, truth, t_req=t_req, **minima)
     key = {tuple(sorted(p)): (a, b) for p, a, b in zip(zip(truth.a_hex, truth.b_hex), truth.pattern_a,
                                                            truth.pattern_b)}
     out["pattern_a"] = [key.get(p, ("", ""))[0] for p in out.pair]
