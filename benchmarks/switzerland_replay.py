@@ -3,7 +3,8 @@
 The recording is ``traffic``'s sample collection ``switzerland`` (1,244 flights of 2018-08-01 over Switzerland,
 one report every 10 s, all above FL300; in no dataset of the project: nothing is trained or tuned on it).
 It is written as an SBS feed (:func:`rlstm_utils.surveillance.sbs.write_sbs`: the project's hex idents of the
-flight ids, positions only, no velocity messages) and replayed once per detector
+flight ids, a position and a velocity message per report, the recording's ground speed, track and vertical
+rate; ``--positions-only``: no velocity messages) and replayed once per detector
 (:func:`rlstm_utils.surveillance.operating.record`) with manned en-route minima, 5 NM and 1,000 ft
 (a loss of separation is h < 9,260 m *and* v < 304.8 m: two aircraft on adjacent flight levels, 1,000 ft
 apart, are separated). The truth is the recording itself (:func:`rlstm_utils.surveillance.recorded.truth`:
@@ -16,7 +17,7 @@ look-ahead plus its error radius plus half the horizontal minimum (``conflicts.c
 grid (``--grid-m``) only names the sub-airspace of an alert, so no grid size can make a pair go missing.
 Here 20 km (about twice the minimum).
 
-    python benchmarks/switzerland_replay.py [--out reports/results/switzerland]
+    python benchmarks/switzerland_replay.py [--out reports/results/switzerland] [--positions-only]
 """
 from __future__ import annotations
 
@@ -74,8 +75,12 @@ def rows(label, records, truth, hours, **extra) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=paths.PROJECT_ROOT / "reports" / "results" / "switzerland")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default reports/results/switzerland (with --positions-only: its positions_only/)")
+    ap.add_argument("--positions-only", action="store_true", help="no velocity messages in the feed")
     args = ap.parse_args()
+    out = args.out or paths.PROJECT_ROOT / "reports" / "results" / "switzerland" / (
+        "positions_only" if args.positions_only else "")
     version = code_version()
     t_start = time.perf_counter()
     from traffic.data.samples import switzerland
@@ -88,7 +93,8 @@ def main() -> None:
     points, runs = [], []
     with tempfile.TemporaryDirectory() as tmp:
         feed = Path(tmp) / "switzerland.sbs"
-        lines = sbs.write_sbs(df, feed)
+        velocity = ["speed_ms", "track_deg", "vrate_ms"] if args.positions_only else []
+        lines = sbs.write_sbs(df.drop(columns=velocity), feed)
         for label, kw in DETECTORS:
             t0 = time.perf_counter()
             events, records, summary = operating.record(feed, extra=FOLLOW, **kw)
@@ -103,18 +109,19 @@ def main() -> None:
             else:
                 points += rows(label, records, truth, hours, p_alert=None, p_clear=None)
             print(f"  {label}: {wall:.0f} s, skipped {summary['skipped']}", flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     table = pd.DataFrame(points)
-    table.to_csv(args.out / "points.csv", index=False)
-    truth.drop(columns=["a_hex", "b_hex", "planned", "pattern_a", "pattern_b"]).to_csv(args.out / "pairs.csv",
+    table.to_csv(out / "points.csv", index=False)
+    truth.drop(columns=["a_hex", "b_hex", "planned", "pattern_a", "pattern_b"]).to_csv(out / "pairs.csv",
                                                                                        index=False)
     manifest = {**version, "sample": "traffic.data.samples.switzerland", "flights": int(df.traj_id.nunique()),
-                "reports": int(len(df)), "sbs_lines": lines, "flight_hours": round(hours, 1),
+                "reports": int(len(df)), "sbs_lines": lines,
+                "velocity_messages": not args.positions_only, "flight_hours": round(hours, 1),
                 "pairs_within_3x": int(len(truth)), "losses": int(truth.los.sum()),
                 "min_h_m": MIN_H, "min_v_m": MIN_V, "follow": list(FOLLOW), "thresholds": list(THRESHOLDS),
                 "truth": {"grid_s": 5.0, "max_gap_s": 30.0, "k": 3.0}, "runs": runs,
                 "wall_s": round(time.perf_counter() - t_start, 1)}
-    (args.out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     cols = ["detector", "p_alert", "t_req_s", "losses", *alert_classes.LOSS_CLASSES, "incorrect",
             "incorrect_per_flight_hour", "valid", "warning_s_p50", "alerts"]
     print(table[cols].to_string(index=False))

@@ -136,3 +136,14 @@ def test_record_passes_extra_follow_options(tmp_path):
     assert [r["state"] for r in manned][0] == "new" and manned[-1]["state"] == "closed"
     assert all(abs(r["predicted_horizontal_m"] - 3000) < 300 for r in manned if r["state"] != "closed")
     assert summary["skipped"].get("spike", 0) <= 2
+
+
+def test_a_table_with_ground_speed_is_written_with_velocity_messages():
+    df = _flight("v", 0, 3, 0, 0, 230, 0, 11_000)
+    plain = list(sbs.parse(sbs.to_sbs(df)))
+    fast = list(sbs.parse(sbs.to_sbs(df.assign(speed_ms=230.0, track_deg=90.0, vrate_ms=[0.0, 5.0, np.nan]))))
+    assert not any(isinstance(r, sbs.Velocity) for r in plain)
+    vel = [r for r in fast if isinstance(r, sbs.Velocity)]
+    assert [round(v.speed, 1) for v in vel] == [230.0] * 3 and vel[0].track == 90.0
+    assert vel[1].vrate == pytest.approx(5.0, abs=0.01) and np.isnan(vel[2].vrate)
+    assert [r for r in fast if not isinstance(r, sbs.Velocity)] == plain

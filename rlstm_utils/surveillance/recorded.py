@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.errors import DataError
-from .sbs import FEET, KNOT, hex_idents
+from .sbs import FEET, FPM, KNOT, hex_idents
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +33,8 @@ def read(data, flights: int | None = None, split_s: float = SPLIT_S) -> pd.DataF
     """A ``traffic`` collection (a ``Traffic`` or its ``.data`` frame) in the tidy schema: ``traj_id`` =
     ``flight_id`` (callsign, icao24 and a count, one per (icao24, callsign) split at silences longer than
     ``split_s``), ``t`` seconds from the midnight (UTC) before the first report, ``lat``, ``lon``, ``alt``
-    metres, and ``icao24``, ``callsign``, ``speed_ms`` (ground speed) where the collection has them.
+    metres, and ``icao24``, ``callsign``, ``speed_ms`` (ground speed), ``track_deg``, ``vrate_ms`` where the
+    collection has them (:func:`.sbs.to_sbs` writes them as velocity messages).
     ``flights``: only the first so many flights (by first report). Rows without a finite position or
     altitude are dropped and counted in the log."""
     df = getattr(data, "data", data)
@@ -54,8 +55,10 @@ def read(data, flights: int | None = None, split_s: float = SPLIT_S) -> pd.DataF
                         "lon": df.longitude.to_numpy(float), "alt": df.altitude.to_numpy(float) * FEET,
                         "icao24": df.icao24.astype(str).to_numpy(), "callsign": df.callsign.astype(str).to_numpy(),
                         "part": part})
-    if "groundspeed" in df.columns:
-        out["speed_ms"] = df.groundspeed.to_numpy(float) * KNOT
+    for name, col, unit in (("speed_ms", "groundspeed", KNOT), ("track_deg", "track", 1.0),
+                            ("vrate_ms", "vertical_rate", FPM)):
+        if col in df.columns:
+            out[name] = df[col].to_numpy(float) * unit
     ok = np.isfinite(out[["t", "lat", "lon", "alt"]].to_numpy()).all(1)
     if not ok.all():
         log.warning("dropped %d reports without a finite time, position or altitude", int((~ok).sum()))

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import NamedTuple
 from zoneinfo import ZoneInfo
 
+import numpy as np
 import pandas as pd
 
 from ..core import paths
@@ -267,14 +268,20 @@ def to_sbs(df: pd.DataFrame, base: datetime = DEFAULT_BASE, callsign_every: int 
     feet, positions to 6 decimals as readsb writes them) and a ``MSG,1`` with the
     callsign (from ``flight_id``) before a trajectory's first report and then
     every ``callsign_every`` reports. Hex idents: :func:`hex_idents` of ``traj_id``.
+    A table with ``speed_ms`` (ground speed) also gets a ``MSG,4`` after each report with a finite one
+    (knots; ``track_deg`` and ``vrate_ms`` too where it has them), as a receiver writes velocity messages.
     """
     idents = hex_idents(df["traj_id"].unique())
     t0 = base.timestamp()
     order = df.sort_values("t", kind="stable")
     seen: Counter = Counter()
-    for tid, fid, t, lat, lon, alt in zip(order.traj_id.astype(str), order.flight_id.astype(str),
-                                          order.t.to_numpy(float), order.lat.to_numpy(float),
-                                          order.lon.to_numpy(float), order.alt.to_numpy(float)):
+    nan = np.full(len(order), np.nan)
+    speed, track, vrate = (order[c].to_numpy(float) if c in order else nan for c in ("speed_ms", "track_deg",
+                                                                                     "vrate_ms"))
+    for tid, fid, t, lat, lon, alt, gs, trk, vr in zip(order.traj_id.astype(str), order.flight_id.astype(str),
+                                                       order.t.to_numpy(float), order.lat.to_numpy(float),
+                                                       order.lon.to_numpy(float), order.alt.to_numpy(float),
+                                                       speed, track, vrate):
         d, c = _stamp(t0 + t)
         ident = idents[tid]
         head = f"1,1,{ident},1,{d},{c},{d},{c}"
@@ -283,6 +290,10 @@ def to_sbs(df: pd.DataFrame, base: datetime = DEFAULT_BASE, callsign_every: int 
         seen[tid] += 1
         if math.isfinite(alt) and math.isfinite(lat) and math.isfinite(lon):
             yield f"MSG,3,{head},,{round(alt / FEET)},,,{lat:.6f},{lon:.6f},,,0,0,0,0"
+        if math.isfinite(gs):
+            heading = f"{trk:.1f}" if math.isfinite(trk) else ""
+            climb = str(round(vr / FPM)) if math.isfinite(vr) else ""
+            yield f"MSG,4,{head},,,{gs / KNOT:.1f},{heading},,,{climb},,0,0,0,0"
 
 
 def write_sbs(df: pd.DataFrame, path, base: datetime = DEFAULT_BASE) -> int:
