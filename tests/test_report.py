@@ -93,9 +93,9 @@ def test_same_seed_same_numbers(quick_report, tmp_path):
 def test_a_failing_notebook_stops_the_report(tmp_path):
     src = tmp_path / "notebooks"
     shutil.copytree(paths.NOTEBOOKS, src)
-    nb = nbformat.read(src / "02_normalisation.ipynb", as_version=4)
+    nb = nbformat.read(src / "01_data_cleaning.ipynb", as_version=4)
     nb.cells.insert(4, nbformat.v4.new_code_cell("raise RuntimeError('boom: injected failure')"))
-    nbformat.write(nb, src / "02_normalisation.ipynb")
+    nbformat.write(nb, src / "01_data_cleaning.ipynb")
     out = tmp_path / "reports"
     out.mkdir()
     (out / "index.html").write_text("an old, complete-looking report")
@@ -103,10 +103,10 @@ def test_a_failing_notebook_stops_the_report(tmp_path):
                         "--out", str(out), "--data-root", str(tmp_path / "data"), "--notebooks", str(src)],
                        capture_output=True, text=True, cwd=paths.PROJECT_ROOT)
     assert r.returncode == 1
-    assert "02_normalisation failed in cell" in r.stderr and "boom: injected failure" in r.stderr
+    assert "01_data_cleaning failed in cell" in r.stderr and "boom: injected failure" in r.stderr
     assert not (out / "index.html").exists() and not (out / "manifest.json").exists()
-    assert (out / "uav-sim" / "02_normalisation.ipynb").exists()        # kept for inspection
-    assert not (out / "uav-sim" / "03_baselines.ipynb").exists()        # stopped at the first failure
+    assert (out / "uav-sim" / "01_data_cleaning.ipynb").exists()        # kept for inspection
+    assert not (out / "uav-sim" / "02_normalisation.ipynb").exists()    # stopped at the first failure
 
 
 def test_a_normalisation_variant_runs_the_chapters_it_changes_and_the_manifest_records_relative_paths():

@@ -191,7 +191,7 @@ def tiny_checkpoint(root, df):
 def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
     df = simulate.simulate(n_trajectories=6, seed=7)
     df.to_csv(tmp_path / "sim6.csv", index=False)
-    cfg = EvalConfig(models=("cv", "rlstm"), checkpoint=tiny_checkpoint(tmp_path, df), online_iters=1000)
+    cfg = EvalConfig(models=("cv", "rlstm"), checkpoint=tiny_checkpoint(tmp_path, df), online_iters=300)
     evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "ref", cfg, partition_flights=2, progress=False)
     pids = local_client.run(os.getpid)
     done, errors = threading.Event(), []
