@@ -18,18 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import platform
 import shutil
-import subprocess
 import time
-from datetime import date
 from pathlib import Path
 
 import pandas as pd
 
-from rlstm_utils.core import paths
-from rlstm_utils.learning import checkpoints
+from rlstm_utils.core.provenance import code_version
 from rlstm_utils.surveillance import alert_classes, encounter_model
 from rlstm_utils.surveillance import encounter_study as study
 
@@ -41,23 +36,6 @@ def _learned() -> list:
     from rlstm_utils.surveillance.mixture import MixtureAdapter
 
     return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead.load_default()]
-
-
-def machine() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            name = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        name = platform.machine()
-    return f"{os.cpu_count()}-core {name}"
-
-
-def code_version() -> dict:
-    """The commit of the code this process runs, and whether it had uncommitted changes: read at start."""
-    dirty = bool(subprocess.run(["git", "status", "--porcelain", "rlstm_utils", "benchmarks"], cwd=paths.PROJECT_ROOT,
-                                capture_output=True, text=True).stdout.strip())
-    return {"commit": checkpoints.git_commit()[:7], "dirty": dirty, "date": date.today().isoformat(),
-            "machine": machine()}
 
 
 VERSION = code_version()

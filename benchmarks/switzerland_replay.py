@@ -23,18 +23,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import tempfile
 import time
-from datetime import date
 from pathlib import Path
 
 import pandas as pd
 
 from rlstm_utils.core import paths
-from rlstm_utils.learning import checkpoints
+from rlstm_utils.core.provenance import code_version
 from rlstm_utils.surveillance import alert_classes, operating, recorded, sbs
 
 MIN_H, MIN_V = 9260.0, 304.8             # 5 NM, 1,000 ft
@@ -45,22 +41,6 @@ DETECTORS = (("kf, probability", dict(predictor="kf")), ("imm, probability", dic
              ("kf, 90 % radius", dict(predictor="kf", probe="radius", level=0.9)))
 THRESHOLDS = (0.02, 0.002)               # follow's default; the encounter benchmark's Kalman operating point
 T_REQ = (15.0, 25.0, 60.0)
-
-
-def machine() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            name = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        name = platform.machine()
-    return f"{os.cpu_count()}-core {name}"
-
-
-def code_version() -> dict:
-    dirty = bool(subprocess.run(["git", "status", "--porcelain", "rlstm_utils", "benchmarks"], cwd=paths.PROJECT_ROOT,
-                                capture_output=True, text=True).stdout.strip())
-    return {"commit": checkpoints.git_commit()[:7], "dirty": dirty, "date": date.today().isoformat(),
-            "machine": machine()}
 
 
 def rows(label, records, truth, hours, **extra) -> list[dict]:

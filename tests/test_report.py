@@ -80,11 +80,11 @@ def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
 
 
 def test_same_seed_same_numbers(quick_report, tmp_path):
-    """Run the uav-sim chain again into another folder, as far as chapter 4 (the results compared are
-    chapters 3's and 4's): identical results."""
+    """Run the uav-sim chain again into another folder, as far as chapter 3 (its results, every predictor on the
+    same pairs, compared): identical results. (Online RLSTM's own repeatability: tests/test_online.py.)"""
     build.run(profile="quick", datasets=["uav-sim"], out=tmp_path / "r", data_root=tmp_path / "d", jobs=1,
-              chapters=chapters.NOTEBOOKS[:4])
-    for name in ("frozen", "rlstm"):
+              chapters=chapters.NOTEBOOKS[:3])
+    for name in ("frozen",):
         a = pd.read_parquet(quick_report["out"] / "results" / "uav-sim" / f"{name}.parquet")
         b = pd.read_parquet(tmp_path / "r" / "results" / "uav-sim" / f"{name}.parquet")
         pd.testing.assert_frame_equal(a, b)

@@ -42,14 +42,28 @@ def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chap
     assert len(tagged) == 1 and "profile: str" in tagged[0].source and "data_root: str" in tagged[0].source
 
 
-@pytest.mark.slow      # runs every solutions notebook after the quick report (~4 min, most of it the fixture)
-@pytest.mark.parametrize("chapter", chapters.NOTEBOOKS)
+ALONE = ("07_surveillance", "08_alerts")   # their answers read neither the data nor the report folders
+
+
+@pytest.mark.slow      # runs the solutions notebooks that read the quick report after it (most of it the fixture)
+@pytest.mark.parametrize("chapter", [c for c in chapters.NOTEBOOKS if c not in ALONE])
 def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path):
+    run_solutions(chapter, tmp_path, quick_report["data"], quick_report["out"])
+
+
+@pytest.mark.slow      # without the quick report: on the other worker, beside it
+@pytest.mark.parametrize("chapter", ALONE)
+def test_solutions_that_read_no_report_run_alone(chapter, tmp_path):
+    run_solutions(chapter, tmp_path, tmp_path / "data", tmp_path / "reports")
+
+
+def run_solutions(chapter, tmp_path, data_root, reports_root):
+    """Execute ``chapter``'s worked solutions headless (quick profile): no cell fails and its sanity value holds."""
     import papermill as pm
 
     src = SOLUTIONS / f"{chapter}_solutions.ipynb"
-    given = dict(profile="quick", dataset=DATASET.get(chapter, "uav-sim"), data_root=str(quick_report["data"]),
-                 reports_root=str(quick_report["out"]))
+    given = dict(profile="quick", dataset=DATASET.get(chapter, "uav-sim"), data_root=str(data_root),
+                 reports_root=str(reports_root))
     declared = pm.inspect_notebook(str(src))
     target = tmp_path / src.name
     pm.execute_notebook(src, target, parameters={k: v for k, v in given.items() if k in declared},

@@ -59,13 +59,22 @@ def main(argv=None) -> int:
     try:
         import torch
 
-        from ..core import validate
-
         # the networks are tiny: more torch threads only spin (10x slower on a busy machine);
         # the native kernels have their own threads (RLSTM_THREADS)
         torch.set_num_threads(1)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return run_command(args)
 
-        validate.check_options(args.cmd, vars(args))   # every option's range, in one place
+
+def run_command(args) -> int:
+    """``args.fn(args)`` once its options are checked (every option's range, in one place): an error of ours is
+    one line on stderr and its exit code, Ctrl-C is 130."""
+    from ..core import validate
+
+    try:
+        validate.check_options(args.cmd, vars(args))
         return args.fn(args)
     except RLSTMError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -280,22 +280,13 @@ def _tail(args, layout) -> list[str]:
 
 def main(argv=None) -> int:
     """``python -m rlstm_utils.cli.nodes ROLE ...``: the same as ``python -m rlstm_utils nodes ROLE ...``."""
-    from ..core import validate
-    from ..core.errors import RLSTMError
+    from . import run_command
 
     p = argparse.ArgumentParser(prog="python -m rlstm_utils.cli.nodes")
     add_parser(p.add_subparsers(dest="cmd", required=True))
     args = p.parse_args(["nodes", *(sys.argv[1:] if argv is None else argv)])
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
-    try:
-        validate.check_options("nodes", vars(args))
-        return args.fn(args)
-    except RLSTMError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return run_command(args)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -176,10 +175,8 @@ def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
 def main(argv=None) -> None:
     """Train by the default protocol and write the weights shipped with the package, with where they came from."""
     import argparse
-    import platform
-    from datetime import date
 
-    from ..learning.checkpoints import git_commit
+    from ..core import provenance
 
     ap = argparse.ArgumentParser(description="train the look-ahead network and write the shipped weights")
     ap.add_argument("--out", type=Path, default=SHIPPED)
@@ -187,10 +184,9 @@ def main(argv=None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     protocol = Protocol()
     predictor, info = train(protocol, log_fn=log.info)
-    with open("/proc/cpuinfo") as f:
-        cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), platform.machine())
-    predictor.net.info.update(cache_key=cache_key(protocol), commit=git_commit()[:7], date=date.today().isoformat(),
-                              machine=f"{os.cpu_count()}-core {cpu}")
+    version = provenance.code_version()
+    predictor.net.info.update(cache_key=cache_key(protocol), commit=version["commit"], date=version["date"],
+                              machine=version["machine"])
     predictor.net.save(args.out)
     log.info("wrote %s: error on the early-stopping flights %s m (prior %s m) at %s s", args.out,
              info["stop_error_m"]["net"], info["stop_error_m"]["prior"], info["stop_error_m"]["leads_s"])
