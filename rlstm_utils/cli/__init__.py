@@ -57,15 +57,24 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s", stream=sys.stderr)
     log.setLevel(logging.DEBUG if args.verbose else logging.INFO)     # ours at INFO, other libraries' warnings
     try:
-        import torch
+        if uses_torch(args):
+            import torch
 
-        # the networks are tiny: more torch threads only spin (10x slower on a busy machine);
-        # the native kernels have their own threads (RLSTM_THREADS)
-        torch.set_num_threads(1)
+            # the networks are tiny: more torch threads only spin (10x slower on a busy machine);
+            # the native kernels have their own threads (RLSTM_THREADS)
+            torch.set_num_threads(1)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     return run_command(args)
+
+
+def uses_torch(args) -> bool:
+    """Whether the command may load a network: ``follow`` only with ``--learned``; ``index``, ``simulate``, ``sbs``
+    and ``nodes`` never (they start ~2.5 s sooner without importing torch)."""
+    if args.cmd == "follow":
+        return getattr(args, "learned", None) is not None
+    return args.cmd not in ("index", "simulate", "sbs", "nodes")
 
 
 def run_command(args) -> int:
