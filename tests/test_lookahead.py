@@ -144,3 +144,12 @@ def test_follow_runs_it_live(tmp_path):
     summary = service.run(feed.replay(args.replay, None, service.skipped))
     assert summary["reports"] > 0 and service.stats["predicted_by_lookahead"] > 0
     assert service.stats["predicted_by_kf"] > 0                        # young tracks: the motion model
+
+
+def test_saved_spreads_know_the_networks_weights():
+    from rlstm_utils.surveillance import predict
+
+    a, b = la.LookAhead(random_net(0)), la.LookAhead(random_net(1))
+    assert predict.describe(a) == predict.describe(la.LookAhead(random_net(0)))
+    assert predict.describe(a)["weights"] != predict.describe(b)["weights"]        # a retrained network recalibrates
+    assert predict.describe(a)["prior"]["params"] == IMM().params

@@ -116,6 +116,10 @@ def describe(predictor) -> dict:
         out["params"] = model.params
     elif model is not None and hasattr(model, "flat"):
         out["weights"] = kinematics._digest(model.flat.detach().cpu().numpy()).hex()[:16]
+    net = getattr(predictor, "net", None)
+    if net is not None and hasattr(net, "digest"):      # the look-ahead network: its weights, and its prior
+        out["weights"] = net.digest()
+        out["prior"] = describe(predictor.prior)
     frame = getattr(predictor, "frame", None)
     if frame is not None and hasattr(frame, "to_dict"):
         out["frame"] = frame.to_dict()
