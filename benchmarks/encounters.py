@@ -7,8 +7,9 @@ points on the validation encounters and reports the test encounters at them; the
 with a manifest (commit, date, machine, wall time).
 
 The second part (``--part errors``) measures, on the flights of test seed 3001, each predictor's error
-against look-ahead 10-120 s and the coverage of its calibrated spread (the probe's 90 % region) per flight
-pattern (:func:`rlstm_utils.surveillance.coverage.by_pattern`).
+against look-ahead 10-120 s and the coverage of its spread's 90 % region per flight pattern
+(:func:`rlstm_utils.surveillance.coverage.by_pattern`), calibrated at those look-aheads on follow's
+calibration flights and, apart, on validation seed 2001's encounter flights.
 
     python benchmarks/encounters.py [--per-seed 500] [--out reports/results/encounters] [--no-learned]
                                     [--part alerts|errors|all]
@@ -51,22 +52,31 @@ def provenance(out: Path, part: str, **extra) -> None:
 
 def errors(out: Path, per_seed: int, learned) -> None:
     """Error against look-ahead and coverage per pattern, on test seed 3001's flights: every predictor on the same
-    (flight, time) pairs, the reports from each flight's 15th on (where the look-ahead network takes over)."""
+    (flight, time) pairs, the reports from each flight's 15th on (where the look-ahead network takes over).
+    Coverage twice: of the spread calibrated at these look-aheads on follow's calibration flights (uav-sim, as
+    follow calibrates its probe), in ``errors_by_pattern.csv``; and of one calibrated on validation seed 2001's
+    encounter flights, in ``coverage_validation_calibrated.csv`` (the best a marginal calibration can do here)."""
     from rlstm_utils.predictors.lookahead import PRIOR_POINTS
     from rlstm_utils.surveillance import cli, coverage, predict
+    from rlstm_utils.surveillance.uncertainty import calibrate_spread
 
     t_start = time.perf_counter()
     df, _ = encounter_model.draw(per_seed, encounter_model.SEEDS["test"][0])
-    rows = []
+    val, _ = encounter_model.draw(per_seed, encounter_model.SEEDS["validation"][0])
+    rows, again = [], []
     models = [predict.motion(m) for m in study.MOTION] + list(learned or [])
     for model in models:
         t0 = time.perf_counter()
-        spread = cli.spread_for(model, out / "calibration" / f"spread_{model.name}.json")
+        spread = cli.spread_for(model, out / "calibration" / f"spread_{model.name}_to120s.json", lags=coverage.LAGS)
         rows.append(coverage.by_pattern(model, df, coverage.LAGS, spread, from_report=PRIOR_POINTS))
+        on_val = calibrate_spread(model, val, coverage.LAGS, spread.level)
+        again.append(coverage.by_pattern(model, df, coverage.LAGS, on_val, from_report=PRIOR_POINTS))
         print(f"  errors {model.name}: {time.perf_counter() - t0:.0f} s", flush=True)
     pd.concat(rows, ignore_index=True).to_csv(out / "errors_by_pattern.csv", index=False)
+    cols = ["mission", "lag_s", "n", "predictor", "coverage_h", "coverage_v", "level"]
+    pd.concat(again, ignore_index=True)[cols].to_csv(out / "coverage_validation_calibrated.csv", index=False)
     provenance(out, "errors", per_seed=per_seed, seed=encounter_model.SEEDS["test"][0], from_report=PRIOR_POINTS,
-               wall_s=round(time.perf_counter() - t_start, 1))
+               validation_seed=encounter_model.SEEDS["validation"][0], wall_s=round(time.perf_counter() - t_start, 1))
 
 
 def alerts(out: Path, per_seed: int, learned) -> None:

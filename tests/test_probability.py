@@ -154,3 +154,6 @@ def test_a_spread_is_calibrated_once_and_then_read_from_the_users_cache(monkeypa
     assert calls == ["kf", "kf"]
     cached.write_text("{not json")                                  # a broken cache file: recalibrated, said
     assert cli.spread_for(kf) == first and len(calls) == 3 and "broken calibration cache" in caplog.text
+    longer = cli.spread_for(kf, lags=(10.0, 60.0, 120.0))          # other look-aheads: calibrated at those, apart
+    assert longer.lags == (10.0, 60.0, 120.0) and len(calls) == 4 and cli.spread_for(kf) == first
+    assert cli.spread_for(kf, lags=(10.0, 60.0, 120.0)) == longer and len(calls) == 4

@@ -256,14 +256,17 @@ def _write_calibration(path: Path, record: dict) -> None:
 
 
 def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED,
-               n_trajectories: int = SPREAD_TRAJECTORIES) -> Spread:
+               n_trajectories: int = SPREAD_TRAJECTORIES, lags=CAL_LAGS) -> Spread:
     """The probability probe's calibration of ``predictor`` (:func:`.uncertainty.calibrate_spread` on
-    ``simulate(n_trajectories, seed)``): read from ``path`` when it holds one made for this predictor and
-    these flights, else calibrated (and written there). Without ``path``, the user's cache
-    (:func:`.paths.cache_dir`) holds it, named by a digest of what it was calibrated for: the first
-    ``follow`` calibrates (5-25 s), later ones start at once."""
+    ``simulate(n_trajectories, seed)``) at ``lags`` seconds (the probe's: up to 40 s; held beyond the last):
+    read from ``path`` when it holds one made for this predictor, these flights and lags, else calibrated (and
+    written there). Without ``path``, the user's cache (:func:`.paths.cache_dir`) holds it, named by a digest
+    of what it was calibrated for: the first ``follow`` calibrates (5-25 s), later ones start at once."""
     key = {"predictor": predict.describe(predictor), "level": SPREAD_LEVEL, "seed": int(seed),
            "trajectories": int(n_trajectories)}
+    lags = tuple(float(v) for v in lags)
+    if lags != CAL_LAGS:                        # the probe's lags go unnamed (files made before lags were a choice)
+        key["lags"] = list(lags)
     cached = path is None
     if cached:
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -279,7 +282,7 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
         if saved.get("calibrated_for") == key:
             return Spread.from_dict(saved)
     t0 = time.perf_counter()
-    spread = calibrate_spread(predictor, calibration_data(n_trajectories, seed), CAL_LAGS, SPREAD_LEVEL)
+    spread = calibrate_spread(predictor, calibration_data(n_trajectories, seed), lags, SPREAD_LEVEL)
     log.info("calibrated %s's spread on uav-sim seed %d in %.1f s: factors %s at %s s", predictor.name, seed,
              time.perf_counter() - t0, [round(c, 1) for c in spread.horizontal], spread.lags)
     try:
