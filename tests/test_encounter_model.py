@@ -5,7 +5,7 @@ import pytest
 
 from rlstm_utils.data import patterns
 from rlstm_utils.surveillance import encounter_model as em
-from rlstm_utils.surveillance import operating, sbs
+from rlstm_utils.surveillance import encounter_study, operating, sbs
 
 
 @pytest.fixture(scope="module")
@@ -112,3 +112,10 @@ def test_choose_takes_the_fewest_failures_within_the_nuisance_budget():
     assert operating.choose(curve, incorrect_rate=0.04) == 0.05       # 2 failed either way: the higher one
     assert operating.choose(curve, incorrect_rate=0.0) == 0.1
     assert operating.choose(curve) == 0.01
+
+
+def test_failures_are_compared_with_the_kalman_filters_at_the_same_required_warning():
+    points = pd.DataFrame({"detector": ["kf", "kf", "lookahead", "lookahead"], "t_req_s": [15.0, 25.0, 15.0, 25.0],
+                           "failed": [25, 47, 15, 30]})
+    ratio = encounter_study.relative_to_kf(points).set_index(["detector", "t_req_s"]).failed_vs_kf
+    assert ratio["kf", 25.0] == 1.0 and ratio["lookahead", 15.0] == 0.6 and ratio["lookahead", 25.0] == 30 / 47

@@ -137,11 +137,16 @@ def evaluate(runs: dict, labels) -> dict:
             if t == T_REQ[0]:
                 pats.append(per_pattern(tab, [tr for _, tr in test]).assign(detector=lb))
                 warns.append(pd.DataFrame({"detector": lb, "warning_s": tab[tab.los].warning_s.to_numpy()}))
-    points = pd.DataFrame(rows)
-    kf_failed = points.query("detector == 'kf' and t_req_s == 15").failed.iloc[0]
-    points["failed_vs_kf"] = points.failed / max(kf_failed, 1)
+    points = relative_to_kf(pd.DataFrame(rows))
     return dict(curves=curves, chosen=chosen, budget=budget, points=points, patterns=pd.concat(pats, ignore_index=True),
                 warnings=pd.concat(warns, ignore_index=True))
+
+
+def relative_to_kf(points: pd.DataFrame) -> pd.DataFrame:
+    """``points`` with ``failed_vs_kf``: each detector's failures over the Kalman filter's at the same required
+    warning (``t_req_s``)."""
+    kf = points[points.detector == "kf"].set_index("t_req_s").failed
+    return points.assign(failed_vs_kf=points.failed / points.t_req_s.map(kf).clip(lower=1))
 
 
 def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0, neighbours: int = 0) -> str:
@@ -181,4 +186,4 @@ def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0, neighbours
 
 
 __all__ = ["CLASSES", "MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "examples",
-           "feeds", "per_pattern", "run", "settings", "tables", "verdict"]
+           "feeds", "per_pattern", "relative_to_kf", "run", "settings", "tables", "verdict"]
