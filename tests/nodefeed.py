@@ -48,10 +48,12 @@ def records() -> list:
     return list(_records())
 
 
-def service(probe: str = "probability") -> Service:
+def service(probe: str = "probability", **config) -> Service:
     """A service as ``follow --tick-grid --grid-m 1000 --origin ORIGIN`` with ``--probe probability`` (a fixed
-    spread instead of a calibrated one) or ``--probe radius --level 0``."""
-    config = ServiceConfig(tracks=TrackConfig(grid_m=GRID_M), tick_grid=True, status_every_s=0, probe=probe)
+    spread instead of a calibrated one) or ``--probe radius --level 0``; ``config``: other ServiceConfig fields
+    (``live=True``: as on a receiver's feed)."""
+    config = ServiceConfig(tracks=TrackConfig(grid_m=GRID_M), tick_grid=True, status_every_s=0, probe=probe,
+                           **config)
     return Service(config, motion=predict.motion("kf"), spread=SPREAD, radius={"kf": Radius.zero()}, origin=ORIGIN)
 
 

@@ -102,6 +102,53 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
         asyncio.run(router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url))
 
 
+def test_a_live_router_stores_the_batch_open_when_its_feed_went_silent(url):
+    """A receiver sends the feed up to the report that would close batch 20, then says nothing: the
+    heartbeats of the live feed let the router flush that batch through the broker before the idle
+    connection is given up."""
+    import socket
+    import threading
+
+    from rlstm_utils.core.errors import FeedLost
+    from rlstm_utils.nodes import wire
+    from rlstm_utils.surveillance import feed, sbs
+
+    lines, parser = nodefeed.lines(), sbs.Parser()
+    probe = router.Router(Layout(), nodefeed.ORIGIN, nodefeed.GRID_M)
+    cut = next(k for k, line in enumerate(lines) if (rec := parser.line(line)) and probe.take(rec) and probe.n == 20)
+    end = probe.ticks.end                                # of batch 21, which the report at line ``cut`` opened
+    server, quiet = socket.create_server(("127.0.0.1", 0)), threading.Event()
+
+    def serve():
+        conn, _ = server.accept()
+        conn.sendall("".join(line + "\r\n" for line in lines[:cut + 1]).encode())
+        quiet.wait(10)                                   # silent, never closed
+        conn.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    live = router.Router(Layout(), nodefeed.ORIGIN, nodefeed.GRID_M, live=True, flush_after_s=0.2)
+    records = router.live_records(feed.tcp_lines("127.0.0.1", server.getsockname()[1], timeout=0.1,
+                                                 idle_timeout=2.5), live.skipped)
+    try:
+        with pytest.raises(FeedLost):
+            asyncio.run(router.route(records, live, url, status_every_s=0))
+    finally:
+        quiet.set()
+        server.close()
+
+    async def last():
+        nc = await broker.connect(url, "test")
+        try:
+            msg = await nc.jetstream().get_last_msg(broker.REPORTS, broker.report_subject("0-0"))
+            return wire.decode_batch(msg.data)
+        finally:
+            await nc.close()
+
+    batch = asyncio.run(last())
+    assert batch["n"] == 21 and batch["end"] == end and not batch["last"] and batch["records"]
+    assert live.summary()["batches_flushed"] == 1
+
+
 def _node_process(url, block, status, log):
     origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
     env = {**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT)}

@@ -52,6 +52,8 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
+    from ..surveillance import cli
+
     p = sub.add_parser("nodes", help="the surveillance service on several nodes over a NATS JetStream broker",
                        description=__doc__.splitlines()[0] + " See docs/scale.md.")
     s = p.add_subparsers(dest="role", required=True)
@@ -67,6 +69,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r.add_argument("--backoff", type=float, default=1.0, help="wait before reconnecting, seconds (as follow)")
     r.add_argument("--idle-timeout", type=float, default=15.0,
                    help="wall seconds without data after which a connection counts as dead (as follow)")
+    r.add_argument("--flush-after", type=cli.flush_after, default=1.0, metavar="S", help=cli.FLUSH_HELP)
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
@@ -139,7 +142,7 @@ def _router(args, layout) -> int:
 
     from ..core.errors import DataError
     from ..nodes import router
-    from ..surveillance import feed, sbs
+    from ..surveillance import feed
 
     skipped: Counter = Counter()
     zone = None if args.sbs_tz == "UTC" else args.sbs_tz
@@ -151,8 +154,9 @@ def _router(args, layout) -> int:
         host, port = feed.parse_hostport(args.sbs)
         lines = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
                                idle_timeout=args.idle_timeout, counts=skipped)
-        records = sbs.parse(lines, skipped, zone)
-    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None, skipped=skipped)
+        records = router.live_records(lines, skipped, zone)     # None for a heartbeat: the router may flush
+    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None, skipped=skipped,
+                      flush_after_s=args.flush_after)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
     summary = asyncio.run(router.route(records, r, args.broker, _creds(args), args.status_every))

@@ -17,10 +17,10 @@ import logging
 import math
 import time
 from collections import Counter, deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 
 from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
-from ..surveillance.sbs import Callsign, Position, Velocity
+from ..surveillance.sbs import Callsign, Parser, Position, Velocity
 from ..surveillance.tracks import metres_per_degree
 from . import broker, wire
 from .layout import Layout
@@ -32,12 +32,14 @@ class Router:
     """Batches of records per block (:meth:`take`, :meth:`end`): lists of ``(block, n, payload)``."""
 
     def __init__(self, layout: Layout, origin: tuple[float, float], grid_m: float, tick_s: float = 1.0,
-                 clock: ClockConfig | None = None, live: bool = False, skipped: Counter | None = None):
+                 clock: ClockConfig | None = None, live: bool = False, skipped: Counter | None = None,
+                 flush_after_s: float | None = 1.0, wall=time.perf_counter):
         self.layout, self.grid_m = layout, float(grid_m)
         self.lat0, self.lon0 = origin
         self.ky = float(metres_per_degree(self.lat0)[0])
         self.clock = FeedClock(clock, live=live)
-        self.ticks = TickGrid(tick_s)
+        self.ticks = TickGrid(tick_s, flush_after_s if live else None)
+        self.wall = wall                             # the wall clock of the live flush (:meth:`flush`)
         self.pending: dict[str, list] = {b: [] for b in layout.blocks()}
         self.seen_by: dict[str, tuple] = {}          # hex ident -> the blocks that saw its last position
         self.counts: Counter = Counter()             # records routed, copies sent, drops by reason
@@ -63,21 +65,24 @@ class Router:
         return out
 
     def take(self, rec) -> list[tuple]:
-        """Route one record; the batch messages it closes (none, or one per block)."""
+        """Route one record; the batch messages it closes (none, or one per block). Live, an open batch
+        past its wall-time allowance is closed first (:meth:`flush`)."""
+        wall = self.wall() if self.ticks.flush_after_s is not None else None
+        out = [] if wall is None else self.flush(wall)
         self.counts["records"] += 1
         if isinstance(rec, (Callsign, Velocity)):
             blocks = self.seen_by.get(rec.hex)
             if blocks is None:
                 self.counts["before_position"] += 1
-                return []
+                return out
         elif isinstance(rec, Position):
             jumps = self.clock.jumps
             refused = self.clock.admit(rec.t)
             if refused is not None:
                 self.counts[refused] += 1
-                return []
-            end = self.ticks.cross(rec.t, self.clock.jumps != jumps)
-            out = [] if end is None else self._close(end)
+                return out
+            end = self.ticks.cross(rec.t, self.clock.jumps != jumps, wall)
+            out += [] if end is None else self._close(end)
             self.clock.advance(rec.t)
             cell = self.cell(rec.lat, rec.lon)
             if cell is None:                     # its track refuses it (missing): it only moved the clock
@@ -89,7 +94,14 @@ class Router:
         else:
             raise TypeError(f"not a record: {rec!r}")
         self._send(rec, blocks)
-        return []
+        return out
+
+    def flush(self, wall: float | None = None) -> list[tuple]:
+        """Live: the open batch's messages if it has waited its ``flush_after_s`` past its boundary with no
+        report closing it (:meth:`.TickGrid.due`, as one ``follow --tick-grid`` does), else none. Called for
+        every record and for every line that gives none (the feed's heartbeat: a second of silence)."""
+        end = self.ticks.due(self.wall() if wall is None else wall)
+        return [] if end is None else self._close(end)
 
     def _send(self, rec, blocks) -> None:
         for b in blocks:
@@ -102,7 +114,8 @@ class Router:
         return self._close(self.ticks.end, last=True)
 
     def summary(self) -> dict:
-        return {"batches": self.n, **dict(self.counts), "skipped": dict(sorted(self.skipped.items())),
+        return {"batches": self.n, **dict(self.counts), "batches_flushed": self.ticks.flushes,
+                "late_for_batch": self.ticks.late, "skipped": dict(sorted(self.skipped.items())),
                 "origin": [self.lat0, self.lon0], "grid_m": self.grid_m, "blocks": self.layout.blocks(),
                 "halo_cells": self.layout.halo}
 
@@ -155,11 +168,21 @@ async def resume(js, router: Router) -> float | None:
     return last["end"]
 
 
+def live_records(lines: Iterable, skipped: Counter | None = None, zone: str | None = None) -> Iterator:
+    """The records of a live feed's lines (:func:`.feed.tcp_lines`) for :func:`route`: None for each line
+    that gives none -- the feed's heartbeat (every second of silence) or a line skipped and counted in
+    ``skipped`` -- so that a silent feed still lets the router flush (:meth:`Router.flush`)."""
+    return map(Parser(skipped, zone).line, lines)
+
+
 async def route(records: Iterable, router: Router, url: str, creds: dict | None = None,
                 status_every_s: float = 10.0) -> dict:
     """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input.
-    A router restarted on a live feed numbers on from the stream's last batch (:func:`resume`); a feed that
-    starts before that batch's boundary (the same recording again) is refused."""
+    A None among ``records`` is a moment with no record (a live feed's heartbeat, a line skipped): the
+    router's chance to flush a batch that waited too long (:meth:`Router.flush`) and the event loop's to
+    take the broker's acknowledgements (:func:`live_records`). A router restarted on a live feed numbers on
+    from the stream's last batch (:func:`resume`); a feed that starts before that batch's boundary (the same
+    recording again) is refused."""
     nc = await broker.connect(url, "router", **(creds or {}))
     try:
         js = nc.jetstream()
@@ -169,7 +192,13 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
         t0 = last = time.perf_counter()
         try:
             for rec in records:
-                out = router.take(rec)
+                if rec is None:
+                    out = router.flush()
+                    if not out:
+                        await asyncio.sleep(0)    # the reading blocks the loop: let it run between lines
+                        continue
+                else:
+                    out = router.take(rec)
                 if out and after is not None:
                     end = wire.decode_batch(out[0][2])["end"]
                     if end <= after:
@@ -198,4 +227,4 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
         await nc.close()
 
 
-__all__ = ["Publisher", "Router", "resume", "route"]
+__all__ = ["Publisher", "Router", "live_records", "resume", "route"]

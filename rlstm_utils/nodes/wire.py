@@ -1,6 +1,7 @@
 """What travels on the broker: one message per batch and block, and alert records, as JSON.
 
-A batch message holds the batch's boundary (``end``, feed seconds), the router's feed clock when it
+A batch message holds the batch's boundary (``end``, feed seconds; null in a ``last`` message when no
+batch was open at the end of the input, e.g. after the live flush of the last one), the router's feed clock when it
 closed it (``clock``), its sequence number ``n`` (1, 2, ... over the feed), ``last`` (the end of the
 input) and its records in feed order, each a list: ``["p", hex, t, lat, lon, alt]`` (a position),
 ``["v", hex, t, speed, track, vrate]`` (a velocity), ``["c", hex, t, callsign]``. Floats are written
@@ -32,7 +33,7 @@ def decode_batch(data: bytes) -> dict:
     try:
         msg = json.loads(data)
         msg["records"] = [TYPES[r[0]](*(float("nan") if v is None else v for v in r[1:])) for r in msg["records"]]
-        msg["end"], msg["n"] = float(msg["end"]), int(msg["n"])
+        msg["end"], msg["n"] = None if msg["end"] is None else float(msg["end"]), int(msg["n"])
     except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise ValueError(f"not a batch message ({type(exc).__name__}: {exc})") from None
     return msg

@@ -117,9 +117,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--tick-grid", action="store_true",
                    help="batches on whole seconds of feed time, probed at their boundary, as the nodes of "
                         "`nodes` batch (docs/scale.md): the single-process reference of a multi-node deployment")
+    f.add_argument("--flush-after", type=flush_after, default=1.0, metavar="S",
+                   help="with --tick-grid, " + FLUSH_HELP)
     add_service_options(f)
     f.set_defaults(fn=run)
     return f
+
+
+FLUSH_HELP = ("live (--sbs): wall seconds an open batch waits past its boundary for a report to close it before "
+              "it is published without one (default 1; 'off': it waits for the next report, for ever on a silent "
+              "feed)")
+
+
+def flush_after(text: str) -> float | None:
+    """``--flush-after``: seconds (0 or more), or ``off`` (None)."""
+    if text.strip().lower() == "off":
+        return None
+    value = float(text)
+    if not value >= 0:
+        raise ValueError(text)
+    return value
 
 
 def add_service_options(f) -> None:
@@ -307,7 +324,8 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
                            live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe,
                            sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz,
-                           tick_grid=bool(getattr(args, "tick_grid", False)), tick_s=float(getattr(args, "tick", 1.0)))
+                           tick_grid=bool(getattr(args, "tick_grid", False)), tick_s=float(getattr(args, "tick", 1.0)),
+                           flush_after_s=getattr(args, "flush_after", 1.0))
     motion = _motion(args)
     predictors = [motion] if learned is None else [motion, learned]
     radius, spread = {}, {}

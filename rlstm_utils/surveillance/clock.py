@@ -91,29 +91,74 @@ class TickGrid:
     >>> g = TickGrid(1.0)
     >>> [g.cross(t) for t in (10.2, 10.9, 10.5, 11.0, 13.7)]
     [None, None, None, 11.0, 12.0]
+
+    Live, a feed that goes silent would hold its open batch back until the next report, for ever if none
+    comes. With ``flush_after_s`` (live only; None, a replay's: never) :meth:`due` closes it by the wall
+    clock instead: once ``flush_after_s`` wall seconds have passed since the moment the feed should have
+    reached the boundary -- the arrival of the latest report plus the feed seconds from it to the boundary,
+    at most ``tick_s`` -- with no report closing it. The batch closes at its boundary, as a report there
+    would close it, but no batch is open after it: the next report opens one (never ending at or before
+    that boundary), so the batches are the ones a replay of the same reports gives. A report from before
+    the latest closed boundary (after a flush, or from a receiver behind the others) joins the open batch,
+    as it always has, and is counted in ``late``: it is probed at the next boundary, never dropped.
+
+    >>> g = TickGrid(1.0, flush_after_s=1.0)
+    >>> g.cross(10.4, wall=100.0), g.due(101.5), g.due(101.7)     # the feed reached 11.0 at 100.6
+    (None, None, 11.0)
+    >>> g.cross(10.8, wall=102.0), g.end, g.late                 # late: it joins the batch [11, 12)
+    (None, 12.0, 1)
     """
 
-    def __init__(self, tick_s: float):
+    def __init__(self, tick_s: float, flush_after_s: float | None = None):
         if not tick_s > 0:
             raise ValueError(f"tick_s must be positive, not {tick_s}")
+        if flush_after_s is not None and not flush_after_s >= 0:
+            raise ValueError(f"flush_after_s must be 0 or more (None: never), not {flush_after_s}")
         self.tick_s = float(tick_s)
-        self.end: float | None = None        # the open batch's boundary (None before the first report)
+        self.flush_after_s = flush_after_s
+        self.end: float | None = None        # the open batch's boundary (None before the first report, after a flush)
+        self.closed = -math.inf              # the latest boundary closed (-inf: none since the start or a jump)
+        self.latest = -math.inf              # the latest report time seen (since the start or a jump) ...
+        self.heard: float | None = None      # ... and the wall time it arrived (None: not given, a replay)
+        self.late = 0                        # reports from before the latest closed boundary (kept)
+        self.flushes = 0                     # batches closed by the wall clock (:meth:`due`)
 
     def boundary(self, t: float) -> float:
         """The end of the batch that holds feed time ``t``."""
         return (math.floor(t / self.tick_s) + 1) * self.tick_s
 
-    def cross(self, t: float, jumped: bool = False) -> float | None:
-        """The boundary of the open batch if a report at ``t`` closes it (it lies at or beyond it, or the
-        clock just jumped), else None; a late report joins the open batch."""
+    def cross(self, t: float, jumped: bool = False, wall: float | None = None) -> float | None:
+        """The boundary of the open batch if a report at ``t`` (arrived at wall time ``wall``, live) closes
+        it (it lies at or beyond it, or the clock just jumped), else None; a late report joins the open batch."""
         if not math.isfinite(t):             # no time: its track refuses it, it closes nothing
             return None
-        if self.end is None:
-            self.end = self.boundary(t)
+        if jumped:                           # the feed's time starts afresh
+            self.closed = self.latest = -math.inf
+        if t > self.latest:
+            self.latest, self.heard = t, wall
+        if t < self.closed:
+            self.late += 1
+        if self.end is None:                 # the first report, or the first after a flush
+            self.end = max(self.boundary(t), self.closed + self.tick_s)
             return None
         if t < self.end and not jumped:
             return None
         closed, self.end = self.end, self.boundary(t)
+        if not jumped:
+            self.closed = closed
+        return closed
+
+    def due(self, wall: float) -> float | None:
+        """Live: the open batch's boundary if, at wall time ``wall``, it has waited its ``flush_after_s``
+        past it with no report closing it (then it is closed: no batch is open until the next report);
+        else None. Always None without ``flush_after_s`` or a report's wall time (a replay)."""
+        if self.flush_after_s is None or self.end is None or self.heard is None:
+            return None
+        if wall - self.heard < self.end - self.latest + self.flush_after_s:
+            return None
+        closed, self.end = self.end, None
+        self.closed = closed
+        self.flushes += 1
         return closed
 
 

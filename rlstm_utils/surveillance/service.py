@@ -65,6 +65,8 @@ class ServiceConfig:
     window: int = predict.WINDOW              # points per prediction window
     tick_s: float = 1.0                       # feed seconds gathered into one batch
     tick_grid: bool = False                   # batches on whole multiples of tick_s, probed at their boundary
+    flush_after_s: float | None = 1.0         # live, tick_grid: wall seconds past its boundary an open batch
+                                              # waits for a report to close it (None: for ever, as a replay)
     probe_step_s: float = 2.0                 # spacing of the common look-ahead times
     max_age_s: float = 10.0                   # tracks silent longer are not probed
     probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
@@ -116,7 +118,7 @@ class Service:
         self.now = self.clock.now                # feed clock: latest accepted report time
         self.last_data = time.perf_counter()     # wall time of the latest data (liveness only)
         self.batch_end: float | None = None
-        self.grid = TickGrid(cfg.tick_s) if cfg.tick_grid else None
+        self.grid = TickGrid(cfg.tick_s, cfg.flush_after_s if cfg.live else None) if cfg.tick_grid else None
         self.probed_at = -np.inf                 # feed time of the latest batch processed
         self.batch_wall: float | None = None
         self.dirty: set[int] = set()
@@ -170,6 +172,8 @@ class Service:
                 return emitted
         else:
             self.last_data = arrival
+        if self.grid is not None:                # live: a batch past its wall-time allowance closes first
+            emitted = self._stale(arrival)
         self.stats["messages"] += 1
         if isinstance(message, Callsign):
             self.tracks.set_callsign(message.hex, message.callsign)
@@ -182,9 +186,9 @@ class Service:
         refused = self.clock.admit(message.t)
         self.now = self.clock.now                # a persistent jump moves it (and only that)
         if self.grid is not None:
-            end = None if refused is not None else self.grid.cross(message.t, self.clock.jumps != jumps)
+            end = None if refused is not None else self.grid.cross(message.t, self.clock.jumps != jumps, arrival)
             if end is not None:
-                emitted = self._process(end)
+                emitted += self._process(end)
             if refused is None:
                 self.clock.advance(message.t)    # every admitted report, as a router's clock
                 self.now = self.clock.now
@@ -215,8 +219,12 @@ class Service:
     def _stale(self, arrival: float) -> list[dict]:
         """Publish the open batch if it has waited more than ``tick_s`` wall seconds (a line that is no
         report, or a report refused, never closes it on feed time: a feed resent from its start would hold
-        its alerts back). Never with ``tick_grid``: its batches close on feed time only."""
-        if self.grid is None and self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
+        its alerts back). With ``tick_grid``, live only: close it at its boundary once it has waited
+        ``flush_after_s`` past it (:meth:`.clock.TickGrid.due`, the rule the router of ``nodes`` applies)."""
+        if self.grid is not None:
+            end = self.grid.due(arrival)
+            return [] if end is None else self._process(end)
+        if self.batch_wall is not None and arrival - self.batch_wall > self.config.tick_s:
             return self._process()
         return []
 
@@ -431,6 +439,7 @@ class Service:
             "uavs_followed": len(tr), "tracks_started": tr.events["new"], "track_events": dict(tr.events),
             "skipped": dict(sorted(self.skipped.items())), "skipped_total": sum(self.skipped.values()),
             "batches": self.stats["batches"], "predictions": self.stats["predictions"],
+            **({} if self.grid is None else {"batches_flushed": self.grid.flushes, "late_for_batch": self.grid.late}),
             "predicted_by": {k.removeprefix("predicted_by_"): v for k, v in self.stats.items()
                           if k.startswith("predicted_by_")},
             "probed_pairs": self.stats["probed_pairs"],
