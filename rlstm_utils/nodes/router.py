@@ -8,6 +8,13 @@ message with that batch's reports for it (possibly none: the node still probes a
 service would). A position goes to every block whose block-plus-halo holds its cell; a velocity or
 identification message (``MSG,4``, ``MSG,1``) follows its UAV's last position (before any position it is
 dropped and counted as ``before_position``: one service ignores it too).
+
+Live (``nodes router --sbs``), a batch that no report closes -- the feed went silent -- is closed by the
+wall clock once it has waited ``flush_after_s`` past its boundary (:meth:`.TickGrid.due`, the same rule as
+one ``follow --tick-grid``): :meth:`Router.flush`, called for every record and for every line that gives
+none, the feed's heartbeat among them (:func:`live_records`). Its messages are ordinary batch messages; a
+report that comes later with a time before that boundary joins the next batch (``late_for_batch``). A
+replay never flushes.
 """
 from __future__ import annotations
 

@@ -21,9 +21,15 @@ same admitted report times closes the same batches at the same instants, so
 the nodes of :mod:`rlstm_utils.nodes` (each fed its batches whole by a router,
 :meth:`Service.add_batch`) alert exactly as one service does on the whole feed.
 In this mode every admitted report moves the feed clock (whether or not its
-track keeps it), as the router's clock does, and a batch waits for the next
-report (no wall-time publishing), so a replay gives the same batches however
-slowly it runs.
+track keeps it), as the router's clock does. A replay's batch waits for the
+next report, so a replay gives the same batches however slowly it runs. Live
+(``live``), a batch that no report has closed by ``flush_after_s`` wall seconds
+after the feed should have reached its boundary (a silent feed, the last UAVs
+landed) is closed at its boundary all the same, checked at every message and
+at the feed's heartbeat: :meth:`.clock.TickGrid.due`, the rule the router of
+:mod:`rlstm_utils.nodes` applies. A report that comes later with a time before
+that boundary joins the next batch, counted as ``late_for_batch`` (a report
+behind a boundary already closed always has), so nothing is dropped for it.
 
 Latency per report is measured from the moment :meth:`step` received it to the
 end of the batch that published its prediction and conflict probe
