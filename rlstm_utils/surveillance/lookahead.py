@@ -150,9 +150,6 @@ def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
     """The look-ahead network trained by ``protocol``: the weights shipped with the package when they were made
     by this code and protocol (``python -m rlstm_utils.surveillance.lookahead`` makes them), else from the user's
     cache, else trained now (about 15 minutes on 2 cores) and cached."""
-    from ..core import paths
-    from ..studies.beyond import _training_lock
-
     key = cache_key(protocol)
     if SHIPPED.exists():
         net = la.Net.load(SHIPPED)
@@ -160,6 +157,10 @@ def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
             return la.LookAhead(net, IMM())
         log.warning("the shipped look-ahead weights were made by other code (%s, not %s): using the user's cache",
                     net.info.get("cache_key"), key)
+    # studies.beyond imports torch (~2.5 s): only where the shipped weights are not used
+    from ..core import paths
+    from ..studies.beyond import _training_lock
+
     folder = paths.cache_dir() / f"lookahead-{key}"
     path = folder / "weights.npz"
     with _training_lock(folder):
