@@ -2,7 +2,9 @@
 
 The encounter scenario (seed 3: 6 planned encounters, 2 distractors, ~1,000 reports; a velocity message
 after every 7th report) on a plane of 1 km cells whose origin puts the block edges of cuts at column 0 and
-row 0 through the middle encounter site (its corner), so encounters happen on edges and tracks cross them."""
+row 0 through the middle encounter site (its corner), so encounters happen on edges and tracks cross them.
+``learned=True``: the services also run the look-ahead network (``follow --learned lookahead``, its shipped
+weights) on tracks with 15 reports or more."""
 import json
 from functools import lru_cache
 
@@ -20,6 +22,7 @@ from rlstm_utils.surveillance.uncertainty import Spread
 GRID_M = 1000.0
 ORIGIN = tuple(float(v) for v in Grid(GRID_M, CENTRE[:2]).latlon(500.0, 500.0))
 HALO = 3      # cells: the formula at the scenario's fastest 25 m/s, 25 x (30 + 10 + 45) + 500 + 25 = 2.65 km
+HALO_LEARNED = 12   # with the look-ahead network's window of 128 reports: 25 x (30 + 10 + 384) + 525 = 11.1 km
 V_MAX = 40.0  # the nodes warn above this: GNSS noise makes a 25 m/s UAV's own speed read up to ~33 m/s
 SPREAD = {"kf": Spread(lags=(2.0, 10.0, 40.0), horizontal=(1.5, 2.0, 3.0), vertical=(1.5, 2.0, 3.0), level=0.9)}
 
@@ -48,40 +51,50 @@ def records() -> list:
     return list(_records())
 
 
-def service(probe: str = "probability") -> Service:
+@lru_cache(maxsize=1)
+def lookahead():
+    from rlstm_utils.surveillance.lookahead import load_default
+
+    return load_default()
+
+
+def service(probe: str = "probability", learned: bool = False) -> Service:
     """A service as ``follow --tick-grid --grid-m 1000 --origin ORIGIN`` with ``--probe probability`` (a fixed
-    spread instead of a calibrated one) or ``--probe radius --level 0``."""
+    spread instead of a calibrated one) or ``--probe radius --level 0``; ``learned``: and ``--learned lookahead``."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=GRID_M), tick_grid=True, status_every_s=0, probe=probe)
-    return Service(config, motion=predict.motion("kf"), spread=SPREAD, radius={"kf": Radius.zero()}, origin=ORIGIN)
+    names = ("kf", "lookahead") if learned else ("kf",)        # the look-ahead network: kf's fixed spread too
+    return Service(config, motion=predict.motion("kf"), learned=lookahead() if learned else None,
+                   spread={k: SPREAD["kf"] for k in names}, radius={k: Radius.zero() for k in names}, origin=ORIGIN)
 
 
-@lru_cache(maxsize=2)
-def _single(probe: str) -> tuple:
-    s = service(probe)
+@lru_cache(maxsize=4)
+def _single(probe: str, learned: bool) -> tuple:
+    s = service(probe, learned)
     for rec in _records():
         s.step(rec)
     s.finish()
     return tuple(s.alerts.written)
 
 
-def single(probe: str = "probability") -> list[dict]:
+def single(probe: str = "probability", learned: bool = False) -> list[dict]:
     """One service's alert records on the whole feed."""
-    return [dict(r) for r in _single(probe)]
+    return [dict(r) for r in _single(probe, learned)]
 
 
-def in_process(layout: Layout, probe: str = "probability", restart: tuple | None = None) -> tuple[list[dict], dict]:
+def in_process(layout: Layout, probe: str = "probability", restart: tuple | None = None,
+               learned: bool = False) -> tuple[list[dict], dict]:
     """The router and one node per block without a broker (the messages as bytes, in order): the records
     published, and the nodes. ``restart`` (block, n): that node is replaced after batch n by a new one made
     from its snapshot."""
     router = Router(layout, ORIGIN, GRID_M)
-    nodes = {b: Node(b, layout, service(probe), v_max=V_MAX) for b in layout.blocks()}
+    nodes = {b: Node(b, layout, service(probe, learned), v_max=V_MAX) for b in layout.blocks()}
     out = []
     for rec in [*_records(), None]:
         for block, n, payload in router.take(rec) if rec is not None else router.end():
             out += nodes[block].take(wire.decode_batch(payload))
             if restart == (block, n):
                 snap = nodes[block].snapshot()
-                nodes[block] = Node(block, layout, service(probe), v_max=V_MAX)
+                nodes[block] = Node(block, layout, service(probe, learned), v_max=V_MAX)
                 nodes[block].restore(snap)
     return out, nodes
 

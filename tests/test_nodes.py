@@ -87,6 +87,67 @@ def test_a_node_made_again_from_its_snapshot_goes_on_as_if_nothing_happened():
         other.restore(nodes["0-0"].snapshot())
 
 
+@pytest.mark.parametrize("cuts", [("", ""), ("0", ""), ("0", "0")], ids=["1 node", "2 nodes", "4 nodes"])
+def test_nodes_with_the_look_ahead_network_raise_exactly_the_alerts_of_one_service(cuts):
+    ref = nodefeed.single(learned=True)
+    assert any("lookahead" in r["predictor"] for r in ref)
+    assert nodefeed.canon(ref) != nodefeed.canon(nodefeed.single())      # the network changes the alerts
+    layout = Layout.parse(*cuts, halo=nodefeed.HALO_LEARNED)
+    out, nodes = nodefeed.in_process(layout, learned=True)
+    assert nodefeed.canon(out) == nodefeed.canon(ref)
+    assert all(n.service.stats["predicted_by_lookahead"] > 0 for n in nodes.values())
+
+
+def test_a_look_ahead_prediction_is_the_same_bits_whatever_else_is_in_the_batch():
+    """What lets nodes that follow different tracks predict each one as one service does (docs/scale.md)."""
+    import numpy as np
+
+    from rlstm_utils.core.threads import one_blas_thread
+
+    net, seen = nodefeed.lookahead(), []
+
+    class Spy:                                   # the network, keeping the windows the service gives it
+        def __getattr__(self, name):
+            return getattr(net, name)
+
+        def predict_at(self, X, T, tau):
+            seen.append((X, T, tau))
+            return net.predict_at(X, T, tau)
+
+    svc = nodefeed.service(learned=True)
+    svc.learned = Spy()
+    for rec in nodefeed.records()[:600]:
+        svc.step(rec)
+    X, T, tau = (np.concatenate(a) for a in zip(*seen))
+    rng = np.random.default_rng(0)
+    with one_blas_thread():                      # as the service predicts
+        whole = net.predict_at(X, T, tau)
+        for n in (1, 2, 3, 5, 8, 17, 64, len(X) // 2):
+            rows = rng.choice(len(X), n, replace=False)
+            assert np.array_equal(net.predict_at(X[rows], T[rows], tau[rows]), whole[rows]), n
+    assert len(X) > 200
+
+
+def test_a_node_with_the_look_ahead_network_restarts_from_its_snapshot_and_refuses_another_networks():
+    import copy
+
+    from rlstm_utils.predictors.lookahead import LookAhead
+
+    layout = Layout.parse("0", "", halo=nodefeed.HALO_LEARNED)
+    out, nodes = nodefeed.in_process(layout, restart=("0-0", 120), learned=True)
+    assert nodes["0-0"].counts["restored_at_batch"] == 120
+    assert nodefeed.canon(out) == nodefeed.canon(nodefeed.single(learned=True))
+    snap = nodes["0-0"].snapshot()
+    with pytest.raises(ValueError, match=r"other service settings \(config, learned, radius, spread\)"):
+        Node("0-0", layout, nodefeed.service()).restore(snap)          # a node started without --learned
+    net = copy.deepcopy(nodefeed.lookahead().net)
+    net.weights[0] = (net.weights[0][0] + 1e-9, net.weights[0][1])
+    other = nodefeed.service(learned=True)
+    other.learned = LookAhead(net, nodefeed.lookahead().prior)        # other weights, the same window
+    with pytest.raises(ValueError, match=r"other service settings \(learned\)"):
+        Node("0-0", layout, other).restore(snap)
+
+
 def test_without_the_halo_the_nodes_miss_alerts_on_the_edges():
     out, _ = nodefeed.in_process(Layout.parse("0", "", halo=0))
     assert nodefeed.canon(out) != nodefeed.canon(nodefeed.single())
@@ -137,6 +198,20 @@ def test_the_nodes_command_needs_the_origin_and_credentials_off_the_loopback(cap
     assert "no block '2-0' in this layout: choose from 0-0, 1-0" in capsys.readouterr().err
     assert nodes.main(["node", "--block", "0-0", "--origin=36,120", "--max-speed", "0"]) == 2
     assert "--max-speed must be a speed > 0" in capsys.readouterr().err
+    assert nodes.main(["node", "--block", "0-0", "--origin=36,120", "--learned", "mix"]) == 2
+    assert "nodes --learned mix: not offered on nodes" in capsys.readouterr().err
+
+
+def test_with_the_look_ahead_network_the_halo_covers_its_window():
+    import argparse
+
+    from rlstm_utils.cli import nodes
+
+    p = argparse.ArgumentParser()
+    nodes.add_parser(p.add_subparsers(dest="cmd"))
+    args = ["nodes", "router", "--replay", "feed.sbs", "--origin=36,120"]
+    assert nodes._layout(p.parse_args(args)).halo == 2                   # 40 x (30 + 10 + 15 x 3) + 525 = 3.9 km
+    assert nodes._layout(p.parse_args([*args, "--learned", "lookahead"])).halo == 9   # 128 x 3 s: 17.5 km
 
 
 def test_a_track_faster_than_the_halo_was_sized_for_is_counted_and_warned_about(caplog):

@@ -26,6 +26,7 @@ CUTS = {1: ("", ""), 2: ("0", ""), 4: ("0", "0")}     # nodes local --nodes N: c
 
 def _common(p: argparse.ArgumentParser) -> None:
     from ..surveillance import cli
+    from .follow import LEARNED
 
     p.add_argument("--broker", default="nats://127.0.0.1:4222", metavar="URL",
                    help="the NATS server (default nats://127.0.0.1:4222; tls://HOST:PORT for TLS)")
@@ -49,6 +50,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tick", type=float, default=1.0, help="feed seconds per batch (the batch grid)")
     p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
     cli.add_service_options(p)
+    p.add_argument("--learned", default=None, choices=LEARNED, metavar="lookahead",
+                   help="also run the look-ahead network on tracks with enough reports, as follow --learned lookahead "
+                        "(the halo then covers its 128-report window); 'mix' is refused: its per-track online state "
+                        "depends on a track's whole life, which a node that sees the track later cannot have")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -100,15 +105,32 @@ def _layout(args):
         raise ConfigError("nodes need --origin LAT,LON: the router and every node share one plane and grid")
     if getattr(args, "nodes", None) in CUTS and args.role == "local" and not (args.cut_x or args.cut_y):
         args.cut_x, args.cut_y = CUTS[args.nodes]
+    window = max(WINDOW, _learned_window(args))          # the reports a prediction looks at
     halo = args.halo
     if halo is None:
-        width = halo_m(max(args.horizons), ServiceConfig.max_age_s, WINDOW, args.report_interval, args.max_speed,
+        width = halo_m(max(args.horizons), ServiceConfig.max_age_s, window, args.report_interval, args.max_speed,
                        args.halo_radius, args.min_h)
         halo = halo_cells(width, args.grid_m)
     try:
         return Layout.parse(args.cut_x, args.cut_y, halo)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+
+
+def _learned_window(args) -> int:
+    """The reports the learned predictor of ``--learned`` looks at (0 without one); ``mix`` is a ConfigError."""
+    from ..core.errors import ConfigError
+
+    name = getattr(args, "learned", None)
+    if name is None:
+        return 0
+    if name != "lookahead":
+        raise ConfigError(f"nodes --learned {name}: not offered on nodes (the online mixture weighs its experts by a "
+                          "track's errors over its whole life, which a node that sees the track later cannot have): "
+                          "use --learned lookahead, or follow --learned mix in one process")
+    from ..predictors.lookahead import LookAhead
+
+    return int(LookAhead.window)
 
 
 def _creds(args) -> dict:
@@ -164,9 +186,10 @@ def _node(args, layout) -> int:
     from ..core.errors import ConfigError
     from ..nodes import node
     from ..surveillance import cli
+    from .follow import learned_predictor
 
     args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid = None, 15.0, "UTC", True
-    service = cli.build_service(args)
+    service = cli.build_service(args, learned=learned_predictor(args.learned))
     try:
         n = node.Node(args.block, layout, service, args.max_speed)
     except ValueError as exc:
@@ -238,9 +261,10 @@ def _local(args, layout) -> int:
 
 def _one_service(args) -> list[str]:
     from ..surveillance import cli, feed
+    from .follow import learned_predictor
 
     args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid, args.time_unit = None, 15.0, "UTC", True, "s"
-    service = cli.build_service(args)
+    service = cli.build_service(args, learned=learned_predictor(args.learned))
     for rec in feed.replay(args.replay):
         service.step(rec)
     service.finish()
@@ -272,7 +296,7 @@ def _tail(args, layout) -> list[str]:
            "--horizons", ",".join(map(repr, args.horizons)), "--predictor", args.predictor,
            "--level", str(args.level), "--probe", args.probe, "--p-alert", str(args.p_alert),
            "--p-clear", str(args.p_clear), "--status-every", str(args.status_every)]
-    for opt in ("motion_params", "calibration"):
+    for opt in ("motion_params", "calibration", "learned"):
         if getattr(args, opt) is not None:
             out += [f"--{opt.replace('_', '-')}", str(getattr(args, opt))]
     return out

@@ -132,8 +132,10 @@ class Node:
 
 
 def _settings(service: Service) -> dict:
-    """What a service's alerts depend on besides its input: its config, motion model, radii and spreads."""
-    return {"config": service.config, "motion": predict.describe(service.motion),
+    """What a service's alerts depend on besides its input: its config, motion model, learned predictor (its
+    weights), radii and spreads."""
+    learned = None if service.learned is None else predict.describe(service.learned)
+    return {"config": service.config, "motion": predict.describe(service.motion), "learned": learned,
             "radius": {k: r.to_dict() for k, r in service.radius.items()},
             "spread": {k: r.to_dict() for k, r in service.spread.items()}}
 
