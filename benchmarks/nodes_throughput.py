@@ -16,6 +16,7 @@ one per 0.25 km^2, reporting every 2 s), parsed once. Measured, each part alone 
 Also checked: the alerts of every layout equal the single service's.
 
     python benchmarks/nodes_throughput.py [--uavs 1000] [--feed-s 60] [--nodes 1,2,4] [--processes]
+                                          [--learned lookahead]
 """
 from __future__ import annotations
 
@@ -52,10 +53,10 @@ def _ms(values) -> tuple:
     return round(float(p[0]), 2), round(float(p[1]), 2)
 
 
-def _service(args, spread) -> Service:
+def _service(args, spread, learned=None) -> Service:
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m), tick_grid=True, status_every_s=0,
                            probe="probability")
-    return Service(config, motion=predict.motion(args.predictor), spread=spread, origin=ORIGIN)
+    return Service(config, motion=predict.motion(args.predictor), learned=learned, spread=spread, origin=ORIGIN)
 
 
 def _canon(records) -> list:
@@ -133,7 +134,7 @@ def _processes(args, n_nodes: int, sbs_path: Path, layout: Layout) -> float:
         cmd = [sys.executable, "-m", "rlstm_utils.cli.nodes", "local", "--replay", str(sbs_path),
                "--alerts", f"{tmp}/alerts.jsonl", "--nodes", str(n_nodes), f"--origin={ORIGIN[0]},{ORIGIN[1]}",
                "--grid-m", str(args.grid_m), "--halo", str(layout.halo), "--predictor", args.predictor,
-               "--status-every", "0"]
+               "--status-every", "0", *(["--learned", args.learned] if args.learned else [])]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         return time.perf_counter() - t0
@@ -149,17 +150,26 @@ def main() -> None:
     p.add_argument("--max-speed", type=float, default=40.0)
     p.add_argument("--pace", type=float, default=10.0, help="times real time of the paced broker run")
     p.add_argument("--processes", action="store_true", help="also run nodes local per layout (every process at once)")
+    p.add_argument("--learned", default=None, choices=("lookahead",),
+                   help="also the look-ahead network (as nodes --learned lookahead)")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     spread = {args.predictor: cli.spread_for(predict.motion(args.predictor))}
+    learned = None
+    if args.learned:
+        from rlstm_utils.cli.follow import learned_predictor
+
+        learned = learned_predictor(args.learned)
+        spread[learned.name] = cli.spread_for(learned)
     lines = list(sbs.to_sbs(traffic(args.uavs, args.feed_s), callsign_every=10 ** 9))
     records = list(sbs.parse(lines))
     n_rep = sum(isinstance(r, sbs.Position) for r in records)
     print(f"nodes throughput: {args.uavs} UAVs reporting every 2 s, {args.feed_s:g} feed s, {n_rep} reports, "
-          f"{args.predictor} + probability probe, {args.grid_m:g} m cells; {platform.node()}, "
+          f"{args.predictor}{' + ' + args.learned if args.learned else ''} + probability probe, {args.grid_m:g} m "
+          f"cells; {platform.node()}, "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
 
-    s = _service(args, spread)
+    s = _service(args, spread, learned)
     t0 = time.perf_counter()
     for r in records:
         s.step(r)
@@ -171,7 +181,8 @@ def main() -> None:
     print(f"one service: {one:.2f} s, {n_rep / one:.0f} reports/s, {1e6 * per_report:.0f} us/report, latency p50 "
           f"{lat['p50']} ms p99 {lat['p99']} ms, {len(ref)} alert records")
 
-    halo = halo_cells(halo_m(30.0, 10.0, predict.WINDOW, 3.0, args.max_speed, 500.0), args.grid_m)
+    window = max(predict.WINDOW, int(getattr(learned, "window", 0)))        # as nodes size it
+    halo = halo_cells(halo_m(30.0, 10.0, window, 3.0, args.max_speed, 500.0), args.grid_m)
     sbs_path = None
     if args.processes:
         sbs_path = Path(tempfile.mkdtemp()) / "traffic.sbs"
@@ -187,7 +198,7 @@ def main() -> None:
             paced = asyncio.run(_through_broker(url, messages, layout.blocks(), args.pace))
         out, rows = [], []
         for b in layout.blocks():
-            node = Node(b, layout, _service(args, spread), args.max_speed)
+            node = Node(b, layout, _service(args, spread, learned), args.max_speed)
             mine = [m[2] for m in messages if m[0] == b]
             t0 = time.perf_counter()
             for payload in mine:
