@@ -211,7 +211,9 @@ def test_with_the_look_ahead_network_the_halo_covers_its_window():
     nodes.add_parser(p.add_subparsers(dest="cmd"))
     args = ["nodes", "router", "--replay", "feed.sbs", "--origin=36,120"]
     assert nodes._layout(p.parse_args(args)).halo == 2                   # 40 x (30 + 10 + 15 x 3) + 525 = 3.9 km
-    assert nodes._layout(p.parse_args([*args, "--learned", "lookahead"])).halo == 9   # 128 x 3 s: 17.5 km
+    learned = p.parse_args([*args, "--learned", "lookahead"])
+    assert nodes._layout(learned).halo == 9                           # 128 x 3 s: 17.5 km
+    assert nodes._tail(learned, nodes._layout(learned))[-2:] == ["--learned", "lookahead"]   # nodes local passes it
 
 
 def test_a_track_faster_than_the_halo_was_sized_for_is_counted_and_warned_about(caplog):
