@@ -51,6 +51,13 @@ def records() -> list:
     return list(_records())
 
 
+def service(probe: str = "probability") -> Service:
+    """A service as ``follow --tick-grid --grid-m 1000 --origin ORIGIN`` with ``--probe probability`` (a fixed
+    spread instead of a calibrated one) or ``--probe radius --level 0``."""
+    config = ServiceConfig(tracks=TrackConfig(grid_m=GRID_M), tick_grid=True, status_every_s=0, probe=probe)
+    return Service(config, motion=predict.motion("kf"), spread=SPREAD, radius={"kf": Radius.zero()}, origin=ORIGIN)
+
+
 @lru_cache(maxsize=1)
 def lookahead():
     from rlstm_utils.surveillance.lookahead import load_default
@@ -58,18 +65,16 @@ def lookahead():
     return load_default()
 
 
-def service(probe: str = "probability", learned: bool = False) -> Service:
-    """A service as ``follow --tick-grid --grid-m 1000 --origin ORIGIN`` with ``--probe probability`` (a fixed
-    spread instead of a calibrated one) or ``--probe radius --level 0``; ``learned``: and ``--learned lookahead``."""
-    config = ServiceConfig(tracks=TrackConfig(grid_m=GRID_M), tick_grid=True, status_every_s=0, probe=probe)
-    names = ("kf", "lookahead") if learned else ("kf",)        # the look-ahead network: kf's fixed spread too
-    return Service(config, motion=predict.motion("kf"), learned=lookahead() if learned else None,
-                   spread={k: SPREAD["kf"] for k in names}, radius={k: Radius.zero() for k in names}, origin=ORIGIN)
+def learned_service(probe: str = "probability") -> Service:
+    """:func:`service` with ``--learned lookahead`` (the shipped weights; kf's fixed spread or zero radius for it)."""
+    s = service(probe)
+    return Service(s.config, motion=s.motion, learned=lookahead(), spread={**s.spread, "lookahead": SPREAD["kf"]},
+                   radius={**s.radius, "lookahead": Radius.zero()}, origin=ORIGIN)
 
 
 @lru_cache(maxsize=4)
 def _single(probe: str, learned: bool) -> tuple:
-    s = service(probe, learned)
+    s = (learned_service if learned else service)(probe)
     for rec in _records():
         s.step(rec)
     s.finish()
@@ -86,15 +91,15 @@ def in_process(layout: Layout, probe: str = "probability", restart: tuple | None
     """The router and one node per block without a broker (the messages as bytes, in order): the records
     published, and the nodes. ``restart`` (block, n): that node is replaced after batch n by a new one made
     from its snapshot."""
-    router = Router(layout, ORIGIN, GRID_M)
-    nodes = {b: Node(b, layout, service(probe, learned), v_max=V_MAX) for b in layout.blocks()}
+    router, make = Router(layout, ORIGIN, GRID_M), learned_service if learned else service
+    nodes = {b: Node(b, layout, make(probe), v_max=V_MAX) for b in layout.blocks()}
     out = []
     for rec in [*_records(), None]:
         for block, n, payload in router.take(rec) if rec is not None else router.end():
             out += nodes[block].take(wire.decode_batch(payload))
             if restart == (block, n):
                 snap = nodes[block].snapshot()
-                nodes[block] = Node(block, layout, service(probe, learned), v_max=V_MAX)
+                nodes[block] = Node(block, layout, make(probe), v_max=V_MAX)
                 nodes[block].restore(snap)
     return out, nodes
 

@@ -114,7 +114,7 @@ def test_a_look_ahead_prediction_is_the_same_bits_whatever_else_is_in_the_batch(
             seen.append((X, T, tau))
             return net.predict_at(X, T, tau)
 
-    svc = nodefeed.service(learned=True)
+    svc = nodefeed.learned_service()
     svc.learned = Spy()
     for rec in nodefeed.records()[:600]:
         svc.step(rec)
@@ -142,7 +142,7 @@ def test_a_node_with_the_look_ahead_network_restarts_from_its_snapshot_and_refus
         Node("0-0", layout, nodefeed.service()).restore(snap)          # a node started without --learned
     net = copy.deepcopy(nodefeed.lookahead().net)
     net.weights[0] = (net.weights[0][0] + 1e-9, net.weights[0][1])
-    other = nodefeed.service(learned=True)
+    other = nodefeed.learned_service()
     other.learned = LookAhead(net, nodefeed.lookahead().prior)        # other weights, the same window
     with pytest.raises(ValueError, match=r"other service settings \(learned\)"):
         Node("0-0", layout, other).restore(snap)
