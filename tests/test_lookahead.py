@@ -65,6 +65,9 @@ def test_tracks_pad_the_windows_of_young_tracks_with_their_first_point():
     assert list(T[0]) == [10.0] * 4 + [12.0, 14.0, 16.0, 18.0]
     assert np.array_equal(X[0, :4], np.repeat(X[0, :1], 4, 0))
     assert np.array_equal(tr.windows([slot], 3)[1], T[:, -3:])
+    from rlstm_utils.surveillance.predict import horizons
+
+    assert np.array_equal(horizons(T, 2, (10.0,)), horizons(tr.windows([slot], 5)[1], 2, (10.0,)))   # 2 s, not 8/7
 
 
 def test_the_mirrored_samples_are_the_features_of_the_mirrored_flight():

@@ -139,9 +139,11 @@ def describe(predictor) -> dict:
 
 def horizons(T: np.ndarray, next_reports: int = HORIZON, lookahead=LOOKAHEAD_S) -> np.ndarray:
     """Future times (N, next_reports + len(lookahead)): the next reports at each window's mean
-    interval, then the fixed look-ahead times (seconds after the last report)."""
+    interval, then the fixed look-ahead times (seconds after the last report). A window padded at the start
+    (copies of its first report, at its time) has its mean interval over its real reports only."""
     T = np.asarray(T, float)
-    mean_dt = (T[:, -1] - T[:, 0]) / max(T.shape[1] - 1, 1)
+    steps = np.maximum((np.diff(T, axis=1) > 0).sum(1), 1) if T.shape[1] > 1 else np.ones(len(T))
+    mean_dt = (T[:, -1] - T[:, 0]) / steps
     nxt = mean_dt[:, None] * np.arange(1, next_reports + 1)
     return np.concatenate([nxt, np.broadcast_to(np.asarray(lookahead, float), (len(T), len(lookahead)))], 1)
 
