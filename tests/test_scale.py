@@ -229,6 +229,60 @@ def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_pat
                                   check_exact=True)
 
 
+# -- what the client keeps ----------------------------------------------------------------------------
+
+def test_the_cleaning_logs_keep_an_empty_log_once_and_concatenate_as_all_of_them(sim):
+    """Partitions' logs with rows, without rows and with split rows only (no position): the kept tables give
+    the concatenation of every partition's log, column types included (dropping every empty log would not:
+    ``rows`` would be integers)."""
+    from rlstm_utils.data import cleaning
+    from rlstm_utils.scale import task
+    from rlstm_utils.scale.run import CleaningLogs
+
+    raw = sim["df"]
+    first = raw[raw.flight_id == raw.flight_id.iloc[0]]
+    spiky = first.copy()
+    spiky.loc[spiky.index[5], "lat"] += 0.5                   # one far report: a dropped row with a position
+    tables = [task.sort_log(cleaning.clean(df, cleaning.CleaningConfig(min_points=n))[1].table)
+              for df, n in ((first, 18), (spiky, 18), (first, 10_000), (first, 18), (spiky.iloc[:10], 18))]
+    assert [len(t) > 0 for t in tables] == [False, True, True, False, True]
+    logs = CleaningLogs()
+    for k, t in reversed(list(enumerate(tables))):
+        logs.add(k, t)
+    want = task.sort_log(pd.concat(tables, ignore_index=True))
+    pd.testing.assert_frame_equal(task.sort_log(logs.table()), want, check_exact=True)
+    assert len(logs.empty) == 1 and sorted(logs.tables) == [1, 2, 4]
+    assert task.sort_log(pd.concat([t for t in tables if len(t)], ignore_index=True)).rows.dtype != want.rows.dtype
+
+
+def test_a_cluster_run_has_a_bounded_number_of_partitions_submitted(sim, tmp_path, monkeypatch):
+    """The client submits partitions as results come back (at most ``run.ahead`` at once), not all at the
+    start: the scheduler's tasks do not grow with the archive; the summary is the in-process one."""
+    from dask.distributed import Client, LocalCluster
+
+    from rlstm_utils.scale import run
+
+    monkeypatch.setattr(run, "MIN_AHEAD", 3)
+    monkeypatch.setattr(run, "AHEAD_PER_WORKER", 1)
+    submit, live = run.submit_partitions, []
+
+    def counted(client, parts, *args, **kw):
+        futures = submit(client, parts, *args, **kw)
+        live.append(sum(str(key).startswith("rlstm-partition") for key in client.futures))
+        return futures
+
+    monkeypatch.setattr(run, "submit_partitions", counted)
+    cfg = EvalConfig(models=("cv",))
+    user_data.evaluate_file(sim["csv"], tmp_path / "base", cfg)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        _, record = evaluate_partitioned(sim["csv"], tmp_path / "out", cfg, progress=False, partition_flights=1,
+                                         client=client, scheduler="local", predictions=False)
+    assert record["scale"]["partitions"] == sim["df"].flight_id.nunique() == 12
+    assert max(live) == 3 and len(live) > 3, live
+    assert (tmp_path / "out" / "summary.csv").read_bytes() == (tmp_path / "base" / "summary.csv").read_bytes()
+
+
 # -- the command line --------------------------------------------------------------------------------
 
 def test_partitioned_run_from_the_command_line(sim, default_model, tmp_path, capsys):

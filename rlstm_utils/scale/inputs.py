@@ -161,19 +161,31 @@ def plan(indexes: list[dict], partition_flights: int = DEFAULT_PARTITION_FLIGHTS
     id, so a partition mostly reads one file; a flight spread over files keeps all its rows."""
     if partition_flights < 1:
         raise DataError(f"--partition-flights must be >= 1, not {partition_flights}")
-    first, where, rows = {}, {}, {}
+    rows, later, firsts = {}, {}, []          # reports per flight; files after its first; each file's new flights
     for k, ix in enumerate(indexes):
+        new = []
         for f, n in ix["flights"].items():
-            first.setdefault(f, k)
-            where.setdefault(f, []).append(k)
-            rows[f] = rows.get(f, 0) + n
-    order = sorted(first, key=lambda f: (first[f], f))
-    parts = []
-    for number, start in enumerate(range(0, len(order), partition_flights)):
-        flights = tuple(order[start:start + partition_flights])
-        files = sorted({k for f in flights for k in where[f]})
-        parts.append(Partition(number, flights, tuple(indexes[k]["path"] for k in files),
-                               sum(rows[f] for f in flights)))
+            if f in rows:
+                rows[f] += n
+                later.setdefault(f, []).append(k)
+            else:
+                rows[f] = n
+                new.append(f)
+        new.sort()
+        firsts.append(new)
+    parts, flights, files, n_rows = [], [], set(), 0
+    for k, new in enumerate(firsts):         # by first file, then by id
+        for f in new:
+            flights.append(f)
+            files.add(k)
+            files.update(later.get(f, ()))
+            n_rows += rows[f]
+            if len(flights) == partition_flights:
+                parts.append(Partition(len(parts), tuple(flights), tuple(indexes[j]["path"] for j in sorted(files)),
+                                       n_rows))
+                flights, files, n_rows = [], set(), 0
+    if flights:
+        parts.append(Partition(len(parts), tuple(flights), tuple(indexes[j]["path"] for j in sorted(files)), n_rows))
     return parts
 
 

@@ -1,6 +1,7 @@
 """``evaluate`` over partitions of flights, in-process or on Dask, with the outputs of ``user_data`` made atomic."""
 from __future__ import annotations
 
+import collections
 import contextlib
 import hashlib
 import logging
@@ -116,24 +117,77 @@ def index_files(files, cfg, client) -> list[dict]:
                                     time_unit=cfg.time_unit, pure=False))
 
 
-def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result, **options):
+AHEAD_PER_WORKER = 4        # partitions submitted ahead of the results, per worker (and at least MIN_AHEAD)
+MIN_AHEAD = 16
+
+
+def ahead(client) -> int:
+    """How many partitions may be on the cluster at once: enough to keep every worker busy, few enough that
+    the scheduler (in this process with ``--scheduler local``) holds a bounded number of tasks."""
+    return max(MIN_AHEAD, AHEAD_PER_WORKER * cluster.n_workers(client))
+
+
+def _gather(parts, predictors, cfg, frame, window, horizon, origin, client, progress: bool, on_result,
+            total: int | None = None, **options):
     """Run every partition (:func:`task.evaluate_partition` with ``options``); ``on_result(stats)`` as
-    each finishes (in any order)."""
+    each finishes (in any order). ``parts``: a list or an iterator of partitions (``total`` of them);
+    on a cluster they are submitted as results come back, at most :func:`ahead` at a time, and each
+    is let go of once submitted."""
+    total = len(parts) if total is None else total
+    parts = iter(parts)
     if client is None:
-        for part in _progress(parts, len(parts), progress):
+        for part in _progress(parts, total, progress):
             on_result(task.evaluate_partition(part, predictors, cfg, window, horizon, frame, origin, **options))
         return
     from dask.distributed import as_completed
 
     models = ship_models(client, predictors)
-    futures = submit_partitions(client, parts, models, cfg, window, horizon, frame, origin, **options)
+    running = set()
+
+    def submit(n: int) -> list:
+        futs = submit_partitions(client, [p for _, p in zip(range(n), parts)], models, cfg, window, horizon,
+                                 frame, origin, **options)
+        running.update(futs)
+        return futs
+
     try:
-        for fut in _progress(as_completed(futures), len(futures), progress):
+        pending = as_completed(submit(ahead(client)))
+        for fut in _progress(pending, total, progress):
+            running.discard(fut)
             on_result(fut.result())
             fut.release()
+            for new in submit(max(0, ahead(client) - len(running))):
+                pending.add(new)
     except BaseException:
-        client.cancel(futures + [models], force=True)
+        client.cancel(list(running) + [models], force=True)
         raise
+
+
+def _drain(queue: collections.deque):
+    """The items of ``queue``, each removed from it as it is taken."""
+    while queue:
+        yield queue.popleft()
+
+
+class CleaningLogs:
+    """The partitions' cleaning logs, concatenated at the end in partition order. A log without rows (most
+    partitions of clean data) is kept once per set of column types: it adds no row to the concatenation,
+    and a copy of one already there changes none of its column types."""
+
+    def __init__(self):
+        self.tables: dict = {}
+        self.empty: dict = {}
+
+    def add(self, number: int, table: pd.DataFrame) -> None:
+        if len(table):
+            self.tables[number] = table
+        else:
+            self.empty.setdefault(tuple(map(str, table.dtypes)), table)
+
+    def table(self) -> pd.DataFrame:
+        """The logs of every partition, in partition order, each partition's rows in its own order
+        (sort with :func:`task.sort_log`)."""
+        return pd.concat([*self.empty.values(), *(self.tables[k] for k in sorted(self.tables))], ignore_index=True)
 
 
 def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=None, scheduler: str | None = None,
@@ -194,45 +248,50 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
                 record["data"]["sha256"] = indexes[0]["sha256"]
             origin = inputs.time_origin(indexes) if cfg.time_unit == "datetime" else None
             parts = inputs.plan(indexes, partition_flights)
+            for ix in indexes:
+                del ix["flights"]             # the partitions hold the flights now
             if not parts:
                 raise DataError("no flight in the input", file=data)
-            n_workers = cluster.n_workers(cl)
+            n_workers, n_parts = cluster.n_workers(cl), len(parts)
             log.info("%d flights in %d files: %d partitions of up to %d flights on %s",
-                     sum(len(p.flights) for p in parts), len(files), len(parts), partition_flights,
+                     sum(len(p.flights) for p in parts), len(files), n_parts, partition_flights,
                      "this process" if cl is None else f"{n_workers} worker(s) at {cl.scheduler.address}")
             if predictions:
                 (tmp / "predictions").mkdir()
-            stats, logs, sums, warned = [], [], {}, set()
+            # per partition the client keeps only its cost record: the logs without rows once, the sums added
+            # up as they come (exact integers: any order gives the same bits)
+            stats, logs, merged, warned = [], CleaningLogs(), {}, set()
 
             def on_result(res):
                 for w in res.pop("warnings"):
                     if w not in warned:
                         warned.add(w)
                         log.warning("%s", w)
-                logs.append((res["number"], res.pop("cleaning_log")))
+                logs.add(res["number"], res.pop("cleaning_log"))
                 results = res.pop("results")
                 if results is not None and len(results):          # written now and released: no rows kept
                     results.to_parquet(tmp / "predictions" / f"part-{res['number']:05d}.parquet", index=False)
                 del results
                 if res["sums"]:
-                    sums[res["number"]] = res["sums"]
+                    merged.update(mergeable.merge([merged, res["sums"]]))
                 del res["sums"]
                 stats.append(res)
 
-            _gather(parts, predictors, cfg, frame, window, horizon, origin, cl, progress, on_result,
-                    summary=True, rows=predictions)
+            queue = collections.deque(parts)
+            del parts                          # each partition let go of once it has been submitted
+            _gather(_drain(queue), predictors, cfg, frame, window, horizon, origin, cl, progress, on_result,
+                    total=n_parts, summary=True, rows=predictions)
             wall = time.perf_counter() - tic
-        clog = task.sort_log(pd.concat([t for _, t in sorted(logs, key=lambda x: x[0])], ignore_index=True))
+        clog = task.sort_log(logs.table())
         clog.to_csv(tmp / "cleaning_log.csv", index=False)
-        if not sums:
+        if not merged:
             raise DataError(f"no trajectory of at least 18 points after cleaning (see {out / 'cleaning_log.csv'})",
                             file=data)
-        merged = mergeable.merge(sums[k] for k in sorted(sums))        # exact: any order gives the same
         summary = mergeable.finish(merged).assign(formulation=cfg.formulation)
         summary.to_csv(tmp / "summary.csv", index=False)
         measured = cost.measure(sorted(stats, key=lambda s: s["number"]), wall, n_workers)
         table = cost.estimate(measured)
-        record["scale"].update(workers=n_workers, partitions=len(parts), cost=measured, estimate=table,
+        record["scale"].update(workers=n_workers, partitions=n_parts, cost=measured, estimate=table,
                                per_partition=[{k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items()}
                                               for s in sorted(stats, key=lambda s: s["number"])])
         record.update(ended=user_data._now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
