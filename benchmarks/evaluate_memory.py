@@ -9,8 +9,8 @@ archive sits in memory at once), then runs the real command on each::
 as a subprocess and measures the **client process's own** peak resident set (``getrusage(RUSAGE_SELF)`` of the
 client, written at its exit; the LocalCluster's scheduler and nannies live in that process, its workers do not)
 and, sampled every ``--interval`` s from ``/proc``, the client's resident set and high-water mark and those of its
-worker processes (for context). Writes ``evaluate_memory.csv`` and ``evaluate_memory.json`` (provenance, the
-client's sampled resident set over time) into ``--out``.
+worker processes (for context; the ``_mb`` columns are MiB). Writes ``evaluate_memory.csv`` and
+``evaluate_memory.json`` (provenance, the client's sampled resident set over time) into ``--out``.
 
     PYTHONPATH=. python benchmarks/evaluate_memory.py --sizes 1e6,1e7 [--scratch /tmp/memarch] [--no-predictions]
 """
@@ -202,7 +202,8 @@ def main(argv=None) -> int:
         smallest = g.loc[g["size"].idxmin(), "client_peak_mb"]
         table.loc[g.index, "client_peak_ratio"] = (g.client_peak_mb / smallest).round(3)
     table.to_csv(csv, index=False)
-    meta.write_text(json.dumps(dict(**version, command="evaluate --models {models} --scheduler local --workers N",
+    command = f"evaluate --models {args.models} --scheduler local --workers {args.workers}"
+    meta.write_text(json.dumps(dict(**version, command=command,
                                     file_reports=args.file_reports, distinct=args.distinct, seed=args.seed,
                                     interval_s=args.interval,
                                     client_peak="getrusage(RUSAGE_SELF).ru_maxrss of the client process, at its exit",
