@@ -1,7 +1,8 @@
 """The nodes through a real broker: a nats-server on the loopback (a free port, a temporary store), the
 router, the nodes and the alerts consumer. Four nodes write exactly one service's alerts; a node killed
-mid-stream and restarted, and an alerts consumer stopped and restarted, lose no alert and repeat none;
-``nodes local --check`` runs a deployment of processes as a user would.
+mid-stream and restarted, an alerts consumer stopped and restarted, and the broker SIGKILLed and
+restarted on its store, lose no alert and repeat none; ``nodes local --check`` runs a deployment of
+processes as a user would.
 Runs when nats-server and nats-py are installed; under ``RLSTM_REQUIRE_ALL=1`` (CI) a missing one fails
 naming its package."""
 import asyncio
@@ -230,6 +231,149 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
     assert restarted["batches_replayed"] > 0 and restarted["last_batch"] == done[0]["last_batch"]
     stored = asyncio.run(_stored(url, broker.ALERTS))                 # each record once, a mark per batch, 2 done
     assert stored == len(got) + 2 * (done[0]["last_batch"] - 1) + 2
+
+
+
+class _Server:
+    """A ``nats-server -js`` on ``store`` and ``port`` that the test can kill and start again on both."""
+
+    def __init__(self, store, port=None):
+        self.store, self.port, self.proc = store, port or broker.free_port(), None
+        self.url = f"nats://127.0.0.1:{self.port}"
+
+    def start(self):
+        import socket
+        import subprocess
+        import time
+
+        self.proc = subprocess.Popen([broker.server_path(), "-js", "-sd", str(self.store), "-a", "127.0.0.1", "-p",
+                                      str(self.port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
+                return self
+            except OSError:
+                assert self.proc.poll() is None and time.monotonic() < deadline, "nats-server did not start"
+                time.sleep(0.05)
+
+    def kill(self):
+        self.proc.send_signal(signal.SIGKILL)
+        assert self.proc.wait(10) == -signal.SIGKILL
+
+    def stop(self):
+        if self.proc and self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(10)
+
+
+@pytest.fixture
+def server(tools, tmp_path):
+    s = _Server(tmp_path / "store").start()
+    yield s
+    s.stop()
+
+
+async def _drained(url, durable, stream):
+    """Wait until the consumer ``durable`` of ``stream`` has acknowledged every message there is."""
+    nc = await broker.connect(url, "watch")
+    js = nc.jetstream()
+    try:
+        while True:
+            try:
+                info = await js.consumer_info(stream, durable)
+                if info.num_pending == 0 and info.num_ack_pending == 0 and info.delivered.stream_seq > 0:
+                    return info.ack_floor.stream_seq
+            except Exception:                    # not made yet
+                pass
+            await asyncio.sleep(0.05)
+    finally:
+        await nc.close()
+
+
+async def _kept(url, floors=False):
+    """The streams' last sequences, or the durable consumers' acknowledgement floors."""
+    nc = await broker.connect(url, "watch")
+    js = nc.jetstream()
+    try:
+        if floors:
+            return [await broker.ack_floor(js, d) for d in ("node-0-0", "node-1-0")] + [
+                await broker.ack_floor(js, "alerts", broker.ALERTS)]
+        return [(await js.stream_info(s)).state.last_seq for s in (broker.REPORTS, broker.ALERTS)]
+    finally:
+        await nc.close()
+
+
+def _halfway(layout, records):
+    probe = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)
+    return next(k for k, rec in enumerate(records) if probe.take(rec) and k > len(records) // 2) + 1
+
+
+def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(server, tmp_path):
+    """Halfway through the feed, with the nodes and the alerts consumer caught up and connected, nats-server
+    is SIGKILLed and started again on the same store and port; the router, the nodes and the consumer are
+    started again as an operator would (the router from the report that opened its last batch). What the
+    broker stored before the kill -- the reports, the alerts and marks, the durable consumers' acknowledged
+    batches, the nodes' snapshots, the de-duplication ids -- must carry the deployment on: the file equals
+    one service's records, none lost, none twice."""
+    layout = Layout.parse("0", "", nodefeed.HALO)
+    records, url = nodefeed.records(), server.url
+    half = _halfway(layout, records)
+    out = tmp_path / "alerts.jsonl"
+    ref = nodefeed.single("radius")
+
+    def nodes():
+        return [node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX) for b in layout.blocks()]
+
+    async def first():
+        nc = await broker.connect(url, "router")
+        js = nc.jetstream()
+        await broker.ensure_streams(js)
+        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js)
+        for rec in records[:half]:                         # its last report opened a batch it never sends
+            await pub.send(r.take(rec))
+        await pub.drain()
+        await nc.close()
+        sink = AlertFile(out)
+        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes()]
+        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), wait_s=120)))
+        floors = [await _drained(url, f"node-{b}", broker.REPORTS) for b in layout.blocks()]
+        floors.append(await _drained(url, "alerts", broker.ALERTS))
+        kept = await _kept(url)
+        server.kill()                                      # the clients still connected to it
+        for t in tasks:                                    # and stopped with it, as its processes would be
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        sink.close()
+        return r.n, floors, kept
+
+    async def second():
+        sink = AlertFile(out)                              # everything started again on the restarted broker
+        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes()]
+        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink, *alerts.read_back(out)), url,
+                                                    layout.blocks(), wait_s=120)))
+        again = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)      # numbers on from the stream
+        routed = await router.route(records[half - 1:], again, url, status_every_s=0)
+        done = await asyncio.gather(*tasks)
+        sink.close()
+        return routed, done
+
+    sent, floors, kept = asyncio.run(asyncio.wait_for(first(), 60))
+    before = _lines(out)
+    server.start()
+    assert asyncio.run(_kept(url)) == kept                  # every message stored before the kill
+    restored = asyncio.run(_kept(url, floors=True))         # the consumers' acknowledgements of the last moments
+    assert all(a <= b for a, b in zip(restored, floors))   # before a SIGKILL may be lost: delivered again
+    routed, done = asyncio.run(asyncio.wait_for(second(), 60))
+    got = _lines(out)
+    assert routed["batches"] > sent > 0                                        # numbered on from the stored batches
+    assert 0 < len(before) < len(ref)                                          # it was killed mid-way
+    assert nodefeed.canon(got) == nodefeed.canon(ref)                          # none lost, none twice
+    assert "without_opening" not in done[-1] and done[-1]["written_early"] == 0
+    for d in done[:-1]:                                # from their snapshots (batch 120), not from the first batch
+        assert d.get("batches_replayed", 0) <= sent - 120 and d["last_batch"] == routed["batches"]
+    stored = asyncio.run(_stored(url, broker.ALERTS))  # each record once, a mark per batch and node, 2 done
+    assert stored == len(got) + 2 * (routed["batches"] - 1) + 2
 
 
 @pytest.mark.slow
