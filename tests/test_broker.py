@@ -309,10 +309,12 @@ def _halfway(layout, records):
     return next(k for k, rec in enumerate(records) if probe.take(rec) and k > len(records) // 2) + 1
 
 
-def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(server, tmp_path):
+@pytest.mark.parametrize("clients", ["restarted", "reconnecting"])
+def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(server, tmp_path, clients):
     """Halfway through the feed, with the nodes and the alerts consumer caught up and connected, nats-server
-    is SIGKILLed and started again on the same store and port; the router, the nodes and the consumer are
-    started again as an operator would (the router from the report that opened its last batch). What the
+    is SIGKILLed and started again on the same store and port; the nodes and the consumer are either
+    started again as an operator would (``restarted``) or left to reconnect on their own (``reconnecting``:
+    nats-py's reconnection), and a router goes on from the report that opened its last batch. What the
     broker stored before the kill -- the reports, the alerts and marks, the durable consumers' acknowledged
     batches, the nodes' snapshots, the de-duplication ids -- must carry the deployment on: the file equals
     one service's records, none lost, none twice."""
@@ -322,10 +324,12 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
     out = tmp_path / "alerts.jsonl"
     ref = nodefeed.single("radius")
 
-    def nodes():
-        return [node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX) for b in layout.blocks()]
+    def start(sink):
+        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
+                 for b in layout.blocks()]
+        return tasks + [asyncio.create_task(alerts.run(sink, url, layout.blocks(), wait_s=120))]
 
-    async def first():
+    async def deployment():
         nc = await broker.connect(url, "router")
         js = nc.jetstream()
         await broker.ensure_streams(js)
@@ -335,39 +339,35 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
         await pub.drain()
         await nc.close()
         sink = AlertFile(out)
-        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes()]
-        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), wait_s=120)))
+        tasks = start(alerts.Writer(sink))
         floors = [await _drained(url, f"node-{b}", broker.REPORTS) for b in layout.blocks()]
         floors.append(await _drained(url, "alerts", broker.ALERTS))
         kept = await _kept(url)
         server.kill()                                      # the clients still connected to it
-        for t in tasks:                                    # and stopped with it, as its processes would be
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        sink.close()
-        return r.n, floors, kept
-
-    async def second():
-        sink = AlertFile(out)                              # everything started again on the restarted broker
-        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes()]
-        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink, *alerts.read_back(out)), url,
-                                                    layout.blocks(), wait_s=120)))
+        before = None
+        if clients == "restarted":                         # stopped with it, as its processes would be
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            sink.close()
+            before = _lines(out)
+        await asyncio.to_thread(server.start)
+        assert await _kept(url) == kept                    # every message stored before the kill
+        restored = await _kept(url, floors=True)           # the consumers' acknowledgements of the last moments
+        assert all(a <= b for a, b in zip(restored, floors))   # before a SIGKILL may be lost: delivered again
+        if clients == "restarted":
+            sink = AlertFile(out)
+            tasks = start(alerts.Writer(sink, *alerts.read_back(out)))
         again = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)      # numbers on from the stream
         routed = await router.route(records[half - 1:], again, url, status_every_s=0)
         done = await asyncio.gather(*tasks)
         sink.close()
-        return routed, done
+        return r.n, before, routed, done
 
-    sent, floors, kept = asyncio.run(asyncio.wait_for(first(), 60))
-    before = _lines(out)
-    server.start()
-    assert asyncio.run(_kept(url)) == kept                  # every message stored before the kill
-    restored = asyncio.run(_kept(url, floors=True))         # the consumers' acknowledgements of the last moments
-    assert all(a <= b for a, b in zip(restored, floors))   # before a SIGKILL may be lost: delivered again
-    routed, done = asyncio.run(asyncio.wait_for(second(), 60))
+    sent, before, routed, done = asyncio.run(asyncio.wait_for(deployment(), 60))
     got = _lines(out)
     assert routed["batches"] > sent > 0                                        # numbered on from the stored batches
-    assert 0 < len(before) < len(ref)                                          # it was killed mid-way
+    assert before is None or 0 < len(before) < len(ref)                        # it was killed mid-way
     assert nodefeed.canon(got) == nodefeed.canon(ref)                          # none lost, none twice
     assert "without_opening" not in done[-1] and done[-1]["written_early"] == 0
     for d in done[:-1]:                                # from their snapshots (batch 120), not from the first batch
