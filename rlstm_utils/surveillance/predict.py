@@ -142,7 +142,7 @@ def horizons(T: np.ndarray, next_reports: int = HORIZON, lookahead=LOOKAHEAD_S) 
     interval, then the fixed look-ahead times (seconds after the last report). A window padded at the start
     (copies of its first report, at its time) has its mean interval over its real reports only."""
     T = np.asarray(T, float)
-    steps = np.maximum((np.diff(T, axis=1) > 0).sum(1), 1) if T.shape[1] > 1 else np.ones(len(T))
+    steps = np.maximum((np.diff(T, axis=1) > 0).sum(1), 1)    # a one-report window: 1
     mean_dt = (T[:, -1] - T[:, 0]) / steps
     nxt = mean_dt[:, None] * np.arange(1, next_reports + 1)
     return np.concatenate([nxt, np.broadcast_to(np.asarray(lookahead, float), (len(T), len(lookahead)))], 1)
