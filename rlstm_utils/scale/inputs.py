@@ -173,19 +173,23 @@ def plan(indexes: list[dict], partition_flights: int = DEFAULT_PARTITION_FLIGHTS
                 new.append(f)
         new.sort()
         firsts.append(new)
-    parts, flights, files, n_rows = [], [], set(), 0
+    parts, flights, files = [], [], set()
+
+    def close() -> None:
+        parts.append(Partition(len(parts), tuple(flights), tuple(indexes[j]["path"] for j in sorted(files)),
+                               sum(rows[f] for f in flights)))
+        flights.clear()
+        files.clear()
+
     for k, new in enumerate(firsts):         # by first file, then by id
         for f in new:
             flights.append(f)
             files.add(k)
             files.update(later.get(f, ()))
-            n_rows += rows[f]
             if len(flights) == partition_flights:
-                parts.append(Partition(len(parts), tuple(flights), tuple(indexes[j]["path"] for j in sorted(files)),
-                                       n_rows))
-                flights, files, n_rows = [], set(), 0
+                close()
     if flights:
-        parts.append(Partition(len(parts), tuple(flights), tuple(indexes[j]["path"] for j in sorted(files)), n_rows))
+        close()
     return parts
 
 
