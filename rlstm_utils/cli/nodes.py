@@ -103,6 +103,7 @@ def _layout(args):
     from ..nodes.layout import Layout, halo_cells, halo_m
     from ..surveillance.predict import WINDOW
     from ..surveillance.service import ServiceConfig
+    from ..surveillance.tracks import FAR_KM, Grid
 
     if args.origin is None:
         raise ConfigError("nodes need --origin LAT,LON: the router and every node share one plane and grid")
@@ -113,6 +114,10 @@ def _layout(args):
     if halo is None:
         width = halo_m(max(args.horizons), ServiceConfig.max_age_s, window, args.report_interval, args.max_speed,
                        args.halo_radius, args.min_h)
+        # true metres, measured on the plane: widened by its stretch at the distance beyond which reports warn
+        plane = Grid(args.grid_m, args.origin)
+        width *= max(float(plane.stretch(x, y)) for x, y in ((FAR_KM * 1e3, 0.0), (FAR_KM * 1e3, -FAR_KM * 1e3),
+                                                              (FAR_KM * 1e3, FAR_KM * 1e3)))
         halo = halo_cells(width, args.grid_m)
     try:
         return Layout.parse(args.cut_x, args.cut_y, halo)

@@ -90,6 +90,19 @@ def path_at(tau_f: np.ndarray, pred: np.ndarray, last: np.ndarray, lag: np.ndarr
     return p0 + w * (p1 - p0)
 
 
+def relative(pos: np.ndarray, pairs: np.ndarray, grid=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each pair's first track relative to its second on paths ``pos`` (N, S, 3): east, north and up arrays
+    (P, S). With ``grid`` (a :class:`.tracks.Grid` with an origin, the plane ``pos`` is on) east and north are
+    measured in the frame local to the pair's midpoint at each time (:meth:`.tracks.Grid.local`), so the pair
+    geometry is exact however far the pair is from the plane's origin; without it, on the plane as given."""
+    a, b = pairs[:, 0], pairs[:, 1]
+    dx, dy, dz = (pos[a, :, c] - pos[b, :, c] for c in range(3))
+    if grid is None or grid.origin is None or not len(pairs):
+        return dx, dy, dz
+    mx, my = (0.5 * (pos[a, :, c] + pos[b, :, c]) for c in range(2))
+    return (*grid.local(mx, my, dx, dy), dz)
+
+
 def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
     """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``."""
     if len(xy) < 2:
@@ -124,20 +137,20 @@ def _interval_v(z0, dz, V):
 
 
 def detect(pos: np.ndarray, s: np.ndarray, rh: np.ndarray, rv: np.ndarray, pairs: np.ndarray,
-           min_h: float = 50.0, min_v: float = 15.0) -> dict[str, np.ndarray]:
+           min_h: float = 50.0, min_v: float = 15.0, grid=None) -> dict[str, np.ndarray]:
     """Conflicts of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with error radii ``rh``, ``rv`` (N, S).
 
     Returns arrays (P,): ``conflict``; ``t_in`` (first time both inflated minima are
     infringed, s, NaN if never); ``t_cpa``, ``h_cpa`` (closest horizontal approach of
     the predicted centres within the look-ahead, its time and distance) and
-    ``v_cpa`` (vertical distance then).
+    ``v_cpa`` (vertical distance then). With ``grid`` the pairs' geometry is measured in each pair's local
+    frame (:func:`relative`).
     """
     a, b = pairs[:, 0], pairs[:, 1]
     # one (P, S-1) array per coordinate: the relative position at each segment's start and its change
     # (arithmetic on whole arrays, no reductions over an axis of length 2 or 3)
-    (x0, dx), (y0, dy), (z0, dz) = ((d[:, :-1], d[:, 1:] - d[:, :-1])
-                                    for d in (pos[a, :, c] - pos[b, :, c] for c in range(3)))
+    (x0, dx), (y0, dy), (z0, dz) = ((d[:, :-1], d[:, 1:] - d[:, :-1]) for d in relative(pos, pairs, grid))
     R = min_h + np.maximum(rh[a, :-1], rh[a, 1:]) + np.maximum(rh[b, :-1], rh[b, 1:])
     V = min_v + np.maximum(rv[a, :-1], rv[a, 1:]) + np.maximum(rv[b, :-1], rv[b, 1:])
     hlo, hhi = _interval_h(x0, y0, dx, dy, R)

@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import ncx2, norm
 
+from .conflicts import relative
+
 NEGLIGIBLE_Z = 4.0     # a pair this many sigmas outside the minima on either axis: P < 3.2e-5, taken as 0
 
 
@@ -47,34 +49,35 @@ def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v
 
 
 def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray,
-          min_h: float = 50.0, min_v: float = 15.0) -> dict[str, np.ndarray]:
+          min_h: float = 50.0, min_v: float = 15.0, grid=None) -> dict[str, np.ndarray]:
     """Conflict probability of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with per-axis sigmas ``sig_h``, ``sig_v`` (N, S).
 
     Returns arrays (P,): ``probability`` (max over the times and the segments' closest approaches) and
     ``t_max`` (seconds from now at which it is reached). Pairs whose centres stay more than
     ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
-    within half its length of an end) get 0 without the full computation.
+    within half its length of an end) get 0 without the full computation. With ``grid`` the pairs' geometry
+    is measured in each pair's local frame (:func:`.conflicts.relative`).
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
         return out
     a, b = pairs[:, 0], pairs[:, 1]
-    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]
+    dx, dy, dz = relative(pos, pairs, grid)
     sh = np.sqrt(sig_h[a] ** 2 + sig_h[b] ** 2)
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
     far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
     k = np.flatnonzero(~far)
     if len(k):
-        p, t = _probe(pos, s, sig_h, sig_v, pairs[k], min_h, min_v)
+        d = np.stack([dx[k], dy[k], dz[k]], -1)                      # (P, S, 3)
+        p, t = _probe(d, s, sig_h, sig_v, pairs[k], min_h, min_v)
         out["probability"][k], out["t_max"][k] = p, t
     return out
 
 
-def _probe(pos, s, sig_h, sig_v, pairs, min_h, min_v):
+def _probe(d, s, sig_h, sig_v, pairs, min_h, min_v):
     a, b = pairs[:, 0], pairs[:, 1]
-    d = pos[a] - pos[b]                                              # (P, S, 3)
     vh = sig_h[a] ** 2 + sig_h[b] ** 2
     sv = np.sqrt(sig_v[a] ** 2 + sig_v[b] ** 2)
     # each segment's closest horizontal approach of the centres, with the sigmas interpolated there

@@ -32,8 +32,10 @@ and at most ``max_tracks`` exist (the longest-silent one makes room).
 Sub-airspaces (the paper's g): square cells of ``grid_m`` metres on a local
 plane around a fixed origin, each with its ADS-B
 ground station at the cell centre. The plane uses the local WGS84 metres per
-degree at each point's latitude, so separations between nearby UAVs are exact
-to well under a metre within about 100 km of the origin. The origin is given
+degree at each point's latitude; its shear grows with the distance east or west
+of the origin (7 % on a 122 m diagonal at 1,000 km), so a pair's separation is
+measured in the frame local to the pair (:meth:`Grid.local`), exact to a
+millimetre wherever the pair is. The origin is given
 (``follow --origin``) or taken from the first *confirmed* track -- the first kept
 report of the first track to keep ``confirm_points`` reports -- so one bogus
 report, however far away, never moves the plane; until then nothing is probed.
@@ -89,6 +91,43 @@ class Grid:
         ky, _ = metres_per_degree(lat0)
         lat = lat0 + np.asarray(y, float) / ky
         return lat, lon0 + np.asarray(x, float) / metres_per_degree(lat)[1]
+
+    def local(self, x, y, dx, dy) -> tuple[np.ndarray, np.ndarray]:
+        """A small plane displacement ``(dx, dy)`` at plane point ``(x, y)``, as metres east and north in the
+        frame local to that point (its own metres per degree): the plane's shear taken out.
+
+        The plane is :math:`x = \\Delta\\lambda\\, k_x(\\varphi)`, :math:`y = \\Delta\\varphi\\, k_y(\\varphi_0)`, so
+        a step there is :math:`dE = dx - \\Delta\\lambda\\, k_x'(\\varphi)\\, dy / k_y(\\varphi_0)` east and
+        :math:`dN = dy\\, k_y(\\varphi) / k_y(\\varphi_0)` north -- the identity at the origin, a shear growing
+        with the distance east or west of it (16 % at 1,000 km at 46 N). Evaluated at a pair's midpoint it
+        gives the pair's separation to well under a millimetre at the minima, wherever the pair is.
+
+        >>> g = Grid(origin=(46.0, 8.0))
+        >>> [round(float(v), 3) for v in g.local(0.0, 0.0, 30.0, 40.0)]
+        [30.0, 40.0]
+        """
+        lat0, lon0 = self.origin
+        ky0 = metres_per_degree(lat0)[0]
+        lat, lon = self.latlon(x, y)
+        ky, _ = metres_per_degree(lat)
+        p = np.radians(lat)
+        dkx = np.radians(-111412.84 * np.sin(p) + 280.5 * np.sin(3 * p) - 0.59 * np.sin(5 * p))  # per degree
+        dlon = (lon - lon0 + 180.0) % 360.0 - 180.0
+        dy = np.asarray(dy, float)
+        return np.asarray(dx, float) - dlon * dkx * dy / ky0, dy * ky / ky0
+
+    def stretch(self, x, y) -> np.ndarray:
+        """How much longer a short segment at plane point ``(x, y)`` can be on the plane than in its local
+        frame: the largest singular value of the inverse of :meth:`local`'s map (1 at the origin). A search
+        for pairs within a true distance on the plane widens its radius by it.
+
+        >>> round(float(Grid(origin=(46.0, 8.0)).stretch(0.0, 0.0)), 6)
+        1.0
+        """
+        c, q = self.local(x, y, 0.0, 1.0)                 # the map's second column; its first is (1, 0)
+        c, q = -np.asarray(c, float), np.asarray(q, float)
+        f2 = 1.0 + (c * c + 1.0) / (q * q)                 # the inverse [[1, c/q], [0, 1/q]]: Frobenius^2, det 1/q
+        return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 / (q * q), 0.0))))
 
     def cells(self, lat, lon) -> list[str]:
         """Cell ids ``"<column>,<row>"`` (integers, east and north of the origin's cell)."""
@@ -182,11 +221,12 @@ class Tracks:
         if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
             return self._refuse("out_of_range")
         if self.grid.origin is not None and self._far(p):
-            self.events["far_from_origin"] += 1        # kept, but the plane is not exact there: said once
+            self.events["far_from_origin"] += 1        # kept; its cell is sheared there: said once
             if self.events["far_from_origin"] == 1:
-                log.warning("a report %.0f km from the local plane's origin %s (%s): pair geometry on the plane is "
-                            "exact to well under a metre within ~100 km of it only; give --origin near the "
-                            "traffic", self._far(p), self.grid.origin, p.hex)
+                log.warning("a report %.0f km from the local plane's origin %s (%s): pair separations stay exact "
+                            "(each pair is measured in its own frame), but the sub-airspace cells are sheared "
+                            "there and the search for pairs widens; give --origin near the traffic",
+                            self._far(p), self.grid.origin, p.hex)
         slot = self._slot(p.hex)
         if p.t == self.t_seen[slot]:
             return self._refuse("duplicate_time")
