@@ -235,12 +235,58 @@ def default_training_data() -> tuple[pd.DataFrame, list]:
     return pd.concat(parts, ignore_index=True), listed
 
 
+SHIPPED = Path(__file__).parents[1] / "predictors" / "weights"
+
+
+def shipped_dir(formulation: str = "next") -> Path:
+    """The default model shipped with the package for ``formulation`` (``python -m rlstm_utils.studies.beyond``
+    writes it): a copy of :func:`default_dir`'s folder, with ``made.json`` naming that folder and where and when
+    it was trained."""
+    return SHIPPED / f"mix-{formulation}"
+
+
+def default_location(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) -> Path:
+    """Where :func:`load_default` reads the default model from: the shipped folder when this code and ``cfg``
+    made it, else the user's cache (:func:`default_dir`)."""
+    folder, shipped = default_dir(formulation, cfg), shipped_dir(formulation)
+    made = shipped / "made.json"
+    if made.exists() and json.loads(made.read_text()).get("folder") == folder.name:
+        return shipped
+    return folder
+
+
 def load_default(formulation: str = "next", cfg: BeyondConfig = BeyondConfig()) -> ResidualPredictor:
-    """The default learned predictor: trained on first use on the bundled data's training flights
-    (about a minute), then cached in ``~/.cache/rlstm_utils`` (``RLSTM_CACHE`` moves it)."""
-    folder = default_dir(formulation, cfg)
+    """The default learned predictor: the one shipped with the package when this code and ``cfg`` made it,
+    else trained on first use on the bundled data's training flights (about a minute), then cached in
+    ``~/.cache/rlstm_utils`` (``RLSTM_CACHE`` moves it)."""
+    folder = default_location(formulation, cfg)
+    if folder.parent == SHIPPED:
+        return load(folder)
     with _training_lock(folder):      # two processes at first use: one trains, the other waits and loads it
         return _load_or_train_default(folder, formulation, cfg)
+
+
+def ship_default(formulations=("next", "at")) -> list[Path]:
+    """Train (or take from the user's cache, made by the same code) the default model of each formulation
+    and copy it to :func:`shipped_dir` with ``made.json``: the cache folder's name, commit, date, machine."""
+    import shutil
+
+    from ..core import provenance
+
+    out = []
+    for formulation in formulations:
+        folder = default_dir(formulation)
+        with _training_lock(folder):
+            _load_or_train_default(folder, formulation, BeyondConfig())
+        target = shipped_dir(formulation)
+        shutil.rmtree(target, ignore_errors=True)
+        target.mkdir(parents=True)
+        for name in ("residual.pt", "residual.json", "physics.json", "validation.json"):
+            shutil.copyfile(folder / name, target / name)
+        (target / "made.json").write_text(json.dumps({"folder": folder.name, **provenance.code_version()},
+                                                     indent=1) + "\n")
+        out.append(target)
+    return out
 
 
 @contextmanager
@@ -367,3 +413,9 @@ def config_for(profile: str, repeats: int = 0) -> BeyondConfig:
     cfg = BeyondConfig() if profile == "paper" else BeyondConfig(
         motion=("cv", "kf"), priors=("kf",), epochs=1, iters_per_traj=20, repeats=2, online_iters=(0, 3))
     return cfg if not repeats else BeyondConfig(**{**cfg.to_dict(), "repeats": repeats})
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    for path in ship_default():
+        log.info("wrote %s", path)
