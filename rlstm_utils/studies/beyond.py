@@ -273,7 +273,7 @@ def ship_default(formulations=("next", "at")) -> list[Path]:
 
     from ..core import provenance
 
-    out = []
+    version, out = provenance.code_version(), []        # before anything is written
     for formulation in formulations:
         folder = default_dir(formulation)
         with _training_lock(folder):
@@ -283,7 +283,7 @@ def ship_default(formulations=("next", "at")) -> list[Path]:
         target.mkdir(parents=True)
         for name in ("residual.pt", "residual.json", "physics.json", "validation.json"):
             shutil.copyfile(folder / name, target / name)
-        (target / "made.json").write_text(json.dumps({"folder": folder.name, **provenance.code_version()},
+        (target / "made.json").write_text(json.dumps({"folder": folder.name, **version},
                                                      indent=1) + "\n")
         out.append(target)
     return out
