@@ -1,6 +1,8 @@
 """simulate -> evaluate on the written file, and evaluate on malformed input."""
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -65,9 +67,9 @@ def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_rep
 
 
 def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
-    """No data/processed, no cache: the learned predictor trains on first use on the bundled data (the ``at``
-    formulation, which ``--horizons`` uses again; ``next`` trains by the same code, and test_simulate_then_evaluate
-    runs it from the user's cache)."""
+    """No data/processed, no cache: the learned predictor is the one shipped with the package (the ``at``
+    formulation, which ``--horizons`` uses again; ``next`` is shipped beside it), nothing is trained, and the
+    user's cache gets only what is calibrated on first use."""
     import os
 
     csv = tmp_path / "uavs.csv"
@@ -85,6 +87,9 @@ def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
     assert set(table.model) == set(user_data.default_models(checkpoint=False)) and (table.n_points > 0).all()
     assert table.mean_3d_m.notna().all() and table.coverage_h.notna().all() and table.n_invalid.sum() == 0
     assert (tmp_path / "cache" / "rlstm_utils").is_dir()
+    assert not list((tmp_path / "cache" / "rlstm_utils").glob("beyond-*")), "trained although shipped"
+    manifest = json.loads((tmp_path / "at" / "run.json").read_text())
+    assert Path(manifest["default_model"]).name == "mix-at"
 
 
 def test_report_params_are_read_as_json_and_unknown_names_are_refused():

@@ -1,5 +1,7 @@
 """Chapter 6's learned predictor: the local frame is the same anywhere, zero output weights are the prior,
 the plausibility gate falls back to it, and a saved predictor reloads to the same predictions."""
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -84,3 +86,29 @@ def test_a_saved_predictor_reloads_to_the_same_predictions(tmp_path):
     q = beyond.load(tmp_path)
     win = evaluate.make_windows(df, 15, 2)
     np.testing.assert_array_equal(p.predict(win), q.predict(win))
+
+
+@pytest.mark.parametrize("formulation", ["next", "at"])
+def test_the_shipped_default_model_is_made_by_this_code(formulation):
+    made = json.loads((beyond.shipped_dir(formulation) / "made.json").read_text())
+    assert made["folder"] == beyond.default_dir(formulation).name, (
+        "the default model's training code or settings changed: ship it again with "
+        "`python -m rlstm_utils.studies.beyond` (about a minute on 2 cores)")
+    assert not made["dirty"] and beyond.default_location(formulation) == beyond.shipped_dir(formulation)
+
+
+def test_a_shipped_model_made_by_other_code_is_not_used(tmp_path, monkeypatch):
+    """Its folder name differs from the cache key of this code: the user's cache is used (here filled with the
+    same files, so nothing trains)."""
+    import shutil
+
+    monkeypatch.setenv("RLSTM_CACHE", str(tmp_path / "cache"))
+    stale = tmp_path / "weights" / "mix-next"
+    shutil.copytree(beyond.shipped_dir("next"), stale)
+    (stale / "made.json").write_text(json.dumps({"folder": "beyond-0.0.0-next-000000000000"}))
+    monkeypatch.setattr(beyond, "SHIPPED", tmp_path / "weights")
+    cache = beyond.default_dir("next")
+    assert beyond.default_location("next") == cache
+    shutil.copytree(stale, cache)
+    p = beyond.load_default("next")
+    assert p.folder == cache and p.choice == beyond.load(beyond.shipped_dir("next")).choice

@@ -13,8 +13,8 @@ def add_parser(sub):
                         "model covers the rest): 'mix' (the default when no name is given) is chapter 6's online "
                         "mixture, a residual network and the motion models weighted per track by their errors on its "
                         "reports; 'lookahead' is chapter 8's network for 10-120 s ahead, a residual over the IMM seen "
-                        "through two minutes of history (tracks with fewer than 15 reports: --predictor). Both read "
-                        "or trained on first use and cached")
+                        "through two minutes of history (tracks with fewer than 15 reports: --predictor). Both ship "
+                        "with the package (trained again on first use and cached if their training code changed)")
     return p
 
 

@@ -225,7 +225,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
         raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
                               f"or pass --checkpoint data/processed/<dataset>")
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_dir(cfg.formulation)),
+                  default_model=str(beyond.default_location(cfg.formulation)),
                   data=dict(path=str(data), files=[]),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),

@@ -245,7 +245,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
                                   f"or pass --checkpoint data/processed/<dataset>")
     columns = [_columns(s, chosen) for s, (chosen, _) in enumerate(settings)]
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_dir(base.formulation)), data=dict(path=str(data), files=[]),
+                  default_model=str(beyond.default_location(base.formulation)), data=dict(path=str(data), files=[]),
                   config=base.to_dict(), grid={k: list(dict.fromkeys(label(c[k]) for c, _ in settings)) for k in grid},
                   settings=[dict(c, config=cfg.to_dict()) for c, (_, cfg) in zip(columns, settings)],
                   started=user_data._now(), ended=None, outcome=None,

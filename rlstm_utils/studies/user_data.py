@@ -211,7 +211,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
     from . import beyond
 
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_dir(cfg.formulation)),
+                  default_model=str(beyond.default_location(cfg.formulation)),
                   data=dict(path=str(Path(data).resolve()), sha256=_sha256(data) if Path(data).is_file() else None),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=_checkpoint_files(checkpoint) if checkpoint else {}),
