@@ -376,6 +376,43 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
     assert stored == len(got) + 2 * (routed["batches"] - 1) + 2
 
 
+def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(server, tmp_path):
+    """Halfway through the feed, with batches still unacknowledged, nats-server is SIGKILLed and started again on
+    its store a second later; the router keeps reading (its publisher holds what the broker did not take and
+    publishes it again, oldest first, when the broker is back), the nodes and the consumer reconnect on their
+    own: the file equals one service's records, none lost, none twice."""
+    import threading
+
+    layout = Layout.parse("0", "", nodefeed.HALO)
+    records, url = nodefeed.records(), server.url
+    half = _halfway(layout, records)
+    out = tmp_path / "alerts.jsonl"
+    ref = nodefeed.single("radius")
+
+    def feed():
+        for k, rec in enumerate(records):
+            if k == half:
+                server.kill()
+                threading.Timer(1.0, server.start).start()
+            yield rec
+
+    async def deployment():
+        sink = AlertFile(out)
+        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
+                 for b in layout.blocks()]
+        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), wait_s=120)))
+        routed = await router.route(feed(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url,
+                                    status_every_s=0)
+        done = await asyncio.gather(*tasks)
+        sink.close()
+        return routed, done
+
+    routed, done = asyncio.run(asyncio.wait_for(deployment(), 90))
+    assert routed["batches_resent"] > 0                                        # the outage was felt
+    assert nodefeed.canon(_lines(out)) == nodefeed.canon(ref)                  # none lost, none twice
+    assert all(d["last_batch"] == routed["batches"] for d in done[:-1])
+
+
 @pytest.mark.slow
 def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path, capsys,
                                                                                           monkeypatch):

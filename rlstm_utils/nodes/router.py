@@ -130,29 +130,76 @@ class Router:
 class Publisher:
     """Publishes batch messages, each with its de-duplication id, keeping at most ``window`` batches waiting
     for the broker's acknowledgement: the router reads no further input until the oldest is stored (its
-    backpressure: a slow broker slows the router, never drops a batch). A refusal is an error naming the block."""
+    backpressure: a slow broker slows the router, never drops a batch).
 
-    def __init__(self, js, window: int = 32):
-        self.js, self.window = js, window
-        self.waiting: deque = deque()
+    Each message also names the one sent before it (``Nats-Expected-Last-Msg-Id``), so the broker stores them
+    in the order sent or not at all: after a lost connection it refuses a message whose predecessor it never
+    got (one written to the dead socket) instead of storing it out of order. A batch the broker did not
+    acknowledge is published again, with every batch sent after it, oldest first, every half second until
+    the broker takes them; its de-duplication drops the copies of those it had (within the streams' 10-minute
+    window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s`` seconds without the broker, or a refusal of another kind, it
+    is an error naming the block."""
+
+    def __init__(self, js, window: int = 32, retry_s: float = 60.0):
+        self.js, self.window, self.retry_s = js, window, retry_s
+        self.waiting: deque = deque()            # ((block, n), payload, the id before it, future), oldest first
+        self.last_id: str | None = None          # the id of the latest message sent (None: none yet)
+        self.resent = 0
+
+    def _publish(self, b: str, n: int, payload: bytes, before: str | None):
+        headers = {"Nats-Msg-Id": f"{b}/{n}", **({"Nats-Expected-Last-Msg-Id": before} if before else {})}
+        return asyncio.ensure_future(self.js.publish(broker.report_subject(b), payload, headers=headers))
 
     async def send(self, messages: list[tuple]) -> None:
         for b, n, payload in messages:
-            ack = self.js.publish(broker.report_subject(b), payload, headers={"Nats-Msg-Id": f"{b}/{n}"})
-            self.waiting.append(((b, n), asyncio.ensure_future(ack)))
+            self.waiting.append(((b, n), payload, self.last_id, self._publish(b, n, payload, self.last_id)))
+            self.last_id = f"{b}/{n}"
         while len(self.waiting) > self.window * max(1, len(messages)):
             await self._oldest()
 
     async def _oldest(self) -> None:
-        (b, n), fut = self.waiting.popleft()
-        try:
-            await fut
-        except Exception as exc:                 # the broker's refusal or a lost connection
-            raise broker.BrokerError(f"batch {n} for block {b} was not stored by the broker: {exc}") from None
+        deadline = None
+        while True:
+            (b, n), _, _, fut = self.waiting[0]
+            try:
+                await fut
+                self.waiting.popleft()
+                return
+            except Exception as exc:             # the broker's refusal or a lost connection
+                now = time.monotonic()
+                if not _lost(exc) or (deadline is not None and now >= deadline):
+                    raise broker.BrokerError(f"batch {n} for block {b} was not stored by the broker: "
+                                             f"{type(exc).__name__}: {exc}") from None
+                if deadline is None:
+                    deadline = now + self.retry_s
+                    log.warning("router: batch %d for block %s not acknowledged (%s): publishing it and the %d "
+                                "after it again until the broker takes them (for %.0f s at most)", n, b,
+                                type(exc).__name__, len(self.waiting) - 1, self.retry_s)
+                await asyncio.sleep(0.5)
+                again = deque()
+                for key, payload, before, f in self.waiting:
+                    if f.done() and not f.cancelled() and f.exception() is None:
+                        again.append((key, payload, before, f))          # stored and acknowledged
+                        continue
+                    f.cancel()
+                    again.append((key, payload, before, self._publish(*key, payload, before)))
+                    self.resent += 1
+                self.waiting = again
 
     async def drain(self) -> None:
         while self.waiting:
             await self._oldest()
+
+
+def _lost(exc: BaseException) -> bool:
+    """Whether ``exc`` says the broker was not reached (worth publishing again), not that it refused."""
+    from nats import errors
+
+    if getattr(exc, "err_code", None) == 10070:  # "wrong last msg ID": an earlier message was not stored
+        return True
+    return isinstance(exc, (TimeoutError, asyncio.TimeoutError, OSError, errors.TimeoutError,
+                            errors.ConnectionClosedError, errors.ConnectionReconnectingError, errors.NoRespondersError,
+                            errors.NoServersError, errors.OutboundBufferLimitError, errors.StaleConnectionError))
 
 
 async def resume(js, router: Router) -> float | None:
@@ -227,7 +274,7 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
             log.info("router stopped: %s (its open batch, %d reports, not sent)", router.summary(),
                      sum(map(len, router.pending.values())))
             raise
-        summary = {**router.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
+        summary = {**router.summary(), "batches_resent": pub.resent, "wall_s": round(time.perf_counter() - t0, 3)}
         log.info("router finished: %s", summary)
         return summary
     finally:
