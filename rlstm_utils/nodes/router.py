@@ -136,9 +136,9 @@ class Publisher:
     in the order sent or not at all: after a lost connection it refuses a message whose predecessor it never
     got (one written to the dead socket) instead of storing it out of order. A batch the broker did not
     acknowledge is published again, with every batch sent after it, oldest first, every half second until
-    the broker takes them; its de-duplication drops the copies of those it had (within the streams' 10-minute
-    window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s`` seconds without the broker, or a refusal of another kind, it
-    is an error naming the block."""
+    the broker takes them; its de-duplication drops the copies of those it had (within the streams'
+    10-minute window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s``
+    seconds without the broker, or a refusal of another kind, it is an error naming the block."""
 
     def __init__(self, js, window: int = 32, retry_s: float = 60.0):
         self.js, self.window, self.retry_s = js, window, retry_s
