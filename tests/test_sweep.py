@@ -107,8 +107,24 @@ def test_a_setting_of_a_sweep_is_evaluate_alone(sim, in_process, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_sweep_on_a_cluster_is_the_sweep_in_process(sim, in_process, tmp_path):
+def test_a_sweep_on_a_cluster_is_the_sweep_in_process(sim, in_process, tmp_path, monkeypatch):
+    """Submitted two tasks at a time (the window of 4 per worker, narrowed), as results come back."""
     from dask.distributed import Client, LocalCluster
+
+    from rlstm_utils.scale import run as scale_run
+
+    monkeypatch.setattr(scale_run, "MIN_AHEAD", 1)
+    monkeypatch.setattr(scale_run, "AHEAD_PER_WORKER", 1)
+    events, submit, progress = [], scale_run.submit_partitions, scale_run._progress
+
+    def results(iterable, *a, **k):
+        for item in progress(iterable, *a, **k):
+            events.append(-1)
+            yield item
+
+    monkeypatch.setattr(scale_run, "submit_partitions", lambda client, parts, *a, **k: events.extend([1] * len(parts))
+                        or submit(client, parts, *a, **k))
+    monkeypatch.setattr(scale_run, "_progress", results)
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       env={"RLSTM_THREADS": "1"}) as cluster, Client(cluster) as client:
@@ -118,6 +134,7 @@ def test_a_sweep_on_a_cluster_is_the_sweep_in_process(sim, in_process, tmp_path)
     pd.testing.assert_frame_equal(summary, in_process["summary"], check_exact=True)
     run = json.loads((tmp_path / "c" / "run.json").read_text())
     assert run["outcome"] == "ok" and run["scale"]["partitions"] == 3 and run["scale"]["tasks"] == 6
+    assert events.count(1) == 6 and max(np.cumsum(events)) == 2        # never more than 2 on the cluster
     assert [s["online_iters"] for s in run["settings"]] == [1, 2] and run["grid"] == {"online_iters": [1, 2]}
 
 

@@ -181,19 +181,30 @@ def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
         return
     from dask.distributed import as_completed
 
-    owner, models, tasks = {}, [], []
-    for s, (cfg, predictors, frame, window, horizon) in enumerate(jobs):   # setting-major: the order they run
-        models.append(run.ship_models(client, predictors))
-        futs = run.submit_partitions(client, parts, models[-1], cfg, window, horizon, frame, origin,
-                                     prefix=f"rlstm-sweep-{s:03d}-partition", summary=True)
-        owner.update((f.key, s) for f in futs)
-        tasks += futs
+    models = [run.ship_models(client, predictors) for _, predictors, *_ in jobs]
+    work = ((s, part) for s in range(len(jobs)) for part in parts)     # setting-major: the order they run
+    owner, running = {}, set()
+
+    def submit(n: int) -> list:                  # at most run.ahead(client) tasks on the cluster at once
+        futs = []
+        for s, part in itertools.islice(work, n):
+            cfg, _, frame, window, horizon = jobs[s]
+            futs += run.submit_partitions(client, [part], models[s], cfg, window, horizon, frame, origin,
+                                          prefix=f"rlstm-sweep-{s:03d}-partition", summary=True)
+            owner[futs[-1].key] = s
+        running.update(futs)
+        return futs
+
     try:
-        for fut in run._progress(as_completed(tasks), total, progress, "sweep"):
-            on_result(owner[fut.key], fut.result())
+        pending = as_completed(submit(run.ahead(client)))
+        for fut in run._progress(pending, total, progress, "sweep"):
+            running.discard(fut)
+            on_result(owner.pop(fut.key), fut.result())
             fut.release()
+            for new in submit(max(0, run.ahead(client) - len(running))):
+                pending.add(new)
     except BaseException:
-        client.cancel(tasks + models, force=True)
+        client.cancel(list(running) + models, force=True)
         raise
 
 
