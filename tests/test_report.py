@@ -100,7 +100,8 @@ def test_a_failing_notebook_stops_the_report(tmp_path):
     out.mkdir()
     (out / "index.html").write_text("an old, complete-looking report")
     r = subprocess.run([sys.executable, "-m", "rlstm_utils", "report", "--profile", "quick", "--dataset", "uav-sim",
-                        "--out", str(out), "--data-root", str(tmp_path / "data"), "--notebooks", str(src)],
+                        "--out", str(out), "--data-root", str(tmp_path / "data"), "--notebooks", str(src),
+                        "--chapters", "01", "02"],
                        capture_output=True, text=True, cwd=paths.PROJECT_ROOT)
     assert r.returncode == 1
     assert "01_data_cleaning failed in cell" in r.stderr and "boom: injected failure" in r.stderr
