@@ -157,3 +157,26 @@ def test_a_spread_is_calibrated_once_and_then_read_from_the_users_cache(monkeypa
     longer = cli.spread_for(kf, lags=(10.0, 60.0, 120.0))          # other look-aheads: calibrated at those, apart
     assert longer.lags == (10.0, 60.0, 120.0) and len(calls) == 4 and cli.spread_for(kf) == first
     assert cli.spread_for(kf, lags=(10.0, 60.0, 120.0)) == longer and len(calls) == 4
+
+
+def test_pairs_moving_alike_get_their_correlation_and_crossing_ones_none():
+    s = np.array([0.0, 2.0, 4.0])
+    v = {"east": (10.0, 0.0), "east_slow": (2.0, 0.0), "north": (0.0, 10.0), "west": (-10.0, 0.0), "still": (0.1, 0.0)}
+    pos = np.zeros((len(v), 3, 3))
+    for k, (vx, vy) in enumerate(v.values()):
+        pos[k, :, 0], pos[k, :, 1] = vx * s, vy * s
+    pairs = np.array([[0, 0], [0, 1], [0, 2], [0, 3], [4, 4]])
+    rho = probability.motion_correlation(pos, s, pairs, 0.8)
+    assert rho.tolist() == pytest.approx([0.8, 0.8 * 0.2, 0.0, 0.0, 0.0])
+    assert not probability.motion_correlation(pos, s, pairs, 0.0).any()
+
+
+def test_correlated_errors_make_a_pair_clear_of_the_minima_surer_and_one_inside_them_too():
+    s = np.array([0.0, 10.0])
+    sig = np.full((2, 2), 30.0)
+    for gap, more_likely in ((120.0, False), (20.0, True)):
+        pos = np.zeros((2, 2, 3))
+        pos[1, :, 0] = gap
+        p0, p9 = (probability.probe(pos, s, sig, sig, np.array([[0, 1]]), rho=np.array([r]))["probability"][0]
+                  for r in (0.0, 0.9))
+        assert (p9 > p0) == more_likely and p0 > 0

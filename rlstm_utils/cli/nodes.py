@@ -304,7 +304,8 @@ def _tail(args, layout) -> list[str]:
            "--expire", str(args.expire), "--min-h", str(args.min_h), "--min-v", str(args.min_v),
            "--horizons", ",".join(map(repr, args.horizons)), "--predictor", args.predictor,
            "--level", str(args.level), "--probe", args.probe, "--p-alert", str(args.p_alert),
-           "--p-clear", str(args.p_clear), "--status-every", str(args.status_every)]
+           "--p-clear", str(args.p_clear), "--pair-correlation", str(args.pair_correlation),
+           "--status-every", str(args.status_every)]
     for opt in ("motion_params", "calibration", "learned"):
         if getattr(args, opt) is not None:
             out += [f"--{opt.replace('_', '-')}", str(getattr(args, opt))]

@@ -166,6 +166,9 @@ def add_service_options(f) -> None:
                         "validation encounters; 0.002 warns earlier and alerts on steady neighbours, docs/alerts.md)")
     f.add_argument("--p-clear", type=float, default=0.005,
                    help="... and keeps it open while the probability stays at this or more (hysteresis)")
+    f.add_argument("--pair-correlation", type=float, default=0.0, metavar="RHO",
+                   help="the probability probe: treat two UAVs moving alike (same velocity) as erring alike, with "
+                        "this correlation at most (default 0: independent errors; docs/alerts.md)")
     f.add_argument("--calibration", type=Path, default=None,
                    help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
 
@@ -323,7 +326,7 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
     ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
                            alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v, p_alert=args.p_alert,
-                                              p_clear=args.p_clear),
+                                              p_clear=args.p_clear, pair_correlation=args.pair_correlation),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
                            live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe,
                            sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz,
@@ -358,6 +361,8 @@ def run(args, learned=None) -> int:
         raise DataError("replay file not found", file=args.replay)
     if args.status is not None and str(args.status) != "-":
         sink.check_writable(sink.status_target(args.status), "--status")   # now, not at exit
+    if not 0.0 <= args.pair_correlation < 1.0:
+        raise ConfigError(f"--pair-correlation {args.pair_correlation:g} must be in [0, 1)")
     if args.p_clear > args.p_alert:
         raise ConfigError(f"--p-clear {args.p_clear:g} must be at most --p-alert {args.p_alert:g} (an alert opens at "
                           f"--p-alert and stays open down to --p-clear)")

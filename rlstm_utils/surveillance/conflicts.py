@@ -186,6 +186,7 @@ class AlertConfig:
     close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
     p_alert: float = 0.02        # the probability probe: a pair alerts at this conflict probability ...
     p_clear: float = 0.005       # ... and stays alerted until it falls below this one (hysteresis)
+    pair_correlation: float = 0.0   # the probability probe: correlation of alike-moving pairs' errors (0: none)
 
 
 # an alert record: its time, what the alert carries from its latest conflict, its state (then its id)

@@ -49,7 +49,7 @@ def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v
 
 
 def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray,
-          min_h: float = 50.0, min_v: float = 15.0, grid=None) -> dict[str, np.ndarray]:
+          min_h: float = 50.0, min_v: float = 15.0, grid=None, rho: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Conflict probability of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with per-axis sigmas ``sig_h``, ``sig_v`` (N, S).
 
@@ -57,28 +57,31 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     ``t_max`` (seconds from now at which it is reached). Pairs whose centres stay more than
     ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
     within half its length of an end) get 0 without the full computation. With ``grid`` the pairs' geometry
-    is measured in each pair's local frame (:func:`.conflicts.relative`).
+    is measured in each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the correlation of
+    each pair's horizontal errors (:func:`motion_correlation`; default 0, independent), so that the relative
+    position's per-axis variance is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
         return out
     a, b = pairs[:, 0], pairs[:, 1]
     dx, dy, dz = relative(pos, pairs, grid)
-    sh = np.sqrt(sig_h[a] ** 2 + sig_h[b] ** 2)
+    rho = np.zeros(len(pairs)) if rho is None else np.asarray(rho, float)
+    vh_all = sig_h[a] ** 2 + sig_h[b] ** 2 - 2 * rho[:, None] * sig_h[a] * sig_h[b]
+    sh = np.sqrt(vh_all)
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
     far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
     k = np.flatnonzero(~far)
     if len(k):
         d = np.stack([dx[k], dy[k], dz[k]], -1)                      # (P, S, 3)
-        p, t = _probe(d, s, sig_h, sig_v, pairs[k], min_h, min_v)
+        p, t = _probe(d, s, vh_all[k], sig_v, pairs[k], min_h, min_v)
         out["probability"][k], out["t_max"][k] = p, t
     return out
 
 
-def _probe(d, s, sig_h, sig_v, pairs, min_h, min_v):
+def _probe(d, s, vh, sig_v, pairs, min_h, min_v):
     a, b = pairs[:, 0], pairs[:, 1]
-    vh = sig_h[a] ** 2 + sig_h[b] ** 2
     sv = np.sqrt(sig_v[a] ** 2 + sig_v[b] ** 2)
     # each segment's closest horizontal approach of the centres, with the sigmas interpolated there
     d0, dd = d[:, :-1], d[:, 1:] - d[:, :-1]
@@ -97,4 +100,19 @@ def _probe(d, s, sig_h, sig_v, pairs, min_h, min_v):
     return p[rows, k], times[rows, k]
 
 
-__all__ = ["loss_probability", "probe"]
+def motion_correlation(pos: np.ndarray, s: np.ndarray, pairs: np.ndarray, rho_max: float) -> np.ndarray:
+    """A correlation (P,) for each pair's horizontal errors from how alike the two tracks move now: ``rho_max``
+    times the overlap of their predicted velocities over the first probe step, ``max(0, v_a . v_b) /
+    max(|v_a|, |v_b|)^2`` (1 for the same velocity, 0 for crossing or opposite tracks, small for one much
+    slower); 0 where both are slower than 1 m/s. Two UAVs flying the same mission side by side turn together,
+    so a predictor errs alike for both and their relative position is surer than two independent errors say."""
+    if not rho_max or not len(pairs):
+        return np.zeros(len(pairs))
+    v = (pos[:, 1, :2] - pos[:, 0, :2]) / max(float(s[1] - s[0]), 1e-9)
+    va, vb = v[pairs[:, 0]], v[pairs[:, 1]]
+    top = np.maximum(np.einsum("ij,ij->i", va, vb), 0.0)
+    big = np.maximum(np.einsum("ij,ij->i", va, va), np.einsum("ij,ij->i", vb, vb))
+    return np.where(big > 1.0, rho_max * top / np.maximum(big, 1e-12), 0.0)
+
+
+__all__ = ["loss_probability", "motion_correlation", "probe"]

@@ -365,8 +365,9 @@ class Service:
             pairs = candidate_pairs(pos[:, 0, :2], reach)
             n_probed = len(pairs)
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
+                rho = probability.motion_correlation(pos, self.s, pairs, cfg.alerts.pair_correlation)
                 prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                         grid=tr.grid)
+                                         grid=tr.grid, rho=rho)
                 keep = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
                 pairs, prob = pairs[keep], {k: v[keep] for k, v in prob.items()}
                 res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,
