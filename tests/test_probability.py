@@ -180,3 +180,16 @@ def test_correlated_errors_make_a_pair_clear_of_the_minima_surer_and_one_inside_
         p0, p9 = (probability.probe(pos, s, sig, sig, np.array([[0, 1]]), rho=np.array([r]))["probability"][0]
                   for r in (0.0, 0.9))
         assert (p9 > p0) == more_likely and p0 > 0
+
+
+def test_a_stacked_pair_climbing_alike_is_surer_apart_with_correlated_errors():
+    s = np.array([0.0, 10.0])
+    pos = np.zeros((2, 2, 3))
+    pos[:, :, 0] = 15.0 * s                          # both fly east at 15 m/s, one 80 m above the other
+    pos[1, :, 2] = 80.0
+    sig_h, sig_v = np.full((2, 2), 30.0), np.full((2, 2), 30.0)
+    pairs = np.array([[0, 1]])
+    rho = probability.motion_correlation(pos, s, pairs, 0.9)
+    assert rho[0] == pytest.approx(0.9)
+    p0, p9 = (probability.probe(pos, s, sig_h, sig_v, pairs, rho=r)["probability"][0] for r in (None, rho))
+    assert p9 < p0 / 10

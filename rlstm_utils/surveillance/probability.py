@@ -58,8 +58,8 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
     within half its length of an end) get 0 without the full computation. With ``grid`` the pairs' geometry
     is measured in each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the correlation of
-    each pair's horizontal errors (:func:`motion_correlation`; default 0, independent), so that the relative
-    position's per-axis variance is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
+    each pair's errors on every axis (:func:`motion_correlation`; default 0, independent), so that the
+    relative position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
@@ -67,7 +67,8 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     a, b = pairs[:, 0], pairs[:, 1]
     dx, dy, dz = relative(pos, pairs, grid)
     rho = np.zeros(len(pairs)) if rho is None else np.asarray(rho, float)
-    vh_all = sig_h[a] ** 2 + sig_h[b] ** 2 - 2 * rho[:, None] * sig_h[a] * sig_h[b]
+    vh_all = sig_h[a] ** 2 + sig_h[b] ** 2 - _shared(rho, sig_h[a], sig_h[b])
+    sv_all = np.sqrt(np.maximum(sig_v[a] ** 2 + sig_v[b] ** 2 - _shared(rho, sig_v[a], sig_v[b]), 0.0))
     sh = np.sqrt(vh_all)
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
@@ -75,14 +76,18 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     k = np.flatnonzero(~far)
     if len(k):
         d = np.stack([dx[k], dy[k], dz[k]], -1)                      # (P, S, 3)
-        p, t = _probe(d, s, vh_all[k], sig_v, pairs[k], min_h, min_v)
+        p, t = _probe(d, s, vh_all[k], sv_all[k], min_h, min_v)
         out["probability"][k], out["t_max"][k] = p, t
     return out
 
 
-def _probe(d, s, vh, sig_v, pairs, min_h, min_v):
-    a, b = pairs[:, 0], pairs[:, 1]
-    sv = np.sqrt(sig_v[a] ** 2 + sig_v[b] ** 2)
+def _shared(rho: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
+    """``2 rho sa sb`` (P, S), exactly 0 where ``rho`` is 0 (even for an infinite sigma)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(rho[:, None] > 0, 2 * rho[:, None] * sa * sb, 0.0)
+
+
+def _probe(d, s, vh, sv, min_h, min_v):
     # each segment's closest horizontal approach of the centres, with the sigmas interpolated there
     d0, dd = d[:, :-1], d[:, 1:] - d[:, :-1]
     a2 = dd[..., 0] ** 2 + dd[..., 1] ** 2
@@ -94,21 +99,22 @@ def _probe(d, s, vh, sig_v, pairs, min_h, min_v):
     D = np.concatenate([d, dc], 1)
     p = loss_probability(D[..., 0] ** 2 + D[..., 1] ** 2, D[..., 2], np.concatenate([vh, vc], 1),
                          np.concatenate([sv, svc], 1), min_h, min_v)
-    times = np.concatenate([np.broadcast_to(s, (len(pairs), len(s))), tc], 1)
+    times = np.concatenate([np.broadcast_to(s, (len(d), len(s))), tc], 1)
     k = np.argmax(p, 1)
-    rows = np.arange(len(pairs))
+    rows = np.arange(len(d))
     return p[rows, k], times[rows, k]
 
 
 def motion_correlation(pos: np.ndarray, s: np.ndarray, pairs: np.ndarray, rho_max: float) -> np.ndarray:
-    """A correlation (P,) for each pair's horizontal errors from how alike the two tracks move now: ``rho_max``
-    times the overlap of their predicted velocities over the first probe step, ``max(0, v_a . v_b) /
+    """A correlation (P,) for each pair's errors from how alike the two tracks move now: ``rho_max`` times the
+    overlap of their predicted 3D velocities over the first probe step, ``max(0, v_a . v_b) /
     max(|v_a|, |v_b|)^2`` (1 for the same velocity, 0 for crossing or opposite tracks, small for one much
-    slower); 0 where both are slower than 1 m/s. Two UAVs flying the same mission side by side turn together,
-    so a predictor errs alike for both and their relative position is surer than two independent errors say."""
+    slower or one climbing past the other); 0 where both are slower than 1 m/s. Two UAVs flying the same
+    mission side by side or stacked turn and climb together, so a predictor errs alike for both and their
+    relative position is surer than two independent errors say."""
     if not rho_max or not len(pairs):
         return np.zeros(len(pairs))
-    v = (pos[:, 1, :2] - pos[:, 0, :2]) / max(float(s[1] - s[0]), 1e-9)
+    v = (pos[:, 1] - pos[:, 0]) / max(float(s[1] - s[0]), 1e-9)
     va, vb = v[pairs[:, 0]], v[pairs[:, 1]]
     top = np.maximum(np.einsum("ij,ij->i", va, vb), 0.0)
     big = np.maximum(np.einsum("ij,ij->i", va, va), np.einsum("ij,ij->i", vb, vb))
