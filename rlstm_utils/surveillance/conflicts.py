@@ -94,13 +94,18 @@ def relative(pos: np.ndarray, pairs: np.ndarray, grid=None) -> tuple[np.ndarray,
     """Each pair's first track relative to its second on paths ``pos`` (N, S, 3): east, north and up arrays
     (P, S). With ``grid`` (a :class:`.tracks.Grid` with an origin, the plane ``pos`` is on) east and north are
     measured in the frame local to the pair's midpoint at each time (:meth:`.tracks.Grid.local`), so the pair
-    geometry is exact however far the pair is from the plane's origin; without it, on the plane as given."""
+    geometry is exact however far the pair is from the plane's origin; without it, on the plane as given.
+    The map at the midpoint is taken as the mean of the two tracks' maps (:meth:`.tracks.Grid.jacobian`,
+    one per track and time, not per pair: ten times fewer trigonometric functions on a dense airspace),
+    equal to it within (separation / Earth radius)^2: a micrometre at 1 km."""
     a, b = pairs[:, 0], pairs[:, 1]
     dx, dy, dz = (pos[a, :, c] - pos[b, :, c] for c in range(3))
     if grid is None or grid.origin is None or not len(pairs):
         return dx, dy, dz
-    mx, my = (0.5 * (pos[a, :, c] + pos[b, :, c]) for c in range(2))
-    return (*grid.local(mx, my, dx, dy), dz)
+    tracks, ab = np.unique(pairs, return_inverse=True)      # the maps of the tracks in a pair only
+    shear, scale = grid.jacobian(pos[tracks, :, 0], pos[tracks, :, 1])
+    a, b = ab.reshape(pairs.shape).T
+    return dx - 0.5 * (shear[a] + shear[b]) * dy, 0.5 * (scale[a] + scale[b]) * dy, dz
 
 
 def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:

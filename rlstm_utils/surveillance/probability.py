@@ -49,33 +49,43 @@ def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v
 
 
 def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray,
-          min_h: float = 50.0, min_v: float = 15.0, grid=None, rho: np.ndarray | None = None) -> dict[str, np.ndarray]:
+          min_h: float = 50.0, min_v: float = 15.0, grid=None, rho: np.ndarray | None = None,
+          stretch: float | None = None) -> dict[str, np.ndarray]:
     """Conflict probability of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with per-axis sigmas ``sig_h``, ``sig_v`` (N, S).
 
     Returns arrays (P,): ``probability`` (max over the times and the segments' closest approaches) and
     ``t_max`` (seconds from now at which it is reached). Pairs whose centres stay more than
     ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
-    within half its length of an end) get 0 without the full computation. With ``grid`` the pairs' geometry
-    is measured in each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the correlation of
-    each pair's errors on every axis (:func:`motion_correlation`; default 0, independent), so that the
+    within half its length of an end) get 0 without the full computation; that test runs on the plane, its
+    distances divided by the plane's largest stretch (``stretch``, else found on the paths' ends: a lower bound
+    of the true distances), and the pairs it keeps
+    are measured, with ``grid``, in each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the
+    correlation of each pair's errors on every axis (:func:`motion_correlation`; default 0, independent), so that the
     relative position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
         return out
     a, b = pairs[:, 0], pairs[:, 1]
-    dx, dy, dz = relative(pos, pairs, grid)
-    rho = np.zeros(len(pairs)) if rho is None else np.asarray(rho, float)
-    vh_all = sig_h[a] ** 2 + sig_h[b] ** 2 - _shared(rho, sig_h[a], sig_h[b])
-    sv_all = np.sqrt(np.maximum(sig_v[a] ** 2 + sig_v[b] ** 2 - _shared(rho, sig_v[a], sig_v[b]), 0.0))
+    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]      # on the plane, for the filter below
+    vh_all, sv_all = sig_h[a] ** 2 + sig_h[b] ** 2, np.sqrt(sig_v[a] ** 2 + sig_v[b] ** 2)
+    if rho is not None and np.any(rho):
+        rho = np.asarray(rho, float)
+        vh_all = vh_all - _shared(rho, sig_h[a], sig_h[b])
+        sv_all = np.sqrt(np.maximum(sv_all ** 2 - _shared(rho, sig_v[a], sig_v[b]), 0.0))
     sh = np.sqrt(vh_all)
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
+    if grid is not None and grid.origin is not None:   # a true distance is at least the plane's over its stretch
+        if stretch is None:                            # (its largest at a path's ends, with a margin for a bend)
+            ends = pos[np.unique(pairs)][:, [0, -1]]
+            stretch = float(grid.stretch(ends[..., 0], ends[..., 1]).max())
+        lower = lower / (1.001 * stretch)
     far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
     k = np.flatnonzero(~far)
     if len(k):
-        d = np.stack([dx[k], dy[k], dz[k]], -1)                      # (P, S, 3)
+        d = np.stack(relative(pos, pairs[k], grid), -1)              # (P, S, 3), in each pair's frame
         p, t = _probe(d, s, vh_all[k], sv_all[k], min_h, min_v)
         out["probability"][k], out["t_max"][k] = p, t
     return out

@@ -361,13 +361,15 @@ class Service:
                     rh[m], rv[m] = self._radius(self.names[k]).at(lag[m])
             move = np.hypot(*(pos[..., :2] - pos[:, :1, :2]).transpose(2, 0, 1)).max(1)
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
-            reach = reach * tr.grid.stretch(pos[:, 0, 0], pos[:, 0, 1]).max()   # true metres, searched on the plane
+            ends = pos[:, [0, -1]]            # the plane's largest stretch along the paths (at their ends)
+            stretch = float(tr.grid.stretch(ends[..., 0], ends[..., 1]).max())
+            reach = reach * stretch               # true metres, searched on the plane
             pairs = candidate_pairs(pos[:, 0, :2], reach)
             n_probed = len(pairs)
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
                 rho = probability.motion_correlation(pos, self.s, pairs, cfg.alerts.pair_correlation)
                 prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                         grid=tr.grid, rho=rho)
+                                         grid=tr.grid, rho=rho, stretch=stretch)
                 keep = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
                 pairs, prob = pairs[keep], {k: v[keep] for k, v in prob.items()}
                 res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,

@@ -106,6 +106,14 @@ class Grid:
         >>> [round(float(v), 3) for v in g.local(0.0, 0.0, 30.0, 40.0)]
         [30.0, 40.0]
         """
+        shear, scale = self.jacobian(x, y)
+        dy = np.asarray(dy, float)
+        return np.asarray(dx, float) - shear * dy, scale * dy
+
+    def jacobian(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`local`'s map at plane point ``(x, y)`` as two numbers: ``shear`` and ``scale``, so that
+        east = dx - shear dy and north = scale dy. Smooth over the plane: the mean of two points' maps is the
+        map at their midpoint to within (separation / Earth radius)^2."""
         lat0, lon0 = self.origin
         ky0 = metres_per_degree(lat0)[0]
         lat, lon = self.latlon(x, y)
@@ -113,8 +121,7 @@ class Grid:
         p = np.radians(lat)
         dkx = np.radians(-111412.84 * np.sin(p) + 280.5 * np.sin(3 * p) - 0.59 * np.sin(5 * p))  # per degree
         dlon = (lon - lon0 + 180.0) % 360.0 - 180.0
-        dy = np.asarray(dy, float)
-        return np.asarray(dx, float) - dlon * dkx * dy / ky0, dy * ky / ky0
+        return dlon * dkx / ky0, ky / ky0
 
     def stretch(self, x, y) -> np.ndarray:
         """How much longer a short segment at plane point ``(x, y)`` can be on the plane than in its local
@@ -124,8 +131,8 @@ class Grid:
         >>> round(float(Grid(origin=(46.0, 8.0)).stretch(0.0, 0.0)), 6)
         1.0
         """
-        c, q = self.local(x, y, 0.0, 1.0)                 # the map's second column; its first is (1, 0)
-        c, q = -np.asarray(c, float), np.asarray(q, float)
+        c, q = self.jacobian(x, y)                      # the map [[1, -c], [0, q]]
+        c, q = np.asarray(c, float), np.asarray(q, float)
         f2 = 1.0 + (c * c + 1.0) / (q * q)                 # the inverse [[1, c/q], [0, 1/q]]: Frobenius^2, det 1/q
         return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 / (q * q), 0.0))))
 
