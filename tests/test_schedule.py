@@ -25,6 +25,9 @@ def test_chapters_wait_for_the_one_before_and_chapter_7_only_for_the_model():
     assert tasks["adsb-real", "04_rlstm"].after == [("adsb-real", "03_baselines")]
     assert tasks["uav-sim", "07_surveillance"].after == [schedule.WARM]
     assert tasks[schedule.WARM].after == [] and tasks[schedule.WARM].cost == 60
+    both = schedule.plan({"uav-sim": CHAPTERS + ["07_surveillance", "08_alerts"]},
+                         warm_for=("07_surveillance", "08_alerts"))     # as the report plans them
+    assert both["uav-sim", "08_alerts"].after == both["uav-sim", "07_surveillance"].after == [schedule.WARM]
     no_seven = schedule.plan({"adsb-real": CHAPTERS}, warm_for="07_surveillance")
     assert schedule.WARM not in no_seven                       # no chapter 7: no default model to train
     assert no_seven["adsb-real", "06_beyond"].cost == schedule.COST["06_beyond"]

@@ -371,14 +371,14 @@ def _previous_manifest(out: Path) -> dict:
 
 
 def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters, previous=None):
-    """Every dataset's chapters, and the default model chapter 7 needs, as tasks on ``jobs`` worker
+    """Every dataset's chapters, and the default model chapters 7 and 8 need, as tasks on ``jobs`` worker
     processes (:mod:`rlstm_utils.report.schedule`), ordered by the seconds each took in ``previous`` (a
     manifest); ``jobs <= 1``: dataset after dataset in this process."""
     from . import schedule
 
     chapters_of = {ds: notebooks_for(ds, chapters) for ds in datasets}
     costs = schedule.costs_from(previous) if (previous or {}).get("profile") == profile else None
-    tasks = schedule.plan(chapters_of, warm_for="07_surveillance", costs=costs)
+    tasks = schedule.plan(chapters_of, warm_for=("07_surveillance", "08_alerts"), costs=costs)
     jobs = min(jobs, sum(1 for t in tasks.values() if not t.after))  # chains that can run side by side
     if jobs <= 1:          # one chain (one dataset, no chapter 7): in this process, with every core
         return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)

@@ -1,7 +1,8 @@
 """The report's notebooks as tasks on a few worker processes, longest remaining work first.
 
 A dataset's chapters run in order (each reads what the one before wrote), but the two datasets,
-the default learned model that chapter 7 needs (``warm``) and chapter 7 itself are independent, so
+the default learned model that chapters 7 and 8 need (``warm``) and those two chapters, which read
+nothing the others write, are independent, so
 one chain per process leaves a core idle while the longer chain finishes. :func:`plan` makes the
 tasks and their dependencies; :func:`run` keeps ``jobs`` workers busy, each time starting the ready
 task of highest priority. The priorities are those of the best list schedule :func:`order` finds
@@ -54,23 +55,25 @@ def costs_from(manifest: dict) -> dict:
     return out
 
 
-def plan(chapters_of: dict, warm_for: str | None = None, costs: dict | None = None) -> dict:
+def plan(chapters_of: dict, warm_for=None, costs: dict | None = None) -> dict:
     """The tasks of a report: ``chapters_of`` {dataset: its chapters in order}; ``warm_for``: the chapter
-    (e.g. ``07_surveillance``) that waits for :data:`WARM`, or None; ``costs``: {key: seconds} known
-    from an earlier run (:func:`costs_from`), else :data:`COST`. Returns {key: Task}."""
+    or chapters (e.g. ``("07_surveillance", "08_alerts")``) that read none of their dataset's other chapters
+    and wait for :data:`WARM` only, or None; ``costs``: {key: seconds} known from an earlier run
+    (:func:`costs_from`), else :data:`COST`. Returns {key: Task}."""
     costs = costs or {}
+    warm_for = {warm_for} if isinstance(warm_for, str) else set(warm_for or ())
 
     def cost(key):
         return costs.get(key, COST.get(key[1] or key[0], 30.0))
 
     tasks = {}
-    if warm_for and any(warm_for in chs for chs in chapters_of.values()):
+    if any(name in warm_for for chs in chapters_of.values() for name in chs):
         tasks[WARM] = Task(WARM, cost(WARM))
     for ds, chapters in chapters_of.items():
         before = None
         for name in chapters:
             t = tasks[ds, name] = Task((ds, name), cost((ds, name)))
-            if name == warm_for and WARM in tasks:
+            if name in warm_for:
                 t.after.append(WARM)        # needs only the model: the dataset's other chapters do not feed it
             elif before is not None:
                 t.after.append(before)
