@@ -57,12 +57,12 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     Returns arrays (P,): ``probability`` (max over the times and the segments' closest approaches) and
     ``t_max`` (seconds from now at which it is reached). Pairs whose centres stay more than
     ``NEGLIGIBLE_Z`` horizontal sigmas outside the minimum all along the look-ahead (a point of a segment is
-    within half its length of an end) get 0 without the full computation; that test runs on the plane, its
-    distances divided by the plane's largest stretch (``stretch``, else found on the paths' ends: a lower bound
-    of the true distances), and the pairs it keeps
-    are measured, with ``grid``, in each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the
-    correlation of each pair's errors on every axis (:func:`motion_correlation`; default 0, independent), so that the
-    relative position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
+    within half its length of an end) get 0 without the full computation. That test runs on the plane, its
+    distances divided by the plane's largest stretch (``stretch``, else :meth:`.tracks.Grid.path_stretch` of
+    the pairs' paths): a lower bound of the true distances. With ``grid`` the pairs it keeps are measured in
+    each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the correlation of each pair's
+    errors on every axis (:func:`motion_correlation`; default 0, independent), so that the relative
+    position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
@@ -78,10 +78,8 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
     if grid is not None and grid.origin is not None:   # a true distance is at least the plane's over its stretch
-        if stretch is None:                            # (its largest at a path's ends, with a margin for a bend)
-            ends = pos[np.unique(pairs)][:, [0, -1]]
-            stretch = float(grid.stretch(ends[..., 0], ends[..., 1]).max())
-        lower = lower / (1.001 * stretch)
+        stretch = grid.path_stretch(pos[np.unique(pairs)]) if stretch is None else stretch
+        lower = lower / (1.001 * stretch)              # (with a margin for a path's bend)
     far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
     k = np.flatnonzero(~far)
     if len(k):

@@ -361,8 +361,7 @@ class Service:
                     rh[m], rv[m] = self._radius(self.names[k]).at(lag[m])
             move = np.hypot(*(pos[..., :2] - pos[:, :1, :2]).transpose(2, 0, 1)).max(1)
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
-            ends = pos[:, [0, -1]]            # the plane's largest stretch along the paths (at their ends)
-            stretch = float(tr.grid.stretch(ends[..., 0], ends[..., 1]).max())
+            stretch = tr.grid.path_stretch(pos)
             reach = reach * stretch               # true metres, searched on the plane
             pairs = candidate_pairs(pos[:, 0, :2], reach)
             n_probed = len(pairs)

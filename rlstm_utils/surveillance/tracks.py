@@ -132,9 +132,14 @@ class Grid:
         1.0
         """
         c, q = self.jacobian(x, y)                      # the map [[1, -c], [0, q]]
-        c, q = np.asarray(c, float), np.asarray(q, float)
         f2 = 1.0 + (c * c + 1.0) / (q * q)                 # the inverse [[1, c/q], [0, 1/q]]: Frobenius^2, det 1/q
         return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 / (q * q), 0.0))))
+
+    def path_stretch(self, pos: np.ndarray) -> float:
+        """The largest :meth:`stretch` along predicted paths ``pos`` (N, S, >= 2) on the plane, taken at their
+        ends (where a path is furthest east or west of the origin, bar a bend)."""
+        ends = pos[:, [0, -1]]
+        return float(self.stretch(ends[..., 0], ends[..., 1]).max())
 
     def cells(self, lat, lon) -> list[str]:
         """Cell ids ``"<column>,<row>"`` (integers, east and north of the origin's cell)."""
