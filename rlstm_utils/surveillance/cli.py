@@ -281,7 +281,11 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
     ``simulate(n_trajectories, seed)``) at ``lags`` seconds (the probe's: up to 40 s; held beyond the last):
     read from ``path`` when it holds one made for this predictor, these flights and lags, else calibrated (and
     written there). Without ``path``, the user's cache (:func:`.paths.cache_dir`) holds it, named by a digest
-    of what it was calibrated for: the first ``follow`` calibrates (5-25 s), later ones start at once."""
+    of what it was calibrated for: the first ``follow`` calibrates (5-25 s), later ones start at once. A predictor
+    that carries its own calibrated ``spread`` (the look-ahead network, :mod:`.lookahead_spread`) gives that."""
+    own = getattr(predictor, "spread", None)
+    if isinstance(own, Spread):
+        return own
     key = {"predictor": predict.describe(predictor), "level": SPREAD_LEVEL, "seed": int(seed),
            "trajectories": int(n_trajectories)}
     lags = tuple(float(v) for v in lags)

@@ -50,6 +50,7 @@ from typing import TextIO
 
 import numpy as np
 
+from ..core.threads import one_blas_thread
 from . import predict, probability
 from .clock import ClockConfig, FeedClock, TickGrid
 from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
@@ -289,7 +290,7 @@ class Service:
             self.pred_last[ok] = np.stack([*tr.grid.xy(last[:, 1], last[:, 2]), last[:, 3]], -1)
             self.pred_t[ok] = last[:, 0]
             if self.config.probe == "probability":
-                self.pred_sh[ok], self.pred_sv[ok] = self._scales(ok, tau)
+                self.pred_sh[ok], self.pred_sv[ok] = self._scales(ok, tau, names)
             self.pred_version[ok] = tr.version[ok]
             for name in set(names):
                 if name not in self.names:
@@ -311,14 +312,26 @@ class Service:
         self.batch_end = self.batch_wall = None
         return emitted
 
-    def _scales(self, slots: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each track's own scale (:func:`.uncertainty.track_scale`) at its horizons ``tau``, from its last
-        ``window`` points (fewer while it has fewer), grouped by window length."""
+    def _scales(self, slots: np.ndarray, tau: np.ndarray, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Each track's own scale at its horizons ``tau``: its predictor's own (:func:`.uncertainty.scale_of`, on
+        the windows it predicted from), else the line fit of its last ``window`` points (fewer while it has
+        fewer), grouped by window length."""
         tr = self.tracks
-        n_pts = np.minimum(tr.points(slots), self.config.window)
         sh, sv = np.zeros(tau.shape), np.zeros(tau.shape)
-        for w in np.unique(n_pts):
-            k = np.flatnonzero(n_pts == w)
+        names = np.asarray(names)
+        own = np.zeros(len(slots), bool)
+        for model in (self.learned, self.motion):
+            if model is None or not callable(getattr(model, "scale", None)):
+                continue
+            k = np.flatnonzero(names == model.name)
+            if len(k):
+                X, T = tr.windows(slots[k], int(model.window), pad=bool(getattr(model, "pads", False)))
+                with one_blas_thread():
+                    sh[k], sv[k] = model.scale(X, T, tau[k])
+                own[k] = True
+        n_pts = np.minimum(tr.points(slots), self.config.window)
+        for w in np.unique(n_pts[~own]):
+            k = np.flatnonzero((n_pts == w) & ~own)
             X, T = tr.windows(slots[k], int(w))
             sh[k], sv[k] = track_scale(X, T, tau[k])
         return sh, sv

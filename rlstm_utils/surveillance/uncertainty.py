@@ -79,11 +79,20 @@ class Spread(Radius):
         return ch * scale_h / gh, cv * scale_v / gv
 
 
+def scale_of(predictor):
+    """The per-track scale ``predictor``'s spread multiplies: its own (a ``scale(X, T, tau_f)`` method, as the
+    look-ahead network's quantiles, :mod:`.lookahead_spread`), else the line fit of the service's last
+    :data:`.predict.WINDOW` points (:func:`track_scale`)."""
+    own = getattr(predictor, "scale", None)
+    return own if callable(own) else (lambda X, T, tau: track_scale(X, T, tau, m=WINDOW))
+
+
 def scores_at(predictor, df, lags, window: int = WINDOW, min_points: int = 2):
     """Errors and scales (n, len(lags)) of ``predictor`` over every window the service would see on a tidy
     table, at ``lags`` seconds after each report, against the true positions where the table has them:
     ``(eh, ev, sh, sv)``; NaN where a lag is past the trajectory's end."""
-    out = [(eh, ev, *track_scale(X, T, tau, m=WINDOW))              # the service's scale: its last WINDOW points
+    scale = scale_of(predictor)
+    out = [(eh, ev, *scale(X, T, tau))
            for X, T, tau, eh, ev in window_errors(predictor, df, lags, window, min_points=min_points)]
     return tuple(np.concatenate(part) for part in zip(*out))
 
@@ -97,5 +106,5 @@ def calibrate_spread(predictor, df, lags, level: float = 0.9) -> Spread:
                   predictor=predictor.name)
 
 
-__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scores_at", "shown_windows",
+__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scale_of", "scores_at", "shown_windows",
            "track_scale"]
