@@ -56,6 +56,24 @@ def test_a_window_padded_with_its_first_report_predicts_as_the_unpadded_one(flig
         model.predict_at(X[None, :10], T[None, :10], tau)
 
 
+def test_a_time_predicts_the_same_whatever_else_is_asked(flights):
+    """The IMM steps its modes once per column asked, so alone it moves a 30 s prediction when the next reports are
+    asked first (as the service asks); the network's prior does not, and at the look-aheads it was trained on it is
+    the prior of its features."""
+    model = la.LookAhead(random_net())
+    g = flights[flights.traj_id == flights.traj_id.iloc[1]]
+    X, T = g[["lat", "lon", "alt"]].to_numpy(float)[None, 10:60], g.t.to_numpy(float)[None, 10:60]
+    alone = model.predict_at(X, T, np.array([[30.0, 90.0]]))
+    beside = model.predict_at(X, T, np.array([[2.0, 4.0, 10.0, 20.0, 30.0, 45.0, 60.0, 90.0]]))
+    assert np.allclose(alone, beside[:, [4, 7]], rtol=0, atol=1e-9)
+    P, tau, _ = la.kinematics.to_local(X, T)
+    Pp, tp = P[:, -la.PRIOR_POINTS:], tau[:, -la.PRIOR_POINTS:]
+    leads = np.asarray(la.LEADS)[None]
+    assert np.allclose(la.prior_at(IMM(), Pp, tp, leads), IMM()._predict_local(Pp, tp, leads), rtol=0, atol=1e-9)
+    imm = IMM()._predict_local(Pp, tp, np.array([[2.0, 4.0, 30.0]]))[:, 2]
+    assert not np.allclose(imm, IMM()._predict_local(Pp, tp, np.array([[30.0]]))[:, 0], rtol=0, atol=1e-3)
+
+
 def test_tracks_pad_the_windows_of_young_tracks_with_their_first_point():
     tr = Tracks(TrackConfig(capacity=8))
     for k in range(5):

@@ -37,7 +37,7 @@ def test_the_quantile_fit_covers_each_group_where_one_factor_cannot():
 
 @pytest.fixture(scope="module")
 def shipped():
-    return training.load_default()
+    return ls.load_default()
 
 
 def test_the_shipped_spread_is_made_for_the_shipped_network_by_this_code(shipped):

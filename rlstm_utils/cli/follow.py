@@ -23,9 +23,9 @@ def learned_predictor(name: str | None):
     if name is None:
         return None
     if name == "lookahead":
-        from ..surveillance import lookahead
+        from ..surveillance import lookahead_spread
 
-        return lookahead.load_default()
+        return lookahead_spread.load_default()          # the network with its own spread
     from ..studies.beyond import load_default_mixture
     from ..surveillance.mixture import MixtureAdapter
 

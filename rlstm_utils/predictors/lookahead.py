@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kinematics
-from .imm import IMM
+from .imm import IMM, imm_filter, markov, transition, turn_rates
 
 LEADS = tuple(float(s) for s in range(10, 121, 10))     # look-aheads the network corrects, seconds
 HISTORY_S, STEP_S = 120.0, 4.0                           # history it sees, and its grid step
@@ -93,15 +93,45 @@ def features(X: np.ndarray, T: np.ndarray, prior: IMM) -> tuple[np.ndarray, ...]
     return x, base, c, s, ref
 
 
+def prior_at(prior: IMM, P: np.ndarray, tau: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+    """The prior's positions (N, H, 3) at ``tau_f`` (N, H) as the network was trained on it, whatever else is asked.
+
+    The IMM on its own steps its mode probabilities once per column of ``tau_f`` (one Markov step per report
+    ahead), so its prediction at 30 s moves with the times asked before it: the service asks the next two reports
+    first, and at 120 s a row of seven look-aheads differs from the twelve the network was trained on. Here the
+    modes are stepped by time instead, one step per :data:`LEADS` spacing (linear between steps, at least one), so
+    that at :data:`LEADS` this is exactly the prior of :func:`local_features` and elsewhere the same function of
+    time."""
+    p = prior.params
+    s = imm_filter(P[..., :2], tau, p["omega"], p["q_h"], p["r_h"], p["p_switch"])
+    rates, trans = turn_rates(p["omega"]), markov(p["p_switch"])
+    step = LEADS[1] - LEADS[0]
+    k = np.maximum(tau_f / step, 1.0)
+    most = int(np.ceil(k.max())) + 1
+    mus = [s.mu]
+    for _ in range(most):
+        mus.append(mus[-1] @ trans)
+    mus = np.stack(mus, 1)                                   # (N, K, modes): after 0, 1, ... steps
+    k0 = np.floor(k).astype(int)
+    w = (k - k0)[..., None]
+    rows = np.arange(len(P))[:, None]
+    mu = mus[rows, k0] * (1 - w) + mus[rows, k0 + 1] * w     # (N, H, modes)
+    out = np.empty(tau_f.shape + (3,))
+    for h in range(tau_f.shape[1]):
+        xf = np.einsum("mjab,mjb->mja", transition(rates, tau_f[:, h]), s.x)
+        out[:, h, :2] = np.einsum("mj,mjd->md", mu[:, h], xf[..., :2])
+    out[..., 2] = kinematics.kalman_cv(P[..., 2], tau, tau_f, np.full(len(P), p["q_v"]), np.full(len(P), p["r_v"]))
+    return out
+
+
 def local_features(P: np.ndarray, tau: np.ndarray, prior: IMM, tau_f: np.ndarray | None = None):
     """:func:`features` of windows already in the local frame (``P`` ENU metres, ``tau`` seconds, both relative to
-    the last report); with ``tau_f`` (N, H) also the prior at those times, asked apart (the IMM weighs its modes by
-    a prediction's place in the row, ``h`` reports ahead, so a time asked beside others may move)."""
+    the last report); with ``tau_f`` (N, H) also the prior at those times (:func:`prior_at`)."""
     H, mask = _resample(P, tau)
     leads = np.broadcast_to(np.asarray(LEADS), (len(P), len(LEADS)))
     Pp, tp = P[:, -PRIOR_POINTS:], tau[:, -PRIOR_POINTS:]
     base = prior._predict_local(Pp, tp, leads)
-    extra = None if tau_f is None else prior._predict_local(Pp, tp, tau_f)
+    extra = None if tau_f is None else prior_at(prior, Pp, tp, tau_f)
     c, s = _rotation(H)
     Hr, Br = rotate(H, c, s), rotate(base, c, s)
     interval = -tau[:, -PRIOR_POINTS] / (PRIOR_POINTS - 1)
@@ -298,4 +328,4 @@ def _mirrored(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 __all__ = ["FEATURES", "HISTORY_S", "LAGS", "LEADS", "PRIOR_POINTS", "WINDOW", "FitConfig", "LookAhead", "Net",
-           "code_digest", "features", "fit", "local_features", "rotate"]
+           "code_digest", "features", "fit", "local_features", "prior_at", "rotate"]

@@ -146,20 +146,11 @@ def cache_key(protocol: Protocol) -> str:
 SHIPPED = Path(__file__).parents[1] / "predictors" / "weights" / "lookahead.npz"
 
 
-def load_default(protocol: Protocol = Protocol(), spread: bool = True) -> la.LookAhead:
+def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
     """The look-ahead network trained by ``protocol``: the weights shipped with the package when they were made
     by this code and protocol (``python -m rlstm_utils.surveillance.lookahead`` makes them), else from the user's
-    cache, else trained now (about 15 minutes on 2 cores) and cached. With ``spread``, with its own spread
-    (:mod:`.lookahead_spread`, shipped or fitted likewise)."""
-    predictor = _load_network(protocol)
-    if not spread:
-        return predictor
-    from . import lookahead_spread
-
-    return lookahead_spread.attach(predictor)
-
-
-def _load_network(protocol: Protocol) -> la.LookAhead:
+    cache, else trained now (about 15 minutes on 2 cores) and cached. With its own spread:
+    :func:`.lookahead_spread.load_default`."""
     key = cache_key(protocol)
     if SHIPPED.exists():
         net = la.Net.load(SHIPPED)

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..predictors import lookahead as la
+from . import lookahead as sl
 from .conflicts import calibrate_radius
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread
 
@@ -161,8 +162,6 @@ def code_digest() -> str:
 
 def key_for(predictor: la.LookAhead, cfg: SpreadFit) -> str:
     """What the spread depends on: the network's weights, this code, the fit's settings and the protocol's data."""
-    from . import lookahead as sl
-
     text = f"{predictor.net.digest()}|{code_digest()}|{sorted(cfg.to_dict().items())}|{sl.cache_key(sl.Protocol())}"
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -171,8 +170,6 @@ def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, lo
     """Fit and calibrate ``predictor``'s spread by ``protocol`` (:class:`.lookahead.Protocol`: its training flights
     to fit, its early-stopping flights to calibrate)."""
     import pandas as pd
-
-    from . import lookahead as sl
 
     protocol = protocol or sl.Protocol()
     t0 = time.perf_counter()
@@ -229,18 +226,22 @@ def attach(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit()) -> LookAheadWi
         return out
 
 
+def load_default() -> LookAheadWithSpread:
+    """The shipped look-ahead network (:func:`.lookahead.load_default`) with its spread: what ``follow --learned
+    lookahead`` runs."""
+    return attach(sl.load_default())
+
+
 def main(argv=None) -> None:
     """Fit the shipped network's spread and write it beside the network's weights, with where it came from."""
     import argparse
 
     from ..core import provenance
-    from . import lookahead as sl
-
     ap = argparse.ArgumentParser(description="fit the look-ahead network's spread and write the shipped weights")
     ap.add_argument("--out", type=Path, default=SHIPPED)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    base = sl.load_default(spread=False)
+    base = sl.load_default()
     out = fit(base, log_fn=log.info)
     version = provenance.code_version()
     out.quantile.info.update(commit=version["commit"], date=version["date"], machine=version["machine"])
@@ -250,7 +251,7 @@ def main(argv=None) -> None:
 
 
 __all__ = ["LEVEL", "SHIPPED", "LookAheadWithSpread", "SpreadFit", "attach", "calibrate", "errors", "fit",
-           "fit_quantile", "inputs", "main", "QuantileNet"]
+           "fit_quantile", "inputs", "load_default", "main", "QuantileNet"]
 
 if __name__ == "__main__":
     main()
