@@ -33,10 +33,10 @@ from rlstm_utils.surveillance import encounter_study as study
 def _learned() -> list:
     """Chapter 6's online mixture (what ``follow --learned`` runs) and chapter 8's look-ahead network."""
     from rlstm_utils.studies import beyond
-    from rlstm_utils.surveillance import lookahead
+    from rlstm_utils.surveillance import lookahead_spread
     from rlstm_utils.surveillance.mixture import MixtureAdapter
 
-    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead.load_default()]
+    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead_spread.load_default()]   # with its spread
 
 
 VERSION = code_version()

@@ -198,32 +198,27 @@ def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, lo
 
 def attach(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit()) -> LookAheadWithSpread:
     """``predictor`` with its spread: the shipped one when made for these weights and this code, else from the
-    user's cache, else fitted now and cached."""
+    user's cache, else fitted now (about 3 minutes) and cached."""
     key = key_for(predictor, cfg)
-    candidates = [SHIPPED]
+    if SHIPPED.exists():
+        q = QuantileNet.load(SHIPPED)
+        if q.info.get("key") == key:
+            return _with(predictor, q)
+        log.warning("the shipped look-ahead spread was made for other weights or code: using the user's cache")
     from ..core import paths
-
-    cached = paths.cache_dir() / f"lookahead-spread-{key}" / "spread.npz"
-    candidates.append(cached)
-    for path in candidates:
-        if path.exists():
-            q = QuantileNet.load(path)
-            if q.info.get("key") == key:
-                return LookAheadWithSpread(predictor.net, predictor.prior, q, Spread.from_dict(q.info["spread"]),
-                                           predictor.name)
-            if path == SHIPPED:
-                log.warning("the shipped look-ahead spread was made for other weights or code: using the cache")
     from ..studies.beyond import _training_lock
 
-    with _training_lock(cached.parent):
-        if cached.exists():                     # another process fitted it while this one waited
-            q = QuantileNet.load(cached)
-            return LookAheadWithSpread(predictor.net, predictor.prior, q, Spread.from_dict(q.info["spread"]),
-                                       predictor.name)
-        log.warning("fitting the look-ahead network's spread (first use, ~3 min; cached in %s)", cached.parent)
-        out = fit(predictor, cfg, log_fn=log.info)
-        out.quantile.save(cached)
-        return out
+    cached = paths.cache_dir() / f"lookahead-spread-{key}" / "spread.npz"
+    with _training_lock(cached.parent):         # two processes at first use: one fits, the other waits and loads
+        if not cached.exists():
+            log.warning("fitting the look-ahead network's spread (first use, ~3 min; cached in %s)", cached.parent)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            fit(predictor, cfg, log_fn=log.info).quantile.save(cached)
+        return _with(predictor, QuantileNet.load(cached))
+
+
+def _with(predictor: la.LookAhead, q: QuantileNet) -> LookAheadWithSpread:
+    return LookAheadWithSpread(predictor.net, predictor.prior, q, Spread.from_dict(q.info["spread"]), predictor.name)
 
 
 def load_default() -> LookAheadWithSpread:
@@ -237,6 +232,7 @@ def main(argv=None) -> None:
     import argparse
 
     from ..core import provenance
+
     ap = argparse.ArgumentParser(description="fit the look-ahead network's spread and write the shipped weights")
     ap.add_argument("--out", type=Path, default=SHIPPED)
     args = ap.parse_args(argv)
