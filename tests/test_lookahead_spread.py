@@ -5,7 +5,6 @@ import pytest
 from rlstm_utils.predictors import lookahead as la
 from rlstm_utils.predictors.imm import IMM
 from rlstm_utils.surveillance import cli, encounter_model
-from rlstm_utils.surveillance import lookahead as training
 from rlstm_utils.surveillance import lookahead_spread as ls
 from rlstm_utils.surveillance.conflicts import calibrate_radius
 from rlstm_utils.surveillance.uncertainty import FLOOR_H_M, scale_of

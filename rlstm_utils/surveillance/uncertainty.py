@@ -106,5 +106,5 @@ def calibrate_spread(predictor, df, lags, level: float = 0.9) -> Spread:
                   predictor=predictor.name)
 
 
-__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scale_of", "scores_at", "shown_windows",
-           "track_scale"]
+__all__ = ["FLOOR_H_M", "FLOOR_V_M", "Spread", "calibrate_spread", "gaussian_factor", "scale_of", "scores_at",
+           "shown_windows", "track_scale"]
