@@ -28,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,17 +45,13 @@ SHIPPED = Path(__file__).parents[1] / "predictors" / "weights" / "lookahead_spre
 
 
 @dataclass(frozen=True)
-class SpreadFit:
+class SpreadFit(la.FitConfig):
+    """The network's training settings, smaller and shorter, for the quantile at ``level`` (``patience`` unused:
+    a fixed number of epochs)."""
+
     hidden: tuple = (128, 128)
     epochs: int = 12
-    batch: int = 1024
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    seed: int = 0
     level: float = LEVEL
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class LookAheadWithSpread(la.LookAhead):
