@@ -64,16 +64,20 @@ def test_a_padded_window_has_the_scale_of_the_unpadded_one_and_it_grows_from_the
     assert scale_of(shipped) == shipped.scale and scale_of(IMM()).__name__ == "<lambda>"
 
 
-def test_a_scale_sees_only_the_past(shipped):
+def test_the_scales_kept_from_a_prediction_are_those_of_its_windows_only(shipped):
+    """The service asks for positions, then scales of the same windows: the second comes from the first pass, and
+    equals a fresh computation; other windows are computed afresh, not given the kept ones."""
     df, _ = encounter_model.draw(2, seed=22)
     g = df[df.traj_id == df.traj_id.iloc[0]].sort_values("t")
     X, T = g[["lat", "lon", "alt"]].to_numpy(float), g.t.to_numpy(float)
-    tau = np.array([[30.0, 60.0]])
-    early = shipped.scale(X[None, :40], T[None, :40], tau)
-    X2 = X.copy()
-    X2[40:] += 0.01                                                            # a different future
-    again = shipped.scale(X2[None, :40], T[None, :40], tau)
-    assert np.array_equal(early[0], again[0]) and np.array_equal(early[1], again[1])
+    A, TA, B, TB = X[None, :40], T[None, :40], X[None, 10:60], T[None, 10:60]
+    tau = np.array([[3.0, 10.0, 30.0, 75.0]])
+    fresh = ls.LookAheadWithSpread(shipped.net, IMM(), shipped.quantile, shipped.spread)
+    want_a, want_b = fresh.scale(A, TA, tau), fresh.scale(B, TB, tau)
+    shipped.predict_at(A, TA, tau)
+    for got, want in ((shipped.scale(A, TA, tau), want_a), (shipped.scale(B, TB, tau), want_b)):
+        assert np.allclose(got[0], want[0], rtol=0, atol=1e-9) and np.allclose(got[1], want[1], rtol=0, atol=1e-9)
+    assert not np.allclose(want_a[0], want_b[0])
 
 
 def test_the_service_gives_network_tracks_the_networks_scale(shipped, tmp_path):

@@ -211,12 +211,18 @@ class LookAhead:
         return base, base + rotate(r, c, s, inverse=True), ref
 
     def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+        return self.forward(X, T, tau_f)[0]
+
+    def forward(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`predict_at`'s positions, and the network's inputs and outputs they came from (what is built
+        on the network, its spread, takes them from here rather than computing them again)."""
         X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
         if X.shape[1] < PRIOR_POINTS:
             raise ValueError(f"{self.name} needs windows of at least {PRIOR_POINTS} reports, not {X.shape[1]}")
         P, tau, ref = kinematics.to_local(X, T)
         x, base, c, s, prior = local_features(P, tau, self.prior, tau_f)
-        r = rotate(self.net(x).reshape(len(x), len(LEADS), 3), c, s, inverse=True)
+        out = self.net(x)
+        r = rotate(out.reshape(len(x), len(LEADS), 3), c, s, inverse=True)
         knots = np.concatenate([[0.0], LEADS])
         d = np.concatenate([np.zeros((len(X), 1, 3)), r], 1)                      # the residual at the knots
         j = np.clip(np.searchsorted(knots, tau_f, side="right") - 1, 0, len(knots) - 2)
@@ -224,7 +230,7 @@ class LookAhead:
         w = np.where(tau_f > knots[-1], 1.0, w)
         rows = np.arange(len(X))[:, None]
         dr = d[rows, j] * (1 - w[..., None]) + d[rows, j + 1] * w[..., None]
-        return kinematics.to_geodetic(prior + dr, ref)
+        return kinematics.to_geodetic(prior + dr, ref), x, out
 
 
 def code_digest() -> str:
@@ -262,13 +268,7 @@ def fit(x, y, scale, x_val, y_val, scale_val, cfg: FitConfig = FitConfig(), log=
     x_mean, x_std = x.mean(0), np.maximum(x.std(0), 1.0)      # metres, seconds, m/s, masks: no spread below 1
     ok = np.isfinite(y)
     y_std = np.sqrt(np.nanmean(np.where(ok, y, np.nan) ** 2, 0)).reshape(-1) + 1e-6
-    sizes = (x.shape[1], *cfg.hidden, y.shape[1] * 3)
-    layers = []
-    for k in range(len(sizes) - 1):
-        layers.append(torch.nn.Linear(sizes[k], sizes[k + 1]))
-        if k < len(sizes) - 2:
-            layers.append(torch.nn.ReLU())
-    model = torch.nn.Sequential(*layers)
+    model = perceptron((x.shape[1], *cfg.hidden, y.shape[1] * 3))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
 
@@ -309,10 +309,28 @@ def fit(x, y, scale, x_val, y_val, scale_val, cfg: FitConfig = FitConfig(), log=
             if since >= cfg.patience:
                 break
     model.load_state_dict(best_state)
-    lin = [m for m in model if isinstance(m, torch.nn.Linear)]
-    weights = [(m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy()) for m in lin]
-    return Net(weights, x_mean, x_std, y_std, {"fit": cfg.to_dict(), "validation_loss": best,
+    return Net(numpy_weights(model), x_mean, x_std, y_std, {"fit": cfg.to_dict(), "validation_loss": best,
                                                 "epochs_run": epoch + 1})
+
+
+def perceptron(sizes):
+    """A PyTorch perceptron of layers ``sizes`` (inputs, hidden..., outputs), ReLU between layers."""
+    import torch
+
+    layers = []
+    for k in range(len(sizes) - 1):
+        layers.append(torch.nn.Linear(sizes[k], sizes[k + 1]))
+        if k < len(sizes) - 2:
+            layers.append(torch.nn.ReLU())
+    return torch.nn.Sequential(*layers)
+
+
+def numpy_weights(model) -> list:
+    """A :func:`perceptron`'s weights as :class:`Net` takes them: [(W (in, out), b (out,)), ...]."""
+    import torch
+
+    lin = [m for m in model if isinstance(m, torch.nn.Linear)]
+    return [(m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy()) for m in lin]
 
 
 def _mirrored(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,4 +346,4 @@ def _mirrored(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 __all__ = ["FEATURES", "HISTORY_S", "LAGS", "LEADS", "PRIOR_POINTS", "WINDOW", "FitConfig", "LookAhead", "Net",
-           "code_digest", "features", "fit", "local_features", "prior_at", "rotate"]
+           "code_digest", "features", "fit", "local_features", "numpy_weights", "perceptron", "prior_at", "rotate"]

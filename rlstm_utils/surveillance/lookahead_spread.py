@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..predictors import kinematics
 from ..predictors import lookahead as la
 from . import lookahead as sl
 from .conflicts import calibrate_radius
@@ -61,20 +62,33 @@ class LookAheadWithSpread(la.LookAhead):
     def __init__(self, net: la.Net, prior, quantile: QuantileNet, spread: Spread, name: str = "lookahead"):
         super().__init__(net, prior, name)
         self.quantile, self.spread = quantile, spread
+        self._last = (None, None)           # (digest of the windows and times, their scales) of the last prediction
+
+    def predict_at(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> np.ndarray:
+        """:meth:`.LookAhead.predict_at`, keeping the scales of the same windows for :meth:`scale` (the service
+        asks for both: one pass of the network's features serves them)."""
+        X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
+        pos, x, out = self.forward(X, T, tau_f)
+        self._last = (kinematics._digest(X, T, tau_f), self._scales(x, out, tau_f))
+        return pos
 
     def scale(self, X: np.ndarray, T: np.ndarray, tau_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scales (N, H) horizontal and vertical, metres, at ``tau_f`` (N, H) seconds after the last report of
         windows ``X`` (N, W, 3) at times ``T``: the quantile network at the look-aheads, linear between them
         from the reports' noise at 0 s, held beyond the last."""
         X, T, tau_f = np.asarray(X, float), np.asarray(T, float), np.asarray(tau_f, float)
+        key, scales = self._last
+        if key is not None and key == kinematics._digest(X, T, tau_f):
+            return scales[0].copy(), scales[1].copy()
         x = la.features(X, T, self.prior)[0]
-        q = self.quantile(inputs(self.net, x))
+        return self._scales(x, self.net(x), tau_f)
+
+    def _scales(self, x: np.ndarray, out: np.ndarray, tau_f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = self.quantile(np.concatenate([x, out], 1))
         knots = np.concatenate([[0.0], la.LEADS])
-        out = []
-        for floor, part in ((FLOOR_H_M, q[:, :J]), (FLOOR_V_M, q[:, J:])):
-            vals = np.concatenate([np.full((len(x), 1), floor), part], 1)
-            out.append(_interp_rows(knots, vals, tau_f))
-        return out[0], out[1]
+        h, v = (_interp_rows(knots, np.concatenate([np.full((len(x), 1), floor), part], 1), tau_f)
+                for floor, part in ((FLOOR_H_M, q[:, :J]), (FLOOR_V_M, q[:, J:])))
+        return h, v
 
 
 def _interp_rows(knots: np.ndarray, vals: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -87,7 +101,7 @@ def _interp_rows(knots: np.ndarray, vals: np.ndarray, t: np.ndarray) -> np.ndarr
 
 
 def inputs(net: la.Net, x: np.ndarray) -> np.ndarray:
-    """What the quantile network sees: the look-ahead network's inputs and its outputs."""
+    """What the quantile network sees: the look-ahead network's inputs and its outputs (as :meth:`_scales`)."""
     return np.concatenate([x, net(x)], 1)
 
 
@@ -114,13 +128,7 @@ def fit_quantile(x: np.ndarray, e: np.ndarray, cfg: SpreadFit = SpreadFit(), log
     xt = torch.as_tensor(np.clip((x - x_mean) / x_std, -la.CLIP, la.CLIP), dtype=torch.float32)
     ok = torch.as_tensor(np.isfinite(e))
     yt = torch.as_tensor(np.log(np.maximum(np.nan_to_num(e, nan=1.0), 0.5)), dtype=torch.float32)
-    sizes = (x.shape[1], *cfg.hidden, e.shape[1])
-    layers = []
-    for k in range(len(sizes) - 1):
-        layers.append(torch.nn.Linear(sizes[k], sizes[k + 1]))
-        if k < len(sizes) - 2:
-            layers.append(torch.nn.ReLU())
-    model = torch.nn.Sequential(*layers)
+    model = la.perceptron((x.shape[1], *cfg.hidden, e.shape[1]))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -136,9 +144,7 @@ def fit_quantile(x: np.ndarray, e: np.ndarray, cfg: SpreadFit = SpreadFit(), log
         sched.step()
         if log_fn is not None:
             log_fn(f"spread epoch {epoch + 1}: pinball loss {total / len(xt):.4f}")
-    lin = [m for m in model if isinstance(m, torch.nn.Linear)]
-    weights = [(m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy()) for m in lin]
-    return QuantileNet(weights, x_mean, x_std, np.ones(e.shape[1]), {"fit": cfg.to_dict()})
+    return QuantileNet(la.numpy_weights(model), x_mean, x_std, np.ones(e.shape[1]), {"fit": cfg.to_dict()})
 
 
 def calibrate(predictor: la.LookAhead, quantile: QuantileNet, x: np.ndarray, y: np.ndarray,
