@@ -1,14 +1,14 @@
 """Detectors judged on thousands of pattern encounters, as open-loop detect-and-avoid alerting evaluations are.
 
 Each set is ``--per-seed`` encounters (default 500) from each of its seeds of
-:data:`rlstm_utils.surveillance.encounter_model.SEEDS`: validation 2001-2002, test 3001-3002 (1,000 each).
-:mod:`rlstm_utils.surveillance.encounter_study` runs every detector once per feed, chooses the operating
+:data:`rlstm_utils.encounters.generator.SEEDS`: validation 2001-2002, test 3001-3002 (1,000 each).
+:mod:`rlstm_utils.encounters.pattern_study` runs every detector once per feed, chooses the operating
 points on the validation encounters and reports the test encounters at them; the tables go to ``--out``
 with a manifest (commit, date, machine, wall time).
 
 The second part (``--part errors``) measures, on the flights of test seed 3001, each predictor's error
 against look-ahead 10-120 s and the coverage of its spread's 90 % region per flight pattern
-(:func:`rlstm_utils.surveillance.coverage.by_pattern`), calibrated at those look-aheads on follow's
+(:func:`rlstm_utils.encounters.coverage.by_pattern`), calibrated at those look-aheads on follow's
 calibration flights and, apart, on validation seed 2001's encounter flights.
 
     python benchmarks/encounters.py [--per-seed 500] [--out reports/results/encounters] [--no-learned]
@@ -26,15 +26,15 @@ from pathlib import Path
 import pandas as pd
 
 from rlstm_utils.core.provenance import code_version
-from rlstm_utils.surveillance import alert_classes, encounter_model
-from rlstm_utils.surveillance import encounter_study as study
+from rlstm_utils.encounters import alert_classes, generator
+from rlstm_utils.encounters import pattern_study as study
 
 
 def _learned() -> list:
     """Chapter 6's online mixture (what ``follow --learned`` runs) and chapter 8's look-ahead network."""
+    from rlstm_utils.encounters import lookahead_spread
     from rlstm_utils.studies import beyond
-    from rlstm_utils.surveillance import lookahead_spread
-    from rlstm_utils.surveillance.mixture import MixtureAdapter
+    from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
     return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead_spread.load_default()]   # with its spread
 
@@ -56,13 +56,14 @@ def errors(out: Path, per_seed: int, learned) -> None:
     Coverage twice: of the spread calibrated at these look-aheads on follow's calibration flights (uav-sim, as
     follow calibrates its probe), in ``errors_by_pattern.csv``; and of one calibrated on validation seed 2001's
     encounter flights, in ``coverage_validation_calibrated.csv`` (the best a marginal calibration can do here)."""
+    from rlstm_utils.encounters import coverage
     from rlstm_utils.predictors.lookahead import PRIOR_POINTS
-    from rlstm_utils.surveillance import cli, coverage, predict
+    from rlstm_utils.surveillance import cli, predict
     from rlstm_utils.surveillance.uncertainty import calibrate_spread
 
     t_start = time.perf_counter()
-    df, _ = encounter_model.draw(per_seed, encounter_model.SEEDS["test"][0])
-    val, _ = encounter_model.draw(per_seed, encounter_model.SEEDS["validation"][0])
+    df, _ = generator.draw(per_seed, generator.SEEDS["test"][0])
+    val, _ = generator.draw(per_seed, generator.SEEDS["validation"][0])
     rows, again = [], []
     models = [predict.motion(m) for m in study.MOTION] + list(learned or [])
     for model in models:
@@ -75,8 +76,8 @@ def errors(out: Path, per_seed: int, learned) -> None:
     pd.concat(rows, ignore_index=True).to_csv(out / "errors_by_pattern.csv", index=False)
     cols = ["mission", "lag_s", "n", "predictor", "coverage_h", "coverage_v", "level"]
     pd.concat(again, ignore_index=True)[cols].to_csv(out / "coverage_validation_calibrated.csv", index=False)
-    provenance(out, "errors", per_seed=per_seed, seed=encounter_model.SEEDS["test"][0], from_report=PRIOR_POINTS,
-               validation_seed=encounter_model.SEEDS["validation"][0], wall_s=round(time.perf_counter() - t_start, 1))
+    provenance(out, "errors", per_seed=per_seed, seed=generator.SEEDS["test"][0], from_report=PRIOR_POINTS,
+               validation_seed=generator.SEEDS["validation"][0], wall_s=round(time.perf_counter() - t_start, 1))
 
 
 def alerts(out: Path, per_seed: int, learned) -> None:
@@ -93,7 +94,7 @@ def alerts(out: Path, per_seed: int, learned) -> None:
     pd.concat([tr.assign(set=name) for name, fs in sets.items() for _, tr in fs]).drop(
         columns=["a_hex", "b_hex"]).to_csv(out / "encounters.csv", index=False)
     shutil.rmtree(work)
-    seeds = {k: list(encounter_model.SEEDS[k]) for k in ("validation", "test")}
+    seeds = {k: list(generator.SEEDS[k]) for k in ("validation", "test")}
     provenance(out, "alerts", per_seed=per_seed, seeds=seeds,
                chosen_on_validation=result["chosen"], kf_incorrect_rate_budget=result["budget"],
                wall_s=round(time.perf_counter() - t_start, 1))

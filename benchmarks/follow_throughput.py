@@ -7,7 +7,7 @@ lockstep prediction, conflict probe of all pairs, alert book -- as fast as
 possible. Reported per N: feed seconds handled per wall second (>= 1 keeps up
 in real time), reports per second, and the latency per report (arrival to
 published prediction and probe) and per batch. The load and the measurement are
-:func:`rlstm_utils.surveillance.study.traffic` and ``measure`` (chapter 7 runs them on a few sizes).
+:func:`rlstm_utils.encounters.scenario_study.traffic` and ``measure`` (chapter 7 runs them on a few sizes).
 
     python benchmarks/follow_throughput.py [--uavs 250,500,1000,2000,4000] [--feed-s 60] [--predictor cv]
         [--probe radius|probability] [--learned mix|lookahead]
@@ -21,8 +21,8 @@ import pandas as pd
 
 from rlstm_utils.cli import follow
 from rlstm_utils.data import simulate
+from rlstm_utils.encounters.scenario_study import INTERVAL_S, measure
 from rlstm_utils.surveillance import cli, conflicts, predict
-from rlstm_utils.surveillance.study import INTERVAL_S, measure
 
 
 def main() -> None:

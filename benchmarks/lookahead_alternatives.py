@@ -1,6 +1,6 @@
 """Two ways to fix the look-ahead network's weak cells, tried on validation flights only (no test seed is read).
 
-The network's early-stopping seeds (:data:`rlstm_utils.surveillance.lookahead.STOP_SEEDS`, 1090-1099, 25
+The network's early-stopping seeds (:data:`rlstm_utils.encounters.lookahead_training.STOP_SEEDS`, 1090-1099, 25
 encounters each) are split by seed: 1090-1094 fit, 1095-1097 calibrate, 1098-1099 check. On every window
 the service would show the network (15 reports or more, up to 128), both it and the Kalman filter (its
 last 15 reports) predict 10-120 s ahead; the errors are against the true positions.
@@ -28,8 +28,9 @@ import pandas as pd
 
 from rlstm_utils.core.provenance import code_version
 from rlstm_utils.data import geo
+from rlstm_utils.encounters import lookahead_training
 from rlstm_utils.predictors.lookahead import PRIOR_POINTS, WINDOW
-from rlstm_utils.surveillance import lookahead, predict
+from rlstm_utils.surveillance import predict
 
 LAGS = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0])
 FIT, CAL = range(1090, 1095), range(1095, 1098)          # the rest of STOP_SEEDS checks
@@ -37,8 +38,8 @@ FIT, CAL = range(1090, 1095), range(1095, 1098)          # the rest of STOP_SEED
 
 def windows(per_seed: int) -> pd.DataFrame:
     """One row per (window, look-ahead): both predictors' error vectors (east, north, up) and the features."""
-    df = lookahead.encounter_flights(list(lookahead.STOP_SEEDS), per_seed).reset_index(drop=True)
-    net, kf = lookahead.load_default(), predict.motion("kf")
+    df = lookahead_training.encounter_flights(list(lookahead_training.STOP_SEEDS), per_seed).reset_index(drop=True)
+    net, kf = lookahead_training.load_default(), predict.motion("kf")
     truth = {tid: (g.t.to_numpy(float), g[["lat_true", "lon_true", "alt_true"]].to_numpy(float))
              for tid, g in df.groupby("traj_id", sort=False)}
     seed = {tid: int(tid[1:5]) for tid in truth}
@@ -138,7 +139,7 @@ def main() -> None:
     g.to_csv(args.out / "gate.csv", index=False)
     s.to_csv(args.out / "scale.csv", index=False)
     manifest = {**version, "per_seed": args.per_seed, "windows": len(d) // len(LAGS),
-                "seeds": list(lookahead.STOP_SEEDS), "wall_s": round(time.perf_counter() - t0, 1)}
+                "seeds": list(lookahead_training.STOP_SEEDS), "wall_s": round(time.perf_counter() - t0, 1)}
     (args.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
     pd.set_option("display.width", 160)
     best = g[(g.mission.isin(["transit", "delivery", "all"])) & (g.lag_s >= 60)]

@@ -1,6 +1,6 @@
 """The multi-node deployment's cost: one service against the router, the broker and 1, 2 or 4 nodes.
 
-The load is chapter 7's (:func:`rlstm_utils.surveillance.study.traffic`: N UAVs flying straight at 8-25 m/s,
+The load is chapter 7's (:func:`rlstm_utils.encounters.scenario_study.traffic`: N UAVs flying straight at 8-25 m/s,
 one per 0.25 km^2, reporting every 2 s), parsed once. Measured, each part alone on this machine:
 
 * **one service** (``follow --tick-grid``): every report through :meth:`Service.step`;
@@ -35,13 +35,14 @@ from pathlib import Path
 import numpy as np
 
 from rlstm_utils.data import simulate
+from rlstm_utils.encounters.scenario_study import traffic
+from rlstm_utils.feeds import sbs
 from rlstm_utils.nodes import broker, wire
 from rlstm_utils.nodes.layout import Layout, halo_cells, halo_m
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Publisher, Router
-from rlstm_utils.surveillance import cli, predict, sbs
+from rlstm_utils.surveillance import cli, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
-from rlstm_utils.surveillance.study import traffic
 from rlstm_utils.surveillance.tracks import TrackConfig
 
 CUTS = {1: ("", ""), 2: ("0", ""), 4: ("0", "0")}

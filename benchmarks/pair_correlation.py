@@ -2,7 +2,7 @@
 
 The Kalman filter's probability probe with the pair correlation ``rho`` at 0 (independent errors, the default)
 and at each ``--rho``, on the encounter benchmark's validation and test encounters
-(:mod:`rlstm_utils.surveillance.encounter_study`): curves on both, the Kalman filter's operating point at rho 0
+(:mod:`rlstm_utils.encounters.pattern_study`): curves on both, the Kalman filter's operating point at rho 0
 chosen on validation as the benchmark chooses it, every other setting's at the fewest failures within that point's
 incorrect alerts per validation encounter; the test encounters at those points only. Tables to ``--out``.
 
@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from rlstm_utils.core.provenance import code_version
-from rlstm_utils.surveillance import encounter_study as study
+from rlstm_utils.encounters import pattern_study as study
 
 
 def main() -> None:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from rlstm_utils.surveillance import alert_classes, sbs, scenario, study
+from rlstm_utils.encounters import alert_classes, scenario, scenario_study
+from rlstm_utils.feeds import sbs
 
 VALIDATION, TEST = (101, 102, 103, 104, 105, 106), (7, 8, 9)
 P_GRID = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
@@ -33,8 +34,8 @@ def run(seeds, folder: Path) -> pd.DataFrame:
         sbs.write_sbs(df, path)
         for motion in ("cv", "kf"):
             for label, level, extra in detectors():
-                r = study.follow(path, folder / f"seed{s}", motion, level, label=f"{motion} {label}", extra=extra,
-                                 calibration_dir=folder / "calibration")
+                r = scenario_study.follow(path, folder / f"seed{s}", motion, level, label=f"{motion} {label}",
+                                          extra=extra, calibration_dir=folder / "calibration")
                 totals, _ = scenario.score(r.alerts, truth)
                 classes = {f"{k}_{t}s": v for t in (15, 25)
                            for k, v in alert_classes.rates(alert_classes.classify(r.alerts, truth, t_req=t)).items()

@@ -32,7 +32,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from rlstm_utils.surveillance import sbs
+from rlstm_utils.feeds import sbs
 
 SAMPLE = "rs1090/full_flight_short.jsonl"
 TICKS = 12e6                       # Beast timestamps count a 12 MHz clock

@@ -2,12 +2,12 @@
 
 The recording is ``traffic``'s sample collection ``switzerland`` (1,244 flights of 2018-08-01 over Switzerland,
 one report every 10 s, all above FL300; in no dataset of the project: nothing is trained or tuned on it).
-It is written as an SBS feed (:func:`rlstm_utils.surveillance.sbs.write_sbs`: the project's hex idents of the
+It is written as an SBS feed (:func:`rlstm_utils.feeds.sbs.write_sbs`: the project's hex idents of the
 flight ids, a position and a velocity message per report, the recording's ground speed, track and vertical
 rate; ``--positions-only``: no velocity messages) and replayed once per detector
-(:func:`rlstm_utils.surveillance.operating.record`) with manned en-route minima, 5 NM and 1,000 ft
+(:func:`rlstm_utils.encounters.operating.record`) with manned en-route minima, 5 NM and 1,000 ft
 (a loss of separation is h < 9,260 m *and* v < 304.8 m: two aircraft on adjacent flight levels, 1,000 ft
-apart, are separated). The truth is the recording itself (:func:`rlstm_utils.surveillance.recorded.truth`:
+apart, are separated). The truth is the recording itself (:func:`rlstm_utils.encounters.recorded.truth`:
 every flight on a 5 s grid, never across a silence of more than 30 s, all pairs compared). Alerts are
 classified as the encounter benchmark classifies them (correct, short, late, missed for a loss; incorrect
 outside 3x the minima, valid inside) at 15, 25 and 60 s of required warning.
@@ -31,7 +31,8 @@ import pandas as pd
 
 from rlstm_utils.core import paths
 from rlstm_utils.core.provenance import code_version
-from rlstm_utils.surveillance import alert_classes, operating, recorded, sbs
+from rlstm_utils.encounters import alert_classes, operating, recorded
+from rlstm_utils.feeds import sbs
 
 MIN_H, MIN_V = 9260.0, 304.8             # 5 NM, 1,000 ft
 FOLLOW = ("--min-h", str(MIN_H), "--min-v", str(MIN_V), "--horizons", "30,60,90,120", "--grid-m", "20000",

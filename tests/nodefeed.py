@@ -9,11 +9,13 @@ import json
 from functools import lru_cache
 
 from rlstm_utils.data.simulate import CENTRE
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import sbs
 from rlstm_utils.nodes import wire
 from rlstm_utils.nodes.layout import Layout
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Router
-from rlstm_utils.surveillance import predict, sbs, scenario
+from rlstm_utils.surveillance import predict
 from rlstm_utils.surveillance.conflicts import Radius
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import Grid, TrackConfig
@@ -62,7 +64,7 @@ def service(probe: str = "probability", **config) -> Service:
 
 @lru_cache(maxsize=1)
 def lookahead():
-    from rlstm_utils.surveillance.lookahead import load_default
+    from rlstm_utils.encounters.lookahead_training import load_default
 
     return load_default()
 

@@ -2,9 +2,9 @@
 import pandas as pd
 import pytest
 
-from rlstm_utils.surveillance import alert_classes as ac
+from rlstm_utils.encounters import alert_classes as ac
+from rlstm_utils.feeds.sbs import DEFAULT_BASE
 from rlstm_utils.surveillance.conflicts import iso
-from rlstm_utils.surveillance.sbs import DEFAULT_BASE
 
 T0 = DEFAULT_BASE.timestamp()
 

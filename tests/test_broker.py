@@ -111,8 +111,8 @@ def test_a_live_router_stores_the_batch_open_when_its_feed_went_silent(url):
     import threading
 
     from rlstm_utils.core.errors import FeedLost
+    from rlstm_utils.feeds import feed, sbs
     from rlstm_utils.nodes import wire
-    from rlstm_utils.surveillance import feed, sbs
 
     lines, parser = nodefeed.lines(), sbs.Parser()
     probe = router.Router(Layout(), nodefeed.ORIGIN, nodefeed.GRID_M)

@@ -3,11 +3,12 @@
 import numpy as np
 import pandas as pd
 
+from rlstm_utils.encounters import scenario, scenario_study
 from rlstm_utils.learning import models
 from rlstm_utils.predictors import baselines
 from rlstm_utils.predictors.residual import LocalFrame, ResidualPredictor
 from rlstm_utils.report import diagrams
-from rlstm_utils.surveillance import conflicts, predict, scenario, study
+from rlstm_utils.surveillance import conflicts, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 
 
@@ -43,7 +44,7 @@ def test_learned_adapter_means_the_repeats_and_plugs_into_the_service(traj):
     np.testing.assert_allclose(predict.LearnedAdapter(res, repeat=1).predict_at(X, T, tau), full[1])
     # the service routes long tracks to it; the rest to the motion model
     df, truth = scenario.encounters(seed=1, n_pairs=1, n_distractors=0)
-    from rlstm_utils.surveillance import feed, sbs
+    from rlstm_utils.feeds import feed, sbs
 
     lines = list(sbs.to_sbs(df))
     service = Service(ServiceConfig(status_every_s=0), learned=adapter,
@@ -74,18 +75,18 @@ def test_a_learned_predictor_is_calibrated_on_full_windows_only(traj):
 
 def test_study_scores_and_aggregate(tmp_path):
     df, truth = scenario.encounters(seed=3, n_pairs=2, n_distractors=2)
-    from rlstm_utils.surveillance import sbs
+    from rlstm_utils.feeds import sbs
 
     path = tmp_path / "enc.sbs"
     sbs.write_sbs(df, path)
-    run = study.follow(path, tmp_path / "out", "cv", 0.0)
-    table = study.score_table([run], truth, seed=3)
+    run = scenario_study.follow(path, tmp_path / "out", "cv", 0.0)
+    table = scenario_study.score_table([run], truth, seed=3)
     assert table.loc[0, "recall"] == 1.0 and table.loc[0, "radius_30s_m"] == 0.0
-    agg = study.aggregate(pd.concat([table, table.assign(seed=4)]))
+    agg = scenario_study.aggregate(pd.concat([table, table.assign(seed=4)]))
     assert agg.loc[0, "losses"] == 2 * table.loc[0, "losses"] and agg.loc[0, "scenarios"] == 2
-    frame = study.alerts_frame(run.alerts, truth)
+    frame = scenario_study.alerts_frame(run.alerts, truth)
     assert frame.true[frame.state == "new"].sum() == table.loc[0, "alert_encounters"] - table.loc[0, "false_alerts"]
-    assert "**cv** at level 0" in study.findings(agg)
+    assert "**cv** at level 0" in scenario_study.findings(agg)
 
 
 # The chapter itself runs headless in the quick report (tests/test_report.py), like every chapter.

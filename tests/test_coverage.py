@@ -3,7 +3,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils.surveillance import coverage, predict, uncertainty
+from rlstm_utils.encounters import coverage
+from rlstm_utils.surveillance import predict, uncertainty
 
 
 def tracks(seed, n=30, points=30, noise_m=3.0):

@@ -108,11 +108,11 @@ def test_frames_local_frame_is_the_same_everywhere_and_the_paper_frame_is_not():
 
 
 def test_replay_model_raises_the_alerts_follow_writes(tmp_path):
+    from rlstm_utils.encounters import scenario_study
     from rlstm_utils.explore import replayer
-    from rlstm_utils.surveillance import study
 
     model = replayer.ReplayModel(seed=7, predictor="cv", level=0.0, folder=tmp_path / "replay")
-    run = study.follow(model.sbs_path, tmp_path / "follow", "cv", 0.0)
+    run = scenario_study.follow(model.sbs_path, tmp_path / "follow", "cv", 0.0)
     key = lambda alerts: [(a["id"], a["state"], a["t"]) for a in alerts]   # noqa: E731
     assert model.alerts and key(model.alerts) == key(run.alerts)
     k = replayer.first_alert(model)
@@ -127,9 +127,10 @@ def test_alert_figure_puts_each_new_alert_at_the_pairs_midpoint_and_each_life_on
 
     import pandas as pd
 
+    from rlstm_utils.encounters.scenario_study import Run
     from rlstm_utils.explore import figures
-    from rlstm_utils.surveillance import sbs, tracks
-    from rlstm_utils.surveillance.study import Run
+    from rlstm_utils.feeds import sbs
+    from rlstm_utils.surveillance import tracks
 
     t = np.arange(0.0, 61.0, 2.0)
     df = pd.concat([pd.DataFrame(dict(traj_id=k, t=t, lat=47.0 + d * np.ones_like(t), lon=8.0 + 1e-5 * t, alt=100.0))

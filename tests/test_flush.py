@@ -7,13 +7,13 @@ import types
 import nodefeed
 import pytest
 
+from rlstm_utils.feeds.sbs import Position
 from rlstm_utils.nodes import wire
 from rlstm_utils.nodes.layout import Layout
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Router
 from rlstm_utils.surveillance import service as service_module
 from rlstm_utils.surveillance.clock import TickGrid
-from rlstm_utils.surveillance.sbs import Position
 
 W0 = 5000.0          # the fake wall clock when the first report arrives
 

@@ -10,7 +10,8 @@ import pytest
 from rlstm_utils.cli import main
 from rlstm_utils.core.errors import ConfigError
 from rlstm_utils.data import hints
-from rlstm_utils.surveillance import feed, sbs, scenario
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import feed, sbs
 
 
 @pytest.fixture(scope="module")

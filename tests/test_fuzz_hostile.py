@@ -9,7 +9,8 @@ import pytest
 
 from rlstm_utils.cli import main
 from rlstm_utils.core.errors import OutputError
-from rlstm_utils.surveillance import feed, sbs, scenario
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import feed, sbs
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.sink import AlertFile
 

@@ -9,9 +9,11 @@ import pytest
 
 from rlstm_utils.cli import main
 from rlstm_utils.core.errors import ConfigError, DataError
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import sbs
 from rlstm_utils.predictors.kinematics import ConstantVelocity, KalmanCV
 from rlstm_utils.scale.inputs import read_parquet
-from rlstm_utils.surveillance import predict, sbs, scenario
+from rlstm_utils.surveillance import predict
 from rlstm_utils.surveillance.conflicts import calibrate
 
 

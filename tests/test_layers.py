@@ -5,10 +5,11 @@ import ast
 from rlstm_utils.core import paths
 
 PACKAGE = paths.PROJECT_ROOT / "rlstm_utils"
-# lowest first; the layers on one rank sit side by side and do not import each other; explore's replay
-# and the nodes of a multi-node deployment drive the surveillance service, so they sit on a rank above it
-RANKS = (("core",), ("data",), ("learning",), ("predictors",), ("studies",), ("report", "surveillance", "scale"),
-         ("explore", "nodes"), ("cli",))
+# lowest first; the layers on one rank sit side by side and do not import each other; the encounters and
+# their studies drive the surveillance service, and explore's replay and the nodes of a multi-node deployment
+# drive both, so each sits on a rank above what it drives
+RANKS = (("core",), ("data",), ("learning",), ("predictors",), ("studies", "feeds"),
+         ("report", "surveillance", "scale"), ("encounters",), ("explore", "nodes"), ("cli",))
 RANK = {layer: i for i, layers in enumerate(RANKS) for layer in layers}
 TOP = {"__init__", "__main__"}            # the package's own two files
 
@@ -87,7 +88,37 @@ def test_the_check_sees_an_upward_or_sideways_import():
     deps = _imports("rlstm_utils.data.windows", path, "from ..learning import models\nfrom . import geo\n")
     assert deps == {"rlstm_utils.learning.models", "rlstm_utils.data.geo"}
     assert _upward("rlstm_utils.data.windows", deps) == ["rlstm_utils.data.windows -> rlstm_utils.learning.models"]
-    deps = _imports("rlstm_utils.surveillance.study", PACKAGE / "surveillance" / "study.py",
-                    "def f():\n    from ..report import plots\n")
-    assert _upward("rlstm_utils.surveillance.study", deps) == [
-        "rlstm_utils.surveillance.study -> rlstm_utils.report.plots"]
+    deps = _imports("rlstm_utils.surveillance.service", PACKAGE / "surveillance" / "service.py",
+                    "def f():\n    from ..report import plots\n    from ..encounters import scenario\n")
+    assert sorted(_upward("rlstm_utils.surveillance.service", deps)) == [
+        "rlstm_utils.surveillance.service -> rlstm_utils.encounters.scenario",
+        "rlstm_utils.surveillance.service -> rlstm_utils.report.plots"]
+
+
+MAX_SHARE = 0.18          # no folder holds more than this share of the package's Python lines
+
+
+def _lines_by_folder() -> dict:
+    out = {}
+    for _, path in _modules():
+        parts = path.relative_to(PACKAGE).parts
+        folder = parts[0] if len(parts) > 1 else "."
+        out[folder] = out.get(folder, 0) + len(path.read_text(encoding="utf-8").splitlines())
+    return out
+
+
+def test_no_folder_outgrows_its_share_of_the_package():
+    lines = _lines_by_folder()
+    total = sum(lines.values())
+    big = {f: f"{n / total:.1%}" for f, n in lines.items() if n > MAX_SHARE * total}
+    assert not big, f"folders above {MAX_SHARE:.0%} of the package's {total:,} lines (split by role): {big}"
+
+
+def test_no_two_modules_share_a_name_outside_cli():
+    """``cli/`` names a module after its command; everywhere else a name says one role."""
+    seen = {}
+    for name, path in _modules():
+        if _layer(name) not in (None, "cli") and path.stem != "__init__":
+            seen.setdefault(path.stem, []).append(name)
+    twice = {stem: names for stem, names in seen.items() if len(names) > 1}
+    assert not twice, f"modules with one name in two layers: {twice}"

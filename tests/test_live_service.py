@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from rlstm_utils.core.errors import FeedLost, OutputError
-from rlstm_utils.surveillance import feed, sbs, scenario
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import feed, sbs
 from rlstm_utils.surveillance.clock import FeedClock
 from rlstm_utils.surveillance.conflicts import AlertBook
 from rlstm_utils.surveillance.service import Service, ServiceConfig

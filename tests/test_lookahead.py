@@ -6,11 +6,11 @@ import pytest
 
 from rlstm_utils.core.errors import DataError
 from rlstm_utils.data import geo, heldout
+from rlstm_utils.encounters import generator
+from rlstm_utils.encounters import lookahead_training as training
+from rlstm_utils.feeds.sbs import Position
 from rlstm_utils.predictors import lookahead as la
 from rlstm_utils.predictors.imm import IMM
-from rlstm_utils.surveillance import encounter_model
-from rlstm_utils.surveillance import lookahead as training
-from rlstm_utils.surveillance.sbs import Position
 from rlstm_utils.surveillance.tracks import TrackConfig, Tracks
 
 
@@ -23,7 +23,7 @@ def random_net(seed=0, hidden=16):
 
 @pytest.fixture(scope="module")
 def flights():
-    df, _ = encounter_model.draw(3, seed=11)
+    df, _ = generator.draw(3, seed=11)
     return df.sort_values(["traj_id", "t"], kind="stable").reset_index(drop=True)
 
 
@@ -135,7 +135,7 @@ def test_the_shipped_weights_are_made_by_this_code():
     net = la.Net.load(training.SHIPPED)
     assert net.info.get("cache_key") == training.cache_key(training.Protocol()), (
         "the look-ahead network's code, its prior's or the encounter model's changed: retrain the shipped weights "
-        "with `python -m rlstm_utils.surveillance.lookahead` (about 15 minutes on 2 cores)")
+        "with `python -m rlstm_utils.encounters.lookahead_training` (about 15 minutes on 2 cores)")
     listed = {s["dataset"] for s in net.info["sources"]}
     assert listed == {"encounter-model", "adsb-real", "uav-sim"}
 
@@ -152,9 +152,10 @@ def test_the_shipped_network_beats_its_prior_on_flights_of_a_new_seed():
 
 def test_follow_runs_it_live(tmp_path):
     from rlstm_utils.cli import follow as follow_cli
-    from rlstm_utils.surveillance import cli, feed, sbs
+    from rlstm_utils.feeds import feed, sbs
+    from rlstm_utils.surveillance import cli
 
-    df, _ = encounter_model.draw(2, seed=12)
+    df, _ = generator.draw(2, seed=12)
     path = tmp_path / "feed.sbs"
     sbs.write_sbs(df, path)
     args = cli.parser().parse_args(["follow", "--replay", str(path), "--probe", "radius", "--level", "0",

@@ -2,10 +2,11 @@
 import numpy as np
 import pytest
 
+from rlstm_utils.encounters import generator
+from rlstm_utils.encounters import lookahead_spread as ls
 from rlstm_utils.predictors import lookahead as la
 from rlstm_utils.predictors.imm import IMM
-from rlstm_utils.surveillance import cli, encounter_model
-from rlstm_utils.surveillance import lookahead_spread as ls
+from rlstm_utils.surveillance import cli
 from rlstm_utils.surveillance.conflicts import calibrate_radius
 from rlstm_utils.surveillance.uncertainty import FLOOR_H_M, scale_of
 
@@ -43,7 +44,7 @@ def test_the_shipped_spread_is_made_for_the_shipped_network_by_this_code(shipped
     q = ls.QuantileNet.load(ls.SHIPPED)
     assert q.info.get("key") == ls.key_for(shipped, ls.SpreadFit()), (
         "the look-ahead network, its spread's code or its settings changed: refit the shipped spread with "
-        "`python -m rlstm_utils.surveillance.lookahead_spread` (about 4 minutes on 2 cores)")
+        "`python -m rlstm_utils.encounters.lookahead_spread` (about 4 minutes on 2 cores)")
     assert isinstance(shipped, ls.LookAheadWithSpread)
     f = np.asarray(shipped.spread.horizontal + shipped.spread.vertical)
     assert np.isfinite(f).all() and (0.7 < f).all() and (f < 1.5).all()        # a quantile fit, not a guess
@@ -51,7 +52,7 @@ def test_the_shipped_spread_is_made_for_the_shipped_network_by_this_code(shipped
 
 
 def test_a_padded_window_has_the_scale_of_the_unpadded_one_and_it_grows_from_the_noise(shipped):
-    df, _ = encounter_model.draw(2, seed=21)
+    df, _ = generator.draw(2, seed=21)
     g = df[df.traj_id == df.traj_id.iloc[0]].sort_values("t")
     X, T = g[["lat", "lon", "alt"]].to_numpy(float)[:25], g.t.to_numpy(float)[:25]
     Xp, Tp = np.concatenate([np.repeat(X[:1], 40, 0), X]), np.concatenate([np.repeat(T[:1], 40), T])
@@ -67,7 +68,7 @@ def test_a_padded_window_has_the_scale_of_the_unpadded_one_and_it_grows_from_the
 def test_the_scales_kept_from_a_prediction_are_those_of_its_windows_only(shipped):
     """The service asks for positions, then scales of the same windows: the second comes from the first pass, and
     equals a fresh computation; other windows are computed afresh, not given the kept ones."""
-    df, _ = encounter_model.draw(2, seed=22)
+    df, _ = generator.draw(2, seed=22)
     g = df[df.traj_id == df.traj_id.iloc[0]].sort_values("t")
     X, T = g[["lat", "lon", "alt"]].to_numpy(float), g.t.to_numpy(float)
     A, TA, B, TB = X[None, :40], T[None, :40], X[None, 10:60], T[None, 10:60]
@@ -82,9 +83,9 @@ def test_the_scales_kept_from_a_prediction_are_those_of_its_windows_only(shipped
 
 def test_the_service_gives_network_tracks_the_networks_scale(shipped, tmp_path):
     from rlstm_utils.cli import follow as follow_cli
-    from rlstm_utils.surveillance import feed, sbs
+    from rlstm_utils.feeds import feed, sbs
 
-    df, _ = encounter_model.draw(2, seed=12)
+    df, _ = generator.draw(2, seed=12)
     path = tmp_path / "feed.sbs"
     sbs.write_sbs(df, path)
     args = cli.parser().parse_args(["follow", "--replay", str(path), "--status-every", "0"])

@@ -5,7 +5,7 @@ from datetime import datetime
 import numpy as np
 import pytest
 
-from rlstm_utils.surveillance import sbs
+from rlstm_utils.feeds import sbs
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 
 T0 = sbs.DEFAULT_BASE.timestamp()

@@ -6,12 +6,12 @@ from collections import defaultdict
 import nodefeed
 import pytest
 
+from rlstm_utils.feeds.sbs import Callsign, Position, Velocity
 from rlstm_utils.nodes import wire
 from rlstm_utils.nodes.layout import Layout, halo_cells, halo_m
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Router
 from rlstm_utils.surveillance.clock import TickGrid
-from rlstm_utils.surveillance.sbs import Callsign, Position, Velocity
 
 
 def test_cells_have_one_owner_and_the_halo_reaches_the_neighbours():

@@ -4,7 +4,8 @@ import pandas as pd
 import pytest
 
 from rlstm_utils.data import geo
-from rlstm_utils.surveillance import predict, sbs
+from rlstm_utils.feeds import sbs
+from rlstm_utils.surveillance import predict
 from rlstm_utils.surveillance.conflicts import AlertConfig, Radius
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import Grid

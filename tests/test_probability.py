@@ -7,7 +7,8 @@ import pandas as pd
 import pytest
 
 from rlstm_utils.cli import main
-from rlstm_utils.surveillance import predict, probability, sbs
+from rlstm_utils.feeds import sbs
+from rlstm_utils.surveillance import predict, probability
 from rlstm_utils.surveillance.conflicts import CAL_LAGS
 from rlstm_utils.surveillance.uncertainty import calibrate_spread, scores_at, track_scale
 

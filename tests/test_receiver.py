@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rlstm_utils.surveillance import cli, feed, sbs
+from rlstm_utils.feeds import feed, sbs
+from rlstm_utils.surveillance import cli
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 
 FIXTURE = Path(__file__).parent / "data" / "dump1090_paris.sbs"

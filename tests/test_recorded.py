@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlstm_utils.surveillance import operating, recorded, sbs
+from rlstm_utils.encounters import operating, recorded
+from rlstm_utils.feeds import sbs
 
 MIN_H, MIN_V = 9260.0, 304.8
 LAT0, LON0 = 46.8, 8.2

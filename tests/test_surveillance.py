@@ -11,7 +11,9 @@ import pytest
 
 from rlstm_utils.cli import main
 from rlstm_utils.core.errors import FeedError, FeedLost
-from rlstm_utils.surveillance import cli, feed, predict, sbs, scenario
+from rlstm_utils.encounters import scenario
+from rlstm_utils.feeds import feed, sbs
+from rlstm_utils.surveillance import cli, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
 
@@ -137,7 +139,7 @@ def test_replay_of_sbs_and_csv(world):
 
 
 def test_write_scenario(tmp_path):
-    info = cli.write_scenario(tmp_path / "x.csv", seed=3, sbs_path=tmp_path / "x.sbs", n_pairs=2, n_distractors=1)
+    info = scenario.write(tmp_path / "x.csv", seed=3, sbs_path=tmp_path / "x.sbs", n_pairs=2, n_distractors=1)
     truth = pd.read_csv(info["truth"])
     assert info["uavs"] == 5 and info["losses"] == int(truth.los.sum()) >= 1
     assert sum(1 for _ in feed.replay(tmp_path / "x.sbs")) == info["sbs_lines"]
@@ -243,7 +245,7 @@ def test_describe_tells_mixtures_apart_by_what_their_calibration_depends_on():
 
     from rlstm_utils.predictors.mixture import OnlineMixture
     from rlstm_utils.predictors.motion import MotionPredictor
-    from rlstm_utils.surveillance.mixture import MixtureAdapter
+    from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
     def mix(val_mse, pseudo, m=4):
         experts = [MotionPredictor.named("cv", m=m), MotionPredictor.named("kf")]

@@ -5,7 +5,7 @@ from rlstm_utils.data import geo, heldout
 from rlstm_utils.predictors import MotionPredictor
 from rlstm_utils.predictors.mixture import OnlineMixture
 from rlstm_utils.predictors.residual import Hold
-from rlstm_utils.surveillance.mixture import MixtureAdapter
+from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
 
 def windows_along(case="straight_antimeridian", w=15):

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pandas as pd
 
+from rlstm_utils.feeds import sbs
+from rlstm_utils.feeds.sbs import Position
 from rlstm_utils.predictors import baselines, kinematics
-from rlstm_utils.surveillance import conflicts, predict, sbs
-from rlstm_utils.surveillance.sbs import Position
+from rlstm_utils.surveillance import conflicts, predict
 from rlstm_utils.surveillance.tracks import Tracks
 
 

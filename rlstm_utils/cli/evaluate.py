@@ -135,15 +135,15 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
         from ..studies import beyond
         from ..surveillance import cli as follow
         from ..surveillance import conflicts, predict
-        from ..surveillance.mixture import MixtureAdapter
+        from ..surveillance.mixture_adapter import MixtureAdapter
 
         motion = [n for n in wanted if n in AT_MODELS and n not in ("mix", "lookahead")]
         checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
         out = [MixtureAdapter(beyond.load_default_mixture("at"))] if "mix" in wanted else []
         if "lookahead" in wanted:
-            from ..surveillance import lookahead
+            from ..encounters import lookahead_training
 
-            out.append(lookahead.load_default())
+            out.append(lookahead_training.load_default())
         out += [predict.MotionPredictor(p.model) for p in user_data.build_predictors(checkpoint, motion, cfg, None)]
         flights = follow.calibration_data()
         radii = {}

@@ -23,11 +23,11 @@ def learned_predictor(name: str | None):
     if name is None:
         return None
     if name == "lookahead":
-        from ..surveillance import lookahead_spread
+        from ..encounters import lookahead_spread
 
         return lookahead_spread.load_default()          # the network with its own spread
     from ..studies.beyond import load_default_mixture
-    from ..surveillance.mixture import MixtureAdapter
+    from ..surveillance.mixture_adapter import MixtureAdapter
 
     return MixtureAdapter(load_default_mixture("at"))
 

@@ -168,8 +168,8 @@ def _router(args, layout) -> int:
     from collections import Counter
 
     from ..core.errors import DataError
+    from ..feeds import feed
     from ..nodes import router
-    from ..surveillance import feed
 
     skipped: Counter = Counter()
     zone = None if args.sbs_tz == "UTC" else args.sbs_tz
@@ -269,7 +269,8 @@ def _local(args, layout) -> int:
 
 
 def _one_service(args) -> list[str]:
-    from ..surveillance import cli, feed
+    from ..feeds import feed
+    from ..surveillance import cli
     from .follow import learned_predictor
 
     args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid, args.time_unit = None, 15.0, "UTC", True, "s"
@@ -326,7 +327,7 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     import signal
 
-    from rlstm_utils.cli import on_sigterm
+    from . import on_sigterm
 
     signal.signal(signal.SIGTERM, on_sigterm)       # SIGTERM ends a process like Ctrl-C (exit 130)
     sys.exit(main())

@@ -25,15 +25,15 @@ def run(args) -> int:
         raise ConfigError(f"--n-trajectories must be >= 1, not {args.n_trajectories}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.scenario == "encounters":
-        from ..surveillance import cli
+        from ..encounters import scenario
 
-        info = cli.write_scenario(args.out, seed=args.seed, sbs_path=args.sbs)
+        info = scenario.write(args.out, seed=args.seed, sbs_path=args.sbs)
         print(f"wrote the encounter scenario: {info}")
         return 0
     df = simulate.simulate(n_trajectories=args.n_trajectories, seed=args.seed)
     df.to_csv(args.out, index=False)
     if args.sbs is not None:
-        from ..surveillance import sbs
+        from ..feeds import sbs
 
         sbs.write_sbs(df, args.sbs)
     print(f"wrote {len(df):,} reports of {df.traj_id.nunique()} trajectories to {args.out}")

@@ -77,12 +77,12 @@ def alerts(df: pd.DataFrame, runs, truth: pd.DataFrame, grid, title: str = "", h
     """The map (km on ``grid``'s plane): tracks, the closest approach of every true loss of separation
     and each run's ``new`` alerts at the pair's midpoint (filled: a true loss; hollow: a false alert);
     beside it the timeline, one row per pair: the true loss (grey) and each run's alert lives. ``runs``:
-    :class:`rlstm_utils.surveillance.study.Run` of one scenario ``df`` with its ``truth``."""
+    :class:`rlstm_utils.encounters.scenario_study.Run` of one scenario ``df`` with its ``truth``."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    from ..surveillance.sbs import hex_idents
-    from ..surveillance.study import alerts_frame
+    from ..encounters.scenario_study import alerts_frame
+    from ..feeds.sbs import hex_idents
 
     hexes = hex_idents(df.traj_id.unique())
     km = lambda lat, lon: np.array(grid.xy(lat, lon)) / 1e3          # noqa: E731

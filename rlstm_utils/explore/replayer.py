@@ -1,6 +1,6 @@
 """The surveillance replay: the encounter scenario through the service, batch by batch.
 
-The **model** (:class:`ReplayModel`) writes the scenario (:func:`rlstm_utils.surveillance.scenario.encounters`)
+The **model** (:class:`ReplayModel`) writes the scenario (:func:`rlstm_utils.encounters.scenario.encounters`)
 as SBS, builds the service exactly as ``follow --replay`` does (:func:`rlstm_utils.surveillance.cli.build_service`
 from ``follow``'s own argument parser) and steps it through the same records in process. After every batch
 it keeps a snapshot: each predicted track's last position and predicted positions at the look-ahead times
@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..surveillance import cli, feed, sbs, scenario, study
+from ..encounters import scenario, scenario_study
+from ..feeds import feed, sbs
+from ..surveillance import cli
 from ..surveillance.conflicts import path_at
 
 
@@ -42,12 +44,12 @@ class ReplayModel:
         self.alerts += svc.finish()
         self.grid = svc.tracks.grid
         self.times = np.array([s["t"] for s in self.snapshots])
-        self.table = study.alerts_frame(self.alerts, self.truth)
+        self.table = scenario_study.alerts_frame(self.alerts, self.truth)
 
     def follow_args(self, calibration: Path) -> list:
-        """The ``follow`` command line this replay equals (:func:`rlstm_utils.surveillance.study.follow`'s),
+        """The ``follow`` command line this replay equals (:func:`rlstm_utils.encounters.scenario_study.follow`'s),
         its radii in ``calibration``."""
-        radii = study.calibration_file(calibration, self.predictor, self.level)
+        radii = scenario_study.calibration_file(calibration, self.predictor, self.level)
         return ["follow", "--replay", str(self.sbs_path), "--predictor", self.predictor, "--level", str(self.level),
                 "--probe", "radius", "--calibration", str(radii), "--status-every", "0"]
 

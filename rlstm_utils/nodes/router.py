@@ -26,8 +26,8 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterable, Iterator
 
+from ..feeds.sbs import Callsign, Parser, Position, Velocity
 from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
-from ..surveillance.sbs import Callsign, Parser, Position, Velocity
 from ..surveillance.tracks import metres_per_degree
 from . import broker, wire
 from .layout import Layout

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 
-from ..surveillance.sbs import Callsign, Position, Velocity
+from ..feeds.sbs import Callsign, Position, Velocity
 
 KINDS = {Position: "p", Velocity: "v", Callsign: "c"}
 TYPES = {v: k for k, v in KINDS.items()}

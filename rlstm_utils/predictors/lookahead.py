@@ -22,7 +22,7 @@ PyTorch (:func:`fit`). Only tracks with at least :data:`PRIOR_POINTS` reports ar
 (``min_points``); :meth:`LookAhead.predict_at` takes windows of any length, a window padded at its start
 with copies of its first report (as :meth:`.Tracks.windows` pads) predicts exactly as the unpadded one.
 The training protocol (encounter-model training seeds, the bundled training flights, the choice on
-validation encounters) is :mod:`rlstm_utils.surveillance.lookahead`.
+validation encounters) is :mod:`rlstm_utils.encounters.lookahead_training`.
 """
 from __future__ import annotations
 

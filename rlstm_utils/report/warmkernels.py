@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 PRELOAD = ("numpy", "pandas", "torch", "matplotlib.pyplot", "IPython.display", "ipykernel.kernelapp",
            "rlstm_utils.report.artefacts", "rlstm_utils.studies.evaluate", "rlstm_utils.report.plots",
            "rlstm_utils.learning.training", "rlstm_utils.learning.online", "rlstm_utils.studies.beyond",
-           "rlstm_utils.core.validate", "rlstm_utils.surveillance.study")
+           "rlstm_utils.core.validate", "rlstm_utils.encounters.scenario_study")
 READY = "@ready"
 
 

@@ -1,8 +1,7 @@
-"""Command line: ``follow`` (the data processing centre), the encounter scenario and SBS writers.
+"""Command line: ``follow`` (the data processing centre) and the SBS writer.
 
 ``add_parser(subparsers)`` registers ``follow``; ``add_sbs_parser(subparsers)``
-registers ``sbs`` (a tidy CSV to SBS text); :func:`write_scenario` is the body
-of ``simulate --scenario encounters``. Each ``run*`` returns an exit status.
+registers ``sbs`` (a tidy CSV to SBS text). Each ``run*`` returns an exit status.
 """
 from __future__ import annotations
 
@@ -25,8 +24,9 @@ from ..core import paths, validate
 from ..core.errors import ConfigError, FeedError, FeedLost, OutputError
 from ..data import simulate, sources
 from ..data.schema import DataError
+from ..feeds import feed, sbs
 from ..predictors import baselines
-from . import feed, predict, sbs, scenario, sink
+from . import predict, sink
 from .conflicts import CAL_LAGS, AlertConfig, Radius, calibrate
 from .service import FEED_LOST, Service, ServiceConfig
 from .signals import Signals, Stop
@@ -78,7 +78,7 @@ def _zone(text: str) -> str:
 
 def parser() -> argparse.ArgumentParser:
     """The ``follow`` command's parser alone (``parser().parse_args(["follow", ...])``), for callers below the
-    command line such as :func:`.study.follow`."""
+    command line such as :func:`rlstm_utils.encounters.scenario_study.follow`."""
     p = argparse.ArgumentParser(prog="python -m rlstm_utils")
     add_parser(p.add_subparsers(dest="cmd", required=True))
     return p
@@ -282,7 +282,8 @@ def spread_for(predictor, path: Path | None = None, seed: int = CALIBRATION_SEED
     read from ``path`` when it holds one made for this predictor, these flights and lags, else calibrated (and
     written there). Without ``path``, the user's cache (:func:`.paths.cache_dir`) holds it, named by a digest
     of what it was calibrated for: the first ``follow`` calibrates (5-25 s), later ones start at once. A predictor
-    that carries its own calibrated ``spread`` (the look-ahead network, :mod:`.lookahead_spread`) gives that."""
+    that carries its own calibrated ``spread`` (the look-ahead network,
+    :mod:`rlstm_utils.encounters.lookahead_spread`) gives that."""
     own = getattr(predictor, "spread", None)
     if isinstance(own, Spread):
         return own
@@ -432,22 +433,6 @@ def _write_status(path: Path | None, summary: dict, at_exit: bool = True) -> Non
         raise OutputError(f"--status {path}: cannot be written ({exc.strerror or exc})") from None
 
 
-def write_scenario(out_csv, seed: int = 0, sbs_path=None, n_pairs: int = 8, n_distractors: int = 8) -> dict:
-    """``simulate --scenario encounters``: the trajectories CSV, ``<stem>_truth.csv`` beside it and,
-    optionally, SBS text. Returns the paths written and the counts."""
-    out_csv = Path(out_csv)
-    out_csv.parent.mkdir(parents=True, exist_ok=True)
-    df, truth = scenario.encounters(seed, n_pairs, n_distractors)
-    df.to_csv(out_csv, index=False)
-    truth_csv = out_csv.with_name(out_csv.stem + "_truth.csv")
-    truth.to_csv(truth_csv, index=False)
-    info = {"csv": str(out_csv), "truth": str(truth_csv), "reports": len(df), "uavs": int(df.traj_id.nunique()),
-                "losses": int(truth.los.sum())}
-    if sbs_path is not None:
-        info["sbs"], info["sbs_lines"] = str(sbs_path), sbs.write_sbs(df, sbs_path)
-    return info
-
-
 def add_sbs_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``sbs``: a tidy trajectory CSV to SBS text."""
     s = subparsers.add_parser("sbs", help="write a tidy trajectory CSV as SBS-1/BaseStation text")
@@ -509,5 +494,4 @@ __all__ = [
     "radius_for",
     "run",
     "run_sbs",
-    "write_scenario",
 ]

@@ -51,10 +51,10 @@ from typing import TextIO
 import numpy as np
 
 from ..core.threads import one_blas_thread
+from ..feeds.sbs import Callsign, Parser, Position, Velocity
 from . import predict, probability
 from .clock import ClockConfig, FeedClock, TickGrid
 from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
-from .sbs import Callsign, Parser, Position, Velocity
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
@@ -165,7 +165,8 @@ class Service:
         return self.radius[name]
 
     def step(self, message) -> list[dict]:
-        """Take one message (a :class:`.sbs.Position` / :class:`.sbs.Callsign`, or a raw SBS line);
+        """Take one message (a :class:`rlstm_utils.feeds.sbs.Position` / :class:`rlstm_utils.feeds.sbs.Callsign`, or a
+        raw SBS line);
         returns the alert records it caused."""
         arrival = time.perf_counter()
         emitted: list[dict] = []

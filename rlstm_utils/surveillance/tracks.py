@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..data.cleaning import CleaningConfig, speed_limit, within_reach
-from .sbs import Position
+from ..feeds.sbs import Position
 
 log = logging.getLogger(__name__)
 

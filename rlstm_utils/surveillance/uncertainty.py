@@ -81,7 +81,8 @@ class Spread(Radius):
 
 def scale_of(predictor):
     """The per-track scale ``predictor``'s spread multiplies: its own (a ``scale(X, T, tau_f)`` method, as the
-    look-ahead network's quantiles, :mod:`.lookahead_spread`), else the line fit of the service's last
+    look-ahead network's quantiles, :mod:`rlstm_utils.encounters.lookahead_spread`), else the line fit of the
+    service's last
     :data:`.predict.WINDOW` points (:func:`track_scale`)."""
     own = getattr(predictor, "scale", None)
     return own if callable(own) else (lambda X, T, tau: track_scale(X, T, tau, m=WINDOW))

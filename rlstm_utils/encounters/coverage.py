@@ -1,8 +1,9 @@
 """Prediction error and the coverage of the probe's spreads, per look-ahead and per flight pattern.
 
-For every window the service would show a predictor (:func:`.predict.window_errors`) on flights
+For every window the service would show a predictor (:func:`rlstm_utils.surveillance.predict.window_errors`) on flights
 with known true positions, the error at each look-ahead ``tau``; with a calibrated
-:class:`.uncertainty.Spread`, whether the true position lies inside the track's own region at the
+:class:`rlstm_utils.surveillance.uncertainty.Spread`, whether the true position lies inside the track's own region at
+the
 spread's level -- horizontally (the error within the factor times the track's scale) and
 vertically apart. A spread that covers 90 % overall by over-covering straight flight and
 under-covering turns shows here as cells far from 90 %. Cells with fewer than ``MIN_POINTS``
@@ -13,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .predict import WINDOW
-from .uncertainty import Spread, scores_at, shown_windows
+from ..surveillance.predict import WINDOW
+from ..surveillance.uncertainty import Spread, scores_at, shown_windows
 
 MIN_POINTS = 500
 LAGS = (10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0)
@@ -24,7 +25,8 @@ def by_pattern(predictor, df: pd.DataFrame, lags=LAGS, spread: Spread | None = N
                min_points: int = MIN_POINTS, from_report: int | None = None) -> pd.DataFrame:
     """One row per value of ``df[by]`` (and ``"all"``) and look-ahead: ``n``, mean 3D error, median and p90
     horizontal error, mean vertical error, and (with ``spread``) ``coverage_h``, ``coverage_v``. Every window the
-    service would show the predictor (:func:`.predict.shown_windows`), or with ``from_report`` only those ending
+    service would show the predictor (:func:`rlstm_utils.surveillance.predict.shown_windows`), or with ``from_report``
+    only those ending
     at a flight's ``from_report``-th report or later: predictors shown different windows (the look-ahead network
     takes tracks from their 15th report) are then scored on the same (flight, time) pairs."""
     lags = np.asarray(lags, float)

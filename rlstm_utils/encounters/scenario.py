@@ -24,14 +24,15 @@ minimum of max(h / 50 m, v / 15 m)).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..data import geo
 from ..data.simulate import CENTRE, SimConfig, _broadcast
-from .conflicts import iso
-from .sbs import DEFAULT_BASE, hex_idents
+from ..feeds.sbs import DEFAULT_BASE, hex_idents, write_sbs
+from ..surveillance.conflicts import iso
 
 DT = 0.2
 
@@ -244,4 +245,19 @@ def score(alerts, truth_table: pd.DataFrame, base=DEFAULT_BASE, warning_s: float
     return totals, los.drop(columns=["pair"])
 
 
-__all__ = ["EncounterConfig", "encounters", "score", "truth"]
+def write(out_csv, seed: int = 0, sbs_path=None, n_pairs: int = 8, n_distractors: int = 8) -> dict:
+    """``simulate --scenario encounters``: the trajectories CSV, ``<stem>_truth.csv`` beside it and,
+    optionally, SBS text. Returns the paths written and the counts."""
+    out_csv = Path(out_csv)
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    df, truth = encounters(seed, n_pairs, n_distractors)
+    df.to_csv(out_csv, index=False)
+    truth_csv = out_csv.with_name(out_csv.stem + "_truth.csv")
+    truth.to_csv(truth_csv, index=False)
+    info = {"csv": str(out_csv), "truth": str(truth_csv), "reports": len(df), "uavs": int(df.traj_id.nunique()),
+                "losses": int(truth.los.sum())}
+    if sbs_path is not None:
+        info["sbs"], info["sbs_lines"] = str(sbs_path), write_sbs(df, sbs_path)
+    return info
+
+__all__ = ["EncounterConfig", "encounters", "score", "truth", "write"]

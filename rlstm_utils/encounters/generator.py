@@ -42,8 +42,8 @@ import pandas as pd
 
 from ..data import geo, patterns
 from ..data.simulate import CENTRE, SimConfig, _broadcast
+from ..feeds.sbs import hex_idents
 from . import scenario
-from .sbs import hex_idents
 
 KINDS = {"conflict": 0.40, "near": 0.30, "clear": 0.15, "neighbours": 0.15}
 SEEDS = {"train": range(1000, 1100), "validation": (2001, 2002), "test": (3001, 3002)}   # disjoint, by design

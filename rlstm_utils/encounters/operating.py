@@ -2,12 +2,13 @@
 
 The probability probe's alerts depend on the thresholds only through the alert book: the probe
 computes each pair's conflict probability whatever the thresholds, keeps the pairs at
-``min(p_clear, p_alert)`` or more, and :class:`.conflicts.AlertBook` opens an alert at ``p_alert``
+``min(p_clear, p_alert)`` or more, and :class:`rlstm_utils.surveillance.conflicts.AlertBook` opens an alert at
+``p_alert``
 and keeps it while the pair stays at ``p_clear`` or more (hysteresis). So a run with both
 thresholds at a floor ``p`` and a :class:`Recorder` in place of the alert book holds everything
 that any run with thresholds at or above ``p`` would see; :func:`replay` feeds that record to a
 fresh alert book with other thresholds and returns, record for record, the alerts that run would
-have written (``tests/test_encounter_model.py`` checks it against a real run). A threshold sweep
+have written (``tests/test_generator.py`` checks it against a real run). A threshold sweep
 then costs one run of the service instead of one per threshold.
 
 :func:`sweep` scores each threshold's alerts with the open-loop classes of :mod:`.alert_classes`;
@@ -18,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..surveillance.conflicts import AlertBook, AlertConfig
 from . import alert_classes
-from .conflicts import AlertBook, AlertConfig
 
 P_FLOOR = 0.001                      # the recording run's thresholds: every threshold swept is at or above it
 P_GRID = (0.001, 0.0015, 0.002, 0.003, 0.004, 0.005, 0.007, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.5,
@@ -54,11 +55,12 @@ def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, prob
            level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR,
            extra: tuple = ()) -> tuple[list, list, dict]:
     """Run ``follow --replay sbs_path --predictor predictor`` in process (``learned`` plugged in as
-    :func:`.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
+    :func:`rlstm_utils.surveillance.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
     :class:`Recorder` as its alert book: (its events, its alert records, its summary). The probability
     probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep.
     ``extra``: more ``follow`` options, e.g. ``("--min-h", "9260", "--horizons", "30,60")``."""
-    from . import cli, feed
+    from ..feeds import feed
+    from ..surveillance import cli
 
     argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--probe", probe, "--level", str(level),
             "--p-alert", str(p_alert), "--p-clear", str(p_clear), "--status-every", "0", *map(str, extra)]

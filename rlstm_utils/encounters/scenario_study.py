@@ -1,7 +1,7 @@
 """The chapter's experiments: the encounter scenario through ``follow``, scored against the truth, and throughput.
 
 * :func:`follow` runs the ``follow`` command itself (the package's own argument
-  parser and :func:`.cli.run`) on an SBS file and returns its alerts and summary;
+  parser and :func:`rlstm_utils.surveillance.cli.run`) on an SBS file and returns its alerts and summary;
 * :func:`score_table` puts :func:`.scenario.score` of many runs side by side,
   :func:`aggregate` sums them over scenario seeds;
 * :func:`traffic` and :func:`measure` are the load of ``benchmarks/follow_throughput.py``
@@ -20,8 +20,9 @@ import numpy as np
 import pandas as pd
 
 from ..data import simulate
-from . import feed, sbs, scenario
-from .service import Service, ServiceConfig
+from ..feeds import feed, sbs
+from ..surveillance.service import Service, ServiceConfig
+from . import scenario
 
 PROFILES = {
     "paper": dict(scenarios=3,                       # encounter scenarios (seeds seed, seed+1, ...)
@@ -59,14 +60,14 @@ def fresh_folder(path) -> Path:
 
 def calibration_file(folder, predictor: str, level: float) -> Path:
     """The radii file of motion model ``predictor`` at ``level`` in ``folder`` (the learned predictor's
-    lies beside it: :func:`.cli.learned_calibration`)."""
+    lies beside it: :func:`rlstm_utils.surveillance.cli.learned_calibration`)."""
     return Path(folder) / f"radius_{predictor}_{level:g}.json"
 
 
 def radii(predictor: str, level: float, learned=None, folder=None) -> dict:
     """The error radii ``follow --predictor predictor --level level`` uses, per predictor name: read
     from ``folder`` when a run calibrated them there, else calibrated (and written there)."""
-    from . import cli, predict
+    from ..surveillance import cli, predict
 
     motion = predict.motion(predictor)
     path = None if folder is None else calibration_file(folder, predictor, level)
@@ -80,9 +81,10 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
            extra: tuple = (), calibration_dir=None) -> Run:
     """``python -m rlstm_utils follow --replay sbs_path --predictor P --level L`` (alerts and summary
     written to ``out_dir``, the calibrated radii to ``calibration_dir``, default ``out_dir``: runs that
-    share it calibrate each predictor and level once), with ``learned`` plugged in as :func:`.cli.run`
+    share it calibrate each predictor and level once), with ``learned`` plugged in as
+    :func:`rlstm_utils.surveillance.cli.run`
     allows."""
-    from . import cli
+    from ..surveillance import cli
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -103,8 +105,8 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
 
 def origin_of(sbs_path) -> tuple[float, float]:
     """The origin of the service's grid for an SBS file: the first report of its first confirmed track
-    (:mod:`.tracks`), found by the same cleaning rules."""
-    from .tracks import Tracks
+    (:mod:`rlstm_utils.surveillance.tracks`), found by the same cleaning rules."""
+    from ..surveillance.tracks import Tracks
 
     tracks = Tracks()
     for r in feed.replay(sbs_path):

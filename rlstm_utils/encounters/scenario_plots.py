@@ -1,6 +1,6 @@
 """Figures of the surveillance chapter (notebook 07), saved through :func:`rlstm_utils.report.plots.save`.
 
-Every map is drawn on the service's own plane (:class:`.tracks.Grid`: metres east and
+Every map is drawn on the service's own plane (:class:`rlstm_utils.surveillance.tracks.Grid`: metres east and
 north of the feed's first report, shown in km), so the sub-airspace cells and ids are
 those the alerts name.
 
@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import FancyBboxPatch, Rectangle
 
-from .sbs import hex_idents
-from .study import alerts_frame
+from ..feeds.sbs import hex_idents
+from .scenario_study import alerts_frame
 
 ROLE_COLOURS = {"conflict": "tab:red", "near_miss": "tab:orange", "distractor": "tab:blue"}
 ROLE_LABELS = {"conflict": "planned conflict", "near_miss": "near miss", "distractor": "distractor (formation)"}
@@ -115,7 +115,7 @@ def _positions(df, idents):
 def alert_map(df: pd.DataFrame, runs: list, truth: pd.DataFrame, grid, title: str = ""):
     """Tracks, the closest approach of every true loss of separation, and each run's ``new`` alerts
     at the midpoint of the pair when raised (filled: matches a true loss; hollow: false alert).
-    One panel per run (:class:`.study.Run`)."""
+    One panel per run (:class:`.scenario_study.Run`)."""
     n = len(runs)
     fig, axes = plt.subplots(1, n, figsize=(4.6 * n + 0.5, 4.8), squeeze=False, sharex=True, sharey=True)
     pos = _positions(df, hex_idents(df.traj_id.unique()))
@@ -208,7 +208,7 @@ def alert_timeline(runs: list, truth: pd.DataFrame, df: pd.DataFrame | None = No
 
 def scores(table: pd.DataFrame, title: str = ""):
     """False alerts and warning time (least and median, s) per detector and level (bars, one group per
-    detector), with the recall over each bar; ``table`` as :func:`.study.aggregate` returns."""
+    detector), with the recall over each bar; ``table`` as :func:`.scenario_study.aggregate` returns."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     dets = list(dict.fromkeys(table.detector))
     levels = sorted(table.level.unique())
@@ -237,7 +237,7 @@ def scores(table: pd.DataFrame, title: str = ""):
 
 def latency(table: pd.DataFrame, interval_s: float = 2.0, title: str = ""):
     """Latency per report (p50 and p99, ms) and the realtime factor against the number of UAVs,
-    one line per detector; ``table``: :func:`.study.measure` rows with a ``detector`` column."""
+    one line per detector; ``table``: :func:`.scenario_study.measure` rows with a ``detector`` column."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     for q, (det, g) in enumerate(table.groupby("detector", sort=False)):
         c = plt.get_cmap("tab10")(q)

@@ -4,8 +4,9 @@ import pandas as pd
 import pytest
 
 from rlstm_utils.data import patterns
-from rlstm_utils.surveillance import encounter_model as em
-from rlstm_utils.surveillance import encounter_study, operating, sbs
+from rlstm_utils.encounters import generator as em
+from rlstm_utils.encounters import operating, pattern_study
+from rlstm_utils.feeds import sbs
 
 
 @pytest.fixture(scope="module")
@@ -117,5 +118,5 @@ def test_choose_takes_the_fewest_failures_within_the_nuisance_budget():
 def test_failures_are_compared_with_the_kalman_filters_at_the_same_required_warning():
     points = pd.DataFrame({"detector": ["kf", "kf", "lookahead", "lookahead"], "t_req_s": [15.0, 25.0, 15.0, 25.0],
                            "failed": [25, 47, 15, 30]})
-    ratio = encounter_study.relative_to_kf(points).set_index(["detector", "t_req_s"]).failed_vs_kf
+    ratio = pattern_study.relative_to_kf(points).set_index(["detector", "t_req_s"]).failed_vs_kf
     assert ratio["kf", 25.0] == 1.0 and ratio["lookahead", 15.0] == 0.6 and ratio["lookahead", 25.0] == 30 / 47

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.errors import DataError
-from .sbs import FEET, FPM, KNOT, hex_idents
+from ..feeds.sbs import FEET, FPM, KNOT, hex_idents
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +34,7 @@ def read(data, flights: int | None = None, split_s: float = SPLIT_S) -> pd.DataF
     ``flight_id`` (callsign, icao24 and a count, one per (icao24, callsign) split at silences longer than
     ``split_s``), ``t`` seconds from the midnight (UTC) before the first report, ``lat``, ``lon``, ``alt``
     metres, and ``icao24``, ``callsign``, ``speed_ms`` (ground speed), ``track_deg``, ``vrate_ms`` where the
-    collection has them (:func:`.sbs.to_sbs` writes them as velocity messages).
+    collection has them (:func:`rlstm_utils.feeds.sbs.to_sbs` writes them as velocity messages).
     ``flights``: only the first so many flights (by first report). Rows without a finite position or
     altitude are dropped and counted in the log."""
     df = getattr(data, "data", data)
@@ -130,8 +130,9 @@ def pair_samples(grid: pd.DataFrame, min_h: float, min_v: float, k: float = 3.0)
 def truth(df: pd.DataFrame, min_h: float, min_v: float, dt: float = 5.0, max_gap_s: float = 30.0,
           k: float = 3.0) -> pd.DataFrame:
     """One row per pair of flights that came within ``k`` times the minima on the ``dt`` grid of
-    :func:`resample`: ``a``, ``b``, ``a_hex``, ``b_hex`` (:func:`.sbs.hex_idents` of ``traj_id``, as
-    :func:`.sbs.write_sbs` writes them), ``planned`` (``none``), ``los`` (h < ``min_h`` and v < ``min_v``
+    :func:`resample`: ``a``, ``b``, ``a_hex``, ``b_hex`` (:func:`rlstm_utils.feeds.sbs.hex_idents` of ``traj_id``, as
+    :func:`rlstm_utils.feeds.sbs.write_sbs` writes them), ``planned`` (``none``), ``los`` (h < ``min_h`` and v <
+    ``min_v``
     at a grid time), ``los_start`` and ``los_end`` (its first and last grid time), the closest approach
     ``t_cpa`` (the least max(h / min_h, v / min_v)), ``h_cpa_m``, ``v_cpa_m`` -- the columns of
     :func:`.scenario.truth` -- and ``pattern_a``, ``pattern_b`` (``recorded``) for :func:`.operating.table`."""

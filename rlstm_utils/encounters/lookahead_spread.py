@@ -1,9 +1,10 @@
 r"""The look-ahead network's own spread: a quantile network over what it sees and what it predicts.
 
-Every other predictor's spread is a line fit's residuals (:func:`.uncertainty.track_scale`) times a factor, and a
+Every other predictor's spread is a line fit's residuals (:func:`rlstm_utils.surveillance.uncertainty.track_scale`)
+times a factor, and a
 line fit looks the same on a straight leg that goes on and on one about to turn or climb: such spreads cover 90 %
 overall by over-covering straight flight and under-covering turns. Here a second perceptron sees the network's
-162 inputs and its 36 outputs and gives, at each look-ahead :math:`\tau_j` of :data:`.lookahead.LEADS`, the
+162 inputs and its 36 outputs and gives, at each look-ahead :math:`\tau_j` of :data:`.lookahead_training.LEADS`, the
 :math:`\ell`-quantile of the network's horizontal and vertical error (quantile regression, Koenker & Bassett),
 fitted by the pinball loss on the log error
 
@@ -14,13 +15,14 @@ hundreds of metres). The quantile it gives is the track's *scale*; split-conform
 :math:`\ell`-quantile of :math:`e / \hat q_j` on flights it was not fitted on (conformalised quantile regression,
 Romano et al. 2019, in its multiplicative form), make :math:`c_j \hat q_j` cover :math:`\ell` overall; conditioning
 on the window is what lets a hover, an orbit and a transit each be covered. The factors are a
-:class:`.uncertainty.Spread`, so the probe turns scale and factor into Gaussians as for every predictor.
+:class:`rlstm_utils.surveillance.uncertainty.Spread`, so the probe turns scale and factor into Gaussians as for every
+predictor.
 
-* **Fitted on** the network's own training flights (:mod:`.lookahead`: encounter-model seeds 1000-1089 and the
+* **Fitted on** the network's own training flights (:mod:`.lookahead_training`: encounter-model seeds 1000-1089 and the
   bundled training flights, mirrored), on the network's errors there (3 % below those on flights it did not see);
 * **calibrated on** its early-stopping seeds 1090-1099 (never the validation or test encounters);
 * **shipped** beside the network (``predictors/weights/lookahead_spread.npz``, made by
-  ``python -m rlstm_utils.surveillance.lookahead_spread``), used only for the network weights and the code that
+  ``python -m rlstm_utils.encounters.lookahead_spread``), used only for the network weights and the code that
   made it, else fitted once into the user's cache (about 3 minutes).
 """
 from __future__ import annotations
@@ -35,9 +37,9 @@ import numpy as np
 
 from ..predictors import kinematics
 from ..predictors import lookahead as la
-from . import lookahead as sl
-from .conflicts import calibrate_radius
-from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread
+from ..surveillance.conflicts import calibrate_radius
+from ..surveillance.uncertainty import FLOOR_H_M, FLOOR_V_M, Spread
+from . import lookahead_training as sl
 
 log = logging.getLogger(__name__)
 LEVEL = 0.9
@@ -57,7 +59,8 @@ class SpreadFit(la.FitConfig):
 
 class LookAheadWithSpread(la.LookAhead):
     """The look-ahead network with its own spread: :meth:`scale` per track and look-ahead, :attr:`spread` the
-    calibrated factors (what :func:`.cli.spread_for` returns for it instead of calibrating a line fit's)."""
+    calibrated factors (what :func:`rlstm_utils.surveillance.cli.spread_for` returns for it instead of calibrating a
+    line fit's)."""
 
     def __init__(self, net: la.Net, prior, quantile: QuantileNet, spread: Spread, name: str = "lookahead"):
         super().__init__(net, prior, name)
@@ -169,8 +172,8 @@ def key_for(predictor: la.LookAhead, cfg: SpreadFit) -> str:
 
 
 def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, log_fn=None) -> LookAheadWithSpread:
-    """Fit and calibrate ``predictor``'s spread by ``protocol`` (:class:`.lookahead.Protocol`: its training flights
-    to fit, its early-stopping flights to calibrate)."""
+    """Fit and calibrate ``predictor``'s spread by ``protocol`` (:class:`.lookahead_training.Protocol`: its
+    training flights to fit, its early-stopping flights to calibrate)."""
     import pandas as pd
 
     protocol = protocol or sl.Protocol()
@@ -224,8 +227,8 @@ def _with(predictor: la.LookAhead, q: QuantileNet) -> LookAheadWithSpread:
 
 
 def load_default() -> LookAheadWithSpread:
-    """The shipped look-ahead network (:func:`.lookahead.load_default`) with its spread: what ``follow --learned
-    lookahead`` runs."""
+    """The shipped look-ahead network (:func:`.lookahead_training.load_default`) with its spread: what
+    ``follow --learned lookahead`` runs."""
     return attach(sl.load_default())
 
 

@@ -1,6 +1,6 @@
 """Training the look-ahead network (:mod:`rlstm_utils.predictors.lookahead`): data, protocol, cache.
 
-* **Training flights**: the encounter model's training seeds (:data:`.encounter_model.SEEDS` ``train``:
+* **Training flights**: the encounter model's training seeds (:data:`.generator.SEEDS` ``train``:
   1000-1089, :data:`PER_SEED` encounters each, two flights per encounter, every pattern) plus every training
   flight of both bundled datasets (:func:`rlstm_utils.studies.beyond.default_training_data`: simulated
   missions and real ADS-B aircraft, chapter 1's split);
@@ -12,7 +12,7 @@ Each sample is one report of one flight with at least :data:`.PRIOR_POINTS` repo
 its last :data:`.WINDOW` reports (padded with copies of the first), the target its true position (the
 simulator's truth where the flight has one, else its reports) interpolated at 10-120 s later, NaN after the
 flight's end. The weights are shipped with the package (``rlstm_utils/predictors/weights/``, made by
-``python -m rlstm_utils.surveillance.lookahead``, with their sources, commit, date and machine beside them);
+``python -m rlstm_utils.encounters.lookahead_training``, with their sources, commit, date and machine beside them);
 :func:`load_default` uses them when this code made them, else trains once into the user's cache.
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ import pandas as pd
 from ..data import geo
 from ..predictors import lookahead as la
 from ..predictors.imm import IMM
-from . import encounter_model
+from . import generator
 
 log = logging.getLogger(__name__)
 PER_SEED = 25
@@ -55,7 +55,7 @@ QUICK = Protocol(train_seeds=(1000, 1001), stop_seeds=(1090,), per_seed=4, bundl
 
 def encounter_flights(seeds, per_seed: int = PER_SEED) -> pd.DataFrame:
     """The flights of ``per_seed`` encounters from each seed, with their ``*_true`` columns."""
-    return pd.concat([encounter_model.draw(per_seed, s)[0] for s in seeds], ignore_index=True)
+    return pd.concat([generator.draw(per_seed, s)[0] for s in seeds], ignore_index=True)
 
 
 def windows(df: pd.DataFrame, chunk: int = 20_000):
@@ -138,7 +138,7 @@ def train(protocol: Protocol = Protocol(), log_fn=None) -> tuple[la.LookAhead, d
 def cache_key(protocol: Protocol) -> str:
     """What the weights depend on: the features' and the prior's code, the encounter model's, the protocol."""
     text = json.dumps({"code": la.code_digest(), "protocol": protocol.to_dict(),
-                       "encounters": hashlib.sha256(open(encounter_model.__file__, "rb").read()).hexdigest()[:12]},
+                       "encounters": hashlib.sha256(open(generator.__file__, "rb").read()).hexdigest()[:12]},
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -148,7 +148,7 @@ SHIPPED = Path(__file__).parents[1] / "predictors" / "weights" / "lookahead.npz"
 
 def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
     """The look-ahead network trained by ``protocol``: the weights shipped with the package when they were made
-    by this code and protocol (``python -m rlstm_utils.surveillance.lookahead`` makes them), else from the user's
+    by this code and protocol (``python -m rlstm_utils.encounters.lookahead_training`` makes them), else from the user's
     cache, else trained now (about 15 minutes on 2 cores) and cached. With its own spread:
     :func:`.lookahead_spread.load_default`."""
     key = cache_key(protocol)

@@ -1,7 +1,7 @@
 """Detectors judged on pattern encounters as open-loop alerting evaluations judge them (chapter 8 and
 ``benchmarks/encounters.py``).
 
-1. :func:`feeds` draws each set's encounters (:mod:`.encounter_model`, validation and test seeds apart)
+1. :func:`feeds` draws each set's encounters (:mod:`.generator`, validation and test seeds apart)
    and writes them as SBS;
 2. :func:`run` runs ``follow``'s service once per detector and feed: the probability probe recording at
    the lowest threshold (:func:`.operating.record`), the radius probe as it is;
@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import alert_classes, encounter_model, operating, sbs
+from ..feeds import sbs
+from . import alert_classes, generator, operating
 
 MOTION = ("cv", "kf", "imm")                  # motion models with the probability probe
 RADIUS = (("kf bare minima", 0.0), ("kf radius 0.9", 0.9))
@@ -40,8 +41,8 @@ def settings(profile: str) -> dict:
 def feeds(name: str, per_seed: int, folder: Path, paths: dict | None = None) -> list[tuple[Path, pd.DataFrame]]:
     """Set ``name`` (``validation`` or ``test``): per seed, its SBS file in ``folder`` and its truth table."""
     out = []
-    for seed in encounter_model.SEEDS[name]:
-        df, truth = encounter_model.draw(per_seed, seed, paths=paths)
+    for seed in generator.SEEDS[name]:
+        df, truth = generator.draw(per_seed, seed, paths=paths)
         path = Path(folder) / f"{name}_{seed}.sbs"
         sbs.write_sbs(df, path)
         out.append((path, truth))
@@ -100,7 +101,7 @@ def per_pattern(table: pd.DataFrame, truths) -> pd.DataFrame:
 
 def examples(runs, p: float | None, paths: dict, t_req: float = 15.0) -> list:
     """One encounter of each class of :data:`CLASSES` (where the runs have one): (class, its truth row, its
-    alerts' (up, down) in feed seconds, the two true paths), for :func:`.encounter_plots.class_examples`."""
+    alerts' (up, down) in feed seconds, the two true paths), for :func:`.pattern_plots.class_examples`."""
     out = []
     for cls in CLASSES:
         for events, truth in runs:

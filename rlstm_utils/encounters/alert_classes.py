@@ -23,7 +23,7 @@ from datetime import datetime
 import numpy as np
 import pandas as pd
 
-from .sbs import DEFAULT_BASE
+from ..feeds.sbs import DEFAULT_BASE
 
 LOSS_CLASSES = ("correct", "short", "late", "missed")
 
