@@ -77,7 +77,7 @@ class Server:
 
 def node_process(url: str, log: Path):
     origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RLSTM_DEPLOYMENT_KEY": nodefeed.SEAL.hex()}
     return asyncio.create_subprocess_exec(
         sys.executable, "-m", "rlstm_utils.cli.nodes", "node", "--block", "0-0", "--broker", url, "--cut-x", "0",
         "--halo", str(nodefeed.HALO), "--grid-m", str(nodefeed.GRID_M), f"--origin={origin}", "--probe", "radius",
@@ -98,8 +98,8 @@ class Paced:
             js = nc.jetstream()
             await broker.ensure_streams(js)
             if start:
-                await router.resume(js, r)
-            pub = router.Publisher(js)
+                await router.resume(js, r, nodefeed.SEAL)
+            pub = router.Publisher(js, nodefeed.SEAL)
             for k in range(start, len(self.records)):
                 rec = self.records[k]
                 if k >= fast:
@@ -163,7 +163,7 @@ async def one(fault: str, speed: float, lead: float, tmp: Path) -> dict:
     try:
         def start_nodes():
             other = node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX)
-            tasks.append(asyncio.create_task(node.run(other, url)))
+            tasks.append(asyncio.create_task(node.run(other, url, nodefeed.SEAL)))
 
         paced, r = Paced(layout, records, speed), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)
         procs.append(await node_process(url, log))

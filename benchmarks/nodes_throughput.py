@@ -41,6 +41,7 @@ from rlstm_utils.nodes import broker, wire
 from rlstm_utils.nodes.layout import Layout, halo_cells, halo_m
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Publisher, Router
+from rlstm_utils.nodes.seal import Seal
 from rlstm_utils.surveillance import cli, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
@@ -88,7 +89,7 @@ async def _through_broker(url: str, messages: list, blocks: list, pace: float | 
     ends = [wire.decode_batch(messages[k][2])["end"] for k in range(0, len(messages), len(blocks))]
     t0 = time.perf_counter()
     readers = [asyncio.create_task(consume(b)) for b in blocks]
-    pub = Publisher(js)
+    pub = Publisher(js, Seal.new())
     for k in range(0, len(messages), len(blocks)):
         chunk = messages[k:k + len(blocks)]
         if pace and ends[k // len(blocks)] is not None:

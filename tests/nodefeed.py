@@ -15,6 +15,7 @@ from rlstm_utils.nodes import wire
 from rlstm_utils.nodes.layout import Layout
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Router
+from rlstm_utils.nodes.seal import Seal
 from rlstm_utils.surveillance import predict
 from rlstm_utils.surveillance.conflicts import Radius
 from rlstm_utils.surveillance.service import Service, ServiceConfig
@@ -22,6 +23,7 @@ from rlstm_utils.surveillance.tracks import Grid, TrackConfig
 from rlstm_utils.surveillance.uncertainty import Spread
 
 GRID_M = 1000.0
+SEAL = Seal(bytes(range(32)))        # the test deployment's key
 ORIGIN = tuple(float(v) for v in Grid(GRID_M, CENTRE[:2]).latlon(500.0, 500.0))
 HALO = 3      # cells: the formula at the scenario's fastest 25 m/s, 25 x (30 + 10 + 45) + 500 + 25 = 2.65 km
 HALO_LEARNED = 12   # with the look-ahead network's window of 128 reports: 25 x (30 + 10 + 384) + 525 = 11.1 km

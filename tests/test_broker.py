@@ -13,10 +13,12 @@ import sys
 
 import nodefeed
 import pytest
+from nodefeed import SEAL
 
 from rlstm_utils.core import paths
 from rlstm_utils.nodes import alerts, broker, node, router
 from rlstm_utils.nodes.layout import Layout
+from rlstm_utils.nodes.seal import KEY_ENV
 from rlstm_utils.surveillance.sink import AlertFile
 
 
@@ -72,9 +74,10 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
     async def deployment():
         nodes = [node.Node(b, layout, nodefeed.service(), nodefeed.V_MAX) for b in layout.blocks()]
         sink = AlertFile(out)
-        tasks = [asyncio.create_task(node.run(n, url)) for n in nodes]
-        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks()))
-        routed = await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url)
+        tasks = [asyncio.create_task(node.run(n, url, SEAL)) for n in nodes]
+        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL))
+        routed = await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url,
+                                    SEAL)
         done = await asyncio.gather(*tasks, consumer)
         sink.close()
         return routed, done
@@ -92,7 +95,7 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
         r = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)
         first = next(m for rec in nodefeed.records() for m in [r.take(rec)] if m)
         nc = await broker.connect(url, "again")
-        pub = router.Publisher(nc.jetstream())
+        pub = router.Publisher(nc.jetstream(), SEAL)
         await pub.send(first)
         await pub.drain()
         await nc.close()
@@ -100,7 +103,8 @@ def test_four_nodes_through_the_broker_write_the_alerts_of_one_service(url, tmp_
     asyncio.run(again())
     assert asyncio.run(_stored(url, broker.REPORTS)) == routed["batches"] * 4
     with pytest.raises(broker.BrokerError, match="holds a whole input already"):     # the same deployment again
-        asyncio.run(router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url))
+        asyncio.run(router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url,
+                                 SEAL))
 
 
 def test_a_live_router_stores_the_batch_open_when_its_feed_went_silent(url):
@@ -132,7 +136,7 @@ def test_a_live_router_stores_the_batch_open_when_its_feed_went_silent(url):
                                                  idle_timeout=2.5), live.skipped)
     try:
         with pytest.raises(FeedLost):
-            asyncio.run(router.route(records, live, url, status_every_s=0))
+            asyncio.run(router.route(records, live, url, SEAL, status_every_s=0))
     finally:
         quiet.set()
         server.close()
@@ -152,7 +156,7 @@ def test_a_live_router_stores_the_batch_open_when_its_feed_went_silent(url):
 
 def _node_process(url, block, status, log):
     origin = ",".join(repr(v) for v in nodefeed.ORIGIN)
-    env = {**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(paths.PROJECT_ROOT), KEY_ENV: SEAL.hex()}
     return asyncio.create_subprocess_exec(
         sys.executable, "-m", "rlstm_utils.cli.nodes", "node", "--block", block, "--broker", url, "--cut-x", "0",
         "--halo", str(nodefeed.HALO), "--grid-m", str(nodefeed.GRID_M), f"--origin={origin}", "--probe", "radius",
@@ -190,15 +194,16 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         nc = await broker.connect(url, "router")
         js = nc.jetstream()
         await broker.ensure_streams(js)
-        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js)
+        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js, SEAL)
         for rec in records[:half]:                         # its last report opened a batch it never sends
             await pub.send(r.take(rec))
         await pub.drain()
         await nc.close()
-        other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
+        other = asyncio.create_task(node.run(node.Node("1-0", layout, nodefeed.service("radius"), nodefeed.V_MAX), url,
+                                             SEAL))
         stop = asyncio.Event()
         sink = AlertFile(out)
-        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), stop=stop, wait_s=120))
+        first = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, stop=stop, wait_s=120))
         proc = await _node_process(url, "0-0", status, log)
         await asyncio.wait_for(_caught_up(url, "node-0-0"), 60)
         proc.send_signal(signal.SIGKILL)                   # mid-stream: half the feed is still to come
@@ -209,10 +214,10 @@ def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(
         sink.close()
         before = _lines(out)
         again = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)      # a new router numbers on
-        routed = await router.route(records[half - 1:], again, url)
+        routed = await router.route(records[half - 1:], again, url, SEAL)
         assert again.n == routed["batches"] > r.n
         sink = AlertFile(out)                              # the consumer restarted too
-        second = asyncio.create_task(alerts.run(alerts.Writer(sink, *alerts.read_back(out)), url, layout.blocks(),
+        second = asyncio.create_task(alerts.run(alerts.Writer(sink, *alerts.read_back(out)), url, layout.blocks(), SEAL,
                                                  wait_s=120))      # the restarting node is slow, not silent
         proc = await _node_process(url, "0-0", status, log)
         assert await proc.wait() == 0
@@ -325,15 +330,16 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
     ref = nodefeed.single("radius")
 
     def start(sink):
-        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
+        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url,
+                                              SEAL))
                  for b in layout.blocks()]
-        return tasks + [asyncio.create_task(alerts.run(sink, url, layout.blocks(), wait_s=120))]
+        return tasks + [asyncio.create_task(alerts.run(sink, url, layout.blocks(), SEAL, wait_s=120))]
 
     async def deployment():
         nc = await broker.connect(url, "router")
         js = nc.jetstream()
         await broker.ensure_streams(js)
-        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js)
+        r, pub = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), router.Publisher(js, SEAL)
         for rec in records[:half]:                         # its last report opened a batch it never sends
             await pub.send(r.take(rec))
         await pub.drain()
@@ -359,7 +365,7 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
             sink = AlertFile(out)
             tasks = start(alerts.Writer(sink, *alerts.read_back(out)))
         again = router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M)      # numbers on from the stream
-        routed = await router.route(records[half - 1:], again, url, status_every_s=0)
+        routed = await router.route(records[half - 1:], again, url, SEAL, status_every_s=0)
         done = await asyncio.gather(*tasks)
         sink.close()
         return r.n, before, routed, done
@@ -398,10 +404,11 @@ def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(se
 
     async def deployment():
         sink = AlertFile(out)
-        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url))
+        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service("radius"), nodefeed.V_MAX), url,
+                                              SEAL))
                  for b in layout.blocks()]
-        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), wait_s=120)))
-        routed = await router.route(feed(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url,
+        tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, wait_s=120)))
+        routed = await router.route(feed(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL,
                                     status_every_s=0)
         done = await asyncio.gather(*tasks)
         sink.close()

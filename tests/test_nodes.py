@@ -187,9 +187,11 @@ def test_a_node_needs_the_shared_origin_and_the_batch_grid():
         Node("0-0", Layout(), Service(ServiceConfig(), origin=nodefeed.ORIGIN))
 
 
-def test_the_nodes_command_needs_the_origin_and_credentials_off_the_loopback(capsys):
+def test_the_nodes_command_needs_the_origin_and_credentials_off_the_loopback(capsys, monkeypatch):
     from rlstm_utils.cli import nodes
+    from rlstm_utils.nodes.seal import KEY_ENV
 
+    monkeypatch.setenv(KEY_ENV, nodefeed.SEAL.hex())
     assert nodes.main(["alerts", "--alerts", "-"]) == 2
     assert "nodes need --origin LAT,LON" in capsys.readouterr().err
     assert nodes.main(["alerts", "--alerts", "-", "--origin=36,120", "--broker", "nats://10.1.2.3:4222"]) == 2

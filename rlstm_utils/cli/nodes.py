@@ -36,6 +36,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--password", default=None,
                    help="broker password with --user (better NATS_PASSWORD: an option shows in the process list)")
     p.add_argument("--tls-ca", default=None, metavar="FILE", help="certificate authority of a tls:// broker")
+    p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
+                   help="the deployment key (64 hex digits, a file only its owner can read; or RLSTM_DEPLOYMENT_KEY): "
+                        "every member seals what it writes and refuses what is not sealed with it (nodes local "
+                        "makes one per run)")
     p.add_argument("--cut-x", default="", metavar="COLS",
                    help="cell columns where a new block begins, e.g. 0 or -5,5 (cells as follow's sub_airspace)")
     p.add_argument("--cut-y", default="", metavar="ROWS", help="cell rows where a new block begins")
@@ -147,6 +151,12 @@ def _creds(args) -> dict:
     return broker.credentials(args.token, args.user, args.password, args.tls_ca)
 
 
+def _seal(args):
+    from ..nodes.seal import Seal
+
+    return Seal.load(args.key_file)
+
+
 def _write_json(path: Path | None, summary: dict) -> None:
     from ..core import paths
 
@@ -186,7 +196,7 @@ def _router(args, layout) -> int:
                       flush_after_s=args.flush_after)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
-    summary = asyncio.run(router.route(records, r, args.broker, _creds(args), args.status_every))
+    summary = asyncio.run(router.route(records, r, args.broker, _seal(args), _creds(args), args.status_every))
     print(json.dumps(summary))
     return 0
 
@@ -197,6 +207,7 @@ def _node(args, layout) -> int:
     from ..surveillance import cli
     from .follow import learned_predictor
 
+    seal = _seal(args)
     args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid = None, 15.0, "UTC", True
     service = cli.build_service(args, learned=learned_predictor(args.learned))
     try:
@@ -204,7 +215,7 @@ def _node(args, layout) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     log.info("node %s: halo %d cells of %.0f m", args.block, layout.halo, args.grid_m)
-    summary = asyncio.run(node.run(n, args.broker, _creds(args), snapshot_every=args.snapshot_every))
+    summary = asyncio.run(node.run(n, args.broker, seal, _creds(args), snapshot_every=args.snapshot_every))
     _write_json(args.status, summary)
     return 0
 
@@ -213,10 +224,11 @@ def _alerts(args, layout) -> int:
     from ..nodes import alerts
     from ..surveillance import sink
 
+    seal = _seal(args)
     out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
     try:
         writer = alerts.Writer(out, *alerts.read_back(None if str(args.alerts) == "-" else args.alerts))
-        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), _creds(args)))
+        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args)))
     finally:
         out.close()
     log.info("alerts: %s", summary)
@@ -225,8 +237,14 @@ def _alerts(args, layout) -> int:
 
 def _local(args, layout) -> int:
     """Start a broker on the loopback, the router, one node per block and the alerts consumer, each its own
-    process, on a replayed feed; wait for them all."""
+    process, on a replayed feed; wait for them all. The broker takes only this run's token and every member
+    seals with this run's deployment key (both made now, handed to the members in their environment, never
+    on a command line), unless --key-file gives the key."""
+    import os
+    import secrets
+
     from ..nodes import broker
+    from ..nodes.seal import KEY_ENV, Seal
 
     tail = _tail(args, layout)
     offset = args.alerts.stat().st_size if args.alerts.exists() else 0
@@ -234,13 +252,17 @@ def _local(args, layout) -> int:
     if status is not None:
         status.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    with broker.local_server(log_file=None if status is None else status / "nats-server.log") as url:
+    seal = Seal.load(args.key_file) if args.key_file is not None else Seal.new()
+    token = secrets.token_hex(24)
+    env = {k: v for k, v in os.environ.items() if k not in ("NATS_USER", "NATS_PASSWORD")}
+    env.update({KEY_ENV: seal.hex(), "NATS_TOKEN": token})
+    with broker.local_server(token=token, log_file=None if status is None else status / "nats-server.log") as url:
         base = [sys.executable, "-m", "rlstm_utils.cli.nodes"]
         common = ["--broker", url, *tail]
 
         def start(name, extra):
             out = subprocess.DEVNULL if status is None else open(status / f"{name}.log", "wb")
-            return subprocess.Popen([*base, *extra, *common], stdout=out, stderr=out)
+            return subprocess.Popen([*base, *extra, *common], stdout=out, stderr=out, env=env)
 
         procs = {"alerts": start("alerts", ["alerts", "--alerts", str(args.alerts)])}
         for b in layout.blocks():

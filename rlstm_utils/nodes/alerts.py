@@ -25,6 +25,7 @@ from collections import Counter, deque
 from pathlib import Path
 
 from . import broker, wire
+from .seal import Seal, SealError
 
 log = logging.getLogger(__name__)
 REMEMBER = 1_000_000        # keys kept for de-duplication
@@ -138,11 +139,12 @@ class Order:
         return out
 
 
-async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
+async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None = None,
               stop: asyncio.Event | None = None, wait_s: float = 10.0) -> dict:
     """Write the alert records of the nodes of ``blocks`` from the broker in the order of their instants,
     waiting ``wait_s`` wall seconds at most for a silent node (:class:`Order`), until every one of them is
-    done (or ``stop``); the counts."""
+    done (or ``stop``); the counts. A message without this deployment's ``seal``, or one that cannot be read,
+    is logged, counted (``refused``, ``undecodable``), acknowledged and skipped."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
     try:
         js = nc.jetstream()
@@ -156,15 +158,22 @@ async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
             except TimeoutError:
                 msgs = []                             # nothing new: records may still have waited long enough
             for msg in msgs:
-                if msg.subject == broker.ALERT_SUBJECT:
-                    order.hold(json.loads(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg, time.monotonic())
-                    continue
-                block, _, t = msg.data.decode().partition(" ")
-                if msg.subject == broker.DONE_SUBJECT:
-                    done.add(block)
-                    order.reached(block, math.inf)
-                else:
-                    order.reached(block, float(t))
+                try:
+                    seal.check(msg.subject, msg.data, msg.headers)
+                    if msg.subject == broker.ALERT_SUBJECT:
+                        order.hold(_record(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg, time.monotonic())
+                        continue
+                    block, _, t = msg.data.decode().partition(" ")
+                    if msg.subject == broker.DONE_SUBJECT:
+                        order.reached(block, math.inf)
+                        done.add(block)
+                    else:
+                        order.reached(block, float(t))
+                except (SealError, ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+                    kind = "refused" if isinstance(exc, SealError) else "undecodable"
+                    writer.counts[kind] += 1
+                    log.warning("alerts: message %s on %s skipped: %s", msg.metadata.sequence.stream, msg.subject,
+                                exc if isinstance(exc, SealError) else f"{type(exc).__name__}: {exc}")
                 await msg.ack()                       # a mark: read again after a restart from the floor
             for record, msg in order.ready(time.monotonic()):
                 writer.take(record)
@@ -175,6 +184,13 @@ async def run(writer: Writer, url: str, blocks, creds: dict | None = None,
         return summary
     finally:
         await nc.close()
+
+
+def _record(data: bytes) -> dict:
+    record = json.loads(data)
+    if not isinstance(record, dict) or not {"id", "state", "t"} <= record.keys():
+        raise ValueError("not an alert record")
+    return record
 
 
 __all__ = ["Order", "Writer", "read_back", "run"]

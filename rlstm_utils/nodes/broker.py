@@ -8,8 +8,8 @@ the end of the input). Every message carries a de-duplication id
 repeats itself after a crash stores nothing twice within the streams' ``duplicate_window``.
 
 The nodes' snapshots (their service's whole state at a batch, :mod:`.node`) lie in the object store
-``rlstm_snapshots``. They are pickles: only processes that may write the nodes' subjects may write there
-(the broker's credentials guard both).
+``rlstm_snapshots``. They are pickles, unpickled only when their seal verifies (:mod:`.seal`: every
+message and snapshot carries an HMAC under the deployment key, and what does not verify is refused).
 
 Authentication: ``--token`` or ``--user``/``--password`` (or ``NATS_TOKEN``, ``NATS_USER``,
 ``NATS_PASSWORD``); a broker that is not on the loopback is refused without them, and ``tls://`` URLs use
@@ -159,8 +159,11 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def local_server(store: Path | None = None, port: int | None = None, log_file: Path | None = None):
-    """A ``nats-server -js`` on the loopback (a free port; a temporary store unless ``store``); its URL."""
+def local_server(store: Path | None = None, port: int | None = None, log_file: Path | None = None,
+                 token: str | None = None):
+    """A ``nats-server -js`` on the loopback (a free port; a temporary store unless ``store``); its URL. With
+    ``token`` the server takes only clients that give it (it is written to a configuration file only this
+    user can read, not put on the server's command line)."""
     path = server_path()
     if path is None:
         raise ConfigError(f"{SERVER} is not installed (Debian: apt-get install {SERVER})")
@@ -168,7 +171,15 @@ def local_server(store: Path | None = None, port: int | None = None, log_file: P
     with contextlib.ExitStack() as stack:
         store = store or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlstm-nats-")))
         out = open(log_file, "ab") if log_file else subprocess.DEVNULL
-        proc = subprocess.Popen([path, "-js", "-sd", str(store), "-a", "127.0.0.1", "-p", str(port)],
+        conf = []
+        if token is not None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlstm-nats-conf-")))
+            conf_file = folder / "server.conf"
+            fd = os.open(conf_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(f'authorization {{ token: "{token}" }}\n')
+            conf = ["-c", str(conf_file)]
+        proc = subprocess.Popen([path, *conf, "-js", "-sd", str(store), "-a", "127.0.0.1", "-p", str(port)],
                                 stdout=out, stderr=out)
         stack.callback(_stop, proc)
         deadline = time.monotonic() + 10

@@ -31,6 +31,7 @@ from ..surveillance import predict
 from ..surveillance.service import Service
 from . import broker, wire
 from .layout import Layout
+from .seal import Seal, SealError
 
 log = logging.getLogger(__name__)
 
@@ -140,8 +141,26 @@ def _settings(service: Service) -> dict:
             "spread": {k: r.to_dict() for k, r in service.spread.items()}}
 
 
-async def _restore(js, node: Node) -> int:
-    """Load the node's latest snapshot if there is one; the stream sequence of its batch (0: none)."""
+def _snapshot_name(block: str, seq: int) -> str:
+    return f"snapshot/node-{block}/{seq}"
+
+
+def _batch(msg, seal: Seal, node: Node) -> dict | None:
+    """The batch of a report message; None for one that is not sealed by this deployment or cannot be decoded
+    (logged, counted, acknowledged by the caller and skipped: a poison message never stops a node)."""
+    try:
+        seal.check(msg.subject, msg.data, msg.headers)
+        return wire.decode_batch(msg.data)
+    except (SealError, ValueError) as exc:
+        kind = "refused" if isinstance(exc, SealError) else "undecodable"
+        node.counts[f"batches_{kind}"] += 1
+        log.warning("node %s: batch message %s skipped: %s", node.block, msg.metadata.sequence.stream, exc)
+        return None
+
+
+async def _restore(js, node: Node, seal: Seal) -> int:
+    """Load the node's latest snapshot if there is one and its seal verifies (else it is refused in one line,
+    never unpickled, and the node rebuilds from its stream); the stream sequence of its batch (0: none)."""
     from nats.js.errors import ObjectNotFoundError
 
     store = await broker.snapshots(js)
@@ -149,7 +168,15 @@ async def _restore(js, node: Node) -> int:
         got = await store.get(f"node-{node.block}")
     except ObjectNotFoundError:
         return 0
-    seq = int(got.info.headers.get("Stream-Seq", ["0"])[0]) if got.info.headers else 0
+    headers = got.info.headers or {}
+    try:
+        seq = int((headers.get("Stream-Seq") or ["0"])[0])
+        seal.check(_snapshot_name(node.block, seq), got.data, headers)
+    except (SealError, ValueError) as exc:
+        node.counts["snapshot_refused"] += 1
+        log.error("node %s: its snapshot in the broker is refused (%s): rebuilding from the stream instead",
+                  node.block, exc)
+        return 0
     try:
         node.restore(got.data)
     except ValueError as exc:
@@ -158,15 +185,17 @@ async def _restore(js, node: Node) -> int:
     return seq
 
 
-async def _snapshot(js, node: Node, seq: int) -> None:
+async def _snapshot(js, node: Node, seq: int, seal: Seal) -> None:
     from nats.js.api import ObjectMeta
 
     store = await broker.snapshots(js)
-    await store.put(f"node-{node.block}", node.snapshot(), meta=ObjectMeta(headers={"Stream-Seq": [str(seq)]}))
+    data = node.snapshot()
+    headers = {k: [v] for k, v in seal.headers(_snapshot_name(node.block, seq), data).items()}
+    await store.put(f"node-{node.block}", data, meta=ObjectMeta(headers={"Stream-Seq": [str(seq)], **headers}))
     node.counts["snapshots"] += 1
 
 
-async def _replay(js, node: Node, after: int, upto: int) -> None:
+async def _replay(js, node: Node, after: int, upto: int, seal: Seal) -> None:
     """Take the node's batches after stream sequence ``after`` up to ``upto`` again, publishing nothing."""
     sub = await js.pull_subscribe(broker.report_subject(node.block), stream=broker.REPORTS,
                                   config=broker.consumer_config(None, ack=False, start=after + 1))
@@ -177,8 +206,8 @@ async def _replay(js, node: Node, after: int, upto: int) -> None:
         while seq < upto:
             for msg in await sub.fetch(256, timeout=5):
                 seq = msg.metadata.sequence.stream
-                if seq <= upto:
-                    node.take(wire.decode_batch(msg.data))
+                if seq <= upto and (batch := _batch(msg, seal, node)) is not None:
+                    node.take(batch)
                     node.counts["batches_replayed"] += 1
     finally:
         node.muted = False
@@ -186,10 +215,11 @@ async def _replay(js, node: Node, after: int, upto: int) -> None:
     log.info("node %s: rebuilt from its stream, batches %d to %d replayed", node.block, first + 1, node.n)
 
 
-async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Event | None = None,
+async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop: asyncio.Event | None = None,
               fetch: int = 64, snapshot_every: int = 60) -> dict:
     """Serve ``node`` from the broker until the router's last batch (or ``stop``), storing a snapshot every
-    ``snapshot_every`` batches (0: never); its summary."""
+    ``snapshot_every`` batches (0: never); its summary. What it reads must carry ``seal``'s seal; what it
+    writes carries it."""
     nc = await broker.connect(url, f"node-{node.block}", **(creds or {}))
     t0 = time.perf_counter()
     try:
@@ -198,9 +228,9 @@ async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Eve
         durable = f"node-{node.block}"
         floor = await broker.ack_floor(js, durable)
         if floor:
-            start = await _restore(js, node) if snapshot_every else 0
+            start = await _restore(js, node, seal) if snapshot_every else 0
             if start < floor:
-                await _replay(js, node, start, floor)
+                await _replay(js, node, start, floor, seal)
         sub = await broker.durable(js, broker.report_subject(node.block), durable, floor + 1)
         while not node.ended and not (stop is not None and stop.is_set()):
             try:
@@ -208,25 +238,32 @@ async def run(node: Node, url: str, creds: dict | None = None, stop: asyncio.Eve
             except TimeoutError:
                 continue
             for msg in msgs:
-                batch = wire.decode_batch(msg.data)
+                batch = _batch(msg, seal, node)
+                if batch is None:
+                    await msg.ack()
+                    continue
                 for rec in node.take(batch):
-                    await js.publish(broker.ALERT_SUBJECT, wire.encode_alert(rec),
-                                     headers={"Nats-Msg-Id": wire.alert_key(rec),
-                                              "Rlstm-Batch-End": repr(node.service.probed_at)})
+                    headers = {"Nats-Msg-Id": seal.msg_id(wire.alert_key(rec)),
+                               "Rlstm-Batch-End": repr(node.service.probed_at)}
+                    await _publish(js, seal, broker.ALERT_SUBJECT, wire.encode_alert(rec), headers)
                 if batch["end"] is not None and not node.ended:      # how far this node got: the alerts
-                    await js.publish(broker.PROGRESS_SUBJECT, f"{node.block} {batch['end']!r}".encode(),
-                                     headers={"Nats-Msg-Id": f"progress/{node.block}/{batch['n']}"})  # consumer's order
+                    await _publish(js, seal, broker.PROGRESS_SUBJECT, f"{node.block} {batch['end']!r}".encode(),
+                                   {"Nats-Msg-Id": seal.msg_id(f"progress/{node.block}/{batch['n']}")})
                 await msg.ack()                      # after its alerts are stored: at least once
                 if snapshot_every and node.n % snapshot_every == 0 and not node.ended:
-                    await _snapshot(js, node, msg.metadata.sequence.stream)
+                    await _snapshot(js, node, msg.metadata.sequence.stream, seal)
         if node.ended:
-            await js.publish(broker.DONE_SUBJECT, f"{node.block} end".encode(),
-                             headers={"Nats-Msg-Id": f"done/{node.block}"})
+            await _publish(js, seal, broker.DONE_SUBJECT, f"{node.block} end".encode(),
+                           {"Nats-Msg-Id": seal.msg_id(f"done/{node.block}")})
         summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
         log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
         return summary
     finally:
         await nc.close()
+
+
+async def _publish(js, seal: Seal, subject: str, data: bytes, headers: dict):
+    return await js.publish(subject, data, headers=seal.headers(subject, data, headers))
 
 
 __all__ = ["Node", "run"]

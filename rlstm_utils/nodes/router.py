@@ -31,6 +31,7 @@ from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
 from ..surveillance.tracks import metres_per_degree
 from . import broker, wire
 from .layout import Layout
+from .seal import Seal, SealError
 
 log = logging.getLogger(__name__)
 
@@ -140,20 +141,23 @@ class Publisher:
     10-minute window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s``
     seconds without the broker, or a refusal of another kind, it is an error naming the block."""
 
-    def __init__(self, js, window: int = 32, retry_s: float = 60.0):
-        self.js, self.window, self.retry_s = js, window, retry_s
+    def __init__(self, js, seal: Seal, window: int = 32, retry_s: float = 60.0):
+        self.js, self.seal, self.window, self.retry_s = js, seal, window, retry_s
         self.waiting: deque = deque()            # ((block, n), payload, the id before it, future), oldest first
         self.last_id: str | None = None          # the id of the latest message sent (None: none yet)
         self.resent = 0
 
     def _publish(self, b: str, n: int, payload: bytes, before: str | None):
-        headers = {"Nats-Msg-Id": f"{b}/{n}", **({"Nats-Expected-Last-Msg-Id": before} if before else {})}
-        return asyncio.ensure_future(self.js.publish(broker.report_subject(b), payload, headers=headers))
+        headers = {"Nats-Msg-Id": self.seal.msg_id(f"{b}/{n}"),
+                   **({"Nats-Expected-Last-Msg-Id": before} if before else {})}
+        subject = broker.report_subject(b)
+        return asyncio.ensure_future(self.js.publish(subject, payload, headers=self.seal.headers(subject, payload,
+                                                                                                   headers)))
 
     async def send(self, messages: list[tuple]) -> None:
         for b, n, payload in messages:
             self.waiting.append(((b, n), payload, self.last_id, self._publish(b, n, payload, self.last_id)))
-            self.last_id = f"{b}/{n}"
+            self.last_id = self.seal.msg_id(f"{b}/{n}")
         while len(self.waiting) > self.window * max(1, len(messages)):
             await self._oldest()
 
@@ -202,17 +206,23 @@ def _lost(exc: BaseException) -> bool:
                             errors.NoServersError, errors.OutboundBufferLimitError, errors.StaleConnectionError))
 
 
-async def resume(js, router: Router) -> float | None:
+async def resume(js, router: Router, seal: Seal) -> float | None:
     """Number ``router``'s batches on from the last one the stream holds (a router restarted on a live feed);
     the boundary of that batch (None: the stream holds none). A stream whose last batch was the end of an
     input is an error: that deployment is over (give the broker a fresh store, or purge the streams)."""
     from nats.js.errors import NotFoundError
 
+    subject = broker.report_subject(router.layout.blocks()[0])
     try:
-        last = wire.decode_batch((await js.get_last_msg(broker.REPORTS, broker.report_subject(
-            router.layout.blocks()[0]))).data)
+        msg = await js.get_last_msg(broker.REPORTS, subject)
     except NotFoundError:
         return None
+    try:
+        seal.check(subject, msg.data, msg.headers)
+    except SealError as exc:
+        raise broker.BrokerError(f"the broker's stream {broker.REPORTS} ends with a batch this deployment did not "
+                                 f"write ({exc}): start the broker on a fresh store or purge its streams") from None
+    last = wire.decode_batch(msg.data)
     if last["last"]:
         raise broker.BrokerError(f"the broker's stream {broker.REPORTS} holds a whole input already (its last batch, "
                                  f"{last['n']}, ended it): start the broker on a fresh store or purge its streams")
@@ -229,7 +239,7 @@ def live_records(lines: Iterable, skipped: Counter | None = None, zone: str | No
     return map(Parser(skipped, zone).line, lines)
 
 
-async def route(records: Iterable, router: Router, url: str, creds: dict | None = None,
+async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: dict | None = None,
                 status_every_s: float = 10.0) -> dict:
     """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input.
     A None among ``records`` is a moment with no record (a live feed's heartbeat, a line skipped): the
@@ -241,8 +251,8 @@ async def route(records: Iterable, router: Router, url: str, creds: dict | None 
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
-        after = await resume(js, router)
-        pub = Publisher(js)
+        after = await resume(js, router, seal)
+        pub = Publisher(js, seal)
         t0 = last = time.perf_counter()
         try:
             for rec in records:
