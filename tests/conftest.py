@@ -37,3 +37,35 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         group = "quick_report" if "quick_report" in getattr(item, "fixturenames", ()) else item.nodeid.split("::")[0]
         item.add_marker(pytest.mark.xdist_group(group))
+
+
+# the broker tests' fixtures: a nats-server on a free loopback port with a temporary store
+def _missing() -> str | None:
+    if _broker().server_path() is None:
+        return "nats-server is not installed (Debian package nats-server)"
+    try:
+        import nats  # noqa: F401
+    except ImportError:
+        return "nats-py is not installed (pip install -r requirements.txt: nats-py)"
+    return None
+
+
+@pytest.fixture
+def tools():
+    missing = _missing()
+    if missing:
+        if os.environ.get("RLSTM_REQUIRE_ALL") == "1":
+            pytest.fail(f"the broker tests are required (RLSTM_REQUIRE_ALL=1): {missing}")
+        pytest.skip(missing)
+
+
+@pytest.fixture
+def url(tools, tmp_path):
+    with _broker().local_server(tmp_path / "store") as address:
+        yield address
+
+
+def _broker():
+    from rlstm_utils.nodes import broker
+
+    return broker

@@ -22,31 +22,6 @@ from rlstm_utils.nodes.seal import KEY_ENV
 from rlstm_utils.surveillance.sink import AlertFile
 
 
-def _missing() -> str | None:
-    if broker.server_path() is None:
-        return "nats-server is not installed (Debian package nats-server)"
-    try:
-        import nats  # noqa: F401
-    except ImportError:
-        return "nats-py is not installed (pip install -r requirements.txt: nats-py)"
-    return None
-
-
-@pytest.fixture
-def tools():
-    missing = _missing()
-    if missing:
-        if os.environ.get("RLSTM_REQUIRE_ALL") == "1":
-            pytest.fail(f"the broker tests are required (RLSTM_REQUIRE_ALL=1): {missing}")
-        pytest.skip(missing)
-
-
-@pytest.fixture
-def url(tools, tmp_path):
-    with broker.local_server(tmp_path / "store") as address:
-        yield address
-
-
 def _lines(path):
     return [json.loads(line) for line in path.read_text().splitlines()]
 

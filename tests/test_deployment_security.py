@@ -9,7 +9,6 @@ import pickle
 import nodefeed
 import pytest
 from nodefeed import SEAL
-from test_broker import tools, url  # noqa: F401  (fixtures: a local nats-server)
 
 from rlstm_utils.core.errors import ConfigError
 from rlstm_utils.nodes import alerts, broker, node, router, wire
