@@ -160,7 +160,6 @@ def test_nodes_local_broker_takes_only_its_own_token(tools):
 
     with broker.local_server(token="this-runs-token") as url:
         asyncio.run(connect(url, token="this-runs-token"))
-        with pytest.raises(broker.BrokerError):
-            asyncio.run(connect(url))
-        with pytest.raises(broker.BrokerError):
-            asyncio.run(connect(url, token="a-guess"))
+        for creds in ({}, {"token": "a-guess"}):
+            with pytest.raises(broker.BrokerError, match="refused this process's credentials"):
+                asyncio.run(connect(url, **creds))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ipaddress
+import logging
 import os
 import shutil
 import socket
@@ -36,6 +37,7 @@ ALERT_SUBJECT, DONE_SUBJECT, PROGRESS_SUBJECT = "rlstm.alerts.records", "rlstm.a
 DUPLICATE_WINDOW_S = 600.0          # seconds the broker remembers de-duplication ids
 RETAIN_S = 24 * 3600.0              # seconds the streams keep messages (the replay a restarted node needs)
 SERVER = "nats-server"              # Debian package nats-server
+log = logging.getLogger(__name__)
 
 
 class BrokerError(FeedError):
@@ -83,10 +85,39 @@ async def connect(url: str, name: str, token: str | None = None, user: str | Non
         options["user"], options["password"] = user, password
     if url.startswith("tls://"):
         options["tls"] = ssl.create_default_context(cafile=tls_ca)
+    await _probe(url, options)
     try:
-        return await nats.connect(url, **options)
+        return await nats.connect(url, **options, error_cb=_log_error)
     except (TimeoutError, NoServersError, OSError) as exc:
         raise BrokerError(f"broker {url}: cannot connect ({type(exc).__name__}: {exc})") from None
+
+
+async def _log_error(exc: Exception) -> None:
+    """The client's errors while connected (it reconnects by itself): one line each, no traceback."""
+    log.warning("broker: %s: %s", type(exc).__name__, exc)
+
+
+async def _probe(url: str, options: dict, wait_s: float = 10.0) -> None:
+    """One attempt, no retries: a broker that refuses these credentials or is not there is one line at once
+    (the client's own retries would take ~20 s and print a traceback for each)."""
+    import asyncio
+
+    import nats
+
+    async def quiet(exc):
+        pass
+
+    try:
+        once = {**options, "allow_reconnect": False, "max_reconnect_attempts": 0, "error_cb": quiet}
+        nc = await asyncio.wait_for(nats.connect(url, **once), wait_s)
+    except TimeoutError:
+        raise BrokerError(f"broker {url}: cannot connect (no answer in {wait_s:.0f} s)") from None
+    except Exception as exc:                     # nats-py raises its own Error, OSError or NoServersError
+        if "authorization" in str(exc).lower():
+            raise BrokerError(f"broker {url}: refused this process's credentials (Authorization Violation): give "
+                              "the deployment's --token (or NATS_TOKEN) or --user/--password") from None
+        raise BrokerError(f"broker {url}: cannot connect ({type(exc).__name__}: {exc})") from None
+    await nc.close()
 
 
 async def snapshots(js):
