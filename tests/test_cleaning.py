@@ -45,11 +45,13 @@ def test_duplicate_and_backwards_times():
     assert out.t.is_monotonic_increasing
 
 
-def test_stale_positions():
+def test_a_repeated_position_is_a_hover_unless_the_aircraft_reports_moving():
     df = make_traj(30)
     df.loc[6, ["lat", "lon", "alt"]] = df.loc[5, ["lat", "lon", "alt"]].to_numpy()
-    _, clog = cleaning.clean(df, CFG)
-    assert rules(clog) == {"stale_position": 1}
+    out, clog = cleaning.clean(df, CFG)
+    assert rules(clog) == {} and len(out) == 30
+    _, clog = cleaning.clean(df.assign(gs=12.0), CFG)
+    assert rules(clog) == {"frozen_position": 1}
 
 
 def test_spikes_are_dropped_and_the_track_continues():
@@ -64,13 +66,13 @@ def test_spikes_are_dropped_and_the_track_continues():
 def test_the_log_holds_each_dropped_report_where_and_when_it_was():
     df = make_traj(30)
     df.loc[10, "lat"] += 0.05                  # a spike
-    df.loc[6, ["lat", "lon", "alt"]] = df.loc[5, ["lat", "lon", "alt"]].to_numpy()   # a stale position
-    df = pd.concat([df, make_traj(40, "b")], ignore_index=True)
+    df.loc[6, ["lat", "lon", "alt"]] = df.loc[5, ["lat", "lon", "alt"]].to_numpy()   # frozen: it reports moving
+    df = pd.concat([df, make_traj(40, "b")], ignore_index=True).assign(gs=12.0)
     _, clog = cleaning.clean(df, cleaning.CleaningConfig(min_points=5, max_points=20))
     log = clog.table
     assert list(log.columns) == ["rule", "traj_id", "rows", "detail", "t", "lat", "lon", "alt"]
-    drops = log[log.rule.isin(["stale_position", "spike"])].set_index("rule")
-    for rule, row in ((r, df.loc[k]) for r, k in (("stale_position", 6), ("spike", 10))):
+    drops = log[log.rule.isin(["frozen_position", "spike"])].set_index("rule")
+    for rule, row in ((r, df.loc[k]) for r, k in (("frozen_position", 6), ("spike", 10))):
         assert drops.loc[rule, ["t", "lat", "lon", "alt"]].tolist() == row[["t", "lat", "lon", "alt"]].tolist()
     assert (drops.rows == 1).all()
     split = log[log.rule == "segment"]                    # a split drops nothing: one row, no position

@@ -38,7 +38,7 @@ def test_a_receiver_stamping_local_time_is_followed_with_its_zone_and_lost_witho
     assert lost.stats["reports"] == 0 and lost.skipped["future_time"] == POSITIONS and len(lost.tracks) == 0
     kept = _live("Europe/Paris")
     assert kept.skipped["future_time"] == 0 and kept.skipped["spike"] == 0
-    assert kept.stats["reports"] == POSITIONS - kept.skipped["duplicate_time"] - kept.skipped["stale_position"]
+    assert kept.stats["reports"] == POSITIONS - kept.skipped["duplicate_time"] - kept.skipped["frozen_position"]
     assert kept.stats["reports"] >= 38 and dict(kept.tracks.events) == {"new": 1}
     last = kept.tracks.last([kept.tracks.slot_of["393322"]])[0]
     assert kept.now == last[0] == pytest.approx(RECEIVED + 21.156, abs=1e-3)   # the last fix, 18:28:08.997 Paris

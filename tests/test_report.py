@@ -75,7 +75,7 @@ def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
     text = "\n".join(o.get("text", "") + o.get("data", {}).get("text/plain", "")
                      for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "median broadcast interval 2.00 s" in text
-    assert "stale_position" in text and "too_short" in text
+    assert "frozen_position" in text and "too_short" in text
     assert "training trajectories" in text and "67" in text
 
 

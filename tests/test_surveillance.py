@@ -39,7 +39,7 @@ class LineServer:
     def __init__(self, connections):
         self.connections = connections
         self.sock = socket.create_server(("127.0.0.1", 0))
-        self.sock.settimeout(10)
+        self.sock.settimeout(120)      # the first follow of the module calibrates before it connects
         self.port = self.sock.getsockname()[1]
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()

@@ -33,12 +33,12 @@ def test_online_cleaning_rules():
     tr = Tracks()
     base = 1_767_225_600.0
     reports = [(0, 36.0, 100), (2, 36.0001, 100), (2, 36.0002, 100), (1, 36.0002, 100),   # duplicate, backwards
-               (4, 36.0001, 100),                                                        # stale
+               (4, 36.0001, 100),                                                        # repeated: a hover
                (6, 36.1, 100),                                                           # spike (1.1 km in 2 s)
                (8, 36.0003, 100), (30, 36.0004, 100)]                                    # gap restarts
     kept = [tr.add(Position("ABCDEF", base + t, lat, 120.0, alt)) for t, lat, alt in reports]
-    assert [k is not None for k in kept] == [True, True, False, False, False, False, True, True]
-    assert dict(tr.skipped) == {"duplicate_time": 1, "backwards_time": 1, "stale_position": 1, "spike": 1}
+    assert [k is not None for k in kept] == [True, True, False, False, True, False, True, True]
+    assert dict(tr.skipped) == {"duplicate_time": 1, "backwards_time": 1, "spike": 1}
     assert tr.events["gap"] == 1 and tr.points([0])[0] == 1
     assert tr.add(Position("ABCDEF", base + 31, 95.0, 120.0, 100)) is None
     assert tr.add(Position("ABCDEF", base + 32, float("nan"), 120.0, 100)) is None

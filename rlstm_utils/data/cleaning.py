@@ -15,7 +15,10 @@ non_finite       drop reports with an infinite t, lat, lon or alt
 out_of_range     drop reports with |lat| > 90, |lon| > 180, alt < -500 m or alt > 100 km
 duplicate_time   drop a report whose time equals the previous report's
 backwards_time   drop a report older than one already received
-stale_position   drop a report repeating the previous position exactly
+frozen_position  drop a report repeating the previous position exactly while the aircraft
+                 reports a ground speed (``gs``) above ``hover_speed_ms``, or for longer
+                 than ``max_hover_s``: a frozen feed, not a hover (a repeat otherwise is
+                 kept -- a hovering UAV, or positions quantised by the encoding)
 spike            drop a single report the track could not have reached
 spoof            drop a displaced run of reports the track could not have reached
 gap              split a trajectory where reports stop for > ``max_gap_s``
@@ -64,6 +67,13 @@ class CleaningConfig:
     max_points: int = 120         # longer trajectories are cut into equal parts
     min_points: int = 21          # paper: training trajectories have > 20 points
     spoof_fraction: float = 0.5   # an unreachable restart after a gap is kept only if this large
+    hover_speed_ms: float = 2.0   # a position repeated while the aircraft reports a faster ground speed is frozen
+    max_hover_s: float = 600.0    # ... as is one held unchanged longer than this (no hover lasts so long exactly)
+
+    def __post_init__(self):
+        if not self.hover_speed_ms >= 0 or not self.max_hover_s > 0:
+            raise ValueError(f"hover_speed_ms must be >= 0 and max_hover_s > 0, not {self.hover_speed_ms} and "
+                             f"{self.max_hover_s}")
 
 
 WHERE = ["t", "lat", "lon", "alt"]                       # where and when a dropped report was
@@ -149,11 +159,27 @@ def drop_bad_time(df, clog):
     return _drop(df, df.t < prev_max, "backwards_time", clog, "t earlier than a received report")
 
 
-def drop_stale(df, clog):
+def frozen(held_s, reported_speed, cfg: CleaningConfig):
+    """Whether a report repeating its track's position, held unchanged for ``held_s`` seconds, is a frozen feed
+    rather than a hover: the aircraft reports a ground speed above ``hover_speed_ms`` (NaN: none reported), or
+    the repeat has lasted longer than ``max_hover_s``. The one rule of :func:`drop_frozen` and of ``follow``'s
+    online tracks (:mod:`rlstm_utils.surveillance.tracks`)."""
+    speed = np.nan_to_num(np.asarray(reported_speed, float), nan=0.0)
+    return (speed > cfg.hover_speed_ms) | (np.asarray(held_s, float) > cfg.max_hover_s)
+
+
+def drop_frozen(df, clog, cfg: CleaningConfig):
+    """Reports repeating the previous position exactly are kept (a hover is a track), unless :func:`frozen`."""
+    g = _per_traj(df)
     same = pd.Series(True, index=df.index)
     for c in ("lat", "lon", "alt"):
-        same &= _per_traj(df)[c].diff().eq(0)
-    return _drop(df, same, "stale_position", clog, "position repeated unchanged")
+        same &= g[c].diff().eq(0)
+    run = (~same).astype(int).groupby(df.traj_id, sort=False).cumsum()       # one number per held position
+    held = df.t - df.t.groupby([df.traj_id, run], sort=False).transform("first")
+    speed = df.gs if "gs" in df else np.nan
+    mask = same & pd.Series(frozen(held, speed, cfg), index=df.index)
+    return _drop(df, mask, "frozen_position", clog,
+                 f"position repeated while reporting > {cfg.hover_speed_ms:g} m/s or for > {cfg.max_hover_s:g} s")
 
 
 POSITION_QUANTUM_M = 3.0     # two positions rounded to 5 decimals (SBS) can be this far apart for nothing
@@ -299,10 +325,10 @@ def clean(df: pd.DataFrame, config: CleaningConfig | None = None):
     clog.stage("input", out)
     for rule, fn in [("missing", drop_missing), ("non_finite", drop_non_finite),
                      ("out_of_range", drop_out_of_range),
-                     ("duplicate/backwards_time", drop_bad_time), ("stale_position", drop_stale)]:
+                     ("duplicate/backwards_time", drop_bad_time)]:
         out = fn(out, clog)
         clog.stage(rule, out)
-    for rule, fn in [("spike/spoof", drop_spikes), ("gap", split_gaps), ("thin", thin),
+    for rule, fn in [("frozen_position", drop_frozen), ("spike/spoof", drop_spikes), ("gap", split_gaps), ("thin", thin),
                      ("segment", segment), ("too_short", drop_short)]:
         out = fn(out, clog, cfg)
         clog.stage(rule, out)
@@ -310,4 +336,4 @@ def clean(df: pd.DataFrame, config: CleaningConfig | None = None):
     return out, clog
 
 
-__all__ = ["CleaningConfig", "CleaningLog", "clean"]
+__all__ = ["CleaningConfig", "CleaningLog", "clean", "frozen"]

@@ -13,7 +13,7 @@ from ..studies import evaluate, mergeable
 from .inputs import Partition, load_partition
 
 # the cleaning log's rows in the order the rules run (then by trajectory): the same for any partitioning
-RULES = ("missing", "non_finite", "out_of_range", "duplicate_time", "backwards_time", "stale_position", "spike",
+RULES = ("missing", "non_finite", "out_of_range", "duplicate_time", "backwards_time", "frozen_position", "spike",
          "spoof", "gap", "thin", "segment", "too_short")
 
 _MODELS: dict = {}          # per worker process: the unpickled predictors, by content, latest last

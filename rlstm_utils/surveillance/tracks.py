@@ -9,9 +9,15 @@ rule             online form
 missing          NaN time or position: skipped
 non_finite       an infinite time or position: skipped
 out_of_range     \\|lat\\| > 90, \\|lon\\| > 180 or alt < -500 m: skipped
-duplicate_time   same time as the latest report received for the ident: skipped
+duplicate_time   same time as the latest report received for the ident, or the same
+                 position again within the receive-time jitter (one frame received
+                 twice): skipped
 backwards_time   older than the latest report received: skipped
-stale_position   position repeated unchanged: skipped
+frozen_position  position repeated unchanged while the aircraft reports a ground
+                 speed (``MSG,4``) above ``hover_speed_ms``, or held longer than
+                 ``max_hover_s`` (``cleaning.frozen``): skipped, the track marked
+                 ``frozen`` until its position moves. Any other repeat is a hover:
+                 kept, so a hovering UAV is a track that predicts and is probed
 spike            not within reach of the last kept point (``cleaning.within_reach``:
                  the track's speed limit -- ``max_speed_ms``, or 1.5 x its own
                  speed or its reported ground speed (``MSG,4``) if faster -- and
@@ -48,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..data.cleaning import CleaningConfig, speed_limit, within_reach
+from ..data.cleaning import TIME_JITTER_S, CleaningConfig, frozen, speed_limit, within_reach
 from ..feeds.sbs import Position
 
 log = logging.getLogger(__name__)
@@ -187,7 +193,8 @@ class Tracks:
         self.buf = np.concatenate([old, np.zeros((size - n, self.config.capacity, 4))])
         for name, fill, dtype in (("head", 0, int), ("count", 0, int), ("t_last", -np.inf, float),
                                   ("t_seen", -np.inf, float), ("spikes", 0, int), ("version", 0, int),
-                                  ("own_speed", 0.0, float), ("reported_speed", 0.0, float)):
+                                  ("own_speed", 0.0, float), ("reported_speed", 0.0, float),
+                                  ("held_since", -np.inf, float), ("frozen", False, bool)):
             arr = getattr(self, name, np.zeros(0, dtype))
             setattr(self, name, np.concatenate([arr, np.full(size - n, fill, dtype)]))
         self.hex_of: list[str | None] = getattr(self, "hex_of", []) + [None] * (size - n)
@@ -218,6 +225,7 @@ class Tracks:
         self.count[slot] = self.head[slot] = self.spikes[slot] = 0
         self.t_last[slot] = self.t_seen[slot] = -np.inf
         self.own_speed[slot] = self.reported_speed[slot] = 0.0
+        self.held_since[slot], self.frozen[slot] = -np.inf, False
         self.version[slot] += 1
         self.free.append(slot)
         self.events[why] += 1
@@ -246,9 +254,15 @@ class Tracks:
             return self._refuse("backwards_time")
         self.t_seen[slot] = p.t
         cfg = self.config.cleaning
+        repeat = False
         if self.count[slot]:
             t0, lat0, lon0, alt0 = self.buf[slot, (self.head[slot] - 1) % self.config.capacity]
             dt = p.t - t0
+            repeat = lat0 == p.lat and lon0 == p.lon and alt0 == p.alt
+            if repeat and dt <= TIME_JITTER_S:              # one frame received twice
+                return self._refuse("duplicate_time")
+            if repeat and frozen(p.t - self.held_since[slot], self.reported_speed[slot], cfg):
+                return self._freeze(slot, p)
             ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
             dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
             dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
@@ -258,8 +272,8 @@ class Tracks:
                 if self.spikes[slot]:   # heard all along but refused as spikes: restart at the speed they showed
                     self.own_speed[slot] = dist / dt
                     self.events["gap_after_spikes"] += 1
-            elif lat0 == p.lat and lon0 == p.lon and alt0 == p.alt:
-                return self._refuse("stale_position")
+            elif repeat:
+                pass                    # a hover: the UAV is still there; its own speed (its last move) is kept
             else:
                 limit = speed_limit(cfg, max(self.own_speed[slot], self.reported_speed[slot]))
                 if not within_reach(dist, p.alt - alt0, dt, limit, cfg.max_vrate_ms, quantised=True):
@@ -272,6 +286,8 @@ class Tracks:
                 else:
                     self.own_speed[slot] = dist / dt
         self.spikes[slot] = 0
+        if not repeat:
+            self.held_since[slot], self.frozen[slot] = p.t, False     # a new position, held from now
         self.buf[slot, self.head[slot]] = (p.t, p.lat, p.lon, p.alt)
         self.head[slot] = (self.head[slot] + 1) % self.config.capacity
         self.count[slot] += 1
@@ -282,6 +298,15 @@ class Tracks:
             log.info("origin of the local plane: %.6f, %.6f (the first report of %s, the first confirmed "
                      "track)", *self.grid.origin, p.hex)
         return slot
+
+    def _freeze(self, slot: int, p: Position) -> None:
+        """Refuse a repeat :func:`.cleaning.frozen` calls frozen; the track is marked until its position moves."""
+        if not self.frozen[slot]:
+            self.frozen[slot] = True
+            self.events["frozen"] += 1
+            log.warning("%s: position frozen (held %.0f s, reported speed %.1f m/s): its repeats are not trusted "
+                        "until it moves", p.hex, p.t - self.held_since[slot], self.reported_speed[slot])
+        return self._refuse("frozen_position")
 
     def _far(self, p: Position) -> float:
         """The report's distance from the origin in km when it is beyond ``FAR_KM`` (else 0)."""
