@@ -328,8 +328,8 @@ def clean(df: pd.DataFrame, config: CleaningConfig | None = None):
                      ("duplicate/backwards_time", drop_bad_time)]:
         out = fn(out, clog)
         clog.stage(rule, out)
-    for rule, fn in [("frozen_position", drop_frozen), ("spike/spoof", drop_spikes), ("gap", split_gaps), ("thin", thin),
-                     ("segment", segment), ("too_short", drop_short)]:
+    for rule, fn in [("frozen_position", drop_frozen), ("spike/spoof", drop_spikes), ("gap", split_gaps),
+                     ("thin", thin), ("segment", segment), ("too_short", drop_short)]:
         out = fn(out, clog, cfg)
         clog.stage(rule, out)
     out = _rename(out).reset_index(drop=True)
