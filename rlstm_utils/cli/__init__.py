@@ -80,9 +80,11 @@ def uses_torch(args) -> bool:
 def run_command(args) -> int:
     """``args.fn(args)`` once its options are checked (every option's range, in one place): an error of ours is
     one line on stderr and its exit code, Ctrl-C is 130."""
-    from ..core import validate
+    from ..core import settings, validate
 
     try:
+        for config in getattr(args, "configs", ()):         # settings whose home is a config field
+            settings.from_args(config, args)
         validate.check_options(args.cmd, vars(args))
         return args.fn(args)
     except RLSTMError as exc:

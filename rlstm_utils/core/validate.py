@@ -221,16 +221,13 @@ def _option_rules() -> dict:
             "status_every": Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0),
             "grid_m": Rule("float", "a number of metres from 10 to 1,000,000", lo=10, hi=1e6),
             "expire": _pos("a number of seconds > 0 and <= 86,400", hi=86_400),
-            "min_h": _pos("a number of metres > 0 and <= 100,000", hi=1e5),
-            "min_v": _pos("a number of metres > 0 and <= 10,000", hi=1e4),
 
             "level": Rule("float", "a number >= 0 and < 1 (0: no error radius)", lo=0, hi=0.999999),
-            "p_alert": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
-            "p_clear": Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1),
         },
     }
-    rules["nodes"] = {**{k: rules["follow"][k] for k in ("status_every", "grid_m", "expire", "min_h", "min_v",
-                                                         "level", "p_alert", "p_clear")},
+    # the alert settings (--min-h, --min-v, --p-alert, --p-clear, --pair-correlation) are checked by their
+    # config, surveillance.conflicts.AlertConfig (core.settings), for follow and nodes alike
+    rules["nodes"] = {**{k: rules["follow"][k] for k in ("status_every", "grid_m", "expire", "level")},
                       "halo": _int(0, "an integer number of cells >= 0 (left out: from --max-speed)", special=_GIVEN),
                       "max_speed": _pos("a speed > 0 and <= 1,000 m/s", hi=1000),
                       "report_interval": _pos("a number of seconds > 0 and <= 60", hi=60),

@@ -25,7 +25,7 @@ from . import alert_classes
 P_FLOOR = 0.001                      # the recording run's thresholds: every threshold swept is at or above it
 P_GRID = (0.001, 0.0015, 0.002, 0.003, 0.004, 0.005, 0.007, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.5,
           0.7, 0.9)
-HYSTERESIS = 4.0                     # p_clear = p_alert / 4, as follow's defaults (0.02 and 0.005)
+HYSTERESIS = AlertConfig().p_alert / AlertConfig().p_clear     # 4: p_clear = p_alert / 4, as follow's defaults
 
 
 class Recorder(AlertBook):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import paths, validate
+from ..core import paths, settings, validate
 from ..core.errors import ConfigError, FeedError, FeedLost, OutputError
 from ..data import simulate, sources
 from ..data.schema import DataError
@@ -147,8 +147,8 @@ def add_service_options(f) -> None:
                    help="origin of the local plane and its grid (default: the first report of the first confirmed "
                         "track); a negative latitude needs '=': --origin=-33.9,151.2")
     f.add_argument("--expire", type=float, default=60.0, help="drop a track silent this many feed seconds")
-    f.add_argument("--min-h", type=float, default=50.0, help="horizontal separation minimum, metres")
-    f.add_argument("--min-v", type=float, default=15.0, help="vertical separation minimum, metres")
+    settings.add_options(f, AlertConfig)         # --min-h, --min-v, --p-alert, --p-clear, --pair-correlation
+    f.set_defaults(configs=(AlertConfig,))       # checked from their fields before the command runs
     f.add_argument("--horizons", type=_floats, default=predict.LOOKAHEAD_S,
                    help="look-ahead seconds after the next two reports (default 10,20,30)")
     f.add_argument("--predictor", default="kf", choices=sorted(baselines.PHYSICS),
@@ -161,14 +161,6 @@ def add_service_options(f) -> None:
     f.add_argument("--probe", default="probability", choices=("radius", "probability"),
                    help="probability (default): alert on the probability of losing the minima, from each track's own "
                         "spread; radius: alert when the minima inflated by both error radii (--level) are infringed")
-    f.add_argument("--p-alert", type=float, default=0.02,
-                   help="the probability probe opens an alert at this conflict probability (default 0.02: chosen on "
-                        "validation encounters; 0.002 warns earlier and alerts on steady neighbours, docs/alerts.md)")
-    f.add_argument("--p-clear", type=float, default=0.005,
-                   help="... and keeps it open while the probability stays at this or more (hysteresis)")
-    f.add_argument("--pair-correlation", type=float, default=0.0, metavar="RHO",
-                   help="the probability probe: treat two UAVs moving alike (same velocity) as erring alike, with "
-                        "this correlation at most (default 0: independent errors; docs/alerts.md)")
     f.add_argument("--calibration", type=Path, default=None,
                    help="error radii JSON: read if it exists, else calibrated on uav-sim data and written")
 
@@ -330,8 +322,7 @@ def build_service(args, alerts_out=None, learned=None) -> Service:
     """A :class:`Service` configured from ``follow``'s arguments; ``learned`` (a predictor with
     ``kind == "learned"``, e.g. :class:`.predict.LearnedAdapter`) gets its own error radii."""
     config = ServiceConfig(tracks=TrackConfig(grid_m=args.grid_m, expire_s=args.expire),
-                           alerts=AlertConfig(min_h_m=args.min_h, min_v_m=args.min_v, p_alert=args.p_alert,
-                                              p_clear=args.p_clear, pair_correlation=args.pair_correlation),
+                           alerts=settings.from_args(AlertConfig, args),
                            lookahead_s=tuple(args.horizons), status_every_s=args.status_every,
                            live=args.sbs is not None, silent_after_s=args.idle_timeout, probe=args.probe,
                            sbs_zone=None if args.sbs_tz == "UTC" else args.sbs_tz,
@@ -366,11 +357,6 @@ def run(args, learned=None) -> int:
         raise DataError("replay file not found", file=args.replay)
     if args.status is not None and str(args.status) != "-":
         sink.check_writable(sink.status_target(args.status), "--status")   # now, not at exit
-    if not 0.0 <= args.pair_correlation < 1.0:
-        raise ConfigError(f"--pair-correlation {args.pair_correlation:g} must be in [0, 1)")
-    if args.p_clear > args.p_alert:
-        raise ConfigError(f"--p-clear {args.p_clear:g} must be at most --p-alert {args.p_alert:g} (an alert opens at "
-                          f"--p-alert and stays open down to --p-clear)")
     service = build_service(args, None, learned)      # calibration, motion-model settings: may fail
     deadline = None if args.duration is None else time.monotonic() + args.duration
     if args.replay is not None:

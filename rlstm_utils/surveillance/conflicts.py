@@ -26,6 +26,9 @@ from datetime import UTC, datetime
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..core.settings import check, setting
+from ..core.validate import Rule
+
 
 def calibrate_radius(errors_by_horizon: np.ndarray, level: float = 0.9) -> np.ndarray:
     """Split-conformal radius per horizon: the ceil((n+1) level)-th smallest of n errors.
@@ -183,15 +186,47 @@ def iso(t: float) -> str:
     return datetime.fromtimestamp(t, tz=UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
+def _pos(text: str, hi: float) -> Rule:
+    return Rule("float", text, lo=0, lo_open=True, hi=hi)
+
+
+PROBABILITY = Rule("float", "a probability > 0 and <= 1", lo=0, lo_open=True, hi=1)
+
+
 @dataclass(frozen=True)
 class AlertConfig:
-    min_h_m: float = 50.0        # horizontal separation minimum, metres
-    min_v_m: float = 15.0        # vertical separation minimum, metres
-    update_s: float = 5.0        # at most one update line per alert per this many feed seconds
-    close_after_s: float = 6.0   # feed seconds without conflict before an alert closes
-    p_alert: float = 0.02        # the probability probe: a pair alerts at this conflict probability ...
-    p_clear: float = 0.005       # ... and stays alerted until it falls below this one (hysteresis)
-    pair_correlation: float = 0.0   # the probability probe: correlation of alike-moving pairs' errors (0: none)
+    """When a pair alerts and when its alert closes: the one home of each of these settings (default, range,
+    ``follow``/``nodes`` option and help, :mod:`rlstm_utils.core.settings`)."""
+
+    min_h_m: float = setting(50.0, rule=_pos("a number of metres > 0 and <= 100,000", 1e5), option="--min-h",
+                             help="horizontal separation minimum, metres (default %(default)g)")
+    min_v_m: float = setting(15.0, rule=_pos("a number of metres > 0 and <= 10,000", 1e4), option="--min-v",
+                             help="vertical separation minimum, metres (default %(default)g)")
+    # at most one update line per alert per this many feed seconds; feed seconds without conflict before it closes
+    update_s: float = setting(5.0, rule=_pos("a number of seconds > 0 and <= 86,400", 86_400))
+    close_after_s: float = setting(6.0, rule=_pos("a number of seconds > 0 and <= 86,400", 86_400))
+    p_alert: float = setting(
+        0.02, rule=PROBABILITY, option="--p-alert",
+        help="the probability probe opens an alert at this conflict probability (default %(default)g: chosen on "
+             "validation encounters; 0.002 warns earlier and alerts on steady neighbours, docs/alerts.md)")
+    p_clear: float = setting(
+        0.005, rule=PROBABILITY, option="--p-clear",
+        help="... and keeps it open while the probability stays at this or more (hysteresis; default %(default)g)")
+    pair_correlation: float = setting(
+        0.0, rule=Rule("float", "a correlation >= 0 and < 1", lo=0, hi=0.999999), option="--pair-correlation",
+        help="the probability probe: treat two UAVs moving alike (same velocity) as erring alike, with this "
+             "correlation at most (default %(default)g: independent errors; docs/alerts.md)")
+
+    def __post_init__(self):
+        check(self)
+
+    @staticmethod
+    def cross_checks(values: dict, label) -> list[str]:
+        if values["p_clear"] > values["p_alert"]:
+            return [f"{label('p_clear')} {values['p_clear']:g} must be at most {label('p_alert')} "
+                    f"{values['p_alert']:g} (an alert opens at {label('p_alert')} and stays open down to "
+                    f"{label('p_clear')})"]
+        return []
 
 
 # an alert record: its time, what the alert carries from its latest conflict, its state (then its id)
