@@ -100,6 +100,21 @@ def test_a_repeated_position_from_an_aircraft_reporting_speed_is_frozen_not_trus
     assert service.tracks.events["frozen"] >= 1
 
 
+def test_a_position_held_sooner_than_the_aircraft_could_stop_is_frozen_a_uav_stopping_is_a_hover():
+    """Without MSG,4: an aircraft at 120 m/s reporting every 5 s repeats a position (it cannot have stopped
+    in 5 s at 1 g); a UAV at 10 m/s stops and hovers (it can, in the 1 s between its reports)."""
+    tracks = Tracks()
+    lat = [LAT0 + 600.0 * k / M_LAT for k in range(6)] + [LAT0 + 3000.0 / M_LAT] * 2
+    for k, la in enumerate(lat):
+        tracks.add(sbs.Position(t=5.0 * k, hex="EEEEEE", lat=la, lon=LON0, alt=900.0))
+    assert tracks.skipped["frozen_position"] == 2 and tracks.frozen[tracks.slot_of["EEEEEE"]]   # 5 and 10 s
+    for k in range(20):
+        north = 10.0 * min(k, 10)                                 # 10 m/s for 10 s, then holding
+        tracks.add(sbs.Position(t=float(k), hex="FFFFFF", lat=LAT0 + (north + 500) / M_LAT, lon=LON0, alt=50.0))
+    slot = tracks.slot_of["FFFFFF"]
+    assert tracks.count[slot] == 20 and not tracks.frozen[slot]
+
+
 def test_a_repeat_longer_than_any_hover_is_frozen():
     cfg = CleaningConfig()
     tracks = Tracks()
@@ -121,7 +136,7 @@ def _table(gs=None, n=40):
     return df
 
 
-@pytest.mark.parametrize("gs, kept", [(None, 40), (0.0, 40), (20.0, 11)])
+@pytest.mark.parametrize("gs, kept", [(None, 40), (0.0, 40), (20.0, 11)])       # it arrives at 11 m/s
 def test_offline_cleaning_keeps_a_hover_and_drops_a_frozen_position(gs, kept):
     out, clog = clean(_table(gs), CleaningConfig(min_points=5))
     assert len(out) == kept

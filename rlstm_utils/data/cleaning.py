@@ -69,11 +69,12 @@ class CleaningConfig:
     spoof_fraction: float = 0.5   # an unreachable restart after a gap is kept only if this large
     hover_speed_ms: float = 2.0   # a position repeated while the aircraft reports a faster ground speed is frozen
     max_hover_s: float = 600.0    # ... as is one held unchanged longer than this (no hover lasts so long exactly)
+    max_decel_ms2: float = 10.0   # ... or sooner than its speed on arriving there lets it stop (1 g)
 
     def __post_init__(self):
-        if not self.hover_speed_ms >= 0 or not self.max_hover_s > 0:
-            raise ValueError(f"hover_speed_ms must be >= 0 and max_hover_s > 0, not {self.hover_speed_ms} and "
-                             f"{self.max_hover_s}")
+        if not self.hover_speed_ms >= 0 or not self.max_hover_s > 0 or not self.max_decel_ms2 > 0:
+            raise ValueError(f"hover_speed_ms must be >= 0, max_hover_s and max_decel_ms2 > 0, not "
+                             f"{self.hover_speed_ms}, {self.max_hover_s} and {self.max_decel_ms2}")
 
 
 WHERE = ["t", "lat", "lon", "alt"]                       # where and when a dropped report was
@@ -159,13 +160,18 @@ def drop_bad_time(df, clog):
     return _drop(df, df.t < prev_max, "backwards_time", clog, "t earlier than a received report")
 
 
-def frozen(held_s, reported_speed, cfg: CleaningConfig):
+def frozen(held_s, reported_speed, cfg: CleaningConfig, arrival_speed=np.nan):
     """Whether a report repeating its track's position, held unchanged for ``held_s`` seconds, is a frozen feed
-    rather than a hover: the aircraft reports a ground speed above ``hover_speed_ms`` (NaN: none reported), or
-    the repeat has lasted longer than ``max_hover_s``. The one rule of :func:`drop_frozen` and of ``follow``'s
-    online tracks (:mod:`rlstm_utils.surveillance.tracks`)."""
+    rather than a hover: the aircraft reports a ground speed above ``hover_speed_ms``, or it arrived at the
+    position faster (``arrival_speed``, the step that brought it there) than it could have stopped in
+    ``held_s`` at ``max_decel_ms2`` (an airliner holding a position 10 s), or the repeat has lasted longer
+    than ``max_hover_s``; NaN: no speed known. The one rule of :func:`drop_frozen` and of ``follow``'s online
+    tracks (:mod:`rlstm_utils.surveillance.tracks`)."""
+    held = np.asarray(held_s, float)
     speed = np.nan_to_num(np.asarray(reported_speed, float), nan=0.0)
-    return (speed > cfg.hover_speed_ms) | (np.asarray(held_s, float) > cfg.max_hover_s)
+    arrival = np.nan_to_num(np.asarray(arrival_speed, float), nan=0.0)
+    return ((speed > cfg.hover_speed_ms) | (arrival > cfg.hover_speed_ms + cfg.max_decel_ms2 * held)
+            | (held > cfg.max_hover_s))
 
 
 def drop_frozen(df, clog, cfg: CleaningConfig):
@@ -175,11 +181,15 @@ def drop_frozen(df, clog, cfg: CleaningConfig):
     for c in ("lat", "lon", "alt"):
         same &= g[c].diff().eq(0)
     run = (~same).astype(int).groupby(df.traj_id, sort=False).cumsum()       # one number per held position
-    held = df.t - df.t.groupby([df.traj_id, run], sort=False).transform("first")
+    first = df.groupby([df.traj_id, run], sort=False)
+    held = df.t - first.t.transform("first")
+    step = geo.haversine_m(df.lat, df.lon, g.lat.shift(), g.lon.shift()) / g.t.diff()
+    arrival = pd.Series(step, index=df.index).groupby([df.traj_id, run], sort=False).transform("first")
     speed = df.gs if "gs" in df else np.nan
-    mask = same & pd.Series(frozen(held, speed, cfg), index=df.index)
+    mask = same & pd.Series(frozen(held, speed, cfg, arrival), index=df.index)
     return _drop(df, mask, "frozen_position", clog,
-                 f"position repeated while reporting > {cfg.hover_speed_ms:g} m/s or for > {cfg.max_hover_s:g} s")
+                 f"position repeated while reporting > {cfg.hover_speed_ms:g} m/s, sooner than the aircraft could "
+                 f"stop, or for > {cfg.max_hover_s:g} s")
 
 
 POSITION_QUANTUM_M = 3.0     # two positions rounded to 5 decimals (SBS) can be this far apart for nothing

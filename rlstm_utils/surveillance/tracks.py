@@ -14,10 +14,11 @@ duplicate_time   same time as the latest report received for the ident, or the s
                  twice): skipped
 backwards_time   older than the latest report received: skipped
 frozen_position  position repeated unchanged while the aircraft reports a ground
-                 speed (``MSG,4``) above ``hover_speed_ms``, or held longer than
-                 ``max_hover_s`` (``cleaning.frozen``): skipped, the track marked
-                 ``frozen`` until its position moves. Any other repeat is a hover:
-                 kept, so a hovering UAV is a track that predicts and is probed
+                 speed (``MSG,4``) above ``hover_speed_ms``, or sooner than its own
+                 speed on arriving there lets it stop (``max_decel_ms2``), or held
+                 longer than ``max_hover_s`` (``cleaning.frozen``): skipped, the
+                 track marked ``frozen`` until a report is trusted again. Any other
+                 repeat is a hover: kept (a hovering UAV is a track, and probed)
 spike            not within reach of the last kept point (``cleaning.within_reach``:
                  the track's speed limit -- ``max_speed_ms``, or 1.5 x its own
                  speed or its reported ground speed (``MSG,4``) if faster -- and
@@ -261,8 +262,9 @@ class Tracks:
             repeat = lat0 == p.lat and lon0 == p.lon and alt0 == p.alt
             if repeat and dt <= TIME_JITTER_S:              # one frame received twice
                 return self._refuse("duplicate_time")
-            if repeat and frozen(p.t - self.held_since[slot], self.reported_speed[slot], cfg):
+            if repeat and frozen(p.t - self.held_since[slot], self.reported_speed[slot], cfg, self.own_speed[slot]):
                 return self._freeze(slot, p)
+            self.frozen[slot] = False                    # a move, or a repeat trusted as a hover
             ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
             dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
             dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
