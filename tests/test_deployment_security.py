@@ -163,3 +163,18 @@ def test_nodes_local_broker_takes_only_its_own_token(tools):
         for creds in ({}, {"token": "a-guess"}):
             with pytest.raises(broker.BrokerError, match="refused this process's credentials"):
                 asyncio.run(connect(url, **creds))
+
+
+@pytest.mark.parametrize("alerts, message", [("-", "nodes local --alerts -: the alerts consumer is a process"),
+                                             ("feed", "is the --replay file: the alerts would be appended")])
+def test_nodes_local_refuses_an_alerts_output_that_would_lose_them(tmp_path, capsys, alerts, message):
+    from rlstm_utils.cli import nodes
+
+    feed = tmp_path / "feed.sbs"
+    feed.write_text("\n".join(nodefeed.lines()[:10]) + "\n")
+    before = feed.read_bytes()
+    out = feed if alerts == "feed" else alerts
+    assert nodes.main(["local", "--replay", str(feed), "--alerts", str(out), "--origin=36,120"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert feed.read_bytes() == before

@@ -243,9 +243,21 @@ def _local(args, layout) -> int:
     import os
     import secrets
 
+    from ..core import validate
+    from ..core.errors import ConfigError, DataError
     from ..nodes import broker
     from ..nodes.seal import KEY_ENV, Seal
 
+    if str(args.alerts) == "-":
+        raise ConfigError("nodes local --alerts -: the alerts consumer is a process of its own, whose output is not "
+                          "this terminal; give a file (or run nodes alerts --alerts - yourself)")
+    if not args.replay.is_file():
+        raise DataError("replay file not found", file=args.replay)
+    validate.check_output_path("--alerts", args.alerts)
+    if args.alerts.exists() and args.alerts.resolve() == args.replay.resolve():
+        raise ConfigError(f"--alerts {args.alerts} is the --replay file: the alerts would be appended to the feed")
+    if args.status is not None:
+        validate.check_output_path("--status", args.status, "folder")
     tail = _tail(args, layout)
     offset = args.alerts.stat().st_size if args.alerts.exists() else 0
     status = args.status
