@@ -221,14 +221,15 @@ def _node(args, layout) -> int:
 
 
 def _alerts(args, layout) -> int:
-    from ..nodes import alerts
+    from ..nodes import alerts, fingerprint
     from ..surveillance import sink
 
     seal = _seal(args)
     out = sink.StreamSink(sys.stdout) if str(args.alerts) == "-" else sink.AlertFile(args.alerts)
     try:
         writer = alerts.Writer(out, *alerts.read_back(None if str(args.alerts) == "-" else args.alerts))
-        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args)))
+        mine = fingerprint.layout_settings(layout, args.origin, args.grid_m, args.tick)
+        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args), layout=mine))
     finally:
         out.close()
     log.info("alerts: %s", summary)

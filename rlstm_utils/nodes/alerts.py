@@ -24,7 +24,8 @@ import time
 from collections import Counter, deque
 from pathlib import Path
 
-from . import broker, wire
+from ..core.errors import ConfigError
+from . import broker, fingerprint, wire
 from .seal import Seal, SealError
 
 log = logging.getLogger(__name__)
@@ -140,18 +141,20 @@ class Order:
 
 
 async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None = None,
-              stop: asyncio.Event | None = None, wait_s: float = 10.0) -> dict:
+              stop: asyncio.Event | None = None, wait_s: float = 10.0, layout: dict | None = None) -> dict:
     """Write the alert records of the nodes of ``blocks`` from the broker in the order of their instants,
     waiting ``wait_s`` wall seconds at most for a silent node (:class:`Order`), until every one of them is
     done (or ``stop``); the counts. A message without this deployment's ``seal``, or one that cannot be read,
-    is logged, counted (``refused``, ``undecodable``), acknowledged and skipped."""
+    is logged, counted (``refused``, ``undecodable``), acknowledged and skipped. A node whose settings differ
+    from ``layout`` (:func:`.fingerprint.layout_settings`) or from the first node heard is a ConfigError naming
+    them."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
         floor = await broker.ack_floor(js, "alerts", broker.ALERTS)
         sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS, max_pending=-1)
-        order, done = Order(blocks, wait_s), set()
+        order, done, first = Order(blocks, wait_s), set(), None
         while len(done) < len(order.progress) and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(256, timeout=1)
@@ -160,6 +163,7 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
             for msg in msgs:
                 try:
                     seal.check(msg.subject, msg.data, msg.headers)
+                    first = _same_settings(msg.headers, layout, first)
                     if msg.subject == broker.ALERT_SUBJECT:
                         order.hold(_record(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg, time.monotonic())
                         continue
@@ -169,6 +173,8 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
                         done.add(block)
                     else:
                         order.reached(block, float(t))
+                except ConfigError:
+                    raise
                 except (SealError, ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
                     kind = "refused" if isinstance(exc, SealError) else "undecodable"
                     writer.counts[kind] += 1
@@ -184,6 +190,21 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
         return summary
     finally:
         await nc.close()
+
+
+def _same_settings(headers: dict | None, layout: dict | None, first: tuple | None) -> tuple | None:
+    """Check a node's settings header against the consumer's ``layout`` and the first node heard (``(block,
+    settings)``, returned: the first one heard, if this is it)."""
+    text = (headers or {}).get(fingerprint.SETTINGS)
+    if text is None:
+        return first
+    who = f"node {(headers or {}).get('Rlstm-Block', '?')}"
+    if layout is not None:
+        fingerprint.check(layout, headers, fingerprint.SETTINGS, who, "layout")
+    if first is None:
+        return (who, json.loads(text))
+    fingerprint.check(first[1], headers, fingerprint.SETTINGS, f"{who} (against {first[0]})", "service")
+    return first
 
 
 def _record(data: bytes) -> dict:

@@ -29,7 +29,7 @@ import numpy as np
 from ..core.errors import ConfigError
 from ..surveillance import predict
 from ..surveillance.service import Service
-from . import broker, wire
+from . import broker, fingerprint, wire
 from .layout import Layout
 from .seal import Seal, SealError
 
@@ -150,12 +150,16 @@ def _batch(msg, seal: Seal, node: Node) -> dict | None:
     (logged, counted, acknowledged by the caller and skipped: a poison message never stops a node)."""
     try:
         seal.check(msg.subject, msg.data, msg.headers)
-        return wire.decode_batch(msg.data)
+        batch = wire.decode_batch(msg.data)
     except (SealError, ValueError) as exc:
         kind = "refused" if isinstance(exc, SealError) else "undecodable"
         node.counts[f"batches_{kind}"] += 1
         log.warning("node %s: batch message %s skipped: %s", node.block, msg.metadata.sequence.stream, exc)
         return None
+    grid, config = node.service.tracks.grid, node.service.config
+    mine = fingerprint.layout_settings(node.layout, grid.origin, config.tracks.grid_m, config.tick_s)
+    fingerprint.check(mine, msg.headers, fingerprint.LAYOUT, "the router", "layout")     # ConfigError: exit 2
+    return batch
 
 
 async def _restore(js, node: Node, seal: Seal) -> int:
@@ -232,6 +236,7 @@ async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop:
             if start < floor:
                 await _replay(js, node, start, floor, seal)
         sub = await broker.durable(js, broker.report_subject(node.block), durable, floor + 1)
+        own = {fingerprint.SETTINGS: fingerprint.header(fingerprint.service_settings(node)), "Rlstm-Block": node.block}
         while not node.ended and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(fetch, timeout=1)
@@ -245,16 +250,16 @@ async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop:
                 for rec in node.take(batch):
                     headers = {"Nats-Msg-Id": seal.msg_id(wire.alert_key(rec)),
                                "Rlstm-Batch-End": repr(node.service.probed_at)}
-                    await _publish(js, seal, broker.ALERT_SUBJECT, wire.encode_alert(rec), headers)
+                    await _publish(js, seal, broker.ALERT_SUBJECT, wire.encode_alert(rec), {**own, **headers})
                 if batch["end"] is not None and not node.ended:      # how far this node got: the alerts
                     await _publish(js, seal, broker.PROGRESS_SUBJECT, f"{node.block} {batch['end']!r}".encode(),
-                                   {"Nats-Msg-Id": seal.msg_id(f"progress/{node.block}/{batch['n']}")})
+                                   {**own, "Nats-Msg-Id": seal.msg_id(f"progress/{node.block}/{batch['n']}")})
                 await msg.ack()                      # after its alerts are stored: at least once
                 if snapshot_every and node.n % snapshot_every == 0 and not node.ended:
                     await _snapshot(js, node, msg.metadata.sequence.stream, seal)
         if node.ended:
             await _publish(js, seal, broker.DONE_SUBJECT, f"{node.block} end".encode(),
-                           {"Nats-Msg-Id": seal.msg_id(f"done/{node.block}")})
+                           {**own, "Nats-Msg-Id": seal.msg_id(f"done/{node.block}")})
         summary = {**node.summary(), "wall_s": round(time.perf_counter() - t0, 3)}
         log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
         return summary

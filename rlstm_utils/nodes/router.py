@@ -29,7 +29,7 @@ from collections.abc import Iterable, Iterator
 from ..feeds.sbs import Callsign, Parser, Position, Velocity
 from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
 from ..surveillance.tracks import metres_per_degree
-from . import broker, wire
+from . import broker, fingerprint, wire
 from .layout import Layout
 from .seal import Seal, SealError
 
@@ -42,7 +42,7 @@ class Router:
     def __init__(self, layout: Layout, origin: tuple[float, float], grid_m: float, tick_s: float = 1.0,
                  clock: ClockConfig | None = None, live: bool = False, skipped: Counter | None = None,
                  flush_after_s: float | None = 1.0, wall=time.perf_counter):
-        self.layout, self.grid_m = layout, float(grid_m)
+        self.layout, self.grid_m, self.tick_s = layout, float(grid_m), float(tick_s)
         self.lat0, self.lon0 = origin
         self.ky = float(metres_per_degree(self.lat0)[0])
         self.clock = FeedClock(clock, live=live)
@@ -141,14 +141,15 @@ class Publisher:
     10-minute window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s``
     seconds without the broker, or a refusal of another kind, it is an error naming the block."""
 
-    def __init__(self, js, seal: Seal, window: int = 32, retry_s: float = 60.0):
+    def __init__(self, js, seal: Seal, window: int = 32, retry_s: float = 60.0, headers: dict | None = None):
         self.js, self.seal, self.window, self.retry_s = js, seal, window, retry_s
+        self.headers = dict(headers or {})       # on every message (the router's layout, .fingerprint)
         self.waiting: deque = deque()            # ((block, n), payload, the id before it, future), oldest first
         self.last_id: str | None = None          # the id of the latest message sent (None: none yet)
         self.resent = 0
 
     def _publish(self, b: str, n: int, payload: bytes, before: str | None):
-        headers = {"Nats-Msg-Id": self.seal.msg_id(f"{b}/{n}"),
+        headers = {**self.headers, "Nats-Msg-Id": self.seal.msg_id(f"{b}/{n}"),
                    **({"Nats-Expected-Last-Msg-Id": before} if before else {})}
         subject = broker.report_subject(b)
         return asyncio.ensure_future(self.js.publish(subject, payload, headers=self.seal.headers(subject, payload,
@@ -252,7 +253,8 @@ async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: 
         js = nc.jetstream()
         await broker.ensure_streams(js)
         after = await resume(js, router, seal)
-        pub = Publisher(js, seal)
+        layout = fingerprint.layout_settings(router.layout, (router.lat0, router.lon0), router.grid_m, router.tick_s)
+        pub = Publisher(js, seal, headers={fingerprint.LAYOUT: fingerprint.header(layout)})
         t0 = last = time.perf_counter()
         try:
             for rec in records:

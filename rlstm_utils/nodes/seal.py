@@ -24,7 +24,7 @@ from ..core.errors import ConfigError
 
 KEY_ENV = "RLSTM_DEPLOYMENT_KEY"
 HEADER = "Rlstm-Seal"
-SIGNED_HEADERS = ("Nats-Msg-Id", "Rlstm-Batch-End")
+SIGNED_HEADERS = ("Nats-Msg-Id", "Rlstm-Batch-End", "Rlstm-Block", "Rlstm-Layout", "Rlstm-Settings")
 KEY_BYTES = 32
 HOW = ('make one with python -c "import secrets; print(secrets.token_hex(32))" and give it to every member of '
        f"the deployment as {KEY_ENV} or in a file only its owner can read (--key-file)")
