@@ -15,6 +15,7 @@ import hashlib
 import json
 
 from ..core.errors import ConfigError
+from ..surveillance import predict
 
 LAYOUT, SETTINGS = "Rlstm-Layout", "Rlstm-Settings"
 
@@ -35,12 +36,19 @@ def _flat(prefix: str, value, out: dict) -> None:
         out[prefix] = value if isinstance(value, (str, int, bool)) or value is None else repr(value)
 
 
+def parts(service) -> dict:
+    """What a service's alerts depend on besides its input: its config, motion model, learned predictor (its
+    weights), radii and spreads."""
+    learned = None if service.learned is None else predict.describe(service.learned)
+    return {"config": service.config, "motion": predict.describe(service.motion), "learned": learned,
+            "radius": {k: r.to_dict() for k, r in service.radius.items()},
+            "spread": {k: r.to_dict() for k, r in service.spread.items()}}
+
+
 def service_settings(node) -> dict:
     """The node's layout and what its service's alerts depend on, one entry per setting (long ones as digests)."""
-    from .node import _settings
-
     out: dict = {}
-    svc = _settings(node.service)
+    svc = parts(node.service)
     config = dataclasses.replace(node.service.config, status_every_s=0.0, live=False, flush_after_s=None,
                                  silent_after_s=0.0)                       # how it runs, not what it decides
     _flat("", {"config": config}, out)
@@ -83,4 +91,4 @@ def check(mine: dict, headers: dict | None, name: str, who: str, what: str) -> N
                           "same options")
 
 
-__all__ = ["LAYOUT", "SETTINGS", "check", "differences", "header", "layout_settings", "service_settings"]
+__all__ = ["LAYOUT", "SETTINGS", "check", "differences", "header", "layout_settings", "parts", "service_settings"]

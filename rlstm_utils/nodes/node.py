@@ -27,7 +27,6 @@ from collections import Counter, deque
 import numpy as np
 
 from ..core.errors import ConfigError
-from ..surveillance import predict
 from ..surveillance.service import Service
 from . import broker, fingerprint, wire
 from .layout import Layout
@@ -117,7 +116,7 @@ class Node:
         state = pickle.loads(data)
         if state["block"] != self.block:
             raise ValueError(f"a snapshot of block {state['block']}, not {self.block}")
-        old, new = _settings(state["service"]), _settings(self.service)
+        old, new = fingerprint.parts(state["service"]), fingerprint.parts(self.service)
         if old != new:
             differ = sorted(k for k in new if old.get(k) != new[k])
             raise ValueError(f"node {self.block}'s snapshot was made with other service settings "
@@ -130,15 +129,6 @@ class Node:
 
     def summary(self) -> dict:
         return {"block": self.block, "last_batch": self.n, **dict(self.counts), "service": self.service.summary()}
-
-
-def _settings(service: Service) -> dict:
-    """What a service's alerts depend on besides its input: its config, motion model, learned predictor (its
-    weights), radii and spreads."""
-    learned = None if service.learned is None else predict.describe(service.learned)
-    return {"config": service.config, "motion": predict.describe(service.motion), "learned": learned,
-            "radius": {k: r.to_dict() for k, r in service.radius.items()},
-            "spread": {k: r.to_dict() for k, r in service.spread.items()}}
 
 
 def _snapshot_name(block: str, seq: int) -> str:
