@@ -25,11 +25,13 @@ import dataclasses
 from .errors import ConfigError
 
 
-def setting(default, *, rule=None, option: str | None = None, help: str = ""):  # noqa: A002  (argparse's name)
+def setting(default, *, rule=None, option: str | None = None, help: str = "",  # noqa: A002  (argparse's name)
+            metavar: str | None = None):
     """A dataclass field: ``default``, the :class:`~rlstm_utils.core.validate.Rule` its values obey, the
-    command-line ``option`` that sets it (None: none) and that option's ``help`` (``%(default)g`` shows the
-    default)."""
-    return dataclasses.field(default=default, metadata={"rule": rule, "option": option, "help": help})
+    command-line ``option`` that sets it (None: none), that option's ``help`` (``%(default)g`` shows the
+    default) and ``metavar``."""
+    return dataclasses.field(default=default, metadata={"rule": rule, "option": option, "help": help,
+                                                        "metavar": metavar})
 
 
 def _fields(cls) -> dict:
@@ -72,7 +74,7 @@ def add_options(parser, cls) -> None:
     """Add to ``parser`` the option of every field of ``cls`` that has one, with its type, default and help."""
     for dest, f in options(cls).items():
         parser.add_argument(f.metadata["option"], dest=dest, type=type(f.default), default=f.default,
-                            help=f.metadata["help"])
+                            help=f.metadata["help"], metavar=f.metadata.get("metavar"))
 
 
 def from_args(cls, args, **more):

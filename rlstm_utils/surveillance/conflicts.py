@@ -199,21 +199,22 @@ class AlertConfig:
     ``follow``/``nodes`` option and help, :mod:`rlstm_utils.core.settings`)."""
 
     min_h_m: float = setting(50.0, rule=_pos("a number of metres > 0 and <= 100,000", 1e5), option="--min-h",
-                             help="horizontal separation minimum, metres (default %(default)g)")
+                             help="horizontal separation minimum, metres (default %(default)g)", metavar="M")
     min_v_m: float = setting(15.0, rule=_pos("a number of metres > 0 and <= 10,000", 1e4), option="--min-v",
-                             help="vertical separation minimum, metres (default %(default)g)")
+                             help="vertical separation minimum, metres (default %(default)g)", metavar="M")
     # at most one update line per alert per this many feed seconds; feed seconds without conflict before it closes
     update_s: float = setting(5.0, rule=_pos("a number of seconds > 0 and <= 86,400", 86_400))
     close_after_s: float = setting(6.0, rule=_pos("a number of seconds > 0 and <= 86,400", 86_400))
     p_alert: float = setting(
-        0.02, rule=PROBABILITY, option="--p-alert",
+        0.02, rule=PROBABILITY, option="--p-alert", metavar="P",
         help="the probability probe opens an alert at this conflict probability (default %(default)g: chosen on "
              "validation encounters; 0.002 warns earlier and alerts on steady neighbours, docs/alerts.md)")
     p_clear: float = setting(
-        0.005, rule=PROBABILITY, option="--p-clear",
+        0.005, rule=PROBABILITY, option="--p-clear", metavar="P",
         help="... and keeps it open while the probability stays at this or more (hysteresis; default %(default)g)")
     pair_correlation: float = setting(
         0.0, rule=Rule("float", "a correlation >= 0 and < 1", lo=0, hi=0.999999), option="--pair-correlation",
+        metavar="RHO",
         help="the probability probe: treat two UAVs moving alike (same velocity) as erring alike, with this "
              "correlation at most (default %(default)g: independent errors; docs/alerts.md)")
 
