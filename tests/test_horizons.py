@@ -148,3 +148,14 @@ def test_evaluate_horizons_end_to_end(traj, tmp_path, capsys):
     assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "cv",
                  "--overwrite"]) == 0
     assert not (tmp_path / "o" / "horizons.csv").exists()
+
+
+@pytest.mark.parametrize("extra", [[], ["--horizons", "10,30"]])
+def test_the_look_ahead_network_alone_is_one_line_saying_what_to_add(traj, tmp_path, capsys, extra):
+    from rlstm_utils.cli import main
+
+    csv = tmp_path / "t.csv"
+    traj(40).to_csv(csv, index=False)
+    assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "lookahead", *extra]) == 2
+    err = capsys.readouterr().err
+    assert "--models lookahead alone" in err and "--models kf,lookahead --horizons" in err and "Traceback" not in err

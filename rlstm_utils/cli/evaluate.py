@@ -90,6 +90,10 @@ def run(args) -> int:
 
     cfg = config(args)
     seconds = validate.horizons(args.horizons) if args.horizons is not None else None
+    if cfg.models and set(cfg.models) <= {"lookahead"}:
+        raise ConfigError("--models lookahead alone: the look-ahead network predicts positions at given times, "
+                          "which --horizons scores beside a model scored at the next reports; give e.g. "
+                          "--models kf,lookahead --horizons 10,30,60,120")
     if scale_requested(args):
         if seconds is not None:
             raise ConfigError("--horizons scores one file in this process; it does not combine with --scheduler, "
