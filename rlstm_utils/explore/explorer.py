@@ -25,6 +25,7 @@ from ..data import cleaning, geo, sources
 from ..data.windows import make_windows
 from ..predictors import MotionPredictor, baselines, registry
 from ..studies import evaluate
+from . import arguments
 
 MOTION = ("cv", "ca", "kf", "imm")
 
@@ -246,7 +247,15 @@ def explore(data, predictors=MOTION, traj_id=None, physics=None, train=None, win
     ``predictors`` (motion models by name, or fitted predictors), starting at trajectory ``traj_id``
     (default the first) and row ``step`` of its predictions. ``drops``: the cleaning log of ``data`` (a
     CSV's own by default), whose dropped reports the map and profile mark (``drop_rules``: which rules)."""
+    predictors = arguments.names("predictors", predictors)
+    window, horizon = arguments.integer("window", window, 2, 128), arguments.integer("horizon", horizon, 1, 32)
+    formulation = arguments.choice("formulation", formulation, ("next", "at"))
+    step = arguments.integer("step", step)
     df, log = load(data)
+    arguments.table("data", df)
     model = TrajectoryModel(df, predictors_for(predictors, horizon, physics, train), window, horizon, formulation,
                             drops if drops is not None else log, drop_rules, traj_id)
-    return view(model, min(step, len(model.steps) - 1))
+    if step >= len(model.steps):
+        raise ConfigError(f"step must be an integer from 0 to {len(model.steps) - 1} (the predictions of "
+                          f"{model.traj_id}), not {step}")
+    return view(model, step)

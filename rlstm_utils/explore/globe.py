@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.errors import ConfigError
 from ..data import geo
 from ..data.normalise import ZScore
 from ..predictors import kinematics
+from . import arguments
 
 PLACES = {"Paris": (48.8566, 2.3522), "antimeridian (Fiji)": (-16.5, 180.0), "North Pole": (89.9995, 0.0)}
 
@@ -94,5 +96,14 @@ def view(enu, times, scaler: ZScore):
 def explore(scaler: ZScore | None = None, window=None):
     """``explore.frames``: ``window`` ((n, 3) ENU metres, (n,) seconds; default a turning UAV) in the frame
     ``scaler`` (chapter 2's; default :func:`default_scaler`) and in the local frame, across the globe."""
-    enu, times = window if window is not None else turning_window()
-    return view(np.asarray(enu, float), np.asarray(times, float), scaler or default_scaler())
+    if scaler is not None and not isinstance(scaler, ZScore):
+        raise ConfigError(f"scaler must be a ZScore (chapter 2's frame; None: the default), not {scaler!r}")
+    if window is not None:
+        try:
+            enu, times = window
+        except (TypeError, ValueError):
+            raise ConfigError("window must be (positions (n, 3) in metres, times (n,) in seconds)") from None
+    else:
+        enu, times = turning_window()
+    enu, times = arguments.window(enu, times)
+    return view(enu, times, scaler or default_scaler())

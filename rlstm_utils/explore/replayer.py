@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import ConfigError
 from ..encounters import scenario, scenario_study
 from ..feeds import feed, sbs
 from ..surveillance import cli
 from ..surveillance.conflicts import path_at
+from . import arguments
 
 
 class ReplayModel:
@@ -173,4 +175,16 @@ def explore(seed: int = 7, predictor: str = "cv", level: float = 0.9, folder=Non
     """``explore.replay``: the encounter scenario of ``seed`` through the service (``follow --replay``
     with ``--predictor predictor --level level --probe radius``), in process; ``calibration``: a folder
     of calibrated radii to reuse (see :class:`ReplayModel`)."""
-    return view(ReplayModel(seed, predictor, level, folder, calibration), step)
+    from ..predictors import baselines
+
+    seed = arguments.integer("seed", seed, 0, 2**32 - 1)
+    predictor = arguments.choice("predictor", predictor, baselines.PHYSICS)
+    if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0 <= level < 1:
+        raise ConfigError(f"level must be a number >= 0 and < 1 (0: no error radius), not {level!r}")
+    if step is not None:
+        step = arguments.integer("step", step)
+    model = ReplayModel(seed, predictor, level, folder, calibration)
+    if step is not None and step >= len(model.snapshots):
+        raise ConfigError(f"step must be an integer from 0 to {len(model.snapshots) - 1} (the replay's batches), "
+                          f"not {step}")
+    return view(model, step)

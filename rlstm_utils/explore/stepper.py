@@ -16,11 +16,13 @@ import time
 import numpy as np
 
 from ..core.config import OnlineConfig
+from ..core.errors import ConfigError
 from ..data import geo
 from ..data.normalise import HistoryZScore
 from ..learning import models, online
 from ..learning.training import resolve_backend
 from ..studies import metrics
+from . import arguments
 
 
 class OnlineModel:
@@ -168,10 +170,25 @@ def explore(pretrained, points, frame=None, seed: int = 0, traj_key: int = 0, cf
             step: int = 0, backend: str = "auto"):
     """``explore.online``: Algorithm 1 on one trajectory (``points`` (n, 3) lat, lon, alt, or a DataFrame
     with those columns), starting from copy 0 of ``pretrained`` with ``cfg`` (default: the paper's)."""
+    if pretrained is None:
+        raise ConfigError("pretrained must be the pretrained network (chapter 4's ensemble), not None")
     if hasattr(points, "columns"):
+        missing = [c for c in ("lat", "lon", "alt") if c not in points.columns]
+        if missing:
+            raise ConfigError(f"points needs the columns lat, lon, alt; missing: {', '.join(missing)}")
         points = points[["lat", "lon", "alt"]].to_numpy(float)
+    try:
+        points = np.asarray(points, float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"points must be (n, 3) latitude, longitude, altitude, not {type(points).__name__}") from None
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ConfigError(f"points must be (n, 3) latitude, longitude, altitude, not shape {points.shape}")
+    seed, traj_key = arguments.integer("seed", seed), arguments.integer("traj_key", traj_key)
+    step = arguments.integer("step", step)
     model = OnlineModel(pretrained, points, frame, seed, traj_key, cfg or OnlineConfig(), backend=backend)
     if not len(model.steps):
-        raise ValueError(f"the trajectory has {len(points)} points; the online loop needs "
-                         f"{model.cfg.window + model.cfg.horizon + 1}")
-    return view(model, min(step, len(model.steps) - 1))
+        raise ConfigError(f"the trajectory has {len(points)} points; the online loop needs "
+                          f"{model.cfg.window + model.cfg.horizon + 1}")
+    if step >= len(model.steps):
+        raise ConfigError(f"step must be an integer from 0 to {len(model.steps) - 1}, not {step}")
+    return view(model, step)
