@@ -84,6 +84,18 @@ class ServiceConfig:
     status_every_s: float = 10.0              # wall seconds between status lines (0: none)
 
 
+PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2
+
+
+def _in_chunks(fn, pairs: np.ndarray, chunk: int) -> dict:
+    """``fn`` (pairs -> dict of per-pair arrays) over ``pairs`` ``chunk`` at a time, its arrays joined: the
+    same arrays as one call, in a working set of ``chunk`` pairs (dense traffic has ~n^2 / 2 candidates)."""
+    parts = [fn(pairs[lo:lo + chunk]) for lo in range(0, max(len(pairs), 1), chunk)]
+    if len(parts) == 1:
+        return parts[0]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
 def _ms(values) -> dict:
     if not len(values):
         return {"p50": None, "p95": None, "p99": None}
@@ -95,6 +107,8 @@ class Service:
     """Tracks, predictors and alerts for one feed. ``motion``: the motion model (default ``cv``);
     ``learned``: an optional learned predictor for long-enough tracks; ``radius``: error radii
     per predictor name; ``alerts_out``: where alert JSON lines go."""
+
+    pair_chunk = PAIR_CHUNK          # candidate pairs probed at once (a test sets an instance's small)
 
     def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
                  learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
@@ -380,16 +394,21 @@ class Service:
             pairs = candidate_pairs(pos[:, 0, :2], reach)
             n_probed = len(pairs)
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
-                rho = probability.motion_correlation(pos, self.s, pairs, cfg.alerts.pair_correlation)
-                prob = probability.probe(pos, self.s, gh, gv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                         grid=tr.grid, rho=rho, stretch=stretch)
-                keep = prob["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
-                pairs, prob = pairs[keep], {k: v[keep] for k, v in prob.items()}
+                def probe(pc):
+                    rho = probability.motion_correlation(pos, self.s, pc, cfg.alerts.pair_correlation)
+                    p = probability.probe(pos, self.s, gh, gv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
+                                          grid=tr.grid, rho=rho, stretch=stretch)
+                    keep = p["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
+                    return {"pairs": pc[keep], **{k: v[keep] for k, v in p.items()}}
+
+                prob = _in_chunks(probe, pairs, self.pair_chunk)
+                pairs = prob.pop("pairs")
                 res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,
                              cfg.alerts.min_v_m, grid=tr.grid)
                 res["conflict"], res["t_in"] = np.ones(len(pairs), bool), prob["t_max"]
             else:
-                res = detect(pos, self.s, rh, rv, pairs, cfg.alerts.min_h_m, cfg.alerts.min_v_m, grid=tr.grid)
+                res = _in_chunks(lambda pc: detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
+                                                   grid=tr.grid), pairs, self.pair_chunk)
             hit = np.flatnonzero(res["conflict"])
             pi, pj = pairs[hit, 0], pairs[hit, 1]
             i, j = act[pi], act[pj]

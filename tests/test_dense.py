@@ -1,0 +1,26 @@
+"""Dense traffic stays within memory: the probe evaluates its candidate pairs a bounded chunk at a time, and
+the alerts are those of one pass over all of them (a chunk of 3 pairs forced here)."""
+import nodefeed
+import numpy as np
+import pytest
+
+from rlstm_utils.surveillance import service as service_module
+
+
+@pytest.mark.parametrize("probe", ["probability", "radius"])
+def test_a_small_pair_chunk_raises_the_alerts_of_one_pass(probe):
+    s = nodefeed.service(probe)
+    s.pair_chunk = 3
+    for rec in nodefeed.records():
+        s.step(rec)
+    s.finish()
+    assert s.stats["probed_pairs"] > 100                           # many chunks were probed
+    assert nodefeed.canon(list(s.alerts.written)) == nodefeed.canon(nodefeed.single(probe))
+
+
+def test_chunks_join_to_one_call():
+    pairs = np.arange(20).reshape(10, 2)
+    out = service_module._in_chunks(lambda pc: {"a": pc[:, 0] * 2, "b": pc.sum(1)}, pairs, 3)
+    assert out["a"].tolist() == (pairs[:, 0] * 2).tolist() and out["b"].tolist() == pairs.sum(1).tolist()
+    empty = service_module._in_chunks(lambda pc: {"a": pc[:, 0]}, pairs[:0], 3)
+    assert empty["a"].shape == (0,)
