@@ -116,8 +116,35 @@ def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
     if len(xy) < 2:
         return np.zeros((0, 2), int)
     pairs = cKDTree(xy).query_pairs(2 * float(reach.max()), output_type="ndarray")
+    return _within(xy, reach, pairs)
+
+
+def _within(xy, reach, pairs):
     d = np.hypot(*(xy[pairs[:, 0]] - xy[pairs[:, 1]]).T)
     return pairs[d < reach[pairs[:, 0]] + reach[pairs[:, 1]]]
+
+
+def candidate_chunks(xy: np.ndarray, reach: np.ndarray, chunk: int, whole: int):
+    """:func:`candidate_pairs` as arrays of about ``chunk`` pairs at most, in a working set bounded by it: the
+    pairs are counted first (no list is built), and up to ``whole`` of them come as one array, as
+    :func:`candidate_pairs` gives them; more (dense traffic: ~n^2 / 2) are found a block of points at a time,
+    each block's pairs in (i, j) order."""
+    if len(xy) < 2:
+        yield np.zeros((0, 2), int)
+        return
+    tree, r = cKDTree(xy), 2 * float(reach.max())
+    if (tree.count_neighbors(tree, r) - len(xy)) // 2 <= whole:
+        yield _within(xy, reach, tree.query_pairs(r, output_type="ndarray"))
+        return
+    block = max(1, chunk // len(xy))
+    for i0 in range(0, len(xy), block):
+        idx = np.arange(i0, min(i0 + block, len(xy)))
+        near = tree.query_ball_point(xy[idx], r, return_sorted=True)
+        counts = np.fromiter(map(len, near), int, len(idx))
+        j = np.concatenate(near).astype(int) if counts.sum() else np.zeros(0, int)
+        i = np.repeat(idx, counts)
+        later = j > i
+        yield _within(xy, reach, np.stack([i[later], j[later]], 1))
 
 
 def _interval_h(dx, dy, ddx, ddy, R):

@@ -54,7 +54,7 @@ from ..core.threads import one_blas_thread
 from ..feeds.sbs import Callsign, Parser, Position, Velocity
 from . import predict, probability
 from .clock import ClockConfig, FeedClock, TickGrid
-from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_pairs, detect, path_at
+from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_chunks, detect, path_at
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
@@ -85,15 +85,26 @@ class ServiceConfig:
 
 
 PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2
+PAIRS_WHOLE = 2_000_000  # more candidates than this (dense traffic) are found a block of tracks at a time
 
 
 def _in_chunks(fn, pairs: np.ndarray, chunk: int) -> dict:
     """``fn`` (pairs -> dict of per-pair arrays) over ``pairs`` ``chunk`` at a time, its arrays joined: the
     same arrays as one call, in a working set of ``chunk`` pairs (dense traffic has ~n^2 / 2 candidates)."""
-    parts = [fn(pairs[lo:lo + chunk]) for lo in range(0, max(len(pairs), 1), chunk)]
+    return _join([fn(pairs[lo:lo + chunk]) for lo in range(0, max(len(pairs), 1), chunk)])
+
+
+def _join(parts: list[dict]) -> dict:
+    """Dicts of per-pair arrays joined, key by key."""
     if len(parts) == 1:
         return parts[0]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _counted(chunks, sizes: list):
+    for pc in chunks:
+        sizes.append(len(pc))
+        yield pc
 
 
 def _ms(values) -> dict:
@@ -109,6 +120,7 @@ class Service:
     per predictor name; ``alerts_out``: where alert JSON lines go."""
 
     pair_chunk = PAIR_CHUNK          # candidate pairs probed at once (a test sets an instance's small)
+    pairs_whole = PAIRS_WHOLE        # up to this many candidates are found in one call, more a block at a time
 
     def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
                  learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
@@ -391,8 +403,8 @@ class Service:
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             stretch = tr.grid.path_stretch(pos)
             reach = reach * stretch               # true metres, searched on the plane
-            pairs = candidate_pairs(pos[:, 0, :2], reach)
-            n_probed = len(pairs)
+            sizes: list[int] = []
+            chunks = _counted(candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk, self.pairs_whole), sizes)
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
                 def probe(pc):
                     rho = probability.motion_correlation(pos, self.s, pc, cfg.alerts.pair_correlation)
@@ -401,14 +413,21 @@ class Service:
                     keep = p["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
                     return {"pairs": pc[keep], **{k: v[keep] for k, v in p.items()}}
 
-                prob = _in_chunks(probe, pairs, self.pair_chunk)
+                prob = _join([_in_chunks(probe, pc, self.pair_chunk) for pc in chunks])
                 pairs = prob.pop("pairs")
-                res = detect(pos, self.s, np.zeros(lag.shape), np.zeros(lag.shape), pairs, cfg.alerts.min_h_m,
-                             cfg.alerts.min_v_m, grid=tr.grid)
+                zero = np.zeros(lag.shape)
+                res = _in_chunks(lambda pc: detect(pos, self.s, zero, zero, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
+                                                   grid=tr.grid), pairs, self.pair_chunk)
                 res["conflict"], res["t_in"] = np.ones(len(pairs), bool), prob["t_max"]
             else:
-                res = _in_chunks(lambda pc: detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                                   grid=tr.grid), pairs, self.pair_chunk)
+                found_in = []
+                for pc in chunks:
+                    res = _in_chunks(lambda p: detect(pos, self.s, rh, rv, p, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
+                                                      grid=tr.grid), pc, self.pair_chunk)
+                    found_in.append({"pairs": pc[res["conflict"]], **{k: v[res["conflict"]] for k, v in res.items()}})
+                res = _join(found_in)
+                pairs = res.pop("pairs")
+            n_probed = sum(sizes)
             hit = np.flatnonzero(res["conflict"])
             pi, pj = pairs[hit, 0], pairs[hit, 1]
             i, j = act[pi], act[pj]
