@@ -34,40 +34,30 @@ def test_a_node_refuses_batches_cut_with_another_halo(url):
         asyncio.run(asyncio.wait_for(deployment(), 60))
 
 
-def test_the_consumer_refuses_a_node_with_other_minima_and_another_layout(url, tmp_path):
+async def _deployment(url, tmp_path, layout, nodes, consumer_layout):
+    """``nodes`` (Node objects) and one consumer cut as ``consumer_layout`` on the feed routed as ``layout``."""
+    sink = AlertFile(tmp_path / "alerts.jsonl")
+    tasks = [asyncio.create_task(node.run(n, url, SEAL)) for n in nodes]
+    mine = fingerprint.layout_settings(consumer_layout, nodefeed.ORIGIN, nodefeed.GRID_M, 1.0)
+    consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, layout=mine))
+    await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL)
+    await asyncio.gather(*tasks)
+    try:
+        return await consumer
+    finally:
+        sink.close()
+
+
+def test_the_consumer_refuses_a_node_with_other_minima(url, tmp_path):
     layout = Layout.parse("0", "", nodefeed.HALO)
-
-    async def deployment(consumer_layout):
-        sink = AlertFile(tmp_path / "alerts.jsonl")
-        nodes = [asyncio.create_task(node.run(_node("0-0", layout), url, SEAL)),
-                 asyncio.create_task(node.run(_node("1-0", layout, min_h_m=100.0), url, SEAL))]
-        mine = fingerprint.layout_settings(consumer_layout, nodefeed.ORIGIN, nodefeed.GRID_M, 1.0)
-        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, layout=mine))
-        await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL)
-        await asyncio.gather(*nodes)
-        try:
-            return await consumer
-        finally:
-            sink.close()
-
+    nodes = [_node("0-0", layout), _node("1-0", layout, min_h_m=100.0)]
     with pytest.raises(ConfigError, match=r"config\.alerts\.min_h_m (100\.0 \(here 50\.0\)|50\.0 \(here 100\.0\))"):
-        asyncio.run(asyncio.wait_for(deployment(layout), 90))
+        asyncio.run(asyncio.wait_for(_deployment(url, tmp_path, layout, nodes, layout), 90))
 
 
 def test_the_consumer_refuses_nodes_cut_otherwise(url, tmp_path):
     layout = Layout.parse("0", "", nodefeed.HALO)
-
-    async def deployment():
-        sink = AlertFile(tmp_path / "alerts.jsonl")
-        nodes = [asyncio.create_task(node.run(_node(b, layout), url, SEAL)) for b in layout.blocks()]
-        mine = fingerprint.layout_settings(Layout.parse("0", "0", nodefeed.HALO), nodefeed.ORIGIN, nodefeed.GRID_M, 1.0)
-        consumer = asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, layout=mine))
-        await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL)
-        await asyncio.gather(*nodes)
-        try:
-            return await consumer
-        finally:
-            sink.close()
-
+    nodes = [_node(b, layout) for b in layout.blocks()]
     with pytest.raises(ConfigError, match=r"cut_y \[\] \(here \[0\]\)"):
-        asyncio.run(asyncio.wait_for(deployment(), 90))
+        asyncio.run(asyncio.wait_for(_deployment(url, tmp_path, layout, nodes, Layout.parse("0", "0", nodefeed.HALO)),
+                                     90))
