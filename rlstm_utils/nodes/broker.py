@@ -104,14 +104,17 @@ async def _probe(url: str, options: dict, wait_s: float = 10.0) -> None:
 
     import nats
 
+    seen: list = []
+
     async def quiet(exc):
-        pass
+        seen.append(exc)
 
     try:
         once = {**options, "allow_reconnect": False, "max_reconnect_attempts": 0, "error_cb": quiet}
         nc = await asyncio.wait_for(nats.connect(url, **once), wait_s)
     except TimeoutError:
-        raise BrokerError(f"broker {url}: cannot connect (no answer in {wait_s:.0f} s)") from None
+        why = f"{type(seen[-1]).__name__}: {seen[-1]}" if seen else "no answer"
+        raise BrokerError(f"broker {url}: cannot connect ({why}, for {wait_s:.0f} s)") from None
     except Exception as exc:                     # nats-py raises its own Error, OSError or NoServersError
         if "authorization" in str(exc).lower():
             raise BrokerError(f"broker {url}: refused this process's credentials (Authorization Violation): give "
