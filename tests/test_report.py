@@ -1,5 +1,6 @@
 """The report command end to end (quick profile), and what it does when a notebook fails."""
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -135,3 +136,21 @@ def test_index_names_the_chapter_parameters_a_run_was_given():
     m = dict(parameters={"uav-sim": {"dataset": "uav-sim", "profile": "paper", "extra_test": 300}})
     assert "extra_test = 300" in index._given(m)
     assert index._given(dict(parameters={"uav-sim": {"dataset": "uav-sim", "normalisation": "history"}})) == ""
+
+
+def test_no_report_page_loads_anything_from_the_network(quick_report):
+    pages = sorted(quick_report["out"].rglob("*.html"))
+    assert len(pages) > 10
+    remote = [p.name for p in pages if re.search(r'<script[^>]+src="https?:', p.read_text(encoding="utf-8"))]
+    assert not remote, f"pages loading a script from the network: {remote}"
+
+
+def test_an_executed_chapter_names_no_folder_of_the_machine_that_built_it(tmp_path):
+    from rlstm_utils.core import paths
+    from rlstm_utils.report import build
+
+    given = build.parameters_for("uav-sim", "quick", paths.REPORTS, paths.DATA / "history")
+    assert given["reports_root"] == "../reports" and given["data_root"] == "../data/history"
+    assert build.parameters_for("uav-sim", "quick", tmp_path, None)["reports_root"] == str(tmp_path)  # elsewhere
+    assert paths.shown(paths.RAW / "uav-sim" / "trajectories.csv") == "data/raw/uav-sim/trajectories.csv"
+    assert paths.shown(tmp_path / "x") == str(tmp_path / "x")

@@ -14,6 +14,16 @@ REPORTS = PROJECT_ROOT / "reports"
 DATASETS = ("adsb-real", "uav-sim")
 
 
+def shown(path) -> str:
+    """``path`` as a reader of this project sees it: relative to the project root when inside it (so an
+    executed chapter names no folder of the machine that ran it), else as given."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(PROJECT_ROOT))
+    except ValueError:
+        return str(path)
+
+
 def raw_dir(dataset: str, root: Path | None = None) -> Path:
     """``data/raw/<dataset>/``: written once, never modified afterwards."""
     return (root or RAW) / dataset

@@ -62,9 +62,20 @@ def _quiet_imports() -> None:
 
 
 def parameters_for(dataset: str, profile: str, out: Path, data_root, params: dict | None = None) -> dict:
-    """What the report gives the notebooks of ``dataset`` (each takes the ones it declares)."""
-    return dict(dataset=dataset, profile=profile, reports_root=str(out),
-                data_root=str(data_root) if data_root else "", **(params or {}))
+    """What the report gives the notebooks of ``dataset`` (each takes the ones it declares). Folders inside
+    the project go relative to the notebooks' folder (the kernels' working directory), so an executed
+    chapter names no folder of the machine that built it."""
+    return dict(dataset=dataset, profile=profile, reports_root=_from_notebooks(out),
+                data_root=_from_notebooks(data_root) if data_root else "", **(params or {}))
+
+
+def _from_notebooks(folder) -> str:
+    p = Path(folder).resolve()
+    try:
+        p.relative_to(paths.PROJECT_ROOT)
+    except ValueError:
+        return str(p)
+    return os.path.relpath(p, paths.NOTEBOOKS)
 
 
 def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: Path | None = None) -> float:
@@ -93,8 +104,21 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
                           f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
                           f"  the executed notebook is kept at {target}") from None
     seconds = round(time.perf_counter() - tic, 2)
+    _relative_provenance(target)
     _convert(target)
     return seconds
+
+
+def _relative_provenance(nb_path: Path) -> None:
+    """papermill records the notebook's input and output paths: those inside the project, made relative to it."""
+    import nbformat
+
+    nb = nbformat.read(nb_path, as_version=4)
+    meta = nb.metadata.get("papermill", {})
+    for key in ("input_path", "output_path"):
+        if meta.get(key):
+            meta[key] = paths.shown(meta[key])
+    nbformat.write(nb, nb_path)
 
 
 def run_dataset(dataset: str, profile: str, out: Path, data_root: Path | None, notebooks=None,
@@ -235,6 +259,7 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js",
         exporter.log.addFilter(_AltWarning)
         body, _ = exporter.from_notebook_node(tidy_outputs(nb, stderr=not exclude))
         body = describe_images(body)
+        body = body.replace(f'<script src="{exporter.require_js_url}"></script>', "", 1)   # from a CDN; unused
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/
