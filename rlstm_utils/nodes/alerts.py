@@ -154,7 +154,7 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
         await broker.ensure_streams(js)
         floor = await broker.ack_floor(js, "alerts", broker.ALERTS)
         sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS, max_pending=-1)
-        order, done, first = Order(blocks, wait_s), set(), None
+        order, done, first, checked = Order(blocks, wait_s), set(), None, set()
         while len(done) < len(order.progress) and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(256, timeout=1)
@@ -163,7 +163,7 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
             for msg in msgs:
                 try:
                     seal.check(msg.subject, msg.data, msg.headers)
-                    first = _same_settings(msg.headers, layout, first)
+                    first = _same_settings(msg.headers, layout, first, checked)
                     if msg.subject == broker.ALERT_SUBJECT:
                         order.hold(_record(msg.data), float(msg.headers["Rlstm-Batch-End"]), msg, time.monotonic())
                         continue
@@ -192,18 +192,22 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
         await nc.close()
 
 
-def _same_settings(headers: dict | None, layout: dict | None, first: tuple | None) -> tuple | None:
+def _same_settings(headers: dict | None, layout: dict | None, first: tuple | None, checked: set) -> tuple | None:
     """Check a node's settings header against the consumer's ``layout`` and the first node heard (``(block,
-    settings)``, returned: the first one heard, if this is it)."""
+    settings)``, returned: the first one heard, if this is it); ``checked``: the headers found the same already
+    (each node sends one header on every message)."""
     text = (headers or {}).get(fingerprint.SETTINGS)
-    if text is None:
+    block = (headers or {}).get("Rlstm-Block", "?")
+    if text is None or (block, text) in checked:
         return first
-    who = f"node {(headers or {}).get('Rlstm-Block', '?')}"
+    who = f"node {block}"
     if layout is not None:
         fingerprint.check(layout, headers, fingerprint.SETTINGS, who, "layout")
     if first is None:
-        return (who, json.loads(text))
-    fingerprint.check(first[1], headers, fingerprint.SETTINGS, f"{who} (against {first[0]})", "service")
+        first = (who, json.loads(text))
+    else:
+        fingerprint.check(first[1], headers, fingerprint.SETTINGS, f"{who} (against {first[0]})", "service")
+    checked.add((block, text))
     return first
 
 

@@ -53,6 +53,9 @@ class Node:
         self.muted = False                         # replaying: rebuild the state, publish nothing
         self.ended = False
         self.fast: set[str] = set()
+        grid, config = service.tracks.grid, service.config
+        self.layout_settings = fingerprint.layout_settings(layout, grid.origin, config.tracks.grid_m, config.tick_s)
+        self.layout_checked: str | None = None      # the router's layout header last found the same
 
     def write_record(self, record: dict) -> None:
         if self.layout.block_of(record["sub_airspace"]) != self.block:
@@ -146,9 +149,10 @@ def _batch(msg, seal: Seal, node: Node) -> dict | None:
         node.counts[f"batches_{kind}"] += 1
         log.warning("node %s: batch message %s skipped: %s", node.block, msg.metadata.sequence.stream, exc)
         return None
-    grid, config = node.service.tracks.grid, node.service.config
-    mine = fingerprint.layout_settings(node.layout, grid.origin, config.tracks.grid_m, config.tick_s)
-    fingerprint.check(mine, msg.headers, fingerprint.LAYOUT, "the router", "layout")     # ConfigError: exit 2
+    text = (msg.headers or {}).get(fingerprint.LAYOUT)
+    if text != node.layout_checked:                   # the same header every batch: checked once
+        fingerprint.check(node.layout_settings, msg.headers, fingerprint.LAYOUT, "the router", "layout")  # exit 2
+        node.layout_checked = text
     return batch
 
 
