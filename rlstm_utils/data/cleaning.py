@@ -16,9 +16,10 @@ out_of_range     drop reports with |lat| > 90, |lon| > 180, alt < -500 m or alt 
 duplicate_time   drop a report whose time equals the previous report's
 backwards_time   drop a report older than one already received
 frozen_position  drop a report repeating the previous position exactly while the aircraft
-                 reports a ground speed (``gs``) above ``hover_speed_ms``, or for longer
-                 than ``max_hover_s``: a frozen feed, not a hover (a repeat otherwise is
-                 kept -- a hovering UAV, or positions quantised by the encoding)
+                 reports a ground speed (``gs``) above ``hover_speed_ms``, sooner than its
+                 arrival speed lets it stop (``max_decel_ms2``), or for longer than
+                 ``max_hover_s``: a frozen feed, not a hover (a repeat otherwise is kept --
+                 a hovering UAV, or positions quantised by the encoding; :func:`frozen`)
 spike            drop a single report the track could not have reached
 spoof            drop a displaced run of reports the track could not have reached
 gap              split a trajectory where reports stop for > ``max_gap_s``
@@ -181,10 +182,10 @@ def drop_frozen(df, clog, cfg: CleaningConfig):
     for c in ("lat", "lon", "alt"):
         same &= g[c].diff().eq(0)
     run = (~same).astype(int).groupby(df.traj_id, sort=False).cumsum()       # one number per held position
-    first = df.groupby([df.traj_id, run], sort=False)
-    held = df.t - first.t.transform("first")
     step = geo.haversine_m(df.lat, df.lon, g.lat.shift(), g.lon.shift()) / g.t.diff()
-    arrival = pd.Series(step, index=df.index).groupby([df.traj_id, run], sort=False).transform("first")
+    held_at = df.assign(step=step).groupby([df.traj_id, run], sort=False)    # one group per held position
+    held = df.t - held_at.t.transform("first")
+    arrival = held_at.step.transform("first")                                # the step that arrived there
     speed = df.gs if "gs" in df else np.nan
     mask = same & pd.Series(frozen(held, speed, cfg, arrival), index=df.index)
     return _drop(df, mask, "frozen_position", clog,

@@ -101,12 +101,6 @@ def _join(parts: list[dict]) -> dict:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _counted(chunks, sizes: list):
-    for pc in chunks:
-        sizes.append(len(pc))
-        yield pc
-
-
 def _ms(values) -> dict:
     if not len(values):
         return {"p50": None, "p95": None, "p99": None}
@@ -403,31 +397,28 @@ class Service:
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             stretch = tr.grid.path_stretch(pos)
             reach = reach * stretch               # true metres, searched on the plane
-            sizes: list[int] = []
-            chunks = _counted(candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk, self.pairs_whole), sizes)
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
-                def probe(pc):
+                def kept(pc):
                     rho = probability.motion_correlation(pos, self.s, pc, cfg.alerts.pair_correlation)
                     p = probability.probe(pos, self.s, gh, gv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
                                           grid=tr.grid, rho=rho, stretch=stretch)
                     keep = p["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
                     return {"pairs": pc[keep], **{k: v[keep] for k, v in p.items()}}
-
-                prob = _join([_in_chunks(probe, pc, self.pair_chunk) for pc in chunks])
-                pairs = prob.pop("pairs")
-                zero = np.zeros(lag.shape)
+            else:
+                def kept(pc):
+                    d = detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m, grid=tr.grid)
+                    return {"pairs": pc[d["conflict"]], **{k: v[d["conflict"]] for k, v in d.items()}}
+            parts, n_probed = [], 0
+            for pc in candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk, self.pairs_whole):
+                n_probed += len(pc)
+                parts.append(_in_chunks(kept, pc, self.pair_chunk))
+            res = _join(parts)
+            pairs = res.pop("pairs")
+            if by_probability:
+                prob, zero = res, np.zeros(lag.shape)
                 res = _in_chunks(lambda pc: detect(pos, self.s, zero, zero, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
                                                    grid=tr.grid), pairs, self.pair_chunk)
                 res["conflict"], res["t_in"] = np.ones(len(pairs), bool), prob["t_max"]
-            else:
-                found_in = []
-                for pc in chunks:
-                    res = _in_chunks(lambda p: detect(pos, self.s, rh, rv, p, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                                      grid=tr.grid), pc, self.pair_chunk)
-                    found_in.append({"pairs": pc[res["conflict"]], **{k: v[res["conflict"]] for k, v in res.items()}})
-                res = _join(found_in)
-                pairs = res.pop("pairs")
-            n_probed = sum(sizes)
             hit = np.flatnonzero(res["conflict"])
             pi, pj = pairs[hit, 0], pairs[hit, 1]
             i, j = act[pi], act[pj]

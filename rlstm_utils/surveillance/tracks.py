@@ -264,7 +264,6 @@ class Tracks:
                 return self._refuse("duplicate_time")
             if repeat and frozen(p.t - self.held_since[slot], self.reported_speed[slot], cfg, self.own_speed[slot]):
                 return self._freeze(slot, p)
-            self.frozen[slot] = False                    # a move, or a repeat trusted as a hover
             ky, kx = metres_per_degree(0.5 * (lat0 + p.lat))
             dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
             dist = float(np.hypot((p.lat - lat0) * ky, dlon * kx))
@@ -287,9 +286,9 @@ class Tracks:
                     self.events["spike_reset"] += 1
                 else:
                     self.own_speed[slot] = dist / dt
-        self.spikes[slot] = 0
+        self.spikes[slot], self.frozen[slot] = 0, False          # kept: a move, or a repeat trusted as a hover
         if not repeat:
-            self.held_since[slot], self.frozen[slot] = p.t, False     # a new position, held from now
+            self.held_since[slot] = p.t                          # a new position, held from now
         self.buf[slot, self.head[slot]] = (p.t, p.lat, p.lon, p.alt)
         self.head[slot] = (self.head[slot] + 1) % self.config.capacity
         self.count[slot] += 1
