@@ -187,20 +187,19 @@ def tiny_checkpoint(root, df):
     return root
 
 
-@pytest.mark.slow
-def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
-    df = simulate.simulate(n_trajectories=6, seed=7)
-    df.to_csv(tmp_path / "sim6.csv", index=False)
-    cfg = EvalConfig(models=("cv", "rlstm"), checkpoint=tiny_checkpoint(tmp_path, df), online_iters=300)
-    evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "ref", cfg, partition_flights=2, progress=False)
-    pids = local_client.run(os.getpid)
+def _kill_a_busy_worker(client, run_dir, source, cfg):
+    """Run the evaluation on the cluster and SIGKILL the first worker seen holding a partition.
+
+    Returns the killed partitions' keys, the scheduler's story of them, the scheduler's time of the
+    worker's removal and any error of the run."""
+    pids = client.run(os.getpid)
     done, errors = threading.Event(), []
 
     def run():
         try:
-            evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "killed", cfg, partition_flights=2,
-                                 progress=False, client=local_client, scheduler="local")
-        except BaseException as exc:   # noqa: BLE001  (reported by the assertion below)
+            evaluate_partitioned(source, run_dir, cfg, partition_flights=2, progress=False,
+                                 client=client, scheduler="local")
+        except BaseException as exc:   # noqa: BLE001  (reported by the caller's assertion)
             errors.append(exc)
         finally:
             done.set()
@@ -209,24 +208,45 @@ def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_pat
     thread.start()
     victim, deadline = None, time.time() + 60
     while victim is None and time.time() < deadline and not done.is_set():
-        busy = {w: ks for w, ks in local_client.processing().items()
+        busy = {w: ks for w, ks in client.processing().items()
                 if any(str(k).startswith("rlstm-partition-") for k in ks)}
         victim = next(iter(busy), None)
         time.sleep(0.05)
     assert victim is not None, "no partition ran on a worker"
     lost = [k for k in busy[victim] if str(k).startswith("rlstm-partition-")]
-    killed_at = time.time()
     os.kill(pids[victim], signal.SIGKILL)           # mid-run: that worker holds a partition
     thread.join(120)
-    assert not errors, errors
-    assert victim not in local_client.nthreads()      # that worker is gone (its nanny started another)
-    story = local_client.run_on_scheduler(lambda dask_scheduler: [(s[0], s[2], s[-1])
-                                                                  for s in dask_scheduler.story(*lost)])
-    for key in lost:     # sent to a worker twice (recomputed) -- unless it finished in the instant before the kill
-        done_before = any(k == key and finish == "memory" and at < killed_at for k, finish, at in story)
-        assert done_before or sum(1 for k, finish, _ in story if k == key and finish == "processing") >= 2, story
-    pd.testing.assert_frame_equal(read_predictions(tmp_path / "killed"), read_predictions(tmp_path / "ref"),
-                                  check_exact=True)
+    assert victim not in client.nthreads()          # that worker is gone (its nanny started another)
+
+    def scheduler_side(dask_scheduler):
+        removed = [t for t, e in dask_scheduler.get_events("all")
+                   if isinstance(e, dict) and e.get("action") == "remove-worker" and e.get("worker") == victim]
+        return [(s[0], s[2], s[-1]) for s in dask_scheduler.story(*lost)], min(removed, default=None)
+
+    story, removed_at = client.run_on_scheduler(scheduler_side)
+    return lost, story, removed_at, errors
+
+
+@pytest.mark.slow
+def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
+    df = simulate.simulate(n_trajectories=6, seed=7)
+    df.to_csv(tmp_path / "sim6.csv", index=False)
+    cfg = EvalConfig(models=("cv", "rlstm"), checkpoint=tiny_checkpoint(tmp_path, df), online_iters=300)
+    evaluate_partitioned(tmp_path / "sim6.csv", tmp_path / "ref", cfg, partition_flights=2, progress=False)
+    for attempt in range(3):     # a kill can land after the partition's result reached the scheduler: kill again
+        run_dir = tmp_path / f"killed-{attempt}"
+        lost, story, removed_at, errors = _kill_a_busy_worker(local_client, run_dir, tmp_path / "sim6.csv", cfg)
+        assert not errors, errors
+        assert removed_at is not None, "the scheduler has no record of removing the killed worker"
+        pd.testing.assert_frame_equal(read_predictions(run_dir), read_predictions(tmp_path / "ref"),
+                                      check_exact=True)
+        recomputed = [k for k in lost if sum(key == k and finish == "processing" for key, finish, _ in story) >= 2]
+        finished = [k for k in lost if any(key == k and finish == "memory" and at < removed_at
+                                           for key, finish, at in story)]
+        assert set(recomputed) | set(finished) == set(lost), story   # none lost without being recomputed
+        if recomputed:
+            return
+    pytest.fail("in 3 runs every killed worker had finished its partition before the scheduler removed it")
 
 
 # -- what the client keeps ----------------------------------------------------------------------------

@@ -316,7 +316,7 @@ def drop_short(df, clog, cfg):
 def _rename(df):
     """Readable final ids: ``<flight_id>-<k>``, k counting pieces in time order."""
     order = df.drop_duplicates("traj_id")[["traj_id", "flight_id"]]
-    order["k"] = order.groupby("flight_id").cumcount()
+    order = order.assign(k=order.groupby("flight_id").cumcount())
     names = dict(zip(order.traj_id, order.flight_id + "-" + order.k.astype(str).str.zfill(2)))
     return df.assign(traj_id=df.traj_id.map(names))
 
