@@ -1,0 +1,125 @@
+"""Detectors judged on encounters that none of them was trained or tuned on (``benchmarks/bluesky_encounters.py``).
+
+1. The operating points are chosen where chapter 8 chooses them, on the project generator's *validation*
+   encounters (:func:`rlstm_utils.encounters.pattern_study.evaluate`'s rule: the Kalman filter at its fewest
+   failed plus incorrect alerts, every other detector at its fewest failures within the filter's rate of
+   incorrect alerts);
+2. the BlueSky test set (:mod:`.bluesky_set`, frozen seeds) is scored once at those points, and the peer
+   (:mod:`.peer`, BlueSky's own detector) on the same feed;
+3. every count gets a 95 % bootstrap interval by encounter, every detector a paired comparison with the
+   Kalman filter (the ratio's interval and McNemar's exact test), every probability detector a
+   reliability table and Brier score (:mod:`.stats`); the tables are broken down by mission and by
+   whether a manned helicopter was involved.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pandas as pd
+
+from ..core import paths
+from ..encounters import operating
+from ..encounters import pattern_study as ps
+from ..feeds import sbs
+from . import bluesky_set, stats
+
+PEER = "bluesky-cd"
+T_REQ = 15.0
+
+
+def feeds(per_seed: int, folder: Path, workdir: Path | None = None, seeds=None) -> list[tuple[Path, pd.DataFrame]]:
+    """The BlueSky test set: per seed, its SBS file in ``folder`` and its truth table."""
+    out = []
+    for seed in seeds or bluesky_set.SEEDS["test"]:
+        df, truth = bluesky_set.draw(per_seed, seed, workdir=workdir)
+        path = Path(folder) / f"bluesky_{seed}.sbs"
+        sbs.write_sbs(df, path)
+        out.append((path, truth.assign(seed=seed)))
+    return out
+
+
+def detector_key(label: str, learned=None) -> str:
+    """What fixes a detector: the source of the service's prediction and probing code, and a learned
+    predictor's weights -- a change in either is a detector change (:mod:`.results_log`)."""
+    h = hashlib.sha256()
+    root = paths.PROJECT_ROOT / "rlstm_utils"
+    folders = ("surveillance", "predictors") if label != PEER else ("evidence",)
+    for f in sorted(p for d in folders for p in (root / d).glob("*.py")):
+        h.update(f.read_bytes())
+    if label == PEER:
+        import bluesky
+
+        h.update(getattr(bluesky, "__version__", "").encode())
+    for part in (learned, getattr(learned, "base", None), getattr(learned, "net", None)):
+        digest = getattr(getattr(part, "net", part), "digest", None)
+        if callable(digest):
+            h.update(str(digest()).encode())
+    return h.hexdigest()[:12]
+
+
+def _with_encounter_ids(truths) -> pd.DataFrame:
+    """The truths of several feeds as one table, encounters numbered apart per seed."""
+    return pd.concat([t.assign(encounter=t.seed * 100_000 + t.encounter) for t in truths], ignore_index=True)
+
+
+def score(test_runs: dict, chosen: dict, peer_records: list, truth_tables: list, base_s: float) -> dict:
+    """``test_runs``: label -> [(events or records, truth)] on the BlueSky feeds; ``chosen``: label -> threshold
+    (None: records as they are). Returns ``points`` (counts, intervals, the paired test against the Kalman
+    filter), ``missions`` (failed and incorrect per mission of either aircraft, and with the helicopter),
+    ``reliability`` and ``brier``."""
+    truth = _with_encounter_ids(truth_tables)
+    per, tables = {}, {}
+    for label, runs in test_runs.items():
+        p = chosen.get(label)
+        tab = pd.concat([operating.table(operating.replay(ev, p) if p is not None else ev, tr, T_REQ)
+                         for ev, tr in runs], ignore_index=True)
+        tables[label] = tab
+        per[label] = stats.per_encounter(tab, truth)
+    tables[PEER] = pd.concat([operating.table(rec, tr, T_REQ) for rec, tr in zip(peer_records, truth_tables)],
+                             ignore_index=True)
+    per[PEER] = stats.per_encounter(tables[PEER], truth)
+    points = stats.bootstrap(per, reference="kf")
+    points.insert(1, "p_alert", [chosen.get(d) for d in points.detector])
+    tests = [stats.mcnemar(per[d], per["kf"]) for d in points.detector]
+    points["only_this_failed"] = [t["only_a"] for t in tests]
+    points["only_kf_failed"] = [t["only_b"] for t in tests]
+    points["mcnemar_p"] = [t["p_value"] for t in tests]
+    for label, tab in tables.items():
+        s = operating.scores(tab, len(truth))
+        i = points.index[points.detector == label][0]
+        for k in ("correct", "short", "late", "missed", "warning_s_p50", "neighbour_alerts"):
+            points.loc[i, k] = s[k]
+    missions = []
+    groups = {f"mission {m}": (truth.pattern_a == m) | (truth.pattern_b == m)
+              for m in (*bluesky_set.MISSIONS, "helicopter")}
+    groups["formations (neighbours)"] = truth.planned == "neighbours"
+    groups["a climb in the pair"] = (truth.pattern_a == "climb") | (truth.pattern_b == "climb")
+    for name, mask in groups.items():
+        ids = truth.encounter[mask].to_numpy()
+        for label, pe in per.items():
+            sub = pe.loc[ids]
+            missions.append({"group": name, "detector": label, "encounters": len(sub), "losses": int(sub.los.sum()),
+                             "failed": int(sub.failed.sum()), "incorrect": int(sub.incorrect.sum())})
+    rel, brier = [], {}
+    for label, runs in test_runs.items():
+        if chosen.get(label) is None:
+            continue
+        out = pd.concat([stats.outcomes(ev, tr, base_s) for ev, tr in runs], ignore_index=True)
+        table, brier[label] = stats.reliability(out)
+        rel.append(table.assign(detector=label))
+    return dict(points=points, missions=pd.DataFrame(missions),
+                reliability=pd.concat(rel, ignore_index=True) if rel else pd.DataFrame(), brier=brier)
+
+
+def validation_points(runs: dict, labels) -> dict:
+    """The thresholds chosen on the generator's validation encounters (and its Kalman filter's budget of
+    incorrect alerts per encounter): :func:`rlstm_utils.encounters.pattern_study.evaluate` with no test set."""
+    val = {(name, lb): r for (name, lb), r in runs.items() if name == "validation"}
+    both = {**val, **{("test", lb): r for (_, lb), r in val.items()}}   # evaluate wants a test set: not used here
+    res = ps.evaluate(both, labels)
+    curves = res["curves"][res["curves"].set == "validation"]
+    return dict(chosen=res["chosen"], budget=res["budget"], curves=curves)
+
+
+__all__ = ["PEER", "T_REQ", "detector_key", "feeds", "score", "validation_points"]
