@@ -3,7 +3,9 @@
 The operating points are chosen on the project generator's validation encounters (``--per-seed`` from each
 validation seed, as ``benchmarks/encounters.py`` does); the frozen BlueSky test set
 (:data:`rlstm_utils.evidence.bluesky_set.SEEDS`, ``--encounters`` per seed) is then scored once at those
-points, with BlueSky's own conflict detection on the same feed as a peer. Tables go to ``--out``
+points, with BlueSky's own conflict detection on the same feed as a peer. The Kalman filter and the IMM also
+run tuned (``kf-tuned``, ``imm-tuned``: settings and spread fitted on the look-ahead network's training seeds,
+:mod:`rlstm_utils.evidence.tuned`). Tables go to ``--out``
 (``bluesky_points.csv``, ``bluesky_missions.csv``, ``bluesky_reliability.csv``, ``bluesky_encounters.csv``,
 ``bluesky_validation_curves.csv``) with a manifest, and one line per detector to the results log
 ``log.jsonl`` there; a detector already scored on the set as it is now is refused unless ``--again``.
@@ -23,7 +25,7 @@ import pandas as pd
 
 from rlstm_utils.core.provenance import code_version
 from rlstm_utils.encounters import pattern_study as ps
-from rlstm_utils.evidence import bluesky_set, peer, results_log, study
+from rlstm_utils.evidence import bluesky_set, peer, results_log, study, tuned
 from rlstm_utils.feeds.sbs import DEFAULT_BASE
 
 VERSION = code_version()
@@ -49,12 +51,15 @@ def main() -> None:
     t_start = time.perf_counter()
     learned = None if args.no_learned else _learned()
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
+    print("tuning the motion models on the look-ahead network's training seeds", flush=True)
+    for name, (settings, spread) in tuned.save(tuned.tune(), args.out / "calibration").items():
+        dets.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
     labels = [lb for lb, _ in dets]
     test_set = "bluesky-" + "-".join(map(str, bluesky_set.SEEDS["test"]))
-    keys = {lb: study.detector_key(lb, kw.get("learned")) for lb, kw in dets}
+    keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
     keys[study.PEER] = study.detector_key(study.PEER)
     log_path = args.out / "log.jsonl"
-    again = results_log.check_unscored(log_path, test_set, keys, args.again)    # before any work
+    again = results_log.check_unscored(log_path, test_set, keys, args.again)    # before the test set is drawn
 
     work = args.out / "feeds_bluesky"
     work.mkdir(parents=True, exist_ok=True)

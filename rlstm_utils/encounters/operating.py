@@ -53,12 +53,14 @@ class Recorder(AlertBook):
 
 def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, probe: str = "probability",
            level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR,
-           extra: tuple = ()) -> tuple[list, list, dict]:
+           extra: tuple = (), spread=None) -> tuple[list, list, dict]:
     """Run ``follow --replay sbs_path --predictor predictor`` in process (``learned`` plugged in as
     :func:`rlstm_utils.surveillance.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
     :class:`Recorder` as its alert book: (its events, its alert records, its summary). The probability
     probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep.
-    ``extra``: more ``follow`` options, e.g. ``("--min-h", "9260", "--horizons", "30,60")``."""
+    ``extra``: more ``follow`` options, e.g. ``("--min-h", "9260", "--horizons", "30,60")``; ``spread``: the motion
+    model's spread in place of the one ``follow`` calibrates on uav-sim flights (a tuned baseline,
+    :mod:`rlstm_utils.evidence.tuned`)."""
     from ..feeds import feed
     from ..surveillance import cli
 
@@ -68,6 +70,8 @@ def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, prob
         argv += ["--calibration", str(calibration)]
     args = cli.parser().parse_args(argv)
     service = cli.build_service(args, None, learned)
+    if spread is not None:
+        service.spread[service.motion.name] = spread
     service.alerts = book = Recorder(service.alerts.config)
     summary = service.run(feed.replay(args.replay, None, service.skipped))
     return book.events, list(book.written), summary

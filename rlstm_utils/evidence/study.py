@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -39,10 +40,13 @@ def feeds(per_seed: int, folder: Path, workdir: Path | None = None, seeds=None) 
     return out
 
 
-def detector_key(label: str, learned=None) -> str:
-    """What fixes a detector: the source of the service's prediction and probing code, and a learned
-    predictor's weights -- a change in either is a detector change (:mod:`.results_log`)."""
-    h = hashlib.sha256()
+def detector_key(label: str, kw: dict | None = None) -> str:
+    """What fixes a detector: the source of the service's prediction and probing code, its options to
+    :func:`rlstm_utils.encounters.operating.record` (a settings file by its content, a spread by its factors)
+    and a learned predictor's weights -- a change in any is a detector change (:mod:`.results_log`)."""
+    kw = dict(kw or {})
+    learned = kw.pop("learned", None)
+    h = hashlib.sha256(label.encode())
     root = paths.PROJECT_ROOT / "rlstm_utils"
     folders = ("surveillance", "predictors") if label != PEER else ("evidence",)
     for f in sorted(p for d in folders for p in (root / d).glob("*.py")):
@@ -51,6 +55,12 @@ def detector_key(label: str, learned=None) -> str:
         import bluesky
 
         h.update(getattr(bluesky, "__version__", "").encode())
+    spread = kw.pop("spread", None)
+    if spread is not None:
+        h.update(json.dumps(spread.to_dict(), sort_keys=True).encode())
+    for item in kw.pop("extra", ()):
+        h.update(Path(item).read_bytes() if Path(str(item)).is_file() else str(item).encode())
+    h.update(json.dumps(kw, sort_keys=True, default=str).encode())
     for part in (learned, getattr(learned, "base", None), getattr(learned, "net", None)):
         digest = getattr(getattr(part, "net", part), "digest", None)
         if callable(digest):
