@@ -133,3 +133,16 @@ def test_the_results_log_refuses_to_score_a_test_set_twice_with_the_same_detecto
     log.write_text(log.read_text() + "{not json\n")
     with pytest.raises(ValueError, match="line 2, column 2"):
         results_log.lines(log)
+
+
+def test_held_out_families_never_reach_the_training_or_validation_ranges_or_seeds(monkeypatch):
+    from dataclasses import replace
+
+    from rlstm_utils.evidence import families
+
+    assert families.problems() == []
+    monkeypatch.setitem(families.FAMILIES, "sparse", replace(families.BASE, interval_s=(4.0, 8.0)))
+    monkeypatch.setitem(families.SEEDS, "noisy", 2001)
+    found = families.problems()
+    assert any("sparse: interval_s 4.0-8.0 overlaps the training range 1.0-5.0" in p for p in found)
+    assert any("noisy: seed 2001" in p for p in found)

@@ -62,7 +62,8 @@ def bootstrap(per: dict, reference: str = "kf", n: int = 2000, seed: int = 0, le
             ref = per[reference].failed.sum()
             row["vs_ref"] = row["failed"] / ref if ref else np.nan
             ratio = f[k] / np.where(f[reference] > 0, f[reference], np.nan)
-            row["vs_ref_lo"], row["vs_ref_hi"] = np.nanpercentile(ratio, q)
+            finite = ratio[np.isfinite(ratio)]      # resamples where the reference failed at least once
+            row["vs_ref_lo"], row["vs_ref_hi"] = np.percentile(finite, q) if len(finite) else (np.nan, np.nan)
         rows.append(row)
     return pd.DataFrame(rows)
 

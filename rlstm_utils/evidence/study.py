@@ -48,8 +48,9 @@ def detector_key(label: str, kw: dict | None = None) -> str:
     learned = kw.pop("learned", None)
     h = hashlib.sha256(label.encode())
     root = paths.PROJECT_ROOT / "rlstm_utils"
-    folders = ("surveillance", "predictors") if label != PEER else ("evidence",)
-    for f in sorted(p for d in folders for p in (root / d).glob("*.py")):
+    files = [root / "evidence" / "peer.py"] if label == PEER else sorted(
+        p for d in ("surveillance", "predictors") for p in (root / d).glob("*.py"))
+    for f in files:
         h.update(f.read_bytes())
     if label == PEER:
         import bluesky
@@ -76,7 +77,8 @@ def _with_encounter_ids(truths) -> pd.DataFrame:
 def score(test_runs: dict, chosen: dict, peer_records: list, truth_tables: list, base_s: float) -> dict:
     """``test_runs``: label -> [(events or records, truth)] on the BlueSky feeds; ``chosen``: label -> threshold
     (None: records as they are). Returns ``points`` (counts, intervals, the paired test against the Kalman
-    filter), ``missions`` (failed and incorrect per mission of either aircraft, and with the helicopter),
+    filter), ``missions`` (failed and incorrect per pattern of either aircraft -- BlueSky's ``helicopter``
+    among them -- and on formations),
     ``reliability`` and ``brier``."""
     truth = _with_encounter_ids(truth_tables)
     per, tables = {}, {}
@@ -101,10 +103,9 @@ def score(test_runs: dict, chosen: dict, peer_records: list, truth_tables: list,
         for k in ("correct", "short", "late", "missed", "warning_s_p50", "neighbour_alerts"):
             points.loc[i, k] = s[k]
     missions = []
-    groups = {f"mission {m}": (truth.pattern_a == m) | (truth.pattern_b == m)
-              for m in (*bluesky_set.MISSIONS, "helicopter")}
+    present = sorted(set(truth.pattern_a) | set(truth.pattern_b))
+    groups = {f"pattern {m}": (truth.pattern_a == m) | (truth.pattern_b == m) for m in present}
     groups["formations (neighbours)"] = truth.planned == "neighbours"
-    groups["a climb in the pair"] = (truth.pattern_a == "climb") | (truth.pattern_b == "climb")
     for name, mask in groups.items():
         ids = truth.encounter[mask].to_numpy()
         for label, pe in per.items():

@@ -1,0 +1,149 @@
+"""Detectors on encounters that none of them was trained or tuned on: BlueSky's, and held-out generator families.
+
+The operating points are chosen on the project generator's validation encounters (``--per-seed`` from each
+validation seed, as ``benchmarks/encounters.py`` does). Then each frozen test set of ``--sets`` is scored once
+at those points, with BlueSky's own conflict detection on the same feed as a peer:
+
+* ``bluesky``: ``--encounters`` encounters flown by BlueSky (:mod:`rlstm_utils.evidence.bluesky_set`);
+* ``sparse``, ``noisy``: ``--encounters`` of the generator with its ADS-B parameters beyond every training and
+  validation range (:mod:`rlstm_utils.evidence.families`).
+
+The Kalman filter and the IMM also run tuned (``kf-tuned``, ``imm-tuned``: settings and spread fitted on the
+look-ahead network's training seeds, :mod:`rlstm_utils.evidence.tuned`). Tables go to ``--out``
+(``<set>_points.csv``, ``<set>_missions.csv``, ``<set>_reliability.csv``, ``<set>_encounters.csv``,
+``ood_validation_curves.csv``) with a manifest, and one line per detector and set to the results log
+``log.jsonl`` there; a set already scored with the detectors as they are now is skipped unless ``--again``.
+
+    python benchmarks/ood_encounters.py [--sets bluesky,sparse,noisy] [--encounters 600] [--per-seed 500]
+                                        [--no-learned] [--again]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from rlstm_utils.core.provenance import code_version
+from rlstm_utils.encounters import pattern_study as ps
+from rlstm_utils.evidence import bluesky_set, families, peer, results_log, study, tuned
+from rlstm_utils.feeds.sbs import DEFAULT_BASE
+
+VERSION = code_version()
+SETS = ("bluesky", *families.FAMILIES)
+
+
+def _learned() -> list:
+    from rlstm_utils.encounters import lookahead_spread
+    from rlstm_utils.studies import beyond
+    from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
+
+    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead_spread.load_default()]
+
+
+def set_id(name: str) -> str:
+    seeds = bluesky_set.SEEDS["test"] if name == "bluesky" else (families.SEEDS[name],)
+    return f"{name}-" + "-".join(map(str, seeds))
+
+
+def draw(name: str, n: int, folder: Path):
+    return study.feeds(n, folder) if name == "bluesky" else families.feeds(name, n, folder)
+
+
+def write(out: Path, name: str, result: dict, test, times, peer_timing) -> pd.DataFrame:
+    points = result["points"]
+    follow_s = times[times.set == name].groupby("detector").wall_s.sum()
+    points["run_wall_s"] = [follow_s.get(d, sum(t["wall_s"] for t in peer_timing)) for d in points.detector]
+    points["brier"] = [result["brier"].get(d) for d in points.detector]
+    points.to_csv(out / f"{name}_points.csv", index=False)
+    result["missions"].to_csv(out / f"{name}_missions.csv", index=False)
+    result["reliability"].to_csv(out / f"{name}_reliability.csv", index=False)
+    pd.concat([t for _, t in test]).drop(columns=["a_hex", "b_hex"]).to_csv(out / f"{name}_encounters.csv",
+                                                                            index=False)
+    return points
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", default=",".join(SETS), help=f"test sets, comma-separated (of {', '.join(SETS)})")
+    ap.add_argument("--encounters", type=int, default=600, help="encounters per test set")
+    ap.add_argument("--per-seed", type=int, default=500, help="validation encounters per validation seed")
+    ap.add_argument("--out", type=Path, default=Path("reports/results/encounters"))
+    ap.add_argument("--no-learned", action="store_true", help="leave out the learned predictors (mix, lookahead)")
+    ap.add_argument("--again", action="store_true", help="score a test set even if the log holds these detectors")
+    args = ap.parse_args()
+    sets = [s for s in args.sets.split(",") if s]
+    unknown = sorted(set(sets) - set(SETS))
+    if unknown:
+        ap.error(f"--sets: unknown {unknown}; choose from {', '.join(SETS)}")
+    logging.basicConfig(level=logging.WARNING)
+    t_start = time.perf_counter()
+    learned = None if args.no_learned else _learned()
+    dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
+    print("tuning the motion models on the look-ahead network's training seeds", flush=True)
+    for name, (settings, spread) in tuned.save(tuned.tune(), args.out / "calibration").items():
+        dets.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
+    labels = [lb for lb, _ in dets]
+    keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
+    keys[study.PEER] = study.detector_key(study.PEER)
+    log_path = args.out / "log.jsonl"
+    todo, again = [], {}
+    for name in sets:                                  # before any test set is drawn
+        try:
+            again[name] = results_log.check_unscored(log_path, set_id(name), keys, args.again)
+            todo.append(name)
+        except results_log.AlreadyScored as exc:
+            print(f"skipped: {exc}", flush=True)
+    if not todo:
+        return
+    work = args.out / "feeds_ood"
+    work.mkdir(parents=True, exist_ok=True)
+    tests, drawn_s = {}, {}
+    for name in todo:
+        t0 = time.perf_counter()
+        tests[name] = draw(name, args.encounters, work)
+        drawn_s[name] = round(time.perf_counter() - t0, 1)
+        print(f"{set_id(name)}: {sum(len(t) for _, t in tests[name])} encounters in {drawn_s[name]:.0f} s, "
+              f"{sum(int(t.los.sum()) for _, t in tests[name])} losses of separation", flush=True)
+    val = ps.feeds("validation", args.per_seed, work)
+    runs, times = ps.run({"validation": val, **tests}, dets, args.out / "calibration",
+                         log=lambda s: print(s, flush=True))
+    chosen = study.validation_points(runs, labels)
+    chosen["curves"].to_csv(args.out / "ood_validation_curves.csv", index=False)
+    manifest_path = args.out / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    for name in todo:
+        peer_records, peer_timing = [], []
+        for path, _ in tests[name]:
+            t0 = time.perf_counter()
+            records, timing = peer.detect(path)
+            peer_records.append(records)
+            peer_timing.append({**timing, "wall_s": round(time.perf_counter() - t0, 2), "feed": path.name})
+        result = study.score({lb: runs[name, lb] for lb in labels}, chosen["chosen"], peer_records,
+                             [t for _, t in tests[name]], DEFAULT_BASE.timestamp())
+        points = write(args.out, name, result, tests[name], times, peer_timing)
+        manifest[f"ood {name}"] = {**VERSION, "test_set": set_id(name), "encounters": args.encounters,
+                                   "validation_per_seed": args.per_seed,
+                                   "validation_seeds": list(ps.generator.SEEDS["validation"]),
+                                   "chosen_on_validation": chosen["chosen"],
+                                   "kf_incorrect_rate_budget": chosen["budget"], "drawn_s": drawn_s[name],
+                                   "peer": peer_timing, "detector_keys": keys}
+        results_log.append(log_path, [
+            {**VERSION, "set": set_id(name), "detector": r["detector"], "detector_key": keys[r["detector"]],
+             "again": again[name], **{k: None if pd.isna(v) else v for k, v in r.items() if k != "detector"}}
+            for r in points.to_dict("records")])
+        cols = ["detector", "p_alert", "losses", "failed", "failed_lo", "failed_hi", "incorrect", "incorrect_lo",
+                "incorrect_hi", "vs_ref", "vs_ref_lo", "vs_ref_hi", "mcnemar_p", "brier"]
+        print(f"\n{set_id(name)}\n{points[cols].round(3).to_string(index=False)}", flush=True)
+    times.to_csv(args.out / "ood_run_times.csv", index=False)
+    manifest_path.write_text(json.dumps(manifest, indent=1))
+    shutil.rmtree(work)
+    print(f"{time.perf_counter() - t_start:.0f} s; tables in {args.out}")
+
+
+if __name__ == "__main__":
+    main()
