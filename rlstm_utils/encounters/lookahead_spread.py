@@ -178,7 +178,7 @@ def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, lo
 
     protocol = protocol or sl.Protocol()
     t0 = time.perf_counter()
-    parts = [sl.encounter_flights(protocol.train_seeds, protocol.per_seed)]
+    parts = [sl.encounter_flights(protocol.train_seeds, protocol.per_seed, protocol.exclude_patterns)]
     if protocol.bundled:
         from ..studies import beyond
 
@@ -188,7 +188,8 @@ def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, lo
     e = errors(predictor.net, x, y)
     xq = inputs(predictor.net, x)
     del x, y
-    xc, yc, _ = sl.samples(sl.encounter_flights(protocol.stop_seeds, protocol.per_seed), predictor.prior)
+    xc, yc, _ = sl.samples(sl.encounter_flights(protocol.stop_seeds, protocol.per_seed, protocol.exclude_patterns),
+                           predictor.prior)
     t1 = time.perf_counter()
     quantile = fit_quantile(xq, e, cfg, log_fn)
     spread = calibrate(predictor, quantile, xc, yc, cfg.level)

@@ -44,18 +44,31 @@ class Protocol:
     per_seed: int = PER_SEED
     bundled: bool = True                # also the bundled datasets' training flights
     fit: la.FitConfig = field(default_factory=la.FitConfig)
+    exclude_patterns: tuple = ()        # encounters with a flight of these patterns left out (a held-out family)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The protocol's settings; ``exclude_patterns`` only when it holds any, so that the default protocol's
+        cache key (and with it the shipped weights) is what it was before the field existed."""
+        d = asdict(self)
+        if not d["exclude_patterns"]:
+            d.pop("exclude_patterns")
+        return d
 
 
 QUICK = Protocol(train_seeds=(1000, 1001), stop_seeds=(1090,), per_seed=4, bundled=False,
                  fit=la.FitConfig(hidden=(32,), epochs=3))
 
 
-def encounter_flights(seeds, per_seed: int = PER_SEED) -> pd.DataFrame:
-    """The flights of ``per_seed`` encounters from each seed, with their ``*_true`` columns."""
-    return pd.concat([generator.draw(per_seed, s)[0] for s in seeds], ignore_index=True)
+def encounter_flights(seeds, per_seed: int = PER_SEED, exclude=()) -> pd.DataFrame:
+    """The flights of ``per_seed`` encounters from each seed, with their ``*_true`` columns; ``exclude``: leave out
+    every encounter in which a flight flies one of these patterns."""
+    parts = []
+    for s in seeds:
+        df = generator.draw(per_seed, s)[0]
+        if exclude:
+            df = df[~df.encounter.isin(df.encounter[df.mission.isin(exclude)])]
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True)
 
 
 def windows(df: pd.DataFrame, chunk: int = 20_000):
@@ -111,15 +124,16 @@ def train(protocol: Protocol = Protocol(), log_fn=None) -> tuple[la.LookAhead, d
 
     t0 = time.perf_counter()
     prior = IMM()
-    parts = [encounter_flights(protocol.train_seeds, protocol.per_seed)]
+    parts = [encounter_flights(protocol.train_seeds, protocol.per_seed, protocol.exclude_patterns)]
     sources = [dict(dataset="encounter-model", seeds=[min(protocol.train_seeds), max(protocol.train_seeds)],
-                    per_seed=protocol.per_seed, trajectories=int(parts[0].traj_id.nunique()), reports=len(parts[0]))]
+                    per_seed=protocol.per_seed, trajectories=int(parts[0].traj_id.nunique()), reports=len(parts[0]),
+                    **({"without_patterns": list(protocol.exclude_patterns)} if protocol.exclude_patterns else {}))]
     if protocol.bundled:
         bundled, listed = beyond.default_training_data()
         parts.append(bundled)
         sources += listed
     x, y, e = samples(pd.concat(parts, ignore_index=True), prior)
-    stop = encounter_flights(protocol.stop_seeds, protocol.per_seed)
+    stop = encounter_flights(protocol.stop_seeds, protocol.per_seed, protocol.exclude_patterns)
     xv, yv, ev = samples(stop, prior)
     scale = np.nanmean(e, 0)
     t1 = time.perf_counter()

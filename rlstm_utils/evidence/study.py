@@ -133,4 +133,49 @@ def validation_points(runs: dict, labels) -> dict:
     return dict(chosen=res["chosen"], budget=res["budget"], curves=curves)
 
 
-__all__ = ["PEER", "T_REQ", "detector_key", "feeds", "score", "validation_points"]
+def _count(r, k: str) -> str:
+    return f"{int(r[k])} [{r[f'{k}_lo']:.0f}-{r[f'{k}_hi']:.0f}]"
+
+
+def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name: str = "") -> str:
+    """The plain reading of one test set's ``points`` (:func:`score`), Markdown: the Kalman filter, the
+    detector with the fewest failures at no more incorrect alerts than it, every detector that differs from it
+    beyond chance (McNemar p < 0.05), the peer, and what a probability near the filter's threshold meant."""
+    p = points.set_index("detector")
+    kf = p.loc["kf"]
+    head = f"**{name}**: " if name else ""
+    lines = [f"* {head}{int(kf.encounters):,} encounters, {int(kf.losses)} losses of separation. The Kalman filter "
+             f"at its validation threshold ({kf.p_alert:g}) fails {_count(kf, 'failed')} (95 % interval) with "
+             f"{_count(kf, 'incorrect')} incorrect alerts."]
+    fair = p[(p.incorrect <= kf.incorrect) & (p.index != "kf")]
+    if len(fair) and fair.failed.min() < kf.failed:
+        best = fair.failed.idxmin()
+        b = p.loc[best]
+        lines.append(f"* Fewest failures at no more incorrect alerts: **{best}**, {_count(b, 'failed')} failed, "
+                     f"{b.vs_ref:.2f}x the Kalman filter [{b.vs_ref_lo:.2f}-{b.vs_ref_hi:.2f}], "
+                     f"McNemar p = {b.mcnemar_p:.2g}, with {int(b.incorrect)} incorrect.")
+    else:
+        lines.append("* **No detector fails fewer than the Kalman filter at no more incorrect alerts.**")
+    for det, r in p.iterrows():
+        if det == "kf" or r.mcnemar_p >= 0.05:
+            continue
+        side = "fewer" if r.failed < kf.failed else "more"
+        lines.append(f"* {det} fails {side} than the Kalman filter beyond chance: {_count(r, 'failed')} "
+                     f"({int(r.only_this_failed)} losses only it failed, {int(r.only_kf_failed)} only the filter; "
+                     f"p = {r.mcnemar_p:.2g}), at {int(r.incorrect)} incorrect alerts.")
+    quiet = [d for d, r in p.iterrows() if d != "kf" and r.mcnemar_p >= 0.05]
+    if quiet:
+        lines.append(f"* Not told apart from the Kalman filter's failures on these encounters (p >= 0.05): "
+                     f"{', '.join(quiet)}.")
+    if reliability is not None and len(reliability):
+        r = reliability
+        rel = r[(r.detector == "kf") & (r.lo <= kf.p_alert) & (r.hi > kf.p_alert)]
+        if len(rel):
+            r = rel.iloc[0]
+            lines.append(f"* Of the pairs the Kalman filter gave a probability of {r.lo:g}-{r.hi:g} (its threshold's "
+                         f"bin), **{r.frequency:.0%}** lost separation within 30 s ({int(r.n):,} probe cycles): the "
+                         "probability is a lower bound, not a frequency.")
+    return "\n".join(lines)
+
+
+__all__ = ["PEER", "T_REQ", "detector_key", "feeds", "score", "validation_points", "verdict"]
