@@ -20,18 +20,14 @@ look-ahead network's training seeds, :mod:`rlstm_utils.evidence.tuned`). Tables 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import shutil
 import time
 from pathlib import Path
 
-import pandas as pd
-
 from rlstm_utils.core.provenance import code_version
 from rlstm_utils.encounters import pattern_study as ps
-from rlstm_utils.evidence import bluesky_set, families, peer, results_log, study, tuned
-from rlstm_utils.feeds.sbs import DEFAULT_BASE
+from rlstm_utils.evidence import bluesky_set, families, results_log, study
 
 VERSION = code_version()
 SETS = ("bluesky", *families.FAMILIES)
@@ -54,19 +50,6 @@ def draw(name: str, n: int, folder: Path):
     return study.feeds(n, folder) if name == "bluesky" else families.feeds(name, n, folder)
 
 
-def write(out: Path, name: str, result: dict, test, times, peer_timing) -> pd.DataFrame:
-    points = result["points"]
-    follow_s = times[times.set == name].groupby("detector").wall_s.sum()
-    points["run_wall_s"] = [follow_s.get(d, sum(t["wall_s"] for t in peer_timing)) for d in points.detector]
-    points["brier"] = [result["brier"].get(d) for d in points.detector]
-    points.to_csv(out / f"{name}_points.csv", index=False)
-    result["missions"].to_csv(out / f"{name}_missions.csv", index=False)
-    result["reliability"].to_csv(out / f"{name}_reliability.csv", index=False)
-    pd.concat([t for _, t in test]).drop(columns=["a_hex", "b_hex"]).to_csv(out / f"{name}_encounters.csv",
-                                                                            index=False)
-    return points
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sets", default=",".join(SETS), help=f"test sets, comma-separated (of {', '.join(SETS)})")
@@ -85,8 +68,7 @@ def main() -> None:
     learned = None if args.no_learned else _learned()
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
     print("tuning the motion models on the look-ahead network's training seeds", flush=True)
-    for name, (settings, spread) in tuned.save(tuned.tune(), args.out / "calibration").items():
-        dets.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
+    dets += study.tuned_detectors(args.out / "calibration")
     labels = [lb for lb, _ in dets]
     keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
     keys[study.PEER] = study.detector_key(study.PEER)
@@ -114,33 +96,13 @@ def main() -> None:
                          log=lambda s: print(s, flush=True))
     chosen = study.validation_points(runs, labels)
     chosen["curves"].to_csv(args.out / "ood_validation_curves.csv", index=False)
-    manifest_path = args.out / "manifest.json"
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     for name in todo:
-        peer_records, peer_timing = [], []
-        for path, _ in tests[name]:
-            t0 = time.perf_counter()
-            records, timing = peer.detect(path)
-            peer_records.append(records)
-            peer_timing.append({**timing, "wall_s": round(time.perf_counter() - t0, 2), "feed": path.name})
-        result = study.score({lb: runs[name, lb] for lb in labels}, chosen["chosen"], peer_records,
-                             [t for _, t in tests[name]], DEFAULT_BASE.timestamp())
-        points = write(args.out, name, result, tests[name], times, peer_timing)
-        manifest[f"ood {name}"] = {**VERSION, "test_set": set_id(name), "encounters": args.encounters,
-                                   "validation_per_seed": args.per_seed,
-                                   "validation_seeds": list(ps.generator.SEEDS["validation"]),
-                                   "chosen_on_validation": chosen["chosen"],
-                                   "kf_incorrect_rate_budget": chosen["budget"], "drawn_s": drawn_s[name],
-                                   "peer": peer_timing, "detector_keys": keys}
-        results_log.append(log_path, [
-            {**VERSION, "set": set_id(name), "detector": r["detector"], "detector_key": keys[r["detector"]],
-             "again": again[name], **{k: None if pd.isna(v) else v for k, v in r.items() if k != "detector"}}
-            for r in points.to_dict("records")])
-        cols = ["detector", "p_alert", "losses", "failed", "failed_lo", "failed_hi", "incorrect", "incorrect_lo",
-                "incorrect_hi", "vs_ref", "vs_ref_lo", "vs_ref_hi", "mcnemar_p", "brier"]
-        print(f"\n{set_id(name)}\n{points[cols].round(3).to_string(index=False)}", flush=True)
+        points = study.score_and_publish(args.out, name, set_id(name), tests[name], runs, times, chosen, labels,
+                                         keys, again[name], VERSION,
+                                         dict(validation_per_seed=args.per_seed, drawn_s=drawn_s[name],
+                                              validation_seeds=list(ps.generator.SEEDS["validation"])))
+        print(f"\n{set_id(name)}\n{points[study.SHOWN].round(3).to_string(index=False)}", flush=True)
     times.to_csv(args.out / "ood_run_times.csv", index=False)
-    manifest_path.write_text(json.dumps(manifest, indent=1))
     shutil.rmtree(work)
     print(f"{time.perf_counter() - t_start:.0f} s; tables in {args.out}")
 

@@ -146,3 +146,22 @@ def test_held_out_families_never_reach_the_training_or_validation_ranges_or_seed
     found = families.problems()
     assert any("sparse: interval_s 4.0-8.0 overlaps the training range 1.0-5.0" in p for p in found)
     assert any("noisy: seed 2001" in p for p in found)
+
+
+def test_a_held_out_pattern_never_reaches_training_or_validation_and_fills_the_test_set(tmp_path):
+    from rlstm_utils.encounters import lookahead_training as lt
+    from rlstm_utils.evidence import leave_out
+
+    flights = lt.encounter_flights((1000,), 12, exclude=("survey",))
+    assert len(flights) and "survey" not in set(flights.mission)
+    assert "exclude_patterns" not in lt.Protocol().to_dict()           # the shipped weights' key is unchanged
+    assert leave_out.protocol("survey").to_dict()["exclude_patterns"] == ("survey",)
+    assert lt.cache_key(leave_out.protocol("survey")) != lt.cache_key(lt.Protocol())
+    [(_, val)] = leave_out.validation_feeds(12, tmp_path)[:1]
+    assert len(val) and not ((val.pattern_a == "survey") | (val.pattern_b == "survey")).any()
+    [(path, test)] = leave_out.test_feeds(12, tmp_path)
+    assert len(test) and ((test.pattern_a == "survey") | (test.pattern_b == "survey")).all()
+    fed = {r.hex for r in sbs.parse(path.read_text().splitlines()) if isinstance(r, sbs.Position)}
+    assert fed == set(test.a_hex) | set(test.b_hex)                     # the feed holds those encounters only
+    with pytest.raises(ValueError, match="unknown pattern 'zigzag'"):
+        leave_out.protocol("zigzag")

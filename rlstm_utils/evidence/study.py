@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -23,10 +24,13 @@ from ..core import paths
 from ..encounters import operating
 from ..encounters import pattern_study as ps
 from ..feeds import sbs
-from . import bluesky_set, stats
+from ..feeds.sbs import DEFAULT_BASE
+from . import bluesky_set, peer, results_log, stats, tuned
 
 PEER = "bluesky-cd"
 T_REQ = 15.0
+SHOWN = ["detector", "p_alert", "losses", "failed", "failed_lo", "failed_hi", "incorrect", "incorrect_lo",
+         "incorrect_hi", "vs_ref", "vs_ref_lo", "vs_ref_hi", "mcnemar_p", "brier"]     # the columns a reader sees
 
 
 def feeds(per_seed: int, folder: Path, workdir: Path | None = None, seeds=None) -> list[tuple[Path, pd.DataFrame]]:
@@ -133,6 +137,51 @@ def validation_points(runs: dict, labels) -> dict:
     return dict(chosen=res["chosen"], budget=res["budget"], curves=curves)
 
 
+def tuned_detectors(folder, tag: str = "", exclude=(), log=print) -> list:
+    """``(label, options)`` of the Kalman filter and the IMM tuned on the look-ahead network's training seeds
+    (:mod:`.tuned`), their files in ``folder``."""
+    out = []
+    for name, (settings, spread) in tuned.save(tuned.tune(log=log, exclude=exclude), folder, tag).items():
+        out.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
+    return out
+
+
+def score_and_publish(out: Path, name: str, set_name: str, tests: list, runs: dict, times: pd.DataFrame,
+                      chosen: dict, labels, keys: dict, again: bool, version: dict, extra: dict | None = None
+                      ) -> pd.DataFrame:
+    """Score test set ``name`` (its feeds ``tests``, every detector's ``runs``) at the ``chosen`` thresholds with
+    the peer beside, write its tables ``<name>_*.csv`` to ``out``, its entry to ``out``/manifest.json and one
+    line per detector to the results log; returns its points."""
+    peer_records, peer_timing = [], []
+    for path, _ in tests:
+        t0 = time.perf_counter()
+        records, timing = peer.detect(path)
+        peer_records.append(records)
+        peer_timing.append({**timing, "wall_s": round(time.perf_counter() - t0, 2), "feed": Path(path).name})
+    result = score({lb: runs[name, lb] for lb in labels}, chosen["chosen"], peer_records, [t for _, t in tests],
+                   DEFAULT_BASE.timestamp())
+    points = result["points"]
+    follow_s = times[times.set == name].groupby("detector").wall_s.sum()
+    points["run_wall_s"] = [follow_s.get(d, sum(t["wall_s"] for t in peer_timing)) for d in points.detector]
+    points["brier"] = [result["brier"].get(d) for d in points.detector]
+    points.to_csv(out / f"{name}_points.csv", index=False)
+    result["missions"].to_csv(out / f"{name}_missions.csv", index=False)
+    result["reliability"].to_csv(out / f"{name}_reliability.csv", index=False)
+    pd.concat([t for _, t in tests]).drop(columns=["a_hex", "b_hex"]).to_csv(out / f"{name}_encounters.csv",
+                                                                             index=False)
+    manifest_path = out / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    manifest[f"ood {name}"] = {**version, "test_set": set_name, "encounters": int(sum(len(t) for _, t in tests)),
+                               "chosen_on_validation": chosen["chosen"], "kf_incorrect_rate_budget": chosen["budget"],
+                               "peer": peer_timing, "detector_keys": keys, **(extra or {})}
+    manifest_path.write_text(json.dumps(manifest, indent=1))
+    results_log.append(out / "log.jsonl", [
+        {**version, "set": set_name, "detector": r["detector"], "detector_key": keys[r["detector"]], "again": again,
+         **{k: None if pd.isna(v) else v for k, v in r.items() if k != "detector"}}
+        for r in points.to_dict("records")])
+    return points
+
+
 def _count(r, k: str) -> str:
     return f"{int(r[k])} [{r[f'{k}_lo']:.0f}-{r[f'{k}_hi']:.0f}]"
 
@@ -178,4 +227,5 @@ def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name:
     return "\n".join(lines)
 
 
-__all__ = ["PEER", "T_REQ", "detector_key", "feeds", "score", "validation_points", "verdict"]
+__all__ = ["PEER", "SHOWN", "T_REQ", "detector_key", "feeds", "score", "score_and_publish", "tuned_detectors",
+           "validation_points", "verdict"]

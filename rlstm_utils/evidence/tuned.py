@@ -60,10 +60,11 @@ def fit(name: str, flights) -> tuple[dict, dict]:
     return params, tried
 
 
-def tune(names=("kf", "imm"), per_seed: int = lt.PER_SEED, log=print) -> dict:
-    """``name -> {"params", "spread" (a Spread), "error_m" (default and tuned, on the parameter flights)}``."""
-    flights = lt.encounter_flights(PARAM_SEEDS, per_seed)
-    spread_flights = lt.encounter_flights(SPREAD_SEEDS, per_seed)
+def tune(names=("kf", "imm"), per_seed: int = lt.PER_SEED, log=print, exclude=()) -> dict:
+    """``name -> {"params", "spread" (a Spread), "error_m" (default and tuned, on the parameter flights)}``;
+    ``exclude``: leave out encounters with a flight of these patterns, as the network trained without them."""
+    flights = lt.encounter_flights(PARAM_SEEDS, per_seed, exclude)
+    spread_flights = lt.encounter_flights(SPREAD_SEEDS, per_seed, exclude)
     out = {}
     for name in names:
         t0 = time.perf_counter()
@@ -79,15 +80,16 @@ def tune(names=("kf", "imm"), per_seed: int = lt.PER_SEED, log=print) -> dict:
     return out
 
 
-def save(tuned: dict, folder) -> dict:
-    """Each model's ``follow --motion-params`` file and spread in ``folder``: ``name -> (settings path, spread)``."""
+def save(tuned: dict, folder, tag: str = "") -> dict:
+    """Each model's ``follow --motion-params`` file and spread in ``folder`` (names end in ``tag``):
+    ``name -> (settings path, spread)``."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = {}
     for name, t in tuned.items():
-        path = folder / f"tuned_{name}.json"
+        path = folder / f"tuned_{name}{tag}.json"
         baselines.save({name: baselines.PHYSICS[name](**t["params"])}, path, 2)
-        (folder / f"tuned_{name}_spread.json").write_text(json.dumps(
+        (folder / f"tuned_{name}{tag}_spread.json").write_text(json.dumps(
             {**t["spread"].to_dict(), "params_seeds": list(PARAM_SEEDS), "spread_seeds": list(SPREAD_SEEDS),
              "error_m": t["error_m"]}, indent=1))
         out[name] = (path, t["spread"])
