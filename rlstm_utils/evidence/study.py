@@ -227,5 +227,26 @@ def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name:
     return "\n".join(lines)
 
 
-__all__ = ["PEER", "SHOWN", "T_REQ", "detector_key", "feeds", "score", "score_and_publish", "tuned_detectors",
-           "validation_points", "verdict"]
+
+SETS = {"bluesky": "encounters flown by BlueSky", "sparse": "held-out family: sparse reports",
+        "noisy": "held-out family: noisy positions", "without-survey": "held-out pattern: survey lanes"}
+
+
+def results(folder) -> list[dict]:
+    """The out-of-distribution tables in ``folder`` (what the benchmarks wrote), in :data:`SETS` order: per set
+    its ``name``, ``label``, manifest entry ``made``, ``points`` and ``reliability`` (None where absent)."""
+    folder = Path(folder)
+    manifest = json.loads((folder / "manifest.json").read_text()) if (folder / "manifest.json").exists() else {}
+    out = []
+    for name, label in SETS.items():
+        path = folder / f"{name}_points.csv"
+        if not path.exists():
+            continue
+        rel = folder / f"{name}_reliability.csv"
+        out.append({"name": name, "label": label, "made": manifest.get(f"ood {name}", {}),
+                    "points": pd.read_csv(path), "reliability": pd.read_csv(rel) if rel.exists() else None})
+    return out
+
+
+__all__ = ["PEER", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "results", "score", "score_and_publish",
+           "tuned_detectors", "validation_points", "verdict"]
