@@ -165,3 +165,29 @@ def test_a_held_out_pattern_never_reaches_training_or_validation_and_fills_the_t
     assert fed == set(test.a_hex) | set(test.b_hex)                     # the feed holds those encounters only
     with pytest.raises(ValueError, match="unknown pattern 'zigzag'"):
         leave_out.protocol("zigzag")
+
+
+def test_a_tuned_spread_replaces_the_one_follow_calibrates_and_wider_means_more_probable(tmp_path):
+    """operating.record's ``spread``: with the Kalman filter's spread factors doubled the probe keeps every pair it
+    kept before (a wider Gaussian reaches the minima from further away) and gives other probabilities."""
+    from rlstm_utils.encounters import generator, operating
+    from rlstm_utils.surveillance import cli, predict
+    from rlstm_utils.surveillance.uncertainty import Spread
+
+    df, _ = generator.draw(3, 7)
+    path = tmp_path / "three.sbs"
+    sbs.write_sbs(df, path)
+    base = cli.spread_for(predict.motion("kf"))
+    wide = Spread(base.lags, tuple(2 * v for v in base.horizontal), tuple(2 * v for v in base.vertical), base.level,
+                  base.predictor)
+    peaks = []
+    for spread in (None, wide):
+        events, _, _ = operating.record(path, "kf", spread=spread)
+        peak = {}
+        for kind, _, found in events:
+            for c in found if kind == "observe" else ():
+                key = tuple(sorted((c["a"], c["b"])))
+                peak[key] = max(peak.get(key, 0.0), c["probability"])
+        peaks.append(peak)
+    assert peaks[0] and set(peaks[0]) <= set(peaks[1])
+    assert peaks[0] != peaks[1]                     # the spread given is the one used
