@@ -13,9 +13,11 @@ look-ahead network's training seeds, :mod:`rlstm_utils.evidence.tuned`). Tables 
 (``<set>_points.csv``, ``<set>_missions.csv``, ``<set>_reliability.csv``, ``<set>_encounters.csv``,
 ``ood_validation_curves.csv``) with a manifest, and one line per detector and set to the results log
 ``log.jsonl`` there; a set already scored with the detectors as they are now is skipped unless ``--again``.
+``--detectors`` adds detectors to sets scored before: the Kalman filter runs again beside them as the
+reference (its line is not logged again), and the sets' tables keep the other detectors' rows.
 
     python benchmarks/ood_encounters.py [--sets bluesky,sparse,noisy] [--encounters 600] [--per-seed 500]
-                                        [--no-learned] [--again]
+                                        [--no-learned] [--detectors kf,lookahead-hindcast] [--again]
 """
 from __future__ import annotations
 
@@ -35,10 +37,12 @@ SETS = ("bluesky", *families.FAMILIES)
 
 def _learned() -> list:
     from rlstm_utils.encounters import lookahead_spread
+    from rlstm_utils.predictors.hindcast import Hindcast
     from rlstm_utils.studies import beyond
     from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
-    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead_spread.load_default()]
+    net = lookahead_spread.load_default()
+    return [MixtureAdapter(beyond.load_default_mixture("at")), net, Hindcast(net)]
 
 
 def set_id(name: str) -> str:
@@ -57,6 +61,8 @@ def main() -> None:
     ap.add_argument("--per-seed", type=int, default=500, help="validation encounters per validation seed")
     ap.add_argument("--out", type=Path, default=Path("reports/results/encounters"))
     ap.add_argument("--no-learned", action="store_true", help="leave out the learned predictors (mix, lookahead)")
+    ap.add_argument("--detectors", default="", help="only these (comma-separated; the Kalman filter, the reference, "
+                    "always runs beside); default: every detector")
     ap.add_argument("--again", action="store_true", help="score a test set even if the log holds these detectors")
     args = ap.parse_args()
     sets = [s for s in args.sets.split(",") if s]
@@ -67,19 +73,30 @@ def main() -> None:
     t_start = time.perf_counter()
     learned = None if args.no_learned else _learned()
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
-    print("tuning the motion models on the look-ahead network's training seeds", flush=True)
-    dets += study.tuned_detectors(args.out / "calibration")
+    wanted = {d for d in args.detectors.split(",") if d} | {"kf", study.PEER} if args.detectors else None
+    if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
+        print("tuning the motion models on the look-ahead network's training seeds", flush=True)
+        dets += study.tuned_detectors(args.out / "calibration")
+    if wanted is not None:
+        unknown = sorted(wanted - {lb for lb, _ in dets} - {study.PEER})
+        if unknown:
+            ap.error(f"--detectors: unknown {unknown}; choose from {', '.join(lb for lb, _ in dets)}")
+        dets = [(lb, kw) for lb, kw in dets if lb in wanted]
     labels = [lb for lb, _ in dets]
     keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
     keys[study.PEER] = study.detector_key(study.PEER)
     log_path = args.out / "log.jsonl"
-    todo, again = [], {}
+    todo, again, log_only = [], {}, {}
     for name in sets:                                  # before any test set is drawn
-        try:
-            again[name] = results_log.check_unscored(log_path, set_id(name), keys, args.again)
-            todo.append(name)
-        except results_log.AlreadyScored as exc:
-            print(f"skipped: {exc}", flush=True)
+        done = results_log.scored(log_path, set_id(name), keys)
+        new = [d for d in keys if d not in done]
+        if not new and not args.again:
+            print(f"skipped: {set_id(name)} was already scored with {', '.join(done)} as they are now; a test set "
+                  "is scored once per detector change (--again scores it anyway, and the log says so)", flush=True)
+            continue
+        todo.append(name)
+        again[name] = bool(done) and args.again
+        log_only[name] = None if args.again else new    # a detector scored before runs again only as a reference
     if not todo:
         return
     work = args.out / "feeds_ood"
@@ -95,12 +112,14 @@ def main() -> None:
     runs, times = ps.run({"validation": val, **tests}, dets, args.out / "calibration",
                          log=lambda s: print(s, flush=True))
     chosen = study.validation_points(runs, labels)
-    chosen["curves"].to_csv(args.out / "ood_validation_curves.csv", index=False)
+    curves = args.out / "ood_validation_curves.csv"
+    study.merged(curves, chosen["curves"]).to_csv(curves, index=False)
     for name in todo:
         points = study.score_and_publish(args.out, name, set_id(name), tests[name], runs, times, chosen, labels,
                                          keys, again[name], VERSION,
                                          dict(validation_per_seed=args.per_seed, drawn_s=drawn_s[name],
-                                              validation_seeds=list(ps.generator.SEEDS["validation"])))
+                                              validation_seeds=list(ps.generator.SEEDS["validation"])),
+                                         log_only=log_only[name])
         print(f"\n{set_id(name)}\n{points[study.SHOWN].round(3).to_string(index=False)}", flush=True)
     times.to_csv(args.out / "ood_run_times.csv", index=False)
     shutil.rmtree(work)

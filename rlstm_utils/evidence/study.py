@@ -146,12 +146,22 @@ def tuned_detectors(folder, tag: str = "", exclude=(), log=print) -> list:
     return out
 
 
+def merged(path: Path, table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with the rows of ``path`` (a table written before) of the detectors it does not hold."""
+    if not path.exists() or not len(table):
+        return table
+    old = pd.read_csv(path)
+    return pd.concat([old[~old.detector.isin(set(table.detector))], table], ignore_index=True)
+
+
 def score_and_publish(out: Path, name: str, set_name: str, tests: list, runs: dict, times: pd.DataFrame,
-                      chosen: dict, labels, keys: dict, again: bool, version: dict, extra: dict | None = None
-                      ) -> pd.DataFrame:
+                      chosen: dict, labels, keys: dict, again: bool, version: dict, extra: dict | None = None,
+                      log_only=None) -> pd.DataFrame:
     """Score test set ``name`` (its feeds ``tests``, every detector's ``runs``) at the ``chosen`` thresholds with
-    the peer beside, write its tables ``<name>_*.csv`` to ``out``, its entry to ``out``/manifest.json and one
-    line per detector to the results log; returns its points."""
+    the peer beside, write its tables ``<name>_*.csv`` to ``out`` (the rows of detectors not in this run kept),
+    its entry to ``out``/manifest.json and one line per detector (of ``log_only``, when given) to the results
+    log; returns its points. The bootstrap's resamples depend only on the encounters, so rows of detectors
+    scored in another run against the same Kalman filter are comparable."""
     peer_records, peer_timing = [], []
     for path, _ in tests:
         t0 = time.perf_counter()
@@ -164,21 +174,24 @@ def score_and_publish(out: Path, name: str, set_name: str, tests: list, runs: di
     follow_s = times[times.set == name].groupby("detector").wall_s.sum()
     points["run_wall_s"] = [follow_s.get(d, sum(t["wall_s"] for t in peer_timing)) for d in points.detector]
     points["brier"] = [result["brier"].get(d) for d in points.detector]
-    points.to_csv(out / f"{name}_points.csv", index=False)
-    result["missions"].to_csv(out / f"{name}_missions.csv", index=False)
-    result["reliability"].to_csv(out / f"{name}_reliability.csv", index=False)
+    merged(out / f"{name}_points.csv", points).to_csv(out / f"{name}_points.csv", index=False)
+    for part in ("missions", "reliability"):
+        merged(out / f"{name}_{part}.csv", result[part]).to_csv(out / f"{name}_{part}.csv", index=False)
     pd.concat([t for _, t in tests]).drop(columns=["a_hex", "b_hex"]).to_csv(out / f"{name}_encounters.csv",
                                                                              index=False)
     manifest_path = out / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    manifest[f"ood {name}"] = {**version, "test_set": set_name, "encounters": int(sum(len(t) for _, t in tests)),
-                               "chosen_on_validation": chosen["chosen"], "kf_incorrect_rate_budget": chosen["budget"],
-                               "peer": peer_timing, "detector_keys": keys, **(extra or {})}
+    before = manifest.get(f"ood {name}", {})
+    manifest[f"ood {name}"] = {**before, **version, "test_set": set_name,
+                               "encounters": int(sum(len(t) for _, t in tests)),
+                               "chosen_on_validation": {**before.get("chosen_on_validation", {}), **chosen["chosen"]},
+                               "kf_incorrect_rate_budget": chosen["budget"], "peer": peer_timing,
+                               "detector_keys": {**before.get("detector_keys", {}), **keys}, **(extra or {})}
     manifest_path.write_text(json.dumps(manifest, indent=1))
     results_log.append(out / "log.jsonl", [
         {**version, "set": set_name, "detector": r["detector"], "detector_key": keys[r["detector"]], "again": again,
          **{k: None if pd.isna(v) else v for k, v in r.items() if k != "detector"}}
-        for r in points.to_dict("records")])
+        for r in points.to_dict("records") if log_only is None or r["detector"] in log_only])
     return points
 
 
@@ -248,5 +261,5 @@ def results(folder) -> list[dict]:
     return out
 
 
-__all__ = ["PEER", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "results", "score", "score_and_publish",
-           "tuned_detectors", "validation_points", "verdict"]
+__all__ = ["PEER", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results", "score",
+           "score_and_publish", "tuned_detectors", "validation_points", "verdict"]

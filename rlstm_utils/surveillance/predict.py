@@ -158,7 +158,9 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
     the others to ``motion_model`` with all their points up to ``window`` (or the
     motion model's own ``window``, the points it looks at, if smaller).
     A learned predictor with ``min_points`` and ``pads`` (:class:`~rlstm_utils.predictors.lookahead.LookAhead`)
-    takes tracks from its ``min_points``, all at once in windows of its own ``window`` points, padded at the start.
+    takes tracks from its ``min_points``, all at once in windows of its own ``window`` points, padded at the start;
+    one with ``accepts(X, T, motion_model)`` (:class:`~rlstm_utils.predictors.hindcast.Hindcast`) only the tracks
+    it accepts, the others going to ``motion_model``.
     Returns tau_f (n, H), positions (n, H, 3) lat/lon/alt, and the predictor name per slot.
     """
     slots = np.asarray(slots, int)
@@ -169,6 +171,11 @@ def predict_tracks(tracks, slots: np.ndarray, tau_of, motion_model: Predictor,
     else:
         learned_window = window
     use_learned = np.zeros(len(slots), bool) if learned is None else tracks.points(slots) >= min_learned
+    if use_learned.any() and callable(getattr(learned, "accepts", None)):   # a gated learned predictor says where
+        idx = np.flatnonzero(use_learned)                                     # (:mod:`..predictors.hindcast`)
+        X, T = tracks.windows(slots[idx], int(learned_window), pad=pads)
+        with one_blas_thread():
+            use_learned[idx[~learned.accepts(X, T, motion_model)]] = False
     taus, preds, names = [None] * len(slots), [None] * len(slots), [""] * len(slots)
     groups = [(learned, use_learned, learned_window)] if learned is not None else []
     groups += [(motion_model, ~use_learned & (n_pts == w), w) for w in np.unique(n_pts[~use_learned])]
