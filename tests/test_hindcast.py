@@ -93,3 +93,16 @@ def test_where_the_gate_refuses_the_network_the_service_predicts_exactly_as_the_
     assert used.any()
     np.testing.assert_allclose(gated.pred_xyz[used], plain.pred_xyz[used])
     assert gated.stats["predicted_by_imm"] > gated.stats["predicted_by_offset-hindcast"] > 0
+
+
+def test_follow_and_nodes_offer_the_gated_network_and_the_halo_covers_its_longer_window():
+    from types import SimpleNamespace
+
+    from rlstm_utils.cli import follow, nodes
+    from rlstm_utils.predictors.hindcast import EXTRA
+    from rlstm_utils.predictors.lookahead import WINDOW
+
+    gated = follow.learned_predictor("lookahead-hindcast")
+    assert isinstance(gated, Hindcast) and gated.window == WINDOW + EXTRA and gated.name == "lookahead-hindcast"
+    assert nodes._learned_window(SimpleNamespace(learned="lookahead-hindcast")) == WINDOW + EXTRA
+    assert nodes._learned_window(SimpleNamespace(learned="lookahead")) == WINDOW

@@ -56,7 +56,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     cli.add_service_options(p)
     p.add_argument("--learned", default=None, choices=LEARNED, metavar="lookahead",
                    help="also run the look-ahead network on tracks with enough reports, as follow --learned lookahead "
-                        "(the halo then covers its 128-report window); 'mix' is refused: its per-track online state "
+                        "or lookahead-hindcast (the halo then covers its 128-report window, 168 with the hindcast); "
+                        "'mix' is refused: its per-track online state "
                         "depends on a track's whole life, which a node that sees the track later cannot have")
 
 
@@ -136,13 +137,14 @@ def _learned_window(args) -> int:
     name = getattr(args, "learned", None)
     if name is None:
         return 0
-    if name != "lookahead":
+    if name not in ("lookahead", "lookahead-hindcast"):
         raise ConfigError(f"nodes --learned {name}: not offered on nodes (the online mixture weighs its experts by a "
                           "track's errors over its whole life, which a node that sees the track later cannot have): "
                           "use --learned lookahead, or follow --learned mix in one process")
+    from ..predictors.hindcast import EXTRA
     from ..predictors.lookahead import LookAhead
 
-    return int(LookAhead.window)
+    return int(LookAhead.window) + (EXTRA if name == "lookahead-hindcast" else 0)
 
 
 def _creds(args) -> dict:
