@@ -3,10 +3,12 @@
 :mod:`rlstm_utils.evidence.leave_out`: the network, its spread and the tuned baselines fitted without every
 encounter that has a flight of ``--pattern`` (default ``survey``); operating points chosen on the
 validation encounters without it (``--per-seed`` drawn per validation seed); the frozen test seed's
-encounters with it (of ``--draw`` drawn) scored once, with the shipped network (which saw the pattern) and
-BlueSky's detector beside. Tables ``without-<pattern>_*.csv`` and the results log in ``--out``.
+encounters with it (of ``--draw`` drawn) scored once, with the shipped network (which saw the pattern), the
+held-out network gated by its hindcast (:mod:`rlstm_utils.predictors.hindcast`) and BlueSky's detector beside;
+``--detectors`` adds detectors to a set scored before (the Kalman filter rerun as the reference). Tables
+``without-<pattern>_*.csv`` and the results log in ``--out``.
 
-    python benchmarks/leave_out.py [--pattern survey] [--draw 1500] [--per-seed 500] [--again]
+    python benchmarks/leave_out.py [--pattern survey] [--draw 1500] [--per-seed 500] [--detectors ...] [--again]
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from rlstm_utils.core.provenance import code_version
 from rlstm_utils.encounters import lookahead_spread
 from rlstm_utils.encounters import pattern_study as ps
 from rlstm_utils.evidence import leave_out, results_log, study
+from rlstm_utils.predictors.hindcast import Hindcast
 
 VERSION = code_version()
 
@@ -30,6 +33,8 @@ def main() -> None:
     ap.add_argument("--draw", type=int, default=1500, help="test encounters drawn (those with the pattern are kept)")
     ap.add_argument("--per-seed", type=int, default=500, help="validation encounters drawn per validation seed")
     ap.add_argument("--out", type=Path, default=Path("reports/results/encounters"))
+    ap.add_argument("--detectors", default="", help="only these (comma-separated; the Kalman filter always runs "
+                    "beside as the reference); default: every detector")
     ap.add_argument("--again", action="store_true", help="score the test set even if the log holds these detectors")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -37,16 +42,25 @@ def main() -> None:
     name = f"without-{args.pattern}"
     set_name = f"{name}-{leave_out.SEED}"
     held_out = leave_out.network(args.pattern, log_fn=logging.getLogger("train").info)
-    dets = list(ps.detectors(motion=ps.MOTION, learned=[lookahead_spread.load_default(), held_out], radius=False))
-    dets += study.tuned_detectors(args.out / "calibration", tag=f"_no_{args.pattern}", exclude=(args.pattern,))
+    learned = [lookahead_spread.load_default(), held_out, Hindcast(held_out)]
+    dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
+    wanted = {d for d in args.detectors.split(",") if d} | {"kf", study.PEER} if args.detectors else None
+    if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
+        dets += study.tuned_detectors(args.out / "calibration", tag=f"_no_{args.pattern}", exclude=(args.pattern,))
+    if wanted is not None:
+        unknown = sorted(wanted - {lb for lb, _ in dets} - {study.PEER})
+        if unknown:
+            ap.error(f"--detectors: unknown {unknown}; choose from {', '.join(lb for lb, _ in dets)}")
+        dets = [(lb, kw) for lb, kw in dets if lb in wanted]
     labels = [lb for lb, _ in dets]
     keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
     keys[study.PEER] = study.detector_key(study.PEER)
-    try:
-        again = results_log.check_unscored(args.out / "log.jsonl", set_name, keys, args.again)
-    except results_log.AlreadyScored as exc:
-        print(f"skipped: {exc}")
+    done = results_log.scored(args.out / "log.jsonl", set_name, keys)
+    new = [d for d in keys if d not in done]
+    if not new and not args.again:
+        print(f"skipped: {set_name} was already scored with {', '.join(done)} as they are now (--again: anyway)")
         return
+    again = bool(done) and args.again
     work = args.out / f"feeds_{name}"
     work.mkdir(parents=True, exist_ok=True)
     test = leave_out.test_feeds(args.draw, work, args.pattern)
@@ -56,11 +70,13 @@ def main() -> None:
     runs, times = ps.run({"validation": val, name: test}, dets, args.out / "calibration",
                          log=lambda s: print(s, flush=True))
     chosen = study.validation_points(runs, labels)
-    chosen["curves"].to_csv(args.out / f"{name}_validation_curves.csv", index=False)
+    curves = args.out / f"{name}_validation_curves.csv"
+    study.merged(curves, chosen["curves"]).to_csv(curves, index=False)
     points = study.score_and_publish(args.out, name, set_name, test, runs, times, chosen, labels, keys, again,
                                      VERSION, dict(pattern=args.pattern, drawn=args.draw,
                                                    validation_per_seed=args.per_seed,
-                                                   network=held_out.net.info.get("sources")))
+                                                   network=held_out.net.info.get("sources")),
+                                     log_only=None if args.again else new)
     times.to_csv(args.out / f"{name}_run_times.csv", index=False)
     shutil.rmtree(work)
     print(f"\n{set_name}\n{points[study.SHOWN].round(3).to_string(index=False)}")
