@@ -10,7 +10,7 @@ published prediction and probe) and per batch. The load and the measurement are
 :func:`rlstm_utils.encounters.scenario_study.traffic` and ``measure`` (chapter 7 runs them on a few sizes).
 
     python benchmarks/follow_throughput.py [--uavs 250,500,1000,2000,4000] [--feed-s 60] [--predictor cv]
-        [--probe radius|probability] [--learned mix|lookahead]
+        [--probe radius|probability] [--learned mix|lookahead|lookahead-hindcast]
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def main() -> None:
     p.add_argument("--predictor", default="cv")
     p.add_argument("--level", type=float, default=0.9, help="conformal level of the error radius")
     p.add_argument("--probe", default="radius", choices=("radius", "probability"))
-    p.add_argument("--learned", default=None, choices=("mix", "lookahead"), help="also run a learned predictor")
+    p.add_argument("--learned", default=None, choices=follow.LEARNED, help="also run a learned predictor")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     motion = predict.motion(args.predictor)
