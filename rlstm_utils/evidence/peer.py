@@ -13,6 +13,8 @@ tuned on any encounter set.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import time
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -34,8 +36,8 @@ class PeerConfig:
 
 
 def _detect():
-    from bluesky.traffic.asas.statebased import StateBased
-
+    with contextlib.redirect_stdout(io.StringIO()):      # BlueSky announces its plugins and models on import
+        from bluesky.traffic.asas.statebased import StateBased
     return StateBased.detect
 
 
