@@ -38,9 +38,10 @@ def test_bluesky_refuses_a_type_it_has_no_model_of(tmp_path):
 
 
 def test_a_bluesky_set_is_the_same_for_the_same_seed_and_says_what_happened():
+    short = bluesky_set.BlueSkySetConfig(duration_s=120.0, moment_s=(50.0, 80.0), lead_s=10.0, wave_gap_s=10.0)
     paths = {}
-    df, truth = bluesky_set.draw(3, 17, paths=paths)
-    again, truth_again = bluesky_set.draw(3, 17)
+    df, truth = bluesky_set.draw(3, 17, short, paths=paths)
+    again, truth_again = bluesky_set.draw(3, 17, short)
     pd.testing.assert_frame_equal(df, again)
     pd.testing.assert_frame_equal(truth, truth_again)
     assert len(truth) == 3 and set(truth.planned) <= set(bluesky_set.KINDS)
