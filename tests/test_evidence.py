@@ -192,3 +192,20 @@ def test_a_tuned_spread_replaces_the_one_follow_calibrates_and_wider_means_more_
         peaks.append(peak)
     assert peaks[0] and set(peaks[0]) <= set(peaks[1])
     assert peaks[0] != peaks[1]                     # the spread given is the one used
+
+
+def test_the_verdict_names_the_best_fair_detector_and_leaves_a_reference_out_of_the_contest():
+    from rlstm_utils.evidence import study
+
+    rows = []
+    for det, failed, incorrect, p in (("kf", 40, 20, 1.0), ("net", 20, 18, 0.001), ("saw", 5, 10, 1e-9),
+                                      ("cv", 60, 15, 0.01)):
+        rows.append({"detector": det, "p_alert": 0.002, "encounters": 200, "losses": 100, "failed": failed,
+                     "failed_lo": failed - 5, "failed_hi": failed + 5, "incorrect": incorrect,
+                     "incorrect_lo": incorrect - 3, "incorrect_hi": incorrect + 3, "vs_ref": failed / 40,
+                     "vs_ref_lo": failed / 45, "vs_ref_hi": failed / 35, "mcnemar_p": p,
+                     "only_this_failed": 1, "only_kf_failed": 21})
+    text = study.verdict(pd.DataFrame(rows), reference={"saw": "it saw the pattern"})
+    assert "Fewest failures at no more incorrect alerts: **net**, 20 [15-25]" in text
+    assert "Beside, not a contender: saw, it saw the pattern" in text and "saw fails" not in text
+    assert "cv fails more than the Kalman filter beyond chance" in text and "(1 loss only it failed" in text

@@ -195,20 +195,32 @@ def score_and_publish(out: Path, name: str, set_name: str, tests: list, runs: di
     return points
 
 
+def _losses(n) -> str:
+    return f"{int(n)} loss{'' if int(n) == 1 else 'es'}"
+
+
 def _count(r, k: str) -> str:
     return f"{int(r[k])} [{r[f'{k}_lo']:.0f}-{r[f'{k}_hi']:.0f}]"
 
 
-def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name: str = "") -> str:
+def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name: str = "",
+            reference: dict | None = None) -> str:
     """The plain reading of one test set's ``points`` (:func:`score`), Markdown: the Kalman filter, the
     detector with the fewest failures at no more incorrect alerts than it, every detector that differs from it
-    beyond chance (McNemar p < 0.05), the peer, and what a probability near the filter's threshold meant."""
+    beyond chance (McNemar p < 0.05), the peer, and what a probability near the filter's threshold meant.
+    ``reference``: detector -> why it is shown beside but is no contender (a network that saw the held-out
+    pattern)."""
+    reference = reference or {}
     p = points.set_index("detector")
     kf = p.loc["kf"]
     head = f"**{name}**: " if name else ""
     lines = [f"* {head}{int(kf.encounters):,} encounters, {int(kf.losses)} losses of separation. The Kalman filter "
              f"at its validation threshold ({kf.p_alert:g}) fails {_count(kf, 'failed')} (95 % interval) with "
              f"{_count(kf, 'incorrect')} incorrect alerts."]
+    for det, why in reference.items():
+        if det in p.index:
+            lines.append(f"* Beside, not a contender: {det}, {why}, fails {_count(p.loc[det], 'failed')}.")
+    p = p.drop(index=[d for d in reference if d in p.index])
     fair = p[(p.incorrect <= kf.incorrect) & (p.index != "kf")]
     if len(fair) and fair.failed.min() < kf.failed:
         best = fair.failed.idxmin()
@@ -223,7 +235,7 @@ def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name:
             continue
         side = "fewer" if r.failed < kf.failed else "more"
         lines.append(f"* {det} fails {side} than the Kalman filter beyond chance: {_count(r, 'failed')} "
-                     f"({int(r.only_this_failed)} losses only it failed, {int(r.only_kf_failed)} only the filter; "
+                     f"({_losses(r.only_this_failed)} only it failed, {int(r.only_kf_failed)} only the filter; "
                      f"p = {r.mcnemar_p:.2g}), at {int(r.incorrect)} incorrect alerts.")
     quiet = [d for d, r in p.iterrows() if d != "kf" and r.mcnemar_p >= 0.05]
     if quiet:
@@ -243,11 +255,13 @@ def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name:
 
 SETS = {"bluesky": "encounters flown by BlueSky", "sparse": "held-out family: sparse reports",
         "noisy": "held-out family: noisy positions", "without-survey": "held-out pattern: survey lanes"}
+REFERENCE = {"without-survey": {"lookahead": "the shipped network, which saw survey lanes in training"}}
 
 
 def results(folder) -> list[dict]:
     """The out-of-distribution tables in ``folder`` (what the benchmarks wrote), in :data:`SETS` order: per set
-    its ``name``, ``label``, manifest entry ``made``, ``points`` and ``reliability`` (None where absent)."""
+    its ``name``, ``label``, manifest entry ``made``, ``points``, ``reliability`` (None where absent) and
+    ``reference`` (:data:`REFERENCE`: detectors shown beside, no contenders)."""
     folder = Path(folder)
     manifest = json.loads((folder / "manifest.json").read_text()) if (folder / "manifest.json").exists() else {}
     out = []
@@ -257,9 +271,10 @@ def results(folder) -> list[dict]:
             continue
         rel = folder / f"{name}_reliability.csv"
         out.append({"name": name, "label": label, "made": manifest.get(f"ood {name}", {}),
-                    "points": pd.read_csv(path), "reliability": pd.read_csv(rel) if rel.exists() else None})
+                    "points": pd.read_csv(path), "reliability": pd.read_csv(rel) if rel.exists() else None,
+                    "reference": REFERENCE.get(name, {})})
     return out
 
 
-__all__ = ["PEER", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results", "score",
+__all__ = ["PEER", "REFERENCE", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results", "score",
            "score_and_publish", "tuned_detectors", "validation_points", "verdict"]
