@@ -42,7 +42,11 @@ def main() -> None:
     name = f"without-{args.pattern}"
     set_name = f"{name}-{leave_out.SEED}"
     held_out = leave_out.network(args.pattern, log_fn=logging.getLogger("train").info)
-    learned = [lookahead_spread.load_default(), held_out, Hindcast(held_out)]
+    from rlstm_utils.studies import beyond
+    from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
+
+    mix = MixtureAdapter(beyond.load_default_mixture("at"))     # chapter 6's: never trained on the generator
+    learned = [mix, lookahead_spread.load_default(), held_out, Hindcast(held_out)]
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
     wanted = {d for d in args.detectors.split(",") if d} | {"kf", study.PEER} if args.detectors else None
     if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
