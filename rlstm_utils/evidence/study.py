@@ -256,6 +256,8 @@ def verdict(points: pd.DataFrame, reliability: pd.DataFrame | None = None, name:
 SETS = {"bluesky": "encounters flown by BlueSky", "sparse": "held-out family: sparse reports",
         "noisy": "held-out family: noisy positions", "without-survey": "held-out pattern: survey lanes"}
 REFERENCE = {"without-survey": {"lookahead": "the shipped network, which saw survey lanes in training"}}
+ORDER = ("kf", "kf-tuned", "imm", "imm-tuned", "cv", "mix", "lookahead", "lookahead-no-survey", "lookahead-hindcast",
+         "lookahead-no-survey-hindcast", PEER)            # the rows of a table, the reference first
 
 
 def results(folder) -> list[dict]:
@@ -270,11 +272,14 @@ def results(folder) -> list[dict]:
         if not path.exists():
             continue
         rel = folder / f"{name}_reliability.csv"
+        points = pd.read_csv(path)
+        rank = {d: k for k, d in enumerate(ORDER)}
+        points = points.iloc[sorted(range(len(points)), key=lambda i: rank.get(points.detector.iloc[i], len(rank)))]
         out.append({"name": name, "label": label, "made": manifest.get(f"ood {name}", {}),
-                    "points": pd.read_csv(path), "reliability": pd.read_csv(rel) if rel.exists() else None,
+                    "points": points.reset_index(drop=True), "reliability": pd.read_csv(rel) if rel.exists() else None,
                     "reference": REFERENCE.get(name, {})})
     return out
 
 
-__all__ = ["PEER", "REFERENCE", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results", "score",
-           "score_and_publish", "tuned_detectors", "validation_points", "verdict"]
+__all__ = ["ORDER", "PEER", "REFERENCE", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results",
+           "score", "score_and_publish", "tuned_detectors", "validation_points", "verdict"]
