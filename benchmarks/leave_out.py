@@ -48,17 +48,12 @@ def main() -> None:
     mix = MixtureAdapter(beyond.load_default_mixture("at"))     # chapter 6's: never trained on the generator
     learned = [mix, lookahead_spread.load_default(), held_out, Hindcast(held_out)]
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
-    wanted = {d for d in args.detectors.split(",") if d} | {"kf", study.PEER} if args.detectors else None
-    if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
-        dets += study.tuned_detectors(args.out / "calibration", tag=f"_no_{args.pattern}", exclude=(args.pattern,))
-    if wanted is not None:
-        unknown = sorted(wanted - {lb for lb, _ in dets} - {study.PEER})
-        if unknown:
-            ap.error(f"--detectors: unknown {unknown}; choose from {', '.join(lb for lb, _ in dets)}")
-        dets = [(lb, kw) for lb, kw in dets if lb in wanted]
+    try:
+        dets, keys = study.select(dets, args.detectors, lambda: study.tuned_detectors(
+            args.out / "calibration", tag=f"_no_{args.pattern}", exclude=(args.pattern,)))
+    except ValueError as exc:
+        ap.error(str(exc))
     labels = [lb for lb, _ in dets]
-    keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
-    keys[study.PEER] = study.detector_key(study.PEER)
     done = results_log.scored(args.out / "log.jsonl", set_name, keys)
     new = [d for d in keys if d not in done]
     if not new and not args.again:

@@ -73,18 +73,16 @@ def main() -> None:
     t_start = time.perf_counter()
     learned = None if args.no_learned else _learned()
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
-    wanted = {d for d in args.detectors.split(",") if d} | {"kf", study.PEER} if args.detectors else None
-    if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
+
+    def tuned():
         print("tuning the motion models on the look-ahead network's training seeds", flush=True)
-        dets += study.tuned_detectors(args.out / "calibration")
-    if wanted is not None:
-        unknown = sorted(wanted - {lb for lb, _ in dets} - {study.PEER})
-        if unknown:
-            ap.error(f"--detectors: unknown {unknown}; choose from {', '.join(lb for lb, _ in dets)}")
-        dets = [(lb, kw) for lb, kw in dets if lb in wanted]
+        return study.tuned_detectors(args.out / "calibration")
+
+    try:
+        dets, keys = study.select(dets, args.detectors, tuned)
+    except ValueError as exc:
+        ap.error(str(exc))
     labels = [lb for lb, _ in dets]
-    keys = {lb: study.detector_key(lb, kw) for lb, kw in dets}
-    keys[study.PEER] = study.detector_key(study.PEER)
     log_path = args.out / "log.jsonl"
     todo, again, log_only = [], {}, {}
     for name in sets:                                  # before any test set is drawn

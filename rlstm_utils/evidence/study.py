@@ -145,6 +145,23 @@ def tuned_detectors(folder, tag: str = "", exclude=(), log=print) -> list:
         out.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
     return out
 
+def select(dets: list, detectors: str, tuned) -> tuple[list, dict]:
+    """A benchmark's ``--detectors`` (comma-separated; empty: all) applied to ``dets``, ``(label, options)``:
+    the Kalman filter, the reference, and the peer always kept; ``tuned()`` gives the tuned baselines, called only
+    when they are wanted. Returns the detectors and each one's :func:`detector_key` (the peer's too); an unknown
+    name is a ValueError naming the choices."""
+    wanted = {d for d in detectors.split(",") if d} | {"kf", PEER} if detectors else None
+    if wanted is None or wanted & {"kf-tuned", "imm-tuned"}:
+        dets = dets + tuned()
+    if wanted is not None:
+        unknown = sorted(wanted - {lb for lb, _ in dets} - {PEER})
+        if unknown:
+            raise ValueError(f"--detectors: unknown {unknown}; choose from {', '.join(lb for lb, _ in dets)}")
+        dets = [(lb, kw) for lb, kw in dets if lb in wanted]
+    keys = {lb: detector_key(lb, kw) for lb, kw in dets}
+    keys[PEER] = detector_key(PEER)
+    return dets, keys
+
 
 def merged(path: Path, table: pd.DataFrame) -> pd.DataFrame:
     """``table`` with the rows of ``path`` (a table written before) of the detectors it does not hold."""
@@ -282,4 +299,4 @@ def results(folder) -> list[dict]:
 
 
 __all__ = ["ORDER", "PEER", "REFERENCE", "SETS", "SHOWN", "T_REQ", "detector_key", "feeds", "merged", "results",
-           "score", "score_and_publish", "tuned_detectors", "validation_points", "verdict"]
+           "score", "score_and_publish", "select", "tuned_detectors", "validation_points", "verdict"]
