@@ -58,7 +58,7 @@ def errors(out: Path, per_seed: int, learned) -> None:
     encounter flights, in ``coverage_validation_calibrated.csv`` (the best a marginal calibration can do here)."""
     from rlstm_utils.encounters import coverage
     from rlstm_utils.predictors.lookahead import PRIOR_POINTS
-    from rlstm_utils.surveillance import cli, predict
+    from rlstm_utils.surveillance import calibration, predict
     from rlstm_utils.surveillance.uncertainty import calibrate_spread
 
     t_start = time.perf_counter()
@@ -68,7 +68,8 @@ def errors(out: Path, per_seed: int, learned) -> None:
     models = [predict.motion(m) for m in study.MOTION] + list(learned or [])
     for model in models:
         t0 = time.perf_counter()
-        spread = cli.spread_for(model, out / "calibration" / f"spread_{model.name}_to120s.json", lags=coverage.LAGS)
+        saved = out / "calibration" / f"spread_{model.name}_to120s.json"
+        spread = calibration.spread_for(model, saved, lags=coverage.LAGS)
         rows.append(coverage.by_pattern(model, df, coverage.LAGS, spread, from_report=PRIOR_POINTS))
         on_val = calibrate_spread(model, val, coverage.LAGS, spread.level)
         again.append(coverage.by_pattern(model, df, coverage.LAGS, on_val, from_report=PRIOR_POINTS))

@@ -22,7 +22,7 @@ import pandas as pd
 from rlstm_utils.cli import follow
 from rlstm_utils.data import simulate
 from rlstm_utils.encounters.scenario_study import INTERVAL_S, measure
-from rlstm_utils.surveillance import cli, conflicts, predict
+from rlstm_utils.surveillance import calibration, conflicts, predict
 
 
 def main() -> None:
@@ -42,7 +42,7 @@ def main() -> None:
         radius[learned.name] = conflicts.calibrate(learned, simulate.simulate(40, seed=1000), level=args.level)
     spread = None
     if args.probe == "probability":
-        spread = {p.name: cli.spread_for(p) for p in (motion, learned) if p is not None}
+        spread = {p.name: calibration.spread_for(p) for p in (motion, learned) if p is not None}
     rows = [measure(int(n), args.feed_s, motion, radius, learned, spread) for n in args.uavs.split(",")]
     what = f"radius at {args.level:.0%}" if spread is None else "the probability probe"
     print(f"follow throughput, predictor {args.predictor}{' + ' + args.learned if learned else ''}, {what}, "

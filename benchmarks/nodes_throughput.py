@@ -42,7 +42,7 @@ from rlstm_utils.nodes.layout import Layout, halo_cells, halo_m
 from rlstm_utils.nodes.node import Node
 from rlstm_utils.nodes.router import Publisher, Router
 from rlstm_utils.nodes.seal import Seal
-from rlstm_utils.surveillance import cli, predict
+from rlstm_utils.surveillance import calibration, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
 
@@ -156,13 +156,13 @@ def main() -> None:
                    help="also the look-ahead network (as nodes --learned lookahead)")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    spread = {args.predictor: cli.spread_for(predict.motion(args.predictor))}
+    spread = {args.predictor: calibration.spread_for(predict.motion(args.predictor))}
     learned = None
     if args.learned:
         from rlstm_utils.cli.follow import learned_predictor
 
         learned = learned_predictor(args.learned)
-        spread[learned.name] = cli.spread_for(learned)
+        spread[learned.name] = calibration.spread_for(learned)
     lines = list(sbs.to_sbs(traffic(args.uavs, args.feed_s), callsign_every=10 ** 9))
     records = list(sbs.parse(lines))
     n_rep = sum(isinstance(r, sbs.Position) for r in records)

@@ -34,7 +34,7 @@ def main() -> None:
     work = args.out / "feeds"
     work.mkdir(exist_ok=True)
     sets = {name: study.feeds(name, args.per_seed, work) for name in ("validation", "test")}
-    dets = [("kf", dict(predictor="kf"))] + [(f"kf rho {r}", dict(predictor="kf", extra=("--pair-correlation", r)))
+    dets = [("kf", dict(predictor="kf"))] + [(f"kf rho {r}", dict(predictor="kf", pair_correlation=float(r)))
                                              for r in args.rho.split(",")]
     runs, times = study.run(sets, dets, args.out, log=lambda s: print(s, flush=True))
     result = study.evaluate(runs, [label for label, _ in dets])

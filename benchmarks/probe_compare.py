@@ -20,10 +20,10 @@ P_GRID = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
 
 
 def detectors():
-    yield "radius 0.9", 0.9, ()
-    yield "radius 0", 0.0, ()
+    yield "radius 0.9", 0.9, {}
+    yield "radius 0", 0.0, {}
     for p in P_GRID:
-        yield f"probability {p:g}", 0.9, ("--probe", "probability", "--p-alert", str(p), "--p-clear", str(p / 4))
+        yield f"probability {p:g}", 0.9, dict(probe="probability", p_alert=p, p_clear=p / 4)
 
 
 def run(seeds, folder: Path) -> pd.DataFrame:
@@ -35,7 +35,7 @@ def run(seeds, folder: Path) -> pd.DataFrame:
         for motion in ("cv", "kf"):
             for label, level, extra in detectors():
                 r = scenario_study.follow(path, folder / f"seed{s}", motion, level, label=f"{motion} {label}",
-                                          extra=extra, calibration_dir=folder / "calibration")
+                                          **extra, calibration_dir=folder / "calibration")
                 totals, _ = scenario.score(r.alerts, truth)
                 classes = {f"{k}_{t}s": v for t in (15, 25)
                            for k, v in alert_classes.rates(alert_classes.classify(r.alerts, truth, t_req=t)).items()

@@ -22,7 +22,7 @@ from rlstm_utils.core.errors import FeedLost
 from rlstm_utils.encounters.scenario_study import INTERVAL_S, traffic
 from rlstm_utils.feeds import feed, sbs
 from rlstm_utils.surveillance import predict
-from rlstm_utils.surveillance.cli import spread_for
+from rlstm_utils.surveillance.calibration import spread_for
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 
 

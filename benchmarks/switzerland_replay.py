@@ -35,8 +35,8 @@ from rlstm_utils.encounters import alert_classes, operating, recorded
 from rlstm_utils.feeds import sbs
 
 MIN_H, MIN_V = 9260.0, 304.8             # 5 NM, 1,000 ft
-FOLLOW = ("--min-h", str(MIN_H), "--min-v", str(MIN_V), "--horizons", "30,60,90,120", "--grid-m", "20000",
-          "--origin", "46.81,8.22")      # the centre of the recording's box (all reports within 200 km)
+FOLLOW = dict(min_h_m=MIN_H, min_v_m=MIN_V, lookahead_s=(30.0, 60.0, 90.0, 120.0), grid_m=20000.0,
+              origin=(46.81, 8.22))      # the centre of the recording's box (all reports within 200 km)
 DETECTORS = (("kf, probability", dict(predictor="kf")), ("imm, probability", dict(predictor="imm")),
              ("kf, bare minima (radius, level 0)", dict(predictor="kf", probe="radius", level=0.0)),
              ("kf, 90 % radius", dict(predictor="kf", probe="radius", level=0.9)))
@@ -78,7 +78,7 @@ def main() -> None:
         lines = sbs.write_sbs(df.drop(columns=velocity), feed)
         for label, kw in DETECTORS:
             t0 = time.perf_counter()
-            events, records, summary = operating.record(feed, extra=FOLLOW, **kw)
+            events, records, summary = operating.record(feed, **FOLLOW, **kw)
             wall = time.perf_counter() - t0
             runs.append({"detector": label, "wall_s": round(wall, 1), "reports": summary["reports"],
                          "skipped": summary["skipped"], "track_events": summary["track_events"],
@@ -99,7 +99,7 @@ def main() -> None:
                 "reports": int(len(df)), "sbs_lines": lines,
                 "velocity_messages": not args.positions_only, "flight_hours": round(hours, 1),
                 "pairs_within_3x": int(len(truth)), "losses": int(truth.los.sum()),
-                "min_h_m": MIN_H, "min_v_m": MIN_V, "follow": list(FOLLOW), "thresholds": list(THRESHOLDS),
+                "min_h_m": MIN_H, "min_v_m": MIN_V, "follow": FOLLOW, "thresholds": list(THRESHOLDS),
                 "truth": {"grid_s": 5.0, "max_gap_s": 30.0, "k": 3.0}, "runs": runs,
                 "wall_s": round(time.perf_counter() - t_start, 1)}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))

@@ -172,13 +172,13 @@ def test_a_tuned_spread_replaces_the_one_follow_calibrates_and_wider_means_more_
     """operating.record's ``spread``: with the Kalman filter's spread factors doubled the probe keeps every pair it
     kept before (a wider Gaussian reaches the minima from further away) and gives other probabilities."""
     from rlstm_utils.encounters import generator, operating
-    from rlstm_utils.surveillance import cli, predict
+    from rlstm_utils.surveillance import calibration, predict
     from rlstm_utils.surveillance.uncertainty import Spread
 
     df, _ = generator.draw(3, 7)
     path = tmp_path / "three.sbs"
     sbs.write_sbs(df, path)
-    base = cli.spread_for(predict.motion("kf"))
+    base = calibration.spread_for(predict.motion("kf"))
     wide = Spread(base.lags, tuple(2 * v for v in base.horizontal), tuple(2 * v for v in base.vertical), base.level,
                   base.predictor)
     peaks = []

@@ -6,7 +6,8 @@ import pytest
 from rlstm_utils.encounters import generator, lookahead_spread
 from rlstm_utils.feeds import feed, sbs
 from rlstm_utils.predictors.hindcast import Hindcast
-from rlstm_utils.surveillance import cli, predict
+from rlstm_utils.surveillance import predict
+from rlstm_utils.surveillance.setup import build_service, follow_config
 
 
 class Offset:
@@ -35,9 +36,8 @@ def encounters(tmp_path_factory):
 
 
 def _served(path, learned):
-    args = cli.parser().parse_args(["follow", "--replay", str(path), "--predictor", "imm", "--status-every", "0"])
-    service = cli.build_service(args, None, learned)
-    summary = service.run(feed.replay(args.replay, None, service.skipped))
+    service = build_service(follow_config(predictor="imm", status_every_s=0), None, learned)
+    summary = service.run(feed.replay(path, None, service.skipped))
     return service, summary
 
 

@@ -153,17 +153,15 @@ def test_the_shipped_network_beats_its_prior_on_flights_of_a_new_seed():
 def test_follow_runs_it_live(tmp_path):
     from rlstm_utils.cli import follow as follow_cli
     from rlstm_utils.feeds import feed, sbs
-    from rlstm_utils.surveillance import cli
+    from rlstm_utils.surveillance.setup import build_service, follow_config
 
     df, _ = generator.draw(2, seed=12)
     path = tmp_path / "feed.sbs"
     sbs.write_sbs(df, path)
-    args = cli.parser().parse_args(["follow", "--replay", str(path), "--probe", "radius", "--level", "0",
-                                    "--status-every", "0"])
     learned = follow_cli.learned_predictor("lookahead")
-    service = cli.build_service(args, None, learned)
+    service = build_service(follow_config(probe="radius", level=0.0, status_every_s=0), None, learned)
     assert service.tracks.config.capacity >= la.WINDOW
-    summary = service.run(feed.replay(args.replay, None, service.skipped))
+    summary = service.run(feed.replay(path, None, service.skipped))
     assert summary["reports"] > 0 and service.stats["predicted_by_lookahead"] > 0
     assert service.stats["predicted_by_kf"] > 0                        # young tracks: the motion model
 

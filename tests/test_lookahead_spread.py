@@ -6,8 +6,9 @@ from rlstm_utils.encounters import generator
 from rlstm_utils.encounters import lookahead_spread as ls
 from rlstm_utils.predictors import lookahead as la
 from rlstm_utils.predictors.imm import IMM
-from rlstm_utils.surveillance import cli
+from rlstm_utils.surveillance import calibration
 from rlstm_utils.surveillance.conflicts import calibrate_radius
+from rlstm_utils.surveillance.setup import build_service, follow_config
 from rlstm_utils.surveillance.uncertainty import FLOOR_H_M, scale_of
 
 
@@ -48,7 +49,7 @@ def test_the_shipped_spread_is_made_for_the_shipped_network_by_this_code(shipped
     assert isinstance(shipped, ls.LookAheadWithSpread)
     f = np.asarray(shipped.spread.horizontal + shipped.spread.vertical)
     assert np.isfinite(f).all() and (0.7 < f).all() and (f < 1.5).all()        # a quantile fit, not a guess
-    assert cli.spread_for(shipped) is shipped.spread                           # follow takes it as it is
+    assert calibration.spread_for(shipped) is shipped.spread                           # follow takes it as it is
 
 
 def test_a_padded_window_has_the_scale_of_the_unpadded_one_and_it_grows_from_the_noise(shipped):
@@ -88,9 +89,8 @@ def test_the_service_gives_network_tracks_the_networks_scale(shipped, tmp_path):
     df, _ = generator.draw(2, seed=12)
     path = tmp_path / "feed.sbs"
     sbs.write_sbs(df, path)
-    args = cli.parser().parse_args(["follow", "--replay", str(path), "--status-every", "0"])
-    service = cli.build_service(args, None, follow_cli.learned_predictor("lookahead"))
-    service.run(feed.replay(args.replay, None, service.skipped))
+    service = build_service(follow_config(status_every_s=0), None, follow_cli.learned_predictor("lookahead"))
+    service.run(feed.replay(path, None, service.skipped))
     assert service.spread["lookahead"] is service.learned.spread
     n = service._size
     tr = service.tracks

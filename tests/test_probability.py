@@ -136,7 +136,7 @@ def test_the_old_default_radius_alerts_every_neighbouring_pair(parallel, tmp_pat
 
 
 def test_a_spread_is_calibrated_once_and_then_read_from_the_users_cache(monkeypatch, tmp_path, caplog):
-    from rlstm_utils.surveillance import cli, uncertainty
+    from rlstm_utils.surveillance import calibration, uncertainty
 
     calls = []
 
@@ -145,19 +145,19 @@ def test_a_spread_is_calibrated_once_and_then_read_from_the_users_cache(monkeypa
         return uncertainty.Spread(tuple(lags), (2.0,) * len(lags), (3.0,) * len(lags), level, predictor.name)
 
     monkeypatch.setenv("RLSTM_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(cli, "calibrate_spread", fake)
-    monkeypatch.setattr(cli, "calibration_data", lambda n, seed: None)
+    monkeypatch.setattr(calibration, "calibrate_spread", fake)
+    monkeypatch.setattr(calibration, "calibration_data", lambda n, seed: None)
     kf = predict.motion("kf")
-    first, second = cli.spread_for(kf), cli.spread_for(kf)
+    first, second = calibration.spread_for(kf), calibration.spread_for(kf)
     assert calls == ["kf"] and first == second
     (cached,) = (tmp_path / "cache").rglob("spread_kf_*.json")
-    cli.spread_for(predict.motion("kf", q_h=0.5))                   # other settings: another file
+    calibration.spread_for(predict.motion("kf", q_h=0.5))                   # other settings: another file
     assert calls == ["kf", "kf"]
     cached.write_text("{not json")                                  # a broken cache file: recalibrated, said
-    assert cli.spread_for(kf) == first and len(calls) == 3 and "broken calibration cache" in caplog.text
-    longer = cli.spread_for(kf, lags=(10.0, 60.0, 120.0))          # other look-aheads: calibrated at those, apart
-    assert longer.lags == (10.0, 60.0, 120.0) and len(calls) == 4 and cli.spread_for(kf) == first
-    assert cli.spread_for(kf, lags=(10.0, 60.0, 120.0)) == longer and len(calls) == 4
+    assert calibration.spread_for(kf) == first and len(calls) == 3 and "broken calibration cache" in caplog.text
+    longer = calibration.spread_for(kf, lags=(10.0, 60.0, 120.0))      # other look-aheads: calibrated apart
+    assert longer.lags == (10.0, 60.0, 120.0) and len(calls) == 4 and calibration.spread_for(kf) == first
+    assert calibration.spread_for(kf, lags=(10.0, 60.0, 120.0)) == longer and len(calls) == 4
 
 
 def test_pairs_moving_alike_get_their_correlation_and_crossing_ones_none():

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from rlstm_utils import cli
+from rlstm_utils.cli import follow
 from rlstm_utils.feeds import feed, sbs
-from rlstm_utils.surveillance import cli
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 
 FIXTURE = Path(__file__).parent / "data" / "dump1090_paris.sbs"
@@ -69,8 +70,9 @@ def test_local_stamps_are_read_as_utc(date, clock, zone, utc):
 
 def test_follow_takes_the_receivers_zone():
     args = cli.parser().parse_args(["follow", "--sbs", "127.0.0.1:30003", "--sbs-tz", "Europe/Paris"])
-    assert args.sbs_tz == "Europe/Paris"
-    assert cli.parser().parse_args(["follow", "--sbs", "127.0.0.1:30003"]).sbs_tz == "UTC"
+    assert follow.config_from_args(args)[0].service.sbs_zone == "Europe/Paris"
+    args = cli.parser().parse_args(["follow", "--sbs", "127.0.0.1:30003"])
+    assert follow.config_from_args(args)[0].service.sbs_zone is None                    # UTC
     with pytest.raises(SystemExit) as exc:
         cli.parser().parse_args(["follow", "--sbs", "127.0.0.1:30003", "--sbs-tz", "Paris/Nowhere"])
     assert exc.value.code == 2

@@ -124,7 +124,7 @@ def test_reader_refuses_a_collection_without_positions():
         recorded.read(pd.DataFrame({"timestamp": [], "icao24": [], "callsign": []}))
 
 
-def test_record_passes_extra_follow_options(tmp_path):
+def test_record_takes_more_of_follows_settings(tmp_path):
     """Two airliners 3 km abeam at the same level: nothing at the UAV minima, an alert at 5 NM; the alert
     carries the pair's predicted separation."""
     df = pd.concat([_flight("a", 0, 40, 0, 0, 230, 0, 11_000), _flight("b", 0, 40, 0, 3_000, 230, 0, 11_000)])
@@ -132,7 +132,7 @@ def test_record_passes_extra_follow_options(tmp_path):
     sbs.write_sbs(df, feed)
     kw = dict(probe="radius", level=0.0)
     _, plain, _ = operating.record(feed, **kw)
-    _, manned, summary = operating.record(feed, extra=("--min-h", MIN_H, "--min-v", MIN_V, "--horizons", "30,60"), **kw)
+    _, manned, summary = operating.record(feed, min_h_m=MIN_H, min_v_m=MIN_V, lookahead_s=(30.0, 60.0), **kw)
     assert plain == []
     assert [r["state"] for r in manned][0] == "new" and manned[-1]["state"] == "closed"
     assert all(abs(r["predicted_horizontal_m"] - 3000) < 300 for r in manned if r["state"] != "closed")

@@ -5,11 +5,10 @@ import dataclasses
 import nodefeed
 import pytest
 
-from rlstm_utils.cli import main
+from rlstm_utils.cli import follow, main
 from rlstm_utils.core import settings
 from rlstm_utils.core.errors import ConfigError
 from rlstm_utils.nodes.seal import KEY_ENV
-from rlstm_utils.surveillance import cli
 from rlstm_utils.surveillance.conflicts import AlertConfig
 
 
@@ -19,7 +18,7 @@ def _parsed(argv):
     from rlstm_utils.cli import nodes
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="cmd")
-    cli.add_parser(sub)
+    follow.add_parser(sub)
     nodes.add_parser(sub)
     return p.parse_args(argv)
 
@@ -59,3 +58,93 @@ def test_a_config_made_in_code_checks_itself():
     with pytest.raises(ConfigError, match="AlertConfig: p_clear 0.1 must be at most p_alert 0.02"):
         AlertConfig(p_clear=0.1)
     assert dataclasses.replace(AlertConfig(), p_alert=0.5).p_alert == 0.5
+
+
+def _actions(argv_prefix):
+    """Every option of the parser that ``argv_prefix`` names (``["follow"]``, ``["nodes", "router"]``)."""
+    import argparse
+
+    from rlstm_utils import cli
+
+    p = cli.parser()
+    for word in argv_prefix:
+        p = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+    return {a.option_strings[0]: a for a in p._actions if a.option_strings and a.dest != "help"}
+
+
+NOT_SETTINGS = {"--learned"}                       # which predictor object to build, not a value of a config
+NODES_OWN = {"--broker", "--token", "--user", "--password", "--tls-ca", "--key-file", "--cut-x", "--cut-y", "--halo",
+             "--max-speed", "--report-interval", "--halo-radius", "--block", "--snapshot-every", "--nodes", "--check",
+             "--status", "--alerts", "--replay"}   # the deployment's own (core.validate's nodes rules)
+
+
+@pytest.mark.parametrize("command", [["follow"], ["nodes", "router"], ["nodes", "node"], ["nodes", "alerts"],
+                                     ["nodes", "local"]])
+def test_every_option_takes_its_default_and_range_from_its_config_field(command):
+    """follow's every option, and every option nodes shares with it, is a config field's: the same default, and a
+    value out of the field's range is refused in the field's words."""
+    from rlstm_utils.cli import follow as follow_cli
+
+    fields = {f.metadata["option"]: f for cls in follow_cli._configs() for f in dataclasses.fields(cls)
+              if f.metadata.get("option")}
+    own = NOT_SETTINGS | (NODES_OWN if command[0] == "nodes" else set())
+    missing = [o for o in _actions(command) if o not in fields and o not in own]
+    assert not missing, f"{command}: options with no config field: {missing}"
+    for option, action in _actions(command).items():
+        if option in fields and option not in own:
+            f = fields[option]
+            assert action.default == f.default or (action.const is True and f.default is False), option
+            assert action.help == f.metadata["help"], option
+
+
+def test_a_setting_out_of_range_is_refused_in_code_and_on_the_command_line_alike(capsys):
+    from rlstm_utils.surveillance.service import ServiceConfig
+    from rlstm_utils.surveillance.setup import follow_config
+    from rlstm_utils.surveillance.tracks import TrackConfig
+
+    with pytest.raises(ConfigError, match="TrackConfig: grid_m must be a number of metres from 10 to 1,000,000"):
+        TrackConfig(grid_m=1.0)
+    with pytest.raises(ConfigError, match="ServiceConfig: status_every_s must be a number of seconds >= 0"):
+        ServiceConfig(status_every_s=-1.0)
+    with pytest.raises(ConfigError, match="FollowConfig: level must be a number >= 0 and < 1"):
+        follow_config(level=1.5)
+    with pytest.raises(TypeError, match="no follow setting named grid"):
+        follow_config(grid=4000.0)
+    assert main(["follow", "--replay", "missing.sbs", "--grid-m", "1"]) == 2
+    assert "--grid-m must be a number of metres from 10 to 1,000,000, not 1.0" in capsys.readouterr().err
+
+
+def test_no_module_below_the_command_line_builds_or_parses_a_command_line():
+    """Library code builds configs: outside cli/ no module calls parse_args (a module's own ``main`` for
+    ``python -m`` aside), takes an ``args`` namespace, or writes an option into a list of arguments. The report's
+    builder starts its worker processes and kernels with command lines: a process boundary, not a setting."""
+    import ast
+
+    from rlstm_utils.core import paths
+
+    found = []
+    for path in sorted((paths.PROJECT_ROOT / "rlstm_utils").rglob("*.py")):
+        rel = path.relative_to(paths.PROJECT_ROOT / "rlstm_utils")
+        if rel.parts[0] == "cli" or rel.as_posix() == "report/build.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for fn in [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]:
+            if any(a.arg == "args" for a in fn.args.args + fn.args.kwonlyargs):
+                found.append(f"{rel}:{fn.lineno} {fn.name}(args)")
+            calls = [n for n in ast.walk(fn) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)]
+            if fn.name != "main" and any(c.func.attr in ("parse_args", "parse_known_args") for c in calls):
+                found.append(f"{rel}:{fn.lineno} {fn.name} parses a command line")
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.List, ast.Tuple)) and any(
+                    isinstance(e, ast.Constant) and isinstance(e.value, str) and e.value[:2] == "--"
+                    and e.value[2:3].isalpha() for e in node.elts):
+                found.append(f"{rel}:{node.lineno} an option in a list of arguments")
+    assert not found, "\n".join(found)
+
+
+def test_follow_config_puts_each_setting_where_it_lives():
+    from rlstm_utils.surveillance.setup import follow_config
+
+    cfg = follow_config(probe="radius", grid_m=3000.0, p_alert=0.1, lookahead_s=(30.0,), predictor="cv")
+    assert cfg.probe == cfg.service_config.probe == "radius"                  # the service runs the probe asked
+    assert (cfg.service.tracks.grid_m, cfg.service.alerts.p_alert, cfg.service.lookahead_s) == (3000.0, 0.1, (30.0,))

@@ -13,7 +13,7 @@ from rlstm_utils.cli import main
 from rlstm_utils.core.errors import FeedError, FeedLost
 from rlstm_utils.encounters import scenario
 from rlstm_utils.feeds import feed, sbs
-from rlstm_utils.surveillance import cli, predict
+from rlstm_utils.surveillance import calibration, predict
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.tracks import TrackConfig
 
@@ -198,29 +198,29 @@ def test_saved_radii_are_reused_only_for_what_they_were_calibrated_for(tmp_path,
     """--calibration's file is read back for the same predictor, settings, level and calibration flights;
     any difference (a motion model fitted to other settings, another level) recalibrates, with a warning."""
     path, calls = tmp_path / "radius.json", []
-    real = cli.calibrate
+    real = calibration.calibrate
 
     def counting(*a, **kw):
         calls.append(1)
         return real(*a, **kw)
 
-    monkeypatch.setattr(cli, "calibrate", counting)
-    first = cli.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3)
+    monkeypatch.setattr(calibration, "calibrate", counting)
+    first = calibration.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3)
     assert len(calls) == 1 and json.loads(path.read_text())["calibrated_for"]["predictor"]["params"] == {"m": 4}
-    assert cli.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3) == first and len(calls) == 1
+    assert calibration.radius_for(predict.motion("cv", m=4), 0.5, path, n_trajectories=3) == first and len(calls) == 1
     with caplog.at_level("WARNING"):
-        other = cli.radius_for(predict.motion("cv", m=8), 0.5, path, n_trajectories=3)
+        other = calibration.radius_for(predict.motion("cv", m=8), 0.5, path, n_trajectories=3)
     assert len(calls) == 2 and "recalibrating cv at 0.5" in caplog.text and other != first
-    cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=3)
-    cli.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=4)
-    cli.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
+    calibration.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=3)
+    calibration.radius_for(predict.motion("cv", m=8), 0.6, path, n_trajectories=4)
+    calibration.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
     assert len(calls) == 5
     old = json.loads(path.read_text())
     old.pop("calibrated_for")                      # a file written before the key was recorded
     path.write_text(json.dumps(old))
     caplog.clear()
     with caplog.at_level("WARNING"):
-        cli.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
+        calibration.radius_for(predict.motion("cv", m=8), 0.6, path, seed=7, n_trajectories=4)
     assert len(calls) == 6 and "an older file" in caplog.text and "calibrated_for" in path.read_text()
 
 

@@ -84,7 +84,7 @@ def run_command(args) -> int:
 
     try:
         for config in getattr(args, "configs", ()):         # settings whose home is a config field
-            settings.from_args(config, args)
+            settings.from_args(config, vars(args))
         validate.check_options(args.cmd, vars(args))
         return args.fn(args)
     except RLSTMError as exc:

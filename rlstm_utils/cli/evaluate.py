@@ -137,8 +137,7 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
 
     def build():
         from ..studies import beyond
-        from ..surveillance import cli as follow
-        from ..surveillance import conflicts, predict
+        from ..surveillance import calibration, conflicts, predict
         from ..surveillance.mixture_adapter import MixtureAdapter
 
         motion = [n for n in wanted if n in AT_MODELS and n not in ("mix", "lookahead")]
@@ -149,7 +148,7 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
 
             out.append(lookahead_training.load_default())
         out += [predict.MotionPredictor(p.model) for p in user_data.build_predictors(checkpoint, motion, cfg, None)]
-        flights = follow.calibration_data()
+        flights = calibration.calibration_data()
         radii = {}
         for p in out:
             r = conflicts.calibrate(p, flights, lags=seconds, level=horizons.LEVEL)

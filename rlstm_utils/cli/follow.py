@@ -1,13 +1,70 @@
-"""``follow``: the data processing centre -- follow an SBS feed, predict every UAV, raise conflict alerts."""
+"""``follow``: the data processing centre -- follow an SBS feed, predict every UAV, raise conflict alerts.
+
+The parser is made from the settings' config fields (:mod:`rlstm_utils.core.settings`): each option's default,
+range and help live in :class:`~rlstm_utils.surveillance.runner.RunConfig`,
+:class:`~rlstm_utils.surveillance.setup.FollowConfig`, :class:`~rlstm_utils.surveillance.service.ServiceConfig`,
+:class:`~rlstm_utils.surveillance.tracks.TrackConfig` and :class:`~rlstm_utils.surveillance.conflicts.AlertConfig`;
+:func:`config_from_args` is the one bridge from the parsed options to them.
+"""
 from __future__ import annotations
 
 LEARNED = ("mix", "lookahead", "lookahead-hindcast")
 
+DESCRIPTION = (
+    "The data processing centre of the paper's Fig. 1: read SBS (BaseStation) messages from a receiver "
+    "(--sbs HOST:PORT) or a recorded file (--replay: SBS text or a tidy CSV), keep one cleaned track per "
+    "UAV, predict every UAV at each report and raise conflict alerts (JSON lines). Bad lines are counted "
+    "by kind and skipped. Exit status: 0 at the end of a replay, after --duration or on SIGTERM; 2 bad data or "
+    "settings; 3 motion-model settings; 4 a feed that cannot be reached (or never sends a whole line); 5 an "
+    "output that cannot be written; 6 a live feed lost for good (closed or silent, --reconnect used up; the "
+    "final status says reason feed_lost); 130 Ctrl-C. See docs/surveillance.md.")
+
+# the feed and the live batch settings of follow (a node's come from its router)
+FEED = ("sbs_zone", "silent_after_s", "status_every_s", "tick_grid", "flush_after_s")
+SOURCE = ("sbs", "replay")
+
+
+def _configs():
+    from ..surveillance.conflicts import AlertConfig
+    from ..surveillance.runner import RunConfig
+    from ..surveillance.service import ServiceConfig
+    from ..surveillance.setup import FollowConfig
+    from ..surveillance.tracks import TrackConfig
+
+    return AlertConfig, TrackConfig, ServiceConfig, FollowConfig, RunConfig
+
+
+def add_service_options(p) -> None:
+    """The options of the service and its models, shared by ``follow`` and every role of ``nodes``: the plane,
+    the tracks, the alerts, the look-aheads, the motion model and the probe."""
+    from ..core import settings
+
+    alert, track, service, follow, _ = _configs()
+    settings.add_options(p, track)                       # --grid-m, --expire
+    settings.add_options(p, follow)                      # --probe, --predictor, --motion-params, --level, ...
+    settings.add_options(p, service, only=("lookahead_s",))
+    settings.add_options(p, alert)                       # --min-h, --min-v, --p-alert, --p-clear, ...
+    p.set_defaults(configs=_configs())                   # checked from their fields before the command runs
+
+
+def add_source_options(p, only=None) -> None:
+    """``--sbs`` or ``--replay`` (one of them), and the other options of :class:`RunConfig` (``only``: these)."""
+    from ..core import settings
+
+    run = _configs()[-1]
+    settings.add_options(p.add_mutually_exclusive_group(required=True), run, only=SOURCE)
+    rest = [f.name for f in settings.options(run).values() if f.name not in SOURCE]
+    settings.add_options(p, run, only=[n for n in rest if only is None or n in only])
+
 
 def add_parser(sub):
-    from ..surveillance import cli
+    from ..core import settings
 
-    p = cli.add_parser(sub)
+    p = sub.add_parser("follow", help="follow an ADS-B feed (SBS), predict every UAV, raise conflict alerts",
+                       description=DESCRIPTION)
+    add_source_options(p)
+    settings.add_options(p, _configs()[2], only=FEED)
+    add_service_options(p)
     p.add_argument("--learned", nargs="?", const="mix", default=None, choices=LEARNED,
                    metavar="{mix,lookahead,lookahead-hindcast}",
                    help="also run one of this project's learned predictors on tracks with enough points (the motion "
@@ -20,6 +77,20 @@ def add_parser(sub):
                         "They ship with the package (trained again on first use and cached if their training code "
                         "changed)")
     return p
+
+
+def config_from_args(args, **service):
+    """The one bridge from parsed options to the typed configs: ``(FollowConfig, RunConfig)`` of ``follow`` (or
+    of a node: ``service`` fixes ServiceConfig fields the command has no option for, e.g. ``tick_grid=True``).
+    A value out of range is a ConfigError naming its option."""
+    from ..core import settings
+
+    alert, track, service_cls, follow, run = _configs()
+    given = vars(args)
+    live = given.get("sbs") is not None
+    cfg = settings.from_args(service_cls, given, tracks=settings.from_args(track, given),
+                             alerts=settings.from_args(alert, given), **{"live": live, **service})
+    return settings.from_args(follow, given, service=cfg), settings.from_args(run, given)
 
 
 def learned_predictor(name: str | None):
@@ -39,6 +110,7 @@ def learned_predictor(name: str | None):
 
 
 def run(args) -> int:
-    from ..surveillance import cli
+    from ..surveillance import runner
 
-    return cli.run(args, learned=learned_predictor(args.learned))
+    cfg, source = config_from_args(args)
+    return runner.run(source, cfg, learned=learned_predictor(args.learned))

@@ -25,8 +25,9 @@ CUTS = {1: ("", ""), 2: ("0", ""), 4: ("0", "0")}     # nodes local --nodes N: c
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    from ..surveillance import cli
-    from .follow import LEARNED
+    from ..core import settings
+    from ..surveillance.service import ServiceConfig
+    from .follow import LEARNED, add_service_options
 
     p.add_argument("--broker", default="nats://127.0.0.1:4222", metavar="URL",
                    help="the NATS server (default nats://127.0.0.1:4222; tls://HOST:PORT for TLS)")
@@ -51,9 +52,8 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="longest interval between a UAV's reports the halo is sized for, seconds")
     p.add_argument("--halo-radius", type=float, default=500.0,
                    help="allowance in the halo for the probe's error radius or 4 sigmas of its spread, metres")
-    p.add_argument("--tick", type=float, default=1.0, help="feed seconds per batch (the batch grid)")
-    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines on stderr (0: none)")
-    cli.add_service_options(p)
+    settings.add_options(p, ServiceConfig, only=("tick_s", "status_every_s"))
+    add_service_options(p)
     p.add_argument("--learned", default=None, choices=LEARNED, metavar="lookahead",
                    help="also run the look-ahead network on tracks with enough reports, as follow --learned lookahead "
                         "or lookahead-hindcast (the halo then covers its 128-report window, 168 with the hindcast); "
@@ -62,24 +62,16 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    from ..surveillance import cli
+    from ..core import settings
+    from ..surveillance.service import ServiceConfig
+    from .follow import add_source_options
 
     p = sub.add_parser("nodes", help="the surveillance service on several nodes over a NATS JetStream broker",
                        description=__doc__.splitlines()[0] + " See docs/scale.md.")
     s = p.add_subparsers(dest="role", required=True)
     r = s.add_parser("router", help="read the feed, publish its batches per block")
-    src = r.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP feed")
-    src.add_argument("--replay", type=Path, metavar="FILE", help="SBS text file or a CSV in the tidy schema")
-    r.add_argument("--speed", type=float, default=None, help="replay N times real time (default: at once)")
-    r.add_argument("--time-unit", default="s", help="unit of a CSV replay's t column")
-    r.add_argument("--sbs-tz", default="UTC", metavar="ZONE", help="time zone of the SBS time stamps")
-    r.add_argument("--reconnect", type=int, default=0, help="failed attempts in a row before giving up a live feed "
-                                                             "(as follow --reconnect)")
-    r.add_argument("--backoff", type=float, default=1.0, help="wait before reconnecting, seconds (as follow)")
-    r.add_argument("--idle-timeout", type=float, default=15.0,
-                   help="wall seconds without data after which a connection counts as dead (as follow)")
-    r.add_argument("--flush-after", type=cli.flush_after, default=1.0, metavar="S", help=cli.FLUSH_HELP)
+    add_source_options(r, only=("time_unit", "speed", "reconnect", "backoff"))     # as follow's
+    settings.add_options(r, ServiceConfig, only=("sbs_zone", "silent_after_s", "flush_after_s"))
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
@@ -182,20 +174,22 @@ def _router(args, layout) -> int:
     from ..core.errors import DataError
     from ..feeds import feed
     from ..nodes import router
+    from .follow import config_from_args
 
     skipped: Counter = Counter()
-    zone = None if args.sbs_tz == "UTC" else args.sbs_tz
-    if args.replay is not None:
-        if not args.replay.exists():
-            raise DataError("replay file not found", file=args.replay)
-        records = feed.replay(args.replay, args.speed, skipped, time_unit=args.time_unit, zone=zone)
+    cfg, source = config_from_args(args, tick_grid=True)
+    zone, service = cfg.service.sbs_zone, cfg.service
+    if source.replay is not None:
+        if not source.replay.exists():
+            raise DataError("replay file not found", file=source.replay)
+        records = feed.replay(source.replay, source.speed, skipped, time_unit=source.time_unit, zone=zone)
     else:
-        host, port = feed.parse_hostport(args.sbs)
-        lines = feed.tcp_lines(host, port, reconnect=args.reconnect, backoff=args.backoff,
-                               idle_timeout=args.idle_timeout, counts=skipped)
+        host, port = feed.parse_hostport(source.sbs)
+        lines = feed.tcp_lines(host, port, reconnect=source.reconnect, backoff=source.backoff,
+                               idle_timeout=service.silent_after_s, counts=skipped)
         records = router.live_records(lines, skipped, zone)     # None for a heartbeat: the router may flush
-    r = router.Router(layout, args.origin, args.grid_m, args.tick, live=args.sbs is not None, skipped=skipped,
-                      flush_after_s=args.flush_after)
+    r = router.Router(layout, cfg.origin, service.tracks.grid_m, service.tick_s, live=service.live, skipped=skipped,
+                      flush_after_s=service.flush_after_s)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
     summary = asyncio.run(router.route(records, r, args.broker, _seal(args), _creds(args), args.status_every))
@@ -206,12 +200,11 @@ def _router(args, layout) -> int:
 def _node(args, layout) -> int:
     from ..core.errors import ConfigError
     from ..nodes import node
-    from ..surveillance import cli
-    from .follow import learned_predictor
+    from ..surveillance.setup import build_service
+    from .follow import config_from_args, learned_predictor
 
     seal = _seal(args)
-    args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid = None, 15.0, "UTC", True
-    service = cli.build_service(args, learned=learned_predictor(args.learned))
+    service = build_service(config_from_args(args, tick_grid=True)[0], learned=learned_predictor(args.learned))
     try:
         n = node.Node(args.block, layout, service, args.max_speed)
     except ValueError as exc:
@@ -307,11 +300,10 @@ def _local(args, layout) -> int:
 
 def _one_service(args) -> list[str]:
     from ..feeds import feed
-    from ..surveillance import cli
-    from .follow import learned_predictor
+    from ..surveillance.setup import build_service
+    from .follow import config_from_args, learned_predictor
 
-    args.sbs, args.idle_timeout, args.sbs_tz, args.tick_grid, args.time_unit = None, 15.0, "UTC", True, "s"
-    service = cli.build_service(args, learned=learned_predictor(args.learned))
+    service = build_service(config_from_args(args, tick_grid=True)[0], learned=learned_predictor(args.learned))
     for rec in feed.replay(args.replay):
         service.step(rec)
     service.finish()

@@ -20,28 +20,36 @@ rlstm_utils.core.errors.ConfigError: Demo: rate must be a number >= 0, not -1
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 
 from .errors import ConfigError
 
 
 def setting(default, *, rule=None, option: str | None = None, help: str = "",  # noqa: A002  (argparse's name)
-            metavar: str | None = None):
+            metavar: str | None = None, parse=None, choices=None, flag: bool = False):
     """A dataclass field: ``default``, the :class:`~rlstm_utils.core.validate.Rule` its values obey, the
     command-line ``option`` that sets it (None: none), that option's ``help`` (``%(default)g`` shows the
-    default) and ``metavar``."""
+    default), ``metavar``, ``parse`` (text -> value; default the default's type), ``choices`` and ``flag`` (an
+    option without a value that sets True)."""
     return dataclasses.field(default=default, metadata={"rule": rule, "option": option, "help": help,
-                                                        "metavar": metavar})
+                                                        "metavar": metavar, "parse": parse, "choices": choices,
+                                                        "flag": flag})
 
 
 def _fields(cls) -> dict:
     return {f.name: f for f in dataclasses.fields(cls)}
 
 
-def options(cls) -> dict:
-    """``{argparse dest: field}`` of every field of ``cls`` set by an option."""
-    return {f.metadata["option"].lstrip("-").replace("-", "_"): f for f in dataclasses.fields(cls)
-            if f.metadata.get("option")}
+def dest(f) -> str:
+    """The argparse destination of field ``f``'s option (``--min-h``: ``min_h``)."""
+    return f.metadata["option"].lstrip("-").replace("-", "_")
+
+
+def options(cls, only=None) -> dict:
+    """``{argparse dest: field}`` of every field of ``cls`` set by an option (``only``: these field names)."""
+    return {dest(f): f for f in dataclasses.fields(cls)
+            if f.metadata.get("option") and (only is None or f.name in only)}
 
 
 def problems(cls, values: dict, label=str) -> list[str]:
@@ -70,18 +78,23 @@ def option_label(cls):
     return lambda name: fields[name].metadata.get("option") or name
 
 
-def add_options(parser, cls) -> None:
-    """Add to ``parser`` the option of every field of ``cls`` that has one, with its type, default and help."""
-    for dest, f in options(cls).items():
-        parser.add_argument(f.metadata["option"], dest=dest, type=type(f.default), default=f.default,
-                            help=f.metadata["help"], metavar=f.metadata.get("metavar"))
+def add_options(parser, cls, only=None) -> None:
+    """Add to ``parser`` the option of every field of ``cls`` that has one (``only``: of these field names), with
+    its type, default and help."""
+    for name, f in options(cls, only).items():
+        m = f.metadata
+        if m.get("flag"):
+            parser.add_argument(m["option"], dest=name, action="store_true", help=m["help"])
+            continue
+        parse = m.get("parse") or (str if f.default is None else type(f.default))
+        parser.add_argument(m["option"], dest=name, type=parse, default=f.default, help=m["help"],
+                            metavar=m.get("metavar"), choices=m.get("choices"))
 
 
-def from_args(cls, args, **more):
-    """``cls`` from parsed options (an argparse namespace or a dict) and ``more`` fields; a ConfigError in one
-    line naming the option when a value is out of range or the values do not fit together."""
-    given = vars(args) if not isinstance(args, dict) else args
-    values = {f.name: given[dest] for dest, f in options(cls).items() if dest in given}
+def from_args(cls, given: dict, **more):
+    """``cls`` from parsed options (``{argparse dest: value}``, e.g. ``vars(args)``) and ``more`` fields; a
+    ConfigError in one line naming the option when a value is out of range or the values do not fit together."""
+    values = {f.name: given[name] for name, f in options(cls).items() if name in given}
     values.update(more)
     found = problems(cls, values, option_label(cls))
     if found:
@@ -89,4 +102,42 @@ def from_args(cls, args, **more):
     return cls(**values)
 
 
-__all__ = ["add_options", "check", "from_args", "option_label", "options", "problems", "setting"]
+# -- text to value, for an option's ``parse``: a bad text is one line naming what was expected
+
+def seconds_list(text: str, hi: float) -> tuple[float, ...]:
+    """``10,20,30``: comma-separated seconds, each > 0 and <= ``hi``."""
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds, not {text!r}") from None
+    if not values or not all(0 < v <= hi for v in values):
+        raise argparse.ArgumentTypeError(f"horizons must be seconds > 0 and <= {hi:g}, not {text!r}")
+    return values
+
+
+def lat_lon(text: str) -> tuple[float, float]:
+    """``LAT,LON`` in degrees."""
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, not {text!r}") from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180):
+        raise argparse.ArgumentTypeError(f"LAT must be in [-90, 90] and LON in [-180, 180], not {text!r}")
+    return lat, lon
+
+
+def seconds_or_off(text: str) -> float | None:
+    """Seconds (0 or more), or ``off`` (None)."""
+    if text.strip().lower() == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'off', not {text!r}")
+    return value
+
+
+__all__ = ["add_options", "check", "dest", "from_args", "lat_lon", "option_label", "options", "problems",
+           "seconds_list", "seconds_or_off", "setting"]

@@ -70,7 +70,10 @@ class Rule:
 
 
 def _numbers(text) -> list:
-    """The comma-separated numbers of ``text`` ([] if it is not a string or a part is no number)."""
+    """The comma-separated numbers of ``text``, or the numbers of a tuple or list ([] if it is neither or a part
+    is no number)."""
+    if isinstance(text, (tuple, list)):
+        return [float(v) for v in text] if all(map(finite_number, text)) else []
     if not isinstance(text, str):
         return []
     try:
@@ -212,29 +215,14 @@ def _option_rules() -> dict:
         "sweep": evaluate,        # the base settings; each swept value is checked by option_rule
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
         "report": {"jobs": _int(1, hi=64)},
-        "follow": {
-            "speed": Rule("float", "a number from 0.001 to 1e6 (left out: as fast as possible)", lo=0.001, hi=1e6,
-                          special=_GIVEN),
-            "reconnect": _int(0), "backoff": Rule("float", "a number of seconds >= 0", lo=0),
-            "idle_timeout": _pos("a number of seconds > 0"),
-            "duration": _pos("a number of seconds > 0 (left out: to the end)", special=_GIVEN),
-            "status_every": Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0),
-            "grid_m": Rule("float", "a number of metres from 10 to 1,000,000", lo=10, hi=1e6),
-            "expire": _pos("a number of seconds > 0 and <= 86,400", hi=86_400),
-
-            "level": Rule("float", "a number >= 0 and < 1 (0: no error radius)", lo=0, hi=0.999999),
-        },
     }
-    # the alert settings (--min-h, --min-v, --p-alert, --p-clear, --pair-correlation) are checked by their
-    # config, surveillance.conflicts.AlertConfig (core.settings), for follow and nodes alike
-    rules["nodes"] = {**{k: rules["follow"][k] for k in ("status_every", "grid_m", "expire", "level")},
-                      "halo": _int(0, "an integer number of cells >= 0 (left out: from --max-speed)", special=_GIVEN),
+    # follow's settings and those nodes shares with it are checked by their configs (core.settings): the run's,
+    # the service's, its tracks' and alerts' (surveillance.runner.RunConfig, surveillance.setup.FollowConfig, ...)
+    rules["nodes"] = {"halo": _int(0, "an integer number of cells >= 0 (left out: from --max-speed)", special=_GIVEN),
                       "max_speed": _pos("a speed > 0 and <= 1,000 m/s", hi=1000),
                       "report_interval": _pos("a number of seconds > 0 and <= 60", hi=60),
                       "halo_radius": Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5),
-                      "tick": _pos("a number of seconds > 0 and <= 60", hi=60),
-                      "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)"),
-                      **{k: rules["follow"][k] for k in ("speed", "reconnect", "backoff", "idle_timeout")}}
+                      "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)")}
     return rules
 
 

@@ -16,6 +16,8 @@ then costs one run of the service instead of one per threshold.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
@@ -52,28 +54,26 @@ class Recorder(AlertBook):
 
 
 def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, probe: str = "probability",
-           level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR,
-           extra: tuple = (), spread=None) -> tuple[list, list, dict]:
-    """Run ``follow --replay sbs_path --predictor predictor`` in process (``learned`` plugged in as
-    :func:`rlstm_utils.surveillance.cli.run` allows; ``calibration``: the radii file, spreads cached beside it) with a
-    :class:`Recorder` as its alert book: (its events, its alert records, its summary). The probability
-    probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no threshold to sweep.
-    ``extra``: more ``follow`` options, e.g. ``("--min-h", "9260", "--horizons", "30,60")``; ``spread``: the motion
-    model's spread in place of the one ``follow`` calibrates on uav-sim flights (a tuned baseline,
-    :mod:`rlstm_utils.evidence.tuned`)."""
+           level: float = 0.0, p_alert: float = P_FLOOR, p_clear: float = P_FLOOR, spread=None,
+           **settings) -> tuple[list, list, dict]:
+    """Run ``follow --replay sbs_path --predictor predictor`` in process (the service of
+    :func:`rlstm_utils.surveillance.setup.build_service`, ``learned`` plugged in; ``calibration``: the radii file,
+    spreads cached beside it) with a :class:`Recorder` as its alert book: (its events, its alert records, its
+    summary). The probability probe records at :data:`P_FLOOR` (by default); the radius probe (at ``level``) has no
+    threshold to sweep. ``settings``: more of follow's settings by field name
+    (:func:`~rlstm_utils.surveillance.setup.follow_config`), e.g. ``min_h_m=9260.0, lookahead_s=(30.0, 60.0)``;
+    ``spread``: the motion model's spread in place of the one ``follow`` calibrates on uav-sim flights (a tuned
+    baseline, :mod:`rlstm_utils.evidence.tuned`)."""
     from ..feeds import feed
-    from ..surveillance import cli
+    from ..surveillance.setup import build_service, follow_config
 
-    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--probe", probe, "--level", str(level),
-            "--p-alert", str(p_alert), "--p-clear", str(p_clear), "--status-every", "0", *map(str, extra)]
-    if calibration is not None:
-        argv += ["--calibration", str(calibration)]
-    args = cli.parser().parse_args(argv)
-    service = cli.build_service(args, None, learned)
+    cfg = follow_config(predictor=predictor, probe=probe, level=level, p_alert=p_alert, p_clear=p_clear,
+                        calibration=None if calibration is None else Path(calibration), status_every_s=0, **settings)
+    service = build_service(cfg, None, learned)
     if spread is not None:
         service.spread[service.motion.name] = spread
     service.alerts = book = Recorder(service.alerts.config)
-    summary = service.run(feed.replay(args.replay, None, service.skipped))
+    summary = service.run(feed.replay(Path(sbs_path), None, service.skipped))
     return book.events, list(book.written), summary
 
 

@@ -1,7 +1,7 @@
 """The chapter's experiments: the encounter scenario through ``follow``, scored against the truth, and throughput.
 
-* :func:`follow` runs the ``follow`` command itself (the package's own argument
-  parser and :func:`rlstm_utils.surveillance.cli.run`) on an SBS file and returns its alerts and summary;
+* :func:`follow` runs ``follow`` itself (the configs its command line fills and
+  :func:`rlstm_utils.surveillance.runner.run`) on an SBS file and returns its alerts and summary;
 * :func:`score_table` puts :func:`.scenario.score` of many runs side by side,
   :func:`aggregate` sums them over scenario seeds;
 * :func:`traffic` and :func:`measure` are the load of ``benchmarks/follow_throughput.py``
@@ -60,45 +60,45 @@ def fresh_folder(path) -> Path:
 
 def calibration_file(folder, predictor: str, level: float) -> Path:
     """The radii file of motion model ``predictor`` at ``level`` in ``folder`` (the learned predictor's
-    lies beside it: :func:`rlstm_utils.surveillance.cli.learned_calibration`)."""
+    lies beside it: :func:`rlstm_utils.surveillance.calibration.learned_calibration`)."""
     return Path(folder) / f"radius_{predictor}_{level:g}.json"
 
 
 def radii(predictor: str, level: float, learned=None, folder=None) -> dict:
     """The error radii ``follow --predictor predictor --level level`` uses, per predictor name: read
     from ``folder`` when a run calibrated them there, else calibrated (and written there)."""
-    from ..surveillance import cli, predict
+    from ..surveillance import calibration, predict
 
     motion = predict.motion(predictor)
     path = None if folder is None else calibration_file(folder, predictor, level)
-    out = {motion.name: cli.radius_for(motion, level, path)}
+    out = {motion.name: calibration.radius_for(motion, level, path)}
     if learned is not None:
-        out[learned.name] = cli.radius_for(learned, level, cli.learned_calibration(path, learned.name))
+        out[learned.name] = calibration.radius_for(learned, level, calibration.learned_calibration(path, learned.name))
     return out
 
 
 def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned=None, label: str | None = None,
-           extra: tuple = (), calibration_dir=None) -> Run:
-    """``python -m rlstm_utils follow --replay sbs_path --predictor P --level L`` (alerts and summary
-    written to ``out_dir``, the calibrated radii to ``calibration_dir``, default ``out_dir``: runs that
-    share it calibrate each predictor and level once), with ``learned`` plugged in as
-    :func:`rlstm_utils.surveillance.cli.run`
-    allows."""
-    from ..surveillance import cli
+           calibration_dir=None, speed: float | None = None, duration: float | None = None, **settings) -> Run:
+    """``python -m rlstm_utils follow --replay sbs_path --probe radius --predictor P --level L`` (alerts and summary
+    written to ``out_dir``, the calibrated radii to ``calibration_dir``, default ``out_dir``: runs that share it
+    calibrate each predictor and level once), with ``learned`` plugged in: the same configs the command line fills,
+    run by :func:`rlstm_utils.surveillance.runner.run`. ``speed``, ``duration``: as ``--speed``, ``--duration``;
+    ``settings``: more of follow's settings by field name (:func:`~rlstm_utils.surveillance.setup.follow_config`),
+    e.g. ``grid_m=4000.0`` or ``probe="probability"`` (the chapter studies the radius probe)."""
+    from ..surveillance import runner
+    from ..surveillance.setup import follow_config
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     label = label or (predictor if learned is None else f"{learned.name}+{predictor}")
     stem = f"{label}_{level:g}"
-    probe = () if "--probe" in extra else ("--probe", "radius")      # the chapter studies the radius probe
-    argv = ["follow", "--replay", str(sbs_path), "--predictor", predictor, "--level", str(level), *probe,
-            "--alerts", str(out / f"alerts_{stem}.jsonl"), "--status", str(out / f"status_{stem}.json"),
-            "--calibration", str(calibration_file(calibration_dir or out, predictor, level)), "--status-every", "0",
-            *extra]
-    args = cli.parser().parse_args(argv)
-    code = cli.run(args, learned=learned)
+    cfg = follow_config(**{"probe": "radius", "predictor": predictor, "level": float(level), "status_every_s": 0,
+                           "calibration": calibration_file(calibration_dir or out, predictor, level), **settings})
+    source = runner.RunConfig(replay=Path(sbs_path), speed=speed, duration=duration,
+                              alerts=out / f"alerts_{stem}.jsonl", status=out / f"status_{stem}.json")
+    code = runner.run(source, cfg, learned=learned)
     if code != 0:
-        raise RuntimeError(f"follow exited {code}: {' '.join(argv)}")
+        raise RuntimeError(f"follow exited {code}: {source}, {cfg}")
     alerts = [json.loads(line) for line in (out / f"alerts_{stem}.jsonl").read_text().splitlines() if line]
     return Run(label, level, alerts, json.loads((out / f"status_{stem}.json").read_text()))
 

@@ -63,8 +63,9 @@ def detector_key(label: str, kw: dict | None = None) -> str:
     spread = kw.pop("spread", None)
     if spread is not None:
         h.update(json.dumps(spread.to_dict(), sort_keys=True).encode())
-    for item in kw.pop("extra", ()):
-        h.update(Path(item).read_bytes() if Path(str(item)).is_file() else str(item).encode())
+    settings = kw.pop("motion_params", None)            # the tuned settings: by their bytes, not their path
+    if settings is not None:
+        h.update(Path(settings).read_bytes())
     h.update(json.dumps(kw, sort_keys=True, default=str).encode())
     for part in (learned, getattr(learned, "base", None), getattr(learned, "net", None)):
         digest = getattr(getattr(part, "net", part), "digest", None)
@@ -142,7 +143,7 @@ def tuned_detectors(folder, tag: str = "", exclude=(), log=print) -> list:
     (:mod:`.tuned`), their files in ``folder``."""
     out = []
     for name, (settings, spread) in tuned.save(tuned.tune(log=log, exclude=exclude), folder, tag).items():
-        out.append((f"{name}-tuned", dict(predictor=name, extra=("--motion-params", str(settings)), spread=spread)))
+        out.append((f"{name}-tuned", dict(predictor=name, motion_params=Path(settings), spread=spread)))
     return out
 
 def select(dets: list, detectors: str, tuned) -> tuple[list, dict]:

@@ -29,7 +29,7 @@ import numpy as np
 from ..encounters import lookahead_training as lt
 from ..predictors import baselines
 from ..surveillance import predict
-from ..surveillance.cli import SPREAD_LEVEL
+from ..surveillance.calibration import SPREAD_LEVEL
 from ..surveillance.conflicts import CAL_LAGS
 from ..surveillance.uncertainty import Spread, calibrate_spread, scores_at
 

@@ -1,12 +1,12 @@
 """The surveillance replay: the encounter scenario through the service, batch by batch.
 
 The **model** (:class:`ReplayModel`) writes the scenario (:func:`rlstm_utils.encounters.scenario.encounters`)
-as SBS, builds the service exactly as ``follow --replay`` does (:func:`rlstm_utils.surveillance.cli.build_service`
-from ``follow``'s own argument parser) and steps it through the same records in process. After every batch
-it keeps a snapshot: each predicted track's last position and predicted positions at the look-ahead times
-with their error radii, and the alerts open then; the alert records are those ``follow`` writes. The
-**view** (:func:`view`) is the map on the service's local plane, the alert timeline against the true losses
-of separation and the alert table, all at the slider's time.
+as SBS, builds the service exactly as ``follow --replay`` does (:func:`rlstm_utils.surveillance.setup.build_service`
+from the config :func:`rlstm_utils.encounters.scenario_study.follow` runs) and steps it through the same
+records in process. After every batch it keeps a snapshot: each predicted track's last position and
+predicted positions at the look-ahead times with their error radii, and the alerts open then; the alert
+records are those ``follow`` writes. The **view** (:func:`view`) is the map on the service's local plane,
+the alert timeline against the true losses of separation and the alert table, all at the slider's time.
 """
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ import numpy as np
 from ..core.errors import ConfigError
 from ..encounters import scenario, scenario_study
 from ..feeds import feed, sbs
-from ..surveillance import cli
 from ..surveillance.conflicts import path_at
+from ..surveillance.setup import FollowConfig, build_service, follow_config
 from . import arguments
 
 
@@ -34,8 +34,7 @@ class ReplayModel:
         folder = Path(folder or tempfile.mkdtemp(prefix="rlstm-replay-"))
         self.sbs_path = folder / f"encounters_{seed}.sbs"
         sbs.write_sbs(self.df, self.sbs_path)
-        args = cli.parser().parse_args(self.follow_args(Path(calibration or folder)))
-        self.service = svc = cli.build_service(args)
+        self.service = svc = build_service(self.follow_config(Path(calibration or folder)))
         self.alerts, self.snapshots = [], []
         batches = 0
         for message in feed.replay(self.sbs_path):
@@ -48,12 +47,12 @@ class ReplayModel:
         self.times = np.array([s["t"] for s in self.snapshots])
         self.table = scenario_study.alerts_frame(self.alerts, self.truth)
 
-    def follow_args(self, calibration: Path) -> list:
-        """The ``follow`` command line this replay equals (:func:`rlstm_utils.encounters.scenario_study.follow`'s),
+    def follow_config(self, calibration: Path) -> FollowConfig:
+        """The settings of ``follow`` this replay equals (:func:`rlstm_utils.encounters.scenario_study.follow`'s),
         its radii in ``calibration``."""
         radii = scenario_study.calibration_file(calibration, self.predictor, self.level)
-        return ["follow", "--replay", str(self.sbs_path), "--predictor", self.predictor, "--level", str(self.level),
-                "--probe", "radius", "--calibration", str(radii), "--status-every", "0"]
+        return follow_config(predictor=self.predictor, level=float(self.level), probe="radius", calibration=radii,
+                             status_every_s=0)
 
     def _snapshot(self) -> None:
         svc = self.service

@@ -45,13 +45,17 @@ def parts(service) -> dict:
             "spread": {k: r.to_dict() for k, r in service.spread.items()}}
 
 
+RUNS_ONLY = ("status_every_s", "live", "flush_after_s", "silent_after_s")   # settings no alert depends on
+
+
 def service_settings(node) -> dict:
     """The node's layout and what its service's alerts depend on, one entry per setting (long ones as digests)."""
     out: dict = {}
     svc = parts(node.service)
-    config = dataclasses.replace(node.service.config, status_every_s=0.0, live=False, flush_after_s=None,
-                                 silent_after_s=0.0)                       # how it runs, not what it decides
+    config = node.service.config
     _flat("", {"config": config}, out)
+    for key in RUNS_ONLY:                                       # how it runs, not what it decides
+        out.pop(f"config.{key}", None)
     unused = "spread" if config.probe == "radius" else "radius"      # the probe reads one of the two
     for key in ("motion", "learned", "radius", "spread"):
         if key == unused:

@@ -40,8 +40,10 @@ time serves liveness only: ``feed_silent`` in the status once no data came for
 """
 from __future__ import annotations
 
+import argparse
 import logging
 import time
+import zoneinfo
 from collections import Counter, deque
 from collections.abc import Iterable
 from contextlib import nullcontext
@@ -50,8 +52,11 @@ from typing import TextIO
 
 import numpy as np
 
+from ..core import settings, validate
+from ..core.settings import check, setting
 from ..core.threads import one_blas_thread
-from ..feeds.sbs import Callsign, Parser, Position, Velocity
+from ..core.validate import Rule
+from ..feeds.sbs import Callsign, Parser, Position, Velocity, Zone
 from . import predict, probability
 from .clock import ClockConfig, FeedClock, TickGrid
 from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_chunks, detect, path_at
@@ -63,25 +68,66 @@ log = logging.getLogger(__name__)
 FEED_LOST = "feed_lost"          # why a run ended (and its open alerts closed): the live feed was lost
 
 
+def _zone(text: str) -> str | None:
+    """``--sbs-tz``: an IANA time zone (None for UTC)."""
+    try:
+        Zone(text)
+    except (ValueError, zoneinfo.ZoneInfoNotFoundError):
+        raise argparse.ArgumentTypeError(f"expected a time zone such as UTC or Europe/Paris, not {text!r}") from None
+    return None if text.upper() == "UTC" else text
+
+
+_SECONDS = "a number of seconds > 0 and <= 60"
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
+    """The service's settings; those with an option are ``follow``'s and ``nodes``' too
+    (:mod:`rlstm_utils.core.settings`: their default, range and help live here). ``probe`` defaults to the radius
+    probe, which needs no calibration; ``follow`` runs the probability probe (:class:`.setup.FollowConfig`)."""
+
     tracks: TrackConfig = field(default_factory=TrackConfig)
     alerts: AlertConfig = field(default_factory=AlertConfig)
-    lookahead_s: tuple = predict.LOOKAHEAD_S   # horizons after the next reports, seconds
+    lookahead_s: tuple = setting(      # horizons after the next reports, seconds
+        predict.LOOKAHEAD_S, option="--horizons", metavar="S,S,...",
+        parse=lambda text: settings.seconds_list(text, validate.MAX_HORIZON_S),
+        rule=Rule("seconds", f"look-ahead seconds, each > 0 and <= {validate.MAX_HORIZON_S:g}, none twice", lo=0,
+                  lo_open=True, hi=validate.MAX_HORIZON_S),
+        help="look-ahead seconds after the next two reports (default 10,20,30)")
     next_reports: int = predict.HORIZON       # the paper's next reports, at each track's mean interval
     window: int = predict.WINDOW              # points per prediction window
-    tick_s: float = 1.0                       # feed seconds gathered into one batch
-    tick_grid: bool = False                   # batches on whole multiples of tick_s, probed at their boundary
-    flush_after_s: float | None = 1.0         # live, tick_grid: wall seconds past its boundary an open batch
-                                              # waits for a report to close it (None: for ever, as a replay)
+    tick_s: float = setting(1.0, rule=Rule("float", _SECONDS, lo=0, lo_open=True, hi=60), option="--tick",
+                            help="feed seconds per batch (the batch grid; default %(default)g)")
+    tick_grid: bool = setting(         # batches on whole multiples of tick_s, probed at their boundary
+        False, rule=Rule("bool", "True or False"), option="--tick-grid", flag=True,
+        help="batches on whole seconds of feed time, probed at their boundary, as the nodes of `nodes` batch "
+             "(docs/scale.md): the single-process reference of a multi-node deployment")
+    flush_after_s: float | None = setting(     # live, tick_grid: wall seconds past its boundary an open batch
+        1.0, rule=Rule("float", "a number of seconds >= 0 (None: never)", lo=0, special=(None,)),
+        option="--flush-after", metavar="S", parse=settings.seconds_or_off,
+        help="with a batch grid, live (--sbs): wall seconds an open batch waits past its boundary for a report to "
+             "close it before it is published without one (default 1; 'off': it waits for the next report, for "
+             "ever on a silent feed)")
     probe_step_s: float = 2.0                 # spacing of the common look-ahead times
     max_age_s: float = 10.0                   # tracks silent longer are not probed
     probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
     clock: ClockConfig = field(default_factory=ClockConfig)   # what may move the feed clock
     live: bool = False                        # a receiver's feed: reports are also bounded by the wall clock
-    sbs_zone: str | None = None               # time zone of the SBS stamps (None: UTC; dump1090-mutability: local)
-    silent_after_s: float = 15.0              # wall seconds without data after which the feed is "silent"
-    status_every_s: float = 10.0              # wall seconds between status lines (0: none)
+    sbs_zone: str | None = setting(   # time zone of the SBS stamps (None: UTC; dump1090-mutability: local)
+        None, rule=Rule("str", "an IANA time zone name (None: UTC)", special=(None,)), option="--sbs-tz",
+        metavar="ZONE", parse=_zone,
+        help="time zone of the SBS time stamps (default UTC): dump1090-mutability stamps its receiver's local time, "
+             "e.g. Europe/Paris (reports stamped hours ahead of UTC are dropped as future_time)")
+    silent_after_s: float = setting(  # wall seconds without data after which the feed is "silent"
+        15.0, rule=Rule("float", "a number of seconds > 0", lo=0, lo_open=True), option="--idle-timeout",
+        help="wall seconds without data after which a connection counts as dead (dropped, and retried per "
+             "--reconnect) and the status says the feed is silent (default %(default)g)")
+    status_every_s: float = setting(  # wall seconds between status lines (0: none)
+        10.0, rule=Rule("float", "a number of seconds >= 0 (0: no status lines)", lo=0), option="--status-every",
+        help="seconds between status lines on stderr (default %(default)g; 0: none)")
+
+    def __post_init__(self):
+        check(self)
 
 
 PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2

@@ -55,6 +55,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.settings import check, setting
+from ..core.validate import Rule
 from ..data.cleaning import TIME_JITTER_S, CleaningConfig, frozen, speed_limit, within_reach
 from ..feeds.sbs import Position
 
@@ -167,13 +169,22 @@ class Grid:
 
 @dataclass(frozen=True)
 class TrackConfig:
+    """How tracks are kept; ``grid_m`` and ``expire_s`` are ``follow``'s and ``nodes``' settings too
+    (:mod:`rlstm_utils.core.settings`: their option, default and range live here)."""
+
     capacity: int = 32           # points kept per track (>= window + horizon)
-    expire_s: float = 60.0       # feed seconds of silence after which a track is dropped
+    expire_s: float = setting(60.0, rule=Rule("float", "a number of seconds > 0 and <= 86,400", lo=0, lo_open=True,
+                                              hi=86_400), option="--expire",
+                              help="drop a track silent this many feed seconds (default %(default)g)")
     max_tracks: int = 50_000     # hard bound on tracks held at once
-    grid_m: float = 2000.0       # sub-airspace size g, metres
+    grid_m: float = setting(2000.0, rule=Rule("float", "a number of metres from 10 to 1,000,000", lo=10, hi=1e6),
+                            option="--grid-m", help="sub-airspace size g, metres (default %(default)g)")
     spike_reset: int = 3         # consecutive spikes after which the track restarts
     confirm_points: int = 3      # kept reports that confirm a track (the first one fixes the origin)
     cleaning: CleaningConfig = field(default_factory=CleaningConfig)
+
+    def __post_init__(self):
+        check(self)
 
 
 class Tracks:
