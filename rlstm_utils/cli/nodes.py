@@ -164,14 +164,38 @@ def _write_json(path: Path | None, summary: dict) -> None:
 
 
 def run(args) -> int:
+    from ..core import validate
+    from ..nodes import broker
+
     layout = _layout(args)
+    if args.role != "local":                     # local starts its own broker
+        broker.check_url(args.broker)
+        _creds(args)
+    for option, path in (("--status", getattr(args, "status", None) if args.role == "node" else None),
+                         ("--alerts", getattr(args, "alerts", None) if args.role == "alerts" else None)):
+        if path is not None and str(path) != "-":
+            validate.check_output_path(option, path)          # now, not after the whole run
     return {"router": _router, "node": _node, "alerts": _alerts, "local": _local}[args.role](args, layout)
+
+
+def _broker_run(coro, url: str):
+    """``asyncio.run(coro)``; the broker lost for good (closed, or gone past the client's reconnects) is one
+    BrokerError line (exit 4), not the client's traceback."""
+    from nats.errors import Error as NatsError
+
+    from ..nodes import broker
+
+    try:
+        return asyncio.run(coro)
+    except NatsError as exc:                   # a receiver's ConnectionError is the feed's: the caller says so
+        raise broker.BrokerError(f"broker {url}: the connection was lost ({type(exc).__name__}"
+                                 f"{': ' + str(exc) if str(exc) else ''})") from None
 
 
 def _router(args, layout) -> int:
     from collections import Counter
 
-    from ..core.errors import DataError
+    from ..core.errors import DataError, FeedError
     from ..feeds import feed
     from ..nodes import router
     from .follow import config_from_args
@@ -192,7 +216,11 @@ def _router(args, layout) -> int:
                       flush_after_s=service.flush_after_s)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
-    summary = asyncio.run(router.route(records, r, args.broker, _seal(args), _creds(args), args.status_every))
+    try:
+        summary = _broker_run(router.route(records, r, args.broker, _seal(args), _creds(args), service.status_every_s),
+                              args.broker)
+    except ConnectionError as exc:                # the feed (a receiver), not the broker
+        raise FeedError(f"feed {source.sbs}: {exc}") from None
     print(json.dumps(summary))
     return 0
 
@@ -210,7 +238,8 @@ def _node(args, layout) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     log.info("node %s: halo %d cells of %.0f m", args.block, layout.halo, args.grid_m)
-    summary = asyncio.run(node.run(n, args.broker, seal, _creds(args), snapshot_every=args.snapshot_every))
+    summary = _broker_run(node.run(n, args.broker, seal, _creds(args), snapshot_every=args.snapshot_every),
+                          args.broker)
     _write_json(args.status, summary)
     return 0
 
@@ -224,7 +253,8 @@ def _alerts(args, layout) -> int:
     try:
         writer = alerts.Writer(out, *alerts.read_back(None if str(args.alerts) == "-" else args.alerts))
         mine = fingerprint.layout_settings(layout, args.origin, args.grid_m, args.tick)
-        summary = asyncio.run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args), layout=mine))
+        summary = _broker_run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args), layout=mine),
+                              args.broker)
     finally:
         out.close()
     log.info("alerts: %s", summary)

@@ -149,12 +149,20 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
     from ``layout`` (:func:`.fingerprint.layout_settings`) or from the first node heard is a ConfigError naming
     them."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
+    lease = None
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
+        lease = await broker.Lease.take(js, "alerts", "alerts consumer")
         floor = await broker.ack_floor(js, "alerts", broker.ALERTS)
         sub = await broker.durable(js, "rlstm.alerts.>", "alerts", floor + 1, broker.ALERTS, max_pending=-1)
         order, done, first, checked = Order(blocks, wait_s), set(), None, set()
+        for block in await _done_before(js, floor, seal) & set(order.progress):
+            order.reached(block, math.inf)
+            done.add(block)
+        if done:
+            log.info("alerts: nodes %s finished before this consumer started (their done marks were read by an "
+                     "earlier run)", sorted(done))
         while len(done) < len(order.progress) and not (stop is not None and stop.is_set()):
             try:
                 msgs = await sub.fetch(256, timeout=1)
@@ -189,7 +197,36 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
         log.info("alerts consumer finished: %s", summary)
         return summary
     finally:
+        if lease is not None:
+            await lease.release()
         await nc.close()
+
+
+async def _done_before(js, floor: int, seal: Seal) -> set:
+    """The blocks whose done mark lies at or below the consumer's acknowledgement ``floor``: an earlier run of the
+    consumer read them (and every record before them), so a consumer restarted after the deployment ended has
+    nothing left to wait for from those nodes."""
+    if floor < 1:
+        return set()
+    sub = await js.pull_subscribe(broker.DONE_SUBJECT, stream=broker.ALERTS,
+                                  config=broker.consumer_config(None, ack=False))
+    out = set()
+    try:
+        while True:
+            try:
+                msgs = await sub.fetch(256, timeout=1)
+            except TimeoutError:
+                return out
+            for msg in msgs:
+                if msg.metadata.sequence.stream > floor:
+                    return out
+                try:
+                    seal.check(msg.subject, msg.data, msg.headers)
+                except SealError:
+                    continue                          # counted when the durable delivers it, if ever
+                out.add(msg.data.decode().partition(" ")[0])
+    finally:
+        await sub.unsubscribe()
 
 
 def _same_settings(headers: dict | None, layout: dict | None, first: tuple | None, checked: set) -> tuple | None:

@@ -17,6 +17,7 @@ TLS with the system's certificate authorities (``--tls-ca FILE`` for a private o
 """
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import ipaddress
 import logging
@@ -58,10 +59,32 @@ def _loopback(url: str) -> bool:
         return False
 
 
+SCHEMES = ("nats", "tls", "ws", "wss")
+
+
+def check_url(url: str) -> None:
+    """A ConfigError in one line naming what is wrong with a broker URL (its scheme, host or port), before any
+    connection is tried (the client's own message names neither)."""
+    parts = urlsplit(url if "://" in url else f"nats://{url}")
+    if parts.scheme not in SCHEMES:
+        raise ConfigError(f"--broker {url}: the scheme must be one of {', '.join(s + '://' for s in SCHEMES)}, "
+                          f"not {parts.scheme}://")
+    try:
+        port = parts.port
+    except ValueError:
+        port = -1
+    if port is not None and not 0 < port < 65536:
+        raise ConfigError(f"--broker {url}: the port must be a number from 1 to 65535")
+    if not parts.hostname:
+        raise ConfigError(f"--broker {url}: no host")
+
+
 def credentials(token: str | None = None, user: str | None = None, password: str | None = None,
                 tls_ca: str | None = None) -> dict:
     """The connection's credentials, from the options or the environment (``NATS_TOKEN``, ``NATS_USER``,
-    ``NATS_PASSWORD``)."""
+    ``NATS_PASSWORD``); a ``tls_ca`` file that is not there is a ConfigError naming it."""
+    if tls_ca is not None and not Path(tls_ca).is_file():
+        raise ConfigError(f"--tls-ca {tls_ca}: " + ("not a file" if Path(tls_ca).exists() else "no such file"))
     out = {"token": token or os.environ.get("NATS_TOKEN"), "user": user or os.environ.get("NATS_USER"),
            "password": password or os.environ.get("NATS_PASSWORD"), "tls_ca": tls_ca}
     return {k: v for k, v in out.items() if v}
@@ -172,13 +195,73 @@ async def ack_floor(js, durable: str, stream: str = REPORTS) -> int:
 
 async def durable(js, subject: str, name: str, start: int, stream: str = REPORTS, max_pending: int = 1024):
     """The durable pull consumer ``name`` on ``subject``, made afresh from stream sequence ``start`` (what a
-    restarted reader has not acknowledged is delivered at once, not after the acknowledgement wait)."""
+    restarted reader has not acknowledged is delivered at once, not after the acknowledgement wait). Take its
+    :func:`lease` first: a second reader would split the messages."""
     from nats.js.errors import NotFoundError
 
     with contextlib.suppress(NotFoundError):
         await js.delete_consumer(stream, name)
     return await js.pull_subscribe(subject, durable=name, stream=stream,
                                    config=consumer_config(name, True, start, max_pending))
+
+
+LEASES, LEASE_S = "rlstm_leases", 1.0     # the readers' leases: renewed every LEASE_S seconds while they read
+
+
+class Lease:
+    """The one reader of a durable consumer (a node of one block, the alerts consumer): a key in the broker's
+    key-value bucket :data:`LEASES` that its holder renews every :data:`LEASE_S` seconds. A reader that finds the
+    key renewed by another while it waits 2.5 leases is refused (a ConfigError: two readers would split the
+    messages, each writing half of what one service would); a key left by a reader that died is taken over."""
+
+    def __init__(self, kv, name: str, me: bytes, revision: int):
+        self.kv, self.name, self.me, self.revision = kv, name, me, revision
+        self.task = asyncio.create_task(self._renew())
+
+    @classmethod
+    async def take(cls, js, name: str, what: str) -> Lease:
+        import secrets
+
+        from nats.js.errors import BucketNotFoundError, KeyDeletedError, KeyNotFoundError, KeyWrongLastSequenceError
+
+        try:
+            kv = await js.key_value(LEASES)
+        except BucketNotFoundError:
+            kv = await js.create_key_value(bucket=LEASES, history=1)
+        me = secrets.token_hex(8).encode()
+        try:
+            return cls(kv, name, me, await kv.create(name, me))
+        except KeyWrongLastSequenceError:
+            pass
+        try:
+            seen = (await kv.get(name)).revision
+        except (KeyNotFoundError, KeyDeletedError):              # released in the meantime
+            return cls(kv, name, me, await kv.create(name, me))
+        await asyncio.sleep(2.5 * LEASE_S)
+        try:
+            return cls(kv, name, me, await kv.update(name, me, last=seen))   # not renewed: its holder is gone
+        except KeyWrongLastSequenceError:
+            raise ConfigError(f"another {what} is running (its lease {name!r} in the broker is renewed): one per "
+                              "deployment, or two would each write part of the alerts") from None
+
+    async def _renew(self) -> None:
+        from nats.js.errors import KeyWrongLastSequenceError
+
+        while True:
+            await asyncio.sleep(LEASE_S)
+            try:
+                self.revision = await self.kv.update(self.name, self.me, last=self.revision)
+            except KeyWrongLastSequenceError:
+                log.error("the lease %r was taken by another reader after this one stalled: stop one of them",
+                          self.name)
+                return
+            except Exception as exc:                 # the broker away for a moment: the next renewal retries
+                log.debug("lease %r not renewed: %s", self.name, exc)
+
+    async def release(self) -> None:
+        self.task.cancel()
+        with contextlib.suppress(Exception):
+            await self.kv.delete(self.name, last=self.revision)
 
 
 def server_path() -> str | None:

@@ -220,10 +220,12 @@ async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop:
     writes carries it."""
     nc = await broker.connect(url, f"node-{node.block}", **(creds or {}))
     t0 = time.perf_counter()
+    lease = None
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
         durable = f"node-{node.block}"
+        lease = await broker.Lease.take(js, durable, f"node of block {node.block}")
         floor = await broker.ack_floor(js, durable)
         if floor:
             start = await _restore(js, node, seal) if snapshot_every else 0
@@ -258,6 +260,8 @@ async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop:
         log.info("node %s finished: %s", node.block, {k: v for k, v in summary.items() if k != "service"})
         return summary
     finally:
+        if lease is not None:
+            await lease.release()
         await nc.close()
 
 
