@@ -178,3 +178,46 @@ def test_nodes_local_refuses_an_alerts_output_that_would_lose_them(tmp_path, cap
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
     assert feed.read_bytes() == before
+
+
+def test_nodes_local_gives_each_role_a_credential_that_writes_only_what_the_role_writes(tools):
+    """A node's credential cannot publish a report batch, the consumer's neither reports nor alerts, nobody purges
+    a stream; each role still writes its own subject."""
+    from nats.errors import NoRespondersError
+    from nats.errors import TimeoutError as NatsTimeout
+
+    users = {role: f"{role}-secret" for role in broker.ROLE_DENY}
+
+    async def publish(url, role, subject):
+        nc = await broker.connect(url, "probe", user=role, password=users[role])
+        try:
+            js = nc.jetstream()
+            await broker.ensure_streams(js)
+            try:
+                await js.publish(subject, b"x", timeout=2)
+                return "stored"
+            except (NatsTimeout, NoRespondersError, TimeoutError):
+                return "refused"
+        finally:
+            await nc.close()
+
+    async def purge(url, role):
+        nc = await broker.connect(url, "probe", user=role, password=users[role])
+        try:
+            await nc.jetstream().purge_stream(broker.REPORTS)
+            return "purged"
+        except Exception:
+            return "refused"
+        finally:
+            await nc.close()
+
+    with broker.local_server(users=users) as url:
+        got = {(role, subject): asyncio.run(publish(url, role, subject)) for role in users
+               for subject in ("rlstm.reports.0-0", broker.ALERT_SUBJECT)}
+        purged = {role: asyncio.run(purge(url, role)) for role in users}
+        with pytest.raises(broker.BrokerError, match="refused this process's credentials"):
+            asyncio.run(broker.connect(url, "probe", user="node", password="a-guess"))
+    assert got == {("router", "rlstm.reports.0-0"): "stored", ("router", broker.ALERT_SUBJECT): "refused",
+                   ("node", "rlstm.reports.0-0"): "refused", ("node", broker.ALERT_SUBJECT): "stored",
+                   ("alerts", "rlstm.reports.0-0"): "refused", ("alerts", broker.ALERT_SUBJECT): "refused"}
+    assert purged == {role: "refused" for role in users}

@@ -263,9 +263,10 @@ def _alerts(args, layout) -> int:
 
 def _local(args, layout) -> int:
     """Start a broker on the loopback, the router, one node per block and the alerts consumer, each its own
-    process, on a replayed feed; wait for them all. The broker takes only this run's token and every member
-    seals with this run's deployment key (both made now, handed to the members in their environment, never
-    on a command line), unless --key-file gives the key."""
+    process, on a replayed feed; wait for them all. The broker takes only this run's users, one per role, each
+    allowed to publish what its role writes (:data:`.broker.ROLE_DENY`), and every member seals with this run's
+    deployment key (both made now, handed to the members in their environment, never on a command line),
+    unless --key-file gives the key."""
     import os
     import secrets
 
@@ -291,16 +292,18 @@ def _local(args, layout) -> int:
         status.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     seal = Seal.load(args.key_file) if args.key_file is not None else Seal.new()
-    token = secrets.token_hex(24)
-    env = {k: v for k, v in os.environ.items() if k not in ("NATS_USER", "NATS_PASSWORD")}
-    env.update({KEY_ENV: seal.hex(), "NATS_TOKEN": token})
-    with broker.local_server(token=token, log_file=None if status is None else status / "nats-server.log") as url:
+    users = {role: secrets.token_hex(24) for role in broker.ROLE_DENY}      # a credential per role
+    env = {k: v for k, v in os.environ.items() if k not in ("NATS_TOKEN", "NATS_USER", "NATS_PASSWORD")}
+    env[KEY_ENV] = seal.hex()
+    with broker.local_server(users=users, log_file=None if status is None else status / "nats-server.log") as url:
         base = [sys.executable, "-m", "rlstm_utils.cli.nodes"]
         common = ["--broker", url, *tail]
 
         def start(name, extra):
             out = subprocess.DEVNULL if status is None else open(status / f"{name}.log", "wb")
-            return subprocess.Popen([*base, *extra, *common], stdout=out, stderr=out, env=env)
+            role = extra[0]
+            return subprocess.Popen([*base, *extra, *common], stdout=out, stderr=out,
+                                    env={**env, "NATS_USER": role, "NATS_PASSWORD": users[role]})
 
         procs = {"alerts": start("alerts", ["alerts", "--alerts", str(args.alerts)])}
         for b in layout.blocks():

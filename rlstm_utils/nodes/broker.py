@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ipaddress
+import json
 import logging
 import os
 import shutil
@@ -275,12 +276,31 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+# what each role of a deployment may not publish: the router no alerts, a node no reports, the alerts consumer
+# neither (nor snapshots); nobody deletes or purges the two streams
+_KEEP = [f"$JS.API.STREAM.{verb}.{s}" for verb in ("DELETE", "PURGE", "UPDATE") for s in (REPORTS, ALERTS)] + \
+    [f"$JS.API.STREAM.MSG.DELETE.{s}" for s in (REPORTS, ALERTS)]
+ROLE_DENY = {"router": ["rlstm.alerts.>", f"$O.{SNAPSHOTS}.>", *_KEEP],
+             "node": ["rlstm.reports.>", *_KEEP],
+             "alerts": ["rlstm.reports.>", "rlstm.alerts.>", f"$O.{SNAPSHOTS}.>", *_KEEP]}
+
+
+def authorization(token: str | None = None, users: dict | None = None) -> str:
+    """The server configuration's ``authorization`` block: one token, or a user per role with its denials."""
+    if users is None:
+        return f'authorization {{ token: "{token}" }}\n'
+    rows = [f'    {{ user: "{role}", password: "{password}", permissions: {{ publish: {{ deny: '
+            f'{json.dumps(ROLE_DENY[role])} }} }} }}' for role, password in users.items()]
+    return "authorization {\n  users = [\n" + "\n".join(rows) + "\n  ]\n}\n"
+
+
 @contextlib.contextmanager
 def local_server(store: Path | None = None, port: int | None = None, log_file: Path | None = None,
-                 token: str | None = None):
+                 token: str | None = None, users: dict | None = None):
     """A ``nats-server -js`` on the loopback (a free port; a temporary store unless ``store``); its URL. With
-    ``token`` the server takes only clients that give it (it is written to a configuration file only this
-    user can read, not put on the server's command line)."""
+    ``token`` the server takes only clients that give it; with ``users`` (``{role: password}``, roles of
+    :data:`ROLE_DENY`) only those users, each allowed to publish what its role writes. Either is written to a
+    configuration file only this user can read, not put on the server's command line."""
     path = server_path()
     if path is None:
         raise ConfigError(f"{SERVER} is not installed (Debian: apt-get install {SERVER})")
@@ -289,12 +309,12 @@ def local_server(store: Path | None = None, port: int | None = None, log_file: P
         store = store or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlstm-nats-")))
         out = open(log_file, "ab") if log_file else subprocess.DEVNULL
         conf = []
-        if token is not None:
+        if token is not None or users is not None:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlstm-nats-conf-")))
             conf_file = folder / "server.conf"
             fd = os.open(conf_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
             with os.fdopen(fd, "w") as f:
-                f.write(f'authorization {{ token: "{token}" }}\n')
+                f.write(authorization(token, users))
             conf = ["-c", str(conf_file)]
         proc = subprocess.Popen([path, *conf, "-js", "-sd", str(store), "-a", "127.0.0.1", "-p", str(port)],
                                 stdout=out, stderr=out)
@@ -318,6 +338,7 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-__all__ = ["ALERTS", "ALERT_SUBJECT", "BrokerError", "DONE_SUBJECT", "PROGRESS_SUBJECT", "REPORTS", "SNAPSHOTS",
-           "ack_floor", "connect", "consumer_config", "credentials", "durable", "ensure_streams", "free_port",
-           "local_server", "report_subject", "server_path", "snapshots"]
+__all__ = ["ALERTS", "ALERT_SUBJECT", "DONE_SUBJECT", "PROGRESS_SUBJECT", "REPORTS", "ROLE_DENY", "SNAPSHOTS",
+           "BrokerError", "Lease", "ack_floor", "authorization", "check_url", "connect", "consumer_config",
+           "credentials", "durable", "ensure_streams", "free_port", "local_server", "report_subject", "server_path",
+           "snapshots"]
