@@ -395,6 +395,31 @@ def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(se
     assert all(d["last_batch"] == routed["batches"] for d in done[:-1])
 
 
+def test_the_broker_killed_for_good_stops_the_router_after_its_give_up_time(server, caplog):
+    """nats-server SIGKILLed halfway and not started again: the router stops with one BrokerError within its give-up
+    time (2 s here) and a few seconds of the client's own timeouts, its publishes given up, none left unretrieved."""
+    import gc
+    import time
+
+    layout = Layout.parse("0", "", nodefeed.HALO)
+    records = nodefeed.records()
+    half = _halfway(layout, records)
+
+    def feed():
+        for k, rec in enumerate(records):
+            if k == half:
+                server.kill()
+            yield rec
+
+    t0 = time.monotonic()
+    with pytest.raises(broker.BrokerError, match="was not stored by the broker"):
+        asyncio.run(asyncio.wait_for(router.route(feed(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M),
+                                                  server.url, SEAL, status_every_s=0, give_up_s=2.0), 120))
+    gc.collect()
+    assert time.monotonic() - t0 < 20
+    assert "never retrieved" not in caplog.text
+
+
 @pytest.mark.slow
 def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path, capsys,
                                                                                           monkeypatch):

@@ -75,7 +75,7 @@ def _actions(argv_prefix):
 NOT_SETTINGS = {"--learned"}                       # which predictor object to build, not a value of a config
 NODES_OWN = {"--broker", "--token", "--user", "--password", "--tls-ca", "--key-file", "--cut-x", "--cut-y", "--halo",
              "--max-speed", "--report-interval", "--halo-radius", "--block", "--snapshot-every", "--nodes", "--check",
-             "--status", "--alerts", "--replay"}   # the deployment's own (core.validate's nodes rules)
+             "--status", "--alerts", "--replay", "--give-up"}   # the deployment's own (core.validate's nodes rules)
 
 
 @pytest.mark.parametrize("command", [["follow"], ["nodes", "router"], ["nodes", "node"], ["nodes", "alerts"],

@@ -63,6 +63,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     from ..core import settings
+    from ..nodes.router import GIVE_UP_S
     from ..surveillance.service import ServiceConfig
     from .follow import add_source_options
 
@@ -72,6 +73,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r = s.add_parser("router", help="read the feed, publish its batches per block")
     add_source_options(r, only=("time_unit", "speed", "reconnect", "backoff"))     # as follow's
     settings.add_options(r, ServiceConfig, only=("sbs_zone", "silent_after_s", "flush_after_s"))
+    r.add_argument("--give-up", type=float, default=GIVE_UP_S, metavar="S",
+                   help="seconds without the broker (from the first batch it did not take) after which the router "
+                        "stops with exit 4 (default %(default)g)")
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
@@ -217,8 +221,8 @@ def _router(args, layout) -> int:
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
     try:
-        summary = _broker_run(router.route(records, r, args.broker, _seal(args), _creds(args), service.status_every_s),
-                              args.broker)
+        summary = _broker_run(router.route(records, r, args.broker, _seal(args), _creds(args), service.status_every_s,
+                                           give_up_s=args.give_up), args.broker)
     except ConnectionError as exc:                # the feed (a receiver), not the broker
         raise FeedError(f"feed {source.sbs}: {exc}") from None
     print(json.dumps(summary))

@@ -222,7 +222,8 @@ def _option_rules() -> dict:
                       "max_speed": _pos("a speed > 0 and <= 1,000 m/s", hi=1000),
                       "report_interval": _pos("a number of seconds > 0 and <= 60", hi=60),
                       "halo_radius": Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5),
-                      "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)")}
+                      "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)"),
+                      "give_up": _pos("a number of seconds > 0 and <= 86,400", hi=86_400)}
     return rules
 
 

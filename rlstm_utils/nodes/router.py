@@ -128,6 +128,9 @@ class Router:
                 "halo_cells": self.layout.halo}
 
 
+GIVE_UP_S = 60.0         # seconds without the broker after which the router stops (nodes router --give-up)
+
+
 class Publisher:
     """Publishes batch messages, each with its de-duplication id, keeping at most ``window`` batches waiting
     for the broker's acknowledgement: the router reads no further input until the oldest is stored (its
@@ -139,7 +142,8 @@ class Publisher:
     acknowledge is published again, with every batch sent after it, oldest first, every half second until
     the broker takes them; its de-duplication drops the copies of those it had (within the streams'
     10-minute window, :data:`.broker.DUPLICATE_WINDOW_S`, longer than ``retry_s``). After ``retry_s``
-    seconds without the broker, or a refusal of another kind, it is an error naming the block."""
+    seconds without the broker (counted from the first batch it did not take), or a refusal of another kind,
+    it is an error naming the block."""
 
     def __init__(self, js, seal: Seal, window: int = 32, retry_s: float = 60.0, headers: dict | None = None):
         self.js, self.seal, self.window, self.retry_s = js, seal, window, retry_s
@@ -167,7 +171,10 @@ class Publisher:
         while True:
             (b, n), _, _, fut = self.waiting[0]
             try:
-                await fut
+                if deadline is None:
+                    await fut
+                else:                                # waiting on the broker: no longer than the give-up time
+                    await asyncio.wait_for(fut, max(0.1, deadline - time.monotonic()))
                 self.waiting.popleft()
                 return
             except Exception as exc:             # the broker's refusal or a lost connection
@@ -194,6 +201,15 @@ class Publisher:
     async def drain(self) -> None:
         while self.waiting:
             await self._oldest()
+
+    def abandon(self) -> None:
+        """Give up every batch still waiting (the broker is gone): cancelled, their errors taken."""
+        for *_, f in self.waiting:
+            if not f.done():
+                f.cancel()
+            elif not f.cancelled():
+                f.exception()                    # taken: no "exception was never retrieved" at exit
+        self.waiting.clear()
 
 
 def _lost(exc: BaseException) -> bool:
@@ -241,20 +257,20 @@ def live_records(lines: Iterable, skipped: Counter | None = None, zone: str | No
 
 
 async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: dict | None = None,
-                status_every_s: float = 10.0) -> dict:
+                status_every_s: float = 10.0, give_up_s: float = GIVE_UP_S) -> dict:
     """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input.
     A None among ``records`` is a moment with no record (a live feed's heartbeat, a line skipped): the
     router's chance to flush a batch that waited too long (:meth:`Router.flush`) and the event loop's to
     take the broker's acknowledgements (:func:`live_records`). A router restarted on a live feed numbers on
     from the stream's last batch (:func:`resume`); a feed that starts before that batch's boundary (the same
-    recording again) is refused."""
+    recording again) is refused. The broker away for ``give_up_s`` seconds is a BrokerError."""
     nc = await broker.connect(url, "router", **(creds or {}))
     try:
         js = nc.jetstream()
         await broker.ensure_streams(js)
         after = await resume(js, router, seal)
         layout = fingerprint.layout_settings(router.layout, (router.lat0, router.lon0), router.grid_m, router.tick_s)
-        pub = Publisher(js, seal, headers={fingerprint.LAYOUT: fingerprint.header(layout)})
+        pub = Publisher(js, seal, retry_s=give_up_s, headers={fingerprint.LAYOUT: fingerprint.header(layout)})
         t0 = last = time.perf_counter()
         try:
             for rec in records:
@@ -280,9 +296,13 @@ async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: 
                         log.info("router: %s", router.summary())
             await pub.send(router.end())
             await pub.drain()
+        except broker.BrokerError:            # the broker gone: nothing more can be stored
+            pub.abandon()
+            raise
         except BaseException:                 # a feed lost, a signal: what was sent is stored before we go
             with contextlib.suppress(Exception):
                 await pub.drain()
+            pub.abandon()
             log.info("router stopped: %s (its open batch, %d reports, not sent)", router.summary(),
                      sum(map(len, router.pending.values())))
             raise
@@ -293,4 +313,4 @@ async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: 
         await nc.close()
 
 
-__all__ = ["Publisher", "Router", "live_records", "resume", "route"]
+__all__ = ["GIVE_UP_S", "Publisher", "Router", "live_records", "resume", "route"]
