@@ -132,3 +132,20 @@ def test_an_alerts_consumer_restarted_after_the_deployment_ended_ends_too(url, t
                                                     url, layout.blocks(), SEAL, layout=mine), 30))
     sink.close()
     assert again["nodes_done"] == layout.blocks() and (tmp_path / "alerts0.jsonl").read_text() == before
+
+
+@pytest.mark.parametrize("row", [["p", "AB12CD", "x", 36.0, 120.0, 100.0], ["p", "AB12CD", 1.0, 36.0, 120.0],
+                                 ["v", "AB12CD", 1.0, "fast", 0.0, 0.0], ["c", 7, 1.0, "CALL"], ["q", "AB12CD", 1.0]])
+def test_a_batch_whose_record_is_not_of_its_type_is_undecodable_not_fatal(row):
+    """A sealed batch a node cannot use is skipped as undecodable (node._batch), never handed to the service."""
+    from rlstm_utils.nodes import wire
+
+    data = json.dumps({"end": 2.0, "clock": 2.0, "n": 1, "last": False, "records": [row]}).encode()
+    with pytest.raises(ValueError, match="not a batch message"):
+        wire.decode_batch(data)
+    from rlstm_utils.feeds.sbs import Callsign, Position, Velocity
+
+    fine = [Position("AB12CD", 1.0, 36.0, 120.0, 100.0), Velocity("AB12CD", 1.0, 20.0, 90.0, float("nan")),
+            Callsign("AB12CD", 1.0, "CALL")]
+    back = wire.decode_batch(wire.encode_batch(2.0, 2.0, 1, fine))["records"]
+    assert back[0] == fine[0] and back[2] == fine[2] and back[1][:4] == fine[1][:4]

@@ -28,11 +28,27 @@ def encode_batch(end: float, clock: float, n: int, records, last: bool = False) 
                       separators=(",", ":")).encode()
 
 
+def _record(row: list):
+    """One record of a batch, every field of the type its record has (a number where a number belongs)."""
+    kind = TYPES[row[0]]
+    values = [float("nan") if v is None else v for v in row[1:]]
+    if len(values) != len(kind._fields):
+        raise ValueError(f"{len(values)} fields for a {kind.__name__}")
+    for name, v in zip(kind._fields, values):
+        want = str if name in ("hex", "callsign") else float
+        if want is float and isinstance(v, int) and not isinstance(v, bool):
+            continue
+        if not isinstance(v, want):
+            raise TypeError(f"{kind.__name__}.{name} is {v!r}")
+    return kind(*values)
+
+
 def decode_batch(data: bytes) -> dict:
-    """The batch as a dict, its ``records`` as :mod:`.sbs` records; a message that is none is a ValueError."""
+    """The batch as a dict, its ``records`` as :mod:`.sbs` records; a message that is none (a field of another
+    type included) is a ValueError."""
     try:
         msg = json.loads(data)
-        msg["records"] = [TYPES[r[0]](*(float("nan") if v is None else v for v in r[1:])) for r in msg["records"]]
+        msg["records"] = [_record(r) for r in msg["records"]]
         msg["end"], msg["n"] = None if msg["end"] is None else float(msg["end"]), int(msg["n"])
     except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise ValueError(f"not a batch message ({type(exc).__name__}: {exc})") from None
