@@ -149,3 +149,13 @@ def test_a_batch_whose_record_is_not_of_its_type_is_undecodable_not_fatal(row):
             Callsign("AB12CD", 1.0, "CALL")]
     back = wire.decode_batch(wire.encode_batch(2.0, 2.0, 1, fine))["records"]
     assert back[0] == fine[0] and back[2] == fine[2] and back[1][:4] == fine[1][:4]
+
+
+def test_nodes_local_refuses_a_status_folder_that_is_a_file_before_starting_anything(capsys, tmp_path):
+    feed = tmp_path / "feed.sbs"
+    feed.write_text("\n".join(nodefeed.lines()[:10]) + "\n")
+    taken = tmp_path / "status"
+    taken.write_text("someone's file")
+    _one_line(capsys, 2, "--status", ["nodes", "local", "--replay", str(feed), "--alerts", str(tmp_path / "a.jsonl"),
+                                      "--status", str(taken), ORIGIN])
+    assert taken.read_text() == "someone's file" and not (tmp_path / "a.jsonl").exists()
