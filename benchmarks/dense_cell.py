@@ -3,8 +3,9 @@
 Every UAV drifts at 0-3 m/s from a random point of a 1 km square and reports every 2 s for ``--seconds``;
 all pairs are candidates (~N^2 / 2). The probe evaluates them ``--chunk`` pairs at a time
 (:data:`rlstm_utils.surveillance.service.PAIR_CHUNK` by default), so its working set is bounded by the chunk,
-not by N^2. Prints the wall time, the pairs probed per batch, the alerts and the peak resident memory (one
-process per run: ``ru_maxrss`` is the process's peak).
+not by N^2; past :data:`~rlstm_utils.surveillance.service.MAX_KEPT` pairs within reach of a conflict in one batch
+the service refuses in one line (a CapacityError). Prints and writes (``--out``) the wall time, the pairs probed,
+the most kept in one batch, the alerts opened and the peak resident memory (one process per run: ``ru_maxrss``).
 
     python benchmarks/dense_cell.py --uavs 5000 [--seconds 12] [--chunk 50000]
 """
@@ -14,9 +15,11 @@ import argparse
 import json
 import resource
 import time
+from pathlib import Path
 
 import numpy as np
 
+from rlstm_utils.core.errors import CapacityError
 from rlstm_utils.core.provenance import code_version
 from rlstm_utils.feeds.sbs import Position
 from rlstm_utils.surveillance import predict, service
@@ -48,20 +51,32 @@ def main() -> None:
     ap.add_argument("--uavs", type=int, default=5000)
     ap.add_argument("--seconds", type=float, default=12.0)
     ap.add_argument("--chunk", type=int, default=service.PAIR_CHUNK)
+    ap.add_argument("--max-kept", type=int, default=service.MAX_KEPT, help="pairs kept per batch at most")
+    ap.add_argument("--out", type=Path, default=Path("reports/results/dense"), help="folder of the results (one file "
+                                                                                      "per size)")
     args = ap.parse_args()
     svc = Service(ServiceConfig(tracks=TrackConfig(grid_m=2000.0), probe="probability", status_every_s=0),
                   motion=predict.motion("kf"), spread={"kf": SPREAD}, origin=ORIGIN)
-    svc.pair_chunk = args.chunk
+    svc.pair_chunk, svc.max_kept = args.chunk, args.max_kept
     t0 = time.perf_counter()
-    for rec in reports(args.uavs, args.seconds):
-        svc.step(rec)
-    svc.finish()
+    refused = None
+    try:
+        for rec in reports(args.uavs, args.seconds):
+            svc.step(rec)
+        svc.finish()
+    except CapacityError as exc:                 # denser than the service holds: the one line it gives
+        refused = str(exc)
     wall = time.perf_counter() - t0
     out = {**code_version(), "uavs": args.uavs, "seconds": args.seconds, "chunk": args.chunk,
            "wall_s": round(wall, 1), "probed_pairs": int(svc.stats["probed_pairs"]),
-           "alerts_opened": sum(r["state"] == "new" for r in svc.alerts.written),
-           "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 0)}
+           "kept_pairs_max": int(svc.stats["kept_pairs_max"]),
+           "alerts_opened": int(svc.alerts.counts["new"]), "alerts_open_at_end": len(svc.alerts.open),
+           "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 0), "refused": refused,
+           "max_kept": svc.max_kept}
     print(json.dumps(out))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"uavs_{args.uavs}.json").write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -37,3 +37,39 @@ def test_candidates_a_block_at_a_time_are_the_candidates_of_one_call():
     assert len(parts) > 10 and all(len(p) <= 500 for p in parts)
     got = [tuple(p) for part in parts for p in part.tolist()]
     assert len(got) == len(set(got)) and set(got) == one
+
+
+def _crowd(path, n=30, seconds=60):
+    """``n`` UAVs hovering 5 m apart in one cell, reporting every 2 s, all but 8 of them from second 30 on: every
+    pair within reach of a conflict."""
+    import pandas as pd
+
+    from rlstm_utils.feeds import sbs
+
+    rows = [dict(traj_id=f"u{k}", flight_id=f"u{k}", t=1.767e9 + t + k * 0.01, lat=36.0 + k * 5 / 111_000,
+                 lon=120.0, alt=100.0) for t in range(0, seconds, 2) for k in range(n) if k < 8 or t >= 30]
+    sbs.write_sbs(pd.DataFrame(rows), path)
+    return path
+
+
+def test_traffic_denser_than_the_service_holds_is_refused_in_one_line_its_alerts_closed(tmp_path, capsys, monkeypatch):
+    """Past ``max_kept`` pairs within reach of a conflict in one batch (forced to 50 here: 8 UAVs 5 m apart keep 28,
+    then 30 keep 435) follow stops with one line naming the density it holds, exit 2, after closing its open alerts
+    and writing its status -- not an allocation error minutes later (5,000 UAVs in one cell peaked at 1,344 MB)."""
+    import json
+
+    from rlstm_utils.cli import main
+
+    feed = _crowd(tmp_path / "crowd.sbs")
+    monkeypatch.setattr(service_module.Service, "max_kept", 50)
+    alerts, status = tmp_path / "alerts.jsonl", tmp_path / "status.json"
+    code = main(["follow", "--replay", str(feed), "--probe", "radius", "--alerts", str(alerts), "--status",
+                 str(status), "--status-every", "0"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert "traffic denser than the service holds" in err and "it holds 50" in err and "1 cell of 2000 m" in err
+    records = [json.loads(line) for line in alerts.read_text().splitlines()]
+    opened = {r["id"] for r in records if r["state"] == "new"}
+    closed = {r["id"] for r in records if r["state"] == "closed"}
+    assert opened and opened == closed and {r["reason"] for r in records if r["state"] == "closed"} == {"capacity"}
+    assert json.loads(status.read_text())["reason"] == "capacity"

@@ -74,6 +74,13 @@ class OutputError(RLSTMError, OSError):
     exit_code = 5
 
 
+class CapacityError(RLSTMError, RuntimeError):
+    """Traffic denser than the service holds (its message names the density it can hold): refused in one line
+    instead of an allocation error minutes later."""
+
+    exit_code = 2
+
+
 class ReportError(RLSTMError, RuntimeError):
     """A notebook of the report failed; the message names the notebook and the cell."""
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..core import paths
-from ..core.errors import FeedError, FeedLost, OutputError
+from ..core.errors import CapacityError, FeedError, FeedLost, OutputError
 from ..core.settings import check, setting
 from ..core.validate import Rule
 from ..data import sources
@@ -28,6 +28,8 @@ from .setup import FollowConfig, build_service
 from .signals import Signals, Stop
 
 log = logging.getLogger(__name__)
+
+CAPACITY = "capacity"      # why a run ended (and its open alerts closed): traffic denser than the service holds
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,9 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
     ``stopped`` and the status written either way); a live feed lost for good is FeedLost (exit 6: open alerts
     closed as ``feed_lost``, the status written first, its ``reason`` ``feed_lost``); a missing replay file is a
     DataError (exit 2), a feed that cannot be reached a FeedError (exit 4), an output that cannot be written an
-    OutputError (exit 5). The alerts file is opened only once everything that can fail at start has succeeded."""
+    OutputError (exit 5); traffic denser than the service holds a CapacityError (exit 2: open alerts closed as
+    ``capacity``, the status written first). The alerts file is opened only once everything that can fail at start
+    has succeeded."""
     address = feed.parse_hostport(source.sbs) if source.sbs is not None else None   # a bad port: before any work
     if source.replay is not None and not source.replay.exists():
         raise DataError("replay file not found", file=source.replay)
@@ -110,6 +114,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
         except FeedLost as exc:
             log.error("%s: stopping", exc)
             lost, summary = exc, service.stop(FEED_LOST)
+        except CapacityError as exc:          # open alerts closed and the status written, then the one line
+            lost, summary = exc, service.stop(CAPACITY, process=False)
         except ConnectionError as exc:
             raise FeedError(f"feed {source.sbs}: {exc}") from None
         except Stop as stop:
@@ -117,6 +123,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
             summary = service.stop(why="interrupted" if stop.signum == signal.SIGINT else None)
             code = 130 if stop.signum == signal.SIGINT else 0
     write_status(source.status, summary)
+    if isinstance(lost, CapacityError):
+        raise CapacityError(f"{lost}; open alerts closed with reason {CAPACITY}") from None
     if lost is not None:
         raise FeedLost(f"{lost}; open alerts closed with reason {FEED_LOST}") from None
     if code == 130:

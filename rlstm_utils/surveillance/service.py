@@ -48,11 +48,13 @@ from collections import Counter, deque
 from collections.abc import Iterable
 from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
 from typing import TextIO
 
 import numpy as np
 
 from ..core import settings, validate
+from ..core.errors import CapacityError
 from ..core.settings import check, setting
 from ..core.threads import one_blas_thread
 from ..core.validate import Rule
@@ -132,6 +134,9 @@ class ServiceConfig:
 
 PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2
 PAIRS_WHOLE = 2_000_000  # more candidates than this (dense traffic) are found a block of tracks at a time
+# pairs the probe keeps in one batch (within reach of a conflict) at most: each is an alert to hold and write, so
+# beyond this the memory grows with them (1,344 MB at 5,000 UAVs in one cell) and no operator could read them
+MAX_KEPT = 200_000
 
 
 def _in_chunks(fn, pairs: np.ndarray, chunk: int) -> dict:
@@ -161,6 +166,7 @@ class Service:
 
     pair_chunk = PAIR_CHUNK          # candidate pairs probed at once (a test sets an instance's small)
     pairs_whole = PAIRS_WHOLE        # up to this many candidates are found in one call, more a block at a time
+    max_kept = MAX_KEPT              # pairs kept in one batch at most (more: CapacityError)
 
     def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
                  learned: predict.Predictor | None = None, radius: dict[str, Radius] | None = None,
@@ -454,10 +460,13 @@ class Service:
                 def kept(pc):
                     d = detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m, grid=tr.grid)
                     return {"pairs": pc[d["conflict"]], **{k: v[d["conflict"]] for k, v in d.items()}}
-            parts, n_probed = [], 0
+            parts, n_probed, n_kept = [], 0, 0
             for pc in candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk, self.pairs_whole):
                 n_probed += len(pc)
                 parts.append(_in_chunks(kept, pc, self.pair_chunk))
+                n_kept += len(parts[-1]["pairs"])
+                if n_kept > self.max_kept:
+                    raise CapacityError(self._too_dense(pos[:, 0, :2], n_kept, now))
             res = _join(parts)
             pairs = res.pop("pairs")
             if by_probability:
@@ -481,8 +490,18 @@ class Service:
                      for si, sj, tk, ck, xk, hk, vk, ni, nj, pk in zip(
                          i.tolist(), j.tolist(), t_rep.tolist(), cells, ttc, h, v,
                          self.pred_name[i].tolist(), self.pred_name[j].tolist(), probs)]
-        self.stats["probed_pairs"] += 0 if len(act) < 2 else n_probed
+        if len(act) >= 2:
+            self.stats["probed_pairs"] += n_probed
+            self.stats["kept_pairs_max"] = max(self.stats["kept_pairs_max"], n_kept)     # the densest batch
         return self.alerts.observe(now, found)
+
+    def _too_dense(self, xy: np.ndarray, kept: int, now: float) -> str:
+        cells = len(set(self.tracks.grid.cells_xy(xy[:, 0], xy[:, 1])))
+        where = f"{cells:,} cell{'s' * (cells != 1)} of {self.config.tracks.grid_m:g} m"
+        return (f"traffic denser than the service holds: at feed time {datetime.fromtimestamp(now, UTC):%H:%M:%S} "
+                f"{len(xy):,} tracks in {where} gave more than {kept:,} pairs within reach of a conflict in one batch; "
+                f"it holds {self.max_kept:,} (2,000 UAVs in one square kilometre give ~150,000): split the airspace "
+                "over nodes, or follow fewer tracks per process")
 
     def finish(self, reason: str | None = None) -> list[dict]:
         """Publish the batch still open and close every alert: at the end of the input, or with
@@ -500,10 +519,14 @@ class Service:
             return []
         return self.alerts.close_all(t, *(() if reason is None else (reason,)))
 
-    def stop(self, reason: str = STOPPED, why: str | None = None) -> dict:
+    def stop(self, reason: str = STOPPED, why: str | None = None, process: bool = True) -> dict:
         """Stopped before the input ended (SIGTERM, Ctrl-C: ``stopped``; a live feed lost: ``feed_lost``): open
-        alerts closed with ``reason``; the summary, whose ``reason`` is ``why`` (default ``reason``)."""
-        self.finish(reason)
+        alerts closed with ``reason``; the summary, whose ``reason`` is ``why`` (default ``reason``). Without
+        ``process`` the batch still open is dropped, not probed (it is what could not be held)."""
+        if process:
+            self.finish(reason)
+        else:
+            self.close(self.probed_at if self.grid is not None else self.now, reason)
         self.reason = why or reason
         summary = self.summary()
         log.info("stopped: %s", self._line(summary))
