@@ -150,12 +150,24 @@ def test_evaluate_horizons_end_to_end(traj, tmp_path, capsys):
     assert not (tmp_path / "o" / "horizons.csv").exists()
 
 
-@pytest.mark.parametrize("extra", [[], ["--horizons", "10,30"]])
-def test_the_look_ahead_network_alone_is_one_line_saying_what_to_add(traj, tmp_path, capsys, extra):
+def test_the_look_ahead_network_alone_is_scored_at_its_horizons(traj, tmp_path, capsys, monkeypatch):
+    """--models lookahead --horizons: the network alone, in horizons.csv (no model predicts the next reports, so
+    there is no predictions.csv or summary.csv); without --horizons it is one line saying what to add. (Its radii
+    calibrated on 4 simulated flights here instead of 40: what is checked is the wiring.)"""
     from rlstm_utils.cli import main
+    from rlstm_utils.data import simulate
+    from rlstm_utils.surveillance import calibration
 
+    monkeypatch.setattr(calibration, "calibration_data", lambda: simulate.simulate(4, seed=1000))
     csv = tmp_path / "t.csv"
-    traj(40).to_csv(csv, index=False)
-    assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "lookahead", *extra]) == 2
+    traj(60).to_csv(csv, index=False)
+    assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "lookahead"]) == 2
     err = capsys.readouterr().err
-    assert "--models lookahead alone" in err and "--models kf,lookahead --horizons" in err and "Traceback" not in err
+    assert "--models lookahead needs --horizons" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert main(["evaluate", "--data", str(csv), "--out", str(tmp_path / "o"), "--models", "lookahead",
+                 "--horizons", "10,30"]) == 0
+    table = pd.read_csv(tmp_path / "o" / "horizons.csv")
+    assert table.model.tolist() == ["lookahead", "lookahead"] and table.horizon_s.tolist() == [10.0, 30.0]
+    assert table.mean_3d_m.notna().all()
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["cleaning_log.csv", "horizons.csv", "run.json"]

@@ -90,10 +90,9 @@ def run(args) -> int:
 
     cfg = config(args)
     seconds = validate.horizons(args.horizons) if args.horizons is not None else None
-    if cfg.models and set(cfg.models) <= {"lookahead"}:
-        raise ConfigError("--models lookahead alone: the look-ahead network predicts positions at given times, "
-                          "which --horizons scores beside a model scored at the next reports; give e.g. "
-                          "--models kf,lookahead --horizons 10,30,60,120")
+    if cfg.models and set(cfg.models) <= {"lookahead"} and seconds is None:
+        raise ConfigError("--models lookahead needs --horizons: the look-ahead network predicts positions at given "
+                          "times, not at the next reports; give e.g. --models lookahead --horizons 10,30,60,120")
     if scale_requested(args):
         if seconds is not None:
             raise ConfigError("--horizons scores one file in this process; it does not combine with --scheduler, "
@@ -112,11 +111,12 @@ def run(args) -> int:
         return 0
     lookahead = None if seconds is None else lookahead_request(cfg, seconds)
     summary = user_data.evaluate_file(args.data, args.out, cfg, overwrite=args.overwrite, lookahead=lookahead)
-    print(summary.to_string(index=False))
+    if len(summary):
+        print(summary.to_string(index=False))
     if lookahead is not None:
         print_horizons(args.out / "horizons.csv")
-    print(f"wrote {args.out / 'predictions.csv'}, {args.out / 'summary.csv'}"
-          f"{', ' + str(args.out / 'horizons.csv') if lookahead else ''} and {args.out / 'run.json'}")
+    written = [args.out / n for n in ("predictions.csv", "summary.csv", "horizons.csv") if (args.out / n).exists()]
+    print(f"wrote {', '.join(map(str, written))} and {args.out / 'run.json'}")
     return 0
 
 

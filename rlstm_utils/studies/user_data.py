@@ -251,6 +251,21 @@ def _record_failure(tmp: Path, out: Path, record: dict) -> None:
     _write_json(out / "run.json", record)
 
 
+def _next_reports(predictors: list, win, cfg: EvalConfig, tmp: Path) -> pd.DataFrame:
+    """``predictions.csv`` and ``summary.csv`` of ``predictors`` at the next reports; the summary."""
+    results = evaluate.score_predictors(predictors, win, formulation=cfg.formulation)
+    results = results.drop(columns=["dataset", "test_name"], errors="ignore")
+    # rows by trajectory id, not file order: the same data in any row order give the same files
+    first = {m: k for k, m in enumerate(dict.fromkeys(results.model))}
+    results = (results.assign(_m=results.model.map(first), _id=results.traj_id.astype(str))
+               .sort_values(["_m", "repeat", "_id", "t", "step"], kind="stable")
+               .drop(columns=["_m", "_id"]).reset_index(drop=True))
+    results.to_csv(tmp / "predictions.csv", index=False)
+    summary = summarise(results).assign(formulation=cfg.formulation)
+    summary.to_csv(tmp / "summary.csv", index=False)
+    return summary
+
+
 def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: EvalConfig,
                    lookahead: horizons.Request | None = None) -> pd.DataFrame:
     log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
@@ -275,16 +290,9 @@ def _evaluate_into(data, tmp: Path, out: Path, checkpoint: Path | None, cfg: Eva
                               f"pretrained copies; choose 1..{ck['n_copies']} or leave it out for all")
     predictors = build_predictors(checkpoint, wanted, cfg, frame, cfg.formulation)
     win = evaluate.make_windows(clean, window, horizon, frame, partial=True)  # 18 points suffice
-    results = evaluate.score_predictors(predictors, win, formulation=cfg.formulation)
-    results = results.drop(columns=["dataset", "test_name"], errors="ignore")
-    # rows by trajectory id, not file order: the same data in any row order give the same files
-    first = {m: k for k, m in enumerate(dict.fromkeys(results.model))}
-    results = (results.assign(_m=results.model.map(first), _id=results.traj_id.astype(str))
-               .sort_values(["_m", "repeat", "_id", "t", "step"], kind="stable")
-               .drop(columns=["_m", "_id"]).reset_index(drop=True))
-    results.to_csv(tmp / "predictions.csv", index=False)
-    summary = summarise(results).assign(formulation=cfg.formulation)
-    summary.to_csv(tmp / "summary.csv", index=False)
+    summary = pd.DataFrame({"model": [], "n_predictions": [], "n_invalid": []})
+    if predictors:                             # none: the look-ahead network alone, scored at --horizons only
+        summary = _next_reports(predictors, win, cfg, tmp)
     if lookahead is not None:
         t0 = time.perf_counter()
         at, radii = lookahead.predictors()
