@@ -18,6 +18,15 @@ def check_scheduler(scheduler: str | None) -> str | None:
     return scheduler
 
 
+def check_cluster(scheduler: str | None, workers: int | None, client=None) -> None:
+    """``--scheduler`` and ``--workers`` together: a ConfigError in one line for what does not fit."""
+    check_scheduler(scheduler)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, not {workers}")
+    if workers is not None and scheduler != "local" and client is None:
+        raise ConfigError("--workers sizes a --scheduler local cluster; a running cluster has the workers it has")
+
+
 @contextlib.contextmanager
 def connect(scheduler: str | None, workers: int | None = None):
     """A ``dask.distributed.Client`` for ``scheduler`` (None: yields None, nothing is started).

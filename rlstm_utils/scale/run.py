@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..core.errors import CheckpointError, ConfigError, DataError
+from ..core.errors import ConfigError, DataError
 from ..predictors import registry
 from ..studies import mergeable, user_data
 from . import cluster, cost, inputs, task
@@ -212,18 +212,11 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     from ..studies import beyond
 
     cfg = cfg or EvalConfig()
-    cluster.check_scheduler(scheduler)
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be an integer >= 1, not {workers}")
-    if workers is not None and scheduler != "local" and client is None:
-        raise ConfigError("--workers sizes a --scheduler local cluster; a running cluster has the workers it has")
+    cluster.check_cluster(scheduler, workers, client)
     partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
     files = inputs.discover(data)
     out = _check_out(out, overwrite)
-    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
-    if checkpoint is not None and not (checkpoint / "scaler.json").exists():
-        raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
-                              f"or pass --checkpoint data/processed/<dataset>")
+    checkpoint = user_data.trained(cfg.checkpoint)
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
                   default_model=str(beyond.default_location(cfg.formulation)),
                   data=dict(path=str(data), files=[]),

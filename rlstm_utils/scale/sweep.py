@@ -34,7 +34,7 @@ import pandas as pd
 
 from ..core import validate
 from ..core.config import EvalConfig
-from ..core.errors import CheckpointError, ConfigError, DataError
+from ..core.errors import ConfigError, DataError
 from ..data import cleaning
 from ..predictors import registry
 from ..studies import mergeable, user_data
@@ -242,18 +242,12 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
 
     base = base_config(base)
     settings = expand(grid, base)
-    cluster.check_scheduler(scheduler)
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be an integer >= 1, not {workers}")
-    if workers is not None and scheduler != "local" and client is None:
-        raise ConfigError("--workers sizes a --scheduler local cluster; a running cluster has the workers it has")
+    cluster.check_cluster(scheduler, workers, client)
     partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
     files = inputs.discover(data)
     out = _check_out(out, overwrite)
     for _, cfg in settings:
-        if cfg.checkpoint is not None and not (Path(cfg.checkpoint) / "scaler.json").exists():
-            raise CheckpointError(f"no trained models in {cfg.checkpoint}: run `make report` first, "
-                                  f"or pass --checkpoint data/processed/<dataset>")
+        user_data.trained(cfg.checkpoint)
     columns = [_columns(s, chosen) for s, (chosen, _) in enumerate(settings)]
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
                   default_model=str(beyond.default_location(base.formulation)), data=dict(path=str(data), files=[]),

@@ -188,6 +188,17 @@ def _move_into_place(tmp: Path, out: Path, names) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
+def trained(checkpoint) -> Path | None:
+    """``--checkpoint`` as a path (None: none), refused in one line unless it holds trained models."""
+    if not checkpoint:
+        return None
+    path = Path(checkpoint)
+    if not (path / "scaler.json").exists():
+        raise CheckpointError(f"no trained models in {path}: run `make report` first, "
+                              f"or pass --checkpoint data/processed/<dataset>")
+    return path
+
+
 def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = False,
                   command=None, lookahead: horizons.Request | None = None) -> pd.DataFrame:
     """Run the predictors of ``cfg`` on ``data`` and write ``predictions.csv``, ``summary.csv``,
@@ -204,10 +215,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
     from .. import __version__
 
     out = check_out(out, overwrite)
-    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
-    if checkpoint is not None and not (checkpoint / "scaler.json").exists():
-        raise CheckpointError(f"no trained models in {checkpoint}: run `make report` first, "
-                              f"or pass --checkpoint data/processed/<dataset>")
+    checkpoint = trained(cfg.checkpoint)
     from . import beyond
 
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
