@@ -1,8 +1,20 @@
 import os
+import sys
 
-import numpy as np
-import pandas as pd
-import pytest
+# One thread for the OpenMP / BLAS pools of torch and numpy, in the test processes and in every process they
+# start (notebook kernels, command lines): the networks are tiny, and with `make test`'s two workers on two
+# cores a second thread per process only spins on the core the other worker needs (a run of the training
+# tests took 4-5x the CPU time without this). Set before numpy and torch are imported; the native kernels
+# take their thread count as an argument (RLSTM_THREADS), so their multi-threaded path is tested as before.
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+# nbformat's jsonschema builds rfc3987_syntax's grammar (~2.5 s per process) for "iri" formats that the
+# notebook schemas never use; the report's own processes skip it the same way (report.build._quiet_imports)
+sys.modules.setdefault("rfc3987_syntax", None)
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
