@@ -120,3 +120,18 @@ def test_failures_are_compared_with_the_kalman_filters_at_the_same_required_warn
                            "failed": [25, 47, 15, 30]})
     ratio = pattern_study.relative_to_kf(points).set_index(["detector", "t_req_s"]).failed_vs_kf
     assert ratio["kf", 25.0] == 1.0 and ratio["lookahead", 15.0] == 0.6 and ratio["lookahead", 25.0] == 30 / 47
+
+
+def test_the_lowest_thresholds_replay_what_a_run_at_them_writes(drawn, tmp_path):
+    """At 0.0015 (p_clear 0.000375, below the old recording floor of 0.001) an alert replayed from the recorded
+    events closes when a run at those thresholds closes it, not when its probability falls under the floor."""
+    df, _, _ = drawn
+    path = tmp_path / "enc.sbs"
+    sbs.write_sbs(df, path)
+    events, _, _ = operating.record(path, "kf")
+    _, direct, _ = operating.record(path, "kf", p_alert=0.0015, p_clear=0.0015 / operating.HYSTERESIS)
+    keys = ("t", "a", "b", "state", "id", "reason")
+    assert direct and [tuple(r.get(k) for k in keys) for r in operating.replay(events, 0.0015)] == \
+        [tuple(r.get(k) for k in keys) for r in direct]
+    with pytest.raises(ValueError, match="recorded at 0.00025"):
+        operating.replay(events, 0.0002)

@@ -108,7 +108,9 @@ def _layout(args):
 
     if args.origin is None:
         raise ConfigError("nodes need --origin LAT,LON: the router and every node share one plane and grid")
-    if getattr(args, "nodes", None) in CUTS and args.role == "local" and not (args.cut_x or args.cut_y):
+    if getattr(args, "nodes", None) in CUTS and args.role == "local":
+        if args.cut_x or args.cut_y:
+            raise ConfigError("nodes local --nodes N cuts the plane itself: give --nodes or --cut-x/--cut-y, not both")
         args.cut_x, args.cut_y = CUTS[args.nodes]
     window = max(WINDOW, _learned_window(args))          # the reports a prediction looks at
     halo = args.halo
@@ -284,6 +286,8 @@ def _local(args, layout) -> int:
                           "this terminal; give a file (or run nodes alerts --alerts - yourself)")
     if not args.replay.is_file():
         raise DataError("replay file not found", file=args.replay)
+    if args.replay.stat().st_size == 0:                # its router would fail alone, after every process started
+        raise DataError("the file is empty", file=args.replay)
     validate.check_output_path("--alerts", args.alerts)
     if args.alerts.exists() and args.alerts.resolve() == args.replay.resolve():
         raise ConfigError(f"--alerts {args.alerts} is the --replay file: the alerts would be appended to the feed")

@@ -240,16 +240,17 @@ _OUTPUTS = {
     "index": (("out", "folder"),),
     "sbs": (("out", "file"),),
     "follow": (("alerts", "file"), ("status", "file"), ("calibration", "file")),
+    "nodes": (("alerts", "file"), ("calibration", "file")),     # --status: a file (node) or a folder (local)
     # evaluate's and sweep's --out: rlstm_utils.studies.user_data.check_out (it also refuses earlier results)
 }
 
 
 # input files that must exist before a command starts its work (others are checked by their readers)
-_INPUTS = {"follow": ("replay", "motion_params")}
+_INPUTS = {"follow": ("replay", "motion_params"), "nodes": ("replay", "motion_params")}
 
 # every path a command reads: no output may be one of them (a typo must not overwrite the data)
-_READS = {"follow": ("replay", "motion_params"), "sbs": ("data",), "evaluate": ("data", "checkpoint"),
-          "sweep": ("data",)}
+_READS = {"follow": ("replay", "motion_params"), "nodes": ("replay", "motion_params"), "sbs": ("data",),
+          "evaluate": ("data", "checkpoint"), "sweep": ("data",)}
 # outputs checked elsewhere that must still differ from the inputs and from each other
 _OTHER_OUTPUTS = {"evaluate": ("out",), "sweep": ("out",)}
 

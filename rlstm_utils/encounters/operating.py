@@ -24,10 +24,13 @@ import pandas as pd
 from ..surveillance.conflicts import AlertBook, AlertConfig
 from . import alert_classes
 
-P_FLOOR = 0.001                      # the recording run's thresholds: every threshold swept is at or above it
 P_GRID = (0.001, 0.0015, 0.002, 0.003, 0.004, 0.005, 0.007, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.2, 0.3, 0.5,
           0.7, 0.9)
 HYSTERESIS = AlertConfig().p_alert / AlertConfig().p_clear     # 4: p_clear = p_alert / 4, as follow's defaults
+# the recording run's thresholds: every (p_alert, p_alert / HYSTERESIS) swept is at or above them, so a replay
+# writes what a run at those thresholds writes (at 0.001 the lowest thresholds' alerts closed early: 71 opened
+# against a run's 61 at 0.0015, kf, 40 validation encounters of seed 2001)
+P_FLOOR = P_GRID[0] / HYSTERESIS
 
 
 class Recorder(AlertBook):
@@ -79,8 +82,13 @@ def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, prob
 
 def replay(events, p_alert: float, p_clear: float | None = None, config: AlertConfig | None = None) -> list[dict]:
     """The alert records a run with thresholds ``p_alert`` / ``p_clear`` (default ``p_alert / 4``) would have
-    written, from a :class:`Recorder`'s ``events`` recorded at thresholds no higher than them."""
+    written, from a :class:`Recorder`'s ``events`` recorded at thresholds no higher than them (:data:`P_FLOOR`: a
+    ``p_alert`` below it is a ValueError). A ``p_clear`` below the floor is replayed as the floor: an alert closes
+    once its probability falls under the floor, possibly earlier than a run at that ``p_clear`` would close it."""
     p_clear = p_alert / HYSTERESIS if p_clear is None else p_clear
+    if p_alert < P_FLOOR:
+        raise ValueError(f"p_alert {p_alert:g}: the events were recorded at {P_FLOOR:g} (operating.record); a lower "
+                         "threshold needs them recorded again at it")
     cfg = config or AlertConfig()
     book = AlertBook(AlertConfig(min_h_m=cfg.min_h_m, min_v_m=cfg.min_v_m, update_s=cfg.update_s,
                                  close_after_s=cfg.close_after_s, p_alert=p_alert, p_clear=p_clear),

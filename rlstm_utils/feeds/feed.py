@@ -185,7 +185,7 @@ def backoff_wait(backoff: float, failures: int, cap: float = 60.0, rng=random.ra
     """Seconds to wait before the next attempt after ``failures`` failed attempts in a row: ``backoff``
     times 2 ** failures, at most ``cap``, times a random factor in [0.5, 1) (jitter: many clients of one
     receiver do not come back in step)."""
-    return min(backoff * 2.0 ** failures, cap) * (0.5 + 0.5 * rng())
+    return min(backoff * 2.0 ** min(failures, 64), cap) * (0.5 + 0.5 * rng())      # 2 ** 1024 overflows
 
 
 def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, deadline: float | None = None,

@@ -16,15 +16,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..core import paths
-from ..core.errors import CapacityError, FeedError, FeedLost, OutputError
+from ..core.errors import CapacityError, ConfigError, FeedError, FeedLost, OutputError
 from ..core.settings import check, setting
 from ..core.validate import Rule
 from ..data import sources
 from ..data.schema import DataError
 from ..feeds import feed
 from . import sink
+from .calibration import learned_calibration, spread_file
 from .service import FEED_LOST
-from .setup import FollowConfig, build_service
+from .setup import FollowConfig, build_service, motion_of
 from .signals import Signals, Stop
 
 log = logging.getLogger(__name__)
@@ -79,6 +80,7 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
     ``capacity``, the status written first). The alerts file is opened only once everything that can fail at start
     has succeeded."""
     address = feed.parse_hostport(source.sbs) if source.sbs is not None else None   # a bad port: before any work
+    _check_outputs(source, cfg, learned)
     if source.replay is not None and not source.replay.exists():
         raise DataError("replay file not found", file=source.replay)
     if source.status is not None and str(source.status) != "-":
@@ -130,6 +132,23 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
     if code == 130:
         print("interrupted", file=sys.stderr)
     return code
+
+
+def _check_outputs(source: RunConfig, cfg: FollowConfig, learned) -> None:
+    """The alerts and the status go to different places: not both to stdout, and neither to a file the calibration
+    writes beside ``--calibration`` (its spreads and a learned predictor's radii), which would mix them."""
+    if str(source.alerts) == "-" and str(source.status) == "-":
+        raise ConfigError("--alerts - and --status -: both on stdout, the status would break the alerts' JSON lines; "
+                          "give one of them a file")
+    if cfg.calibration is None:
+        return
+    names = {motion_of(cfg).name, *([learned.name] if learned is not None else [])}
+    derived = {spread_file(cfg.calibration, n) for n in names} | \
+        ({learned_calibration(cfg.calibration, learned.name)} if learned is not None else set())
+    for option, path in (("--alerts", source.alerts), ("--status", source.status)):
+        if path is not None and str(path) != "-" and any(Path(path).absolute() == d.absolute() for d in derived):
+            raise ConfigError(f"{option} {path} is a file the calibration writes beside --calibration "
+                              f"{cfg.calibration}: give another file")
 
 
 def write_status(path: Path | None, summary: dict, at_exit: bool = True) -> None:

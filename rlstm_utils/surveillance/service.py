@@ -54,7 +54,7 @@ from typing import TextIO
 import numpy as np
 
 from ..core import settings, validate
-from ..core.errors import CapacityError
+from ..core.errors import CapacityError, ConfigError
 from ..core.settings import check, setting
 from ..core.threads import one_blas_thread
 from ..core.validate import Rule
@@ -71,12 +71,14 @@ FEED_LOST = "feed_lost"          # why a run ended (and its open alerts closed):
 
 
 def _zone(text: str) -> str | None:
-    """``--sbs-tz``: an IANA time zone (None for UTC)."""
+    """``--sbs-tz``: an IANA time zone (None for UTC, in any case)."""
+    if text.strip().upper() == "UTC":
+        return None
     try:
         Zone(text)
     except (ValueError, zoneinfo.ZoneInfoNotFoundError):
         raise argparse.ArgumentTypeError(f"expected a time zone such as UTC or Europe/Paris, not {text!r}") from None
-    return None if text.upper() == "UTC" else text
+    return text
 
 
 _SECONDS = "a number of seconds > 0 and <= 60"
@@ -96,8 +98,8 @@ class ServiceConfig:
         rule=Rule("seconds", f"look-ahead seconds, each > 0 and <= {validate.MAX_HORIZON_S:g}, none twice", lo=0,
                   lo_open=True, hi=validate.MAX_HORIZON_S),
         help="look-ahead seconds after the next two reports (default 10,20,30)")
-    next_reports: int = predict.HORIZON       # the paper's next reports, at each track's mean interval
-    window: int = predict.WINDOW              # points per prediction window
+    next_reports: int = setting(predict.HORIZON, rule=Rule("int", "an integer >= 1", lo=1))  # the paper's next
+    window: int = setting(predict.WINDOW, rule=Rule("int", "an integer >= 2", lo=2))   # points per window
     tick_s: float = setting(1.0, rule=Rule("float", _SECONDS, lo=0, lo_open=True, hi=60), option="--tick",
                             help="feed seconds per batch (the batch grid; default %(default)g)")
     tick_grid: bool = setting(         # batches on whole multiples of tick_s, probed at their boundary
@@ -105,16 +107,17 @@ class ServiceConfig:
         help="batches on whole seconds of feed time, probed at their boundary, as the nodes of `nodes` batch "
              "(docs/scale.md): the single-process reference of a multi-node deployment")
     flush_after_s: float | None = setting(     # live, tick_grid: wall seconds past its boundary an open batch
-        1.0, rule=Rule("float", "a number of seconds >= 0 (None: never)", lo=0, special=(None,)),
+        1.0, rule=Rule("float", "a number of seconds >= 0 (off, None in code: never)", lo=0, special=(None,)),
         option="--flush-after", metavar="S", parse=settings.seconds_or_off,
         help="with a batch grid, live (--sbs): wall seconds an open batch waits past its boundary for a report to "
              "close it before it is published without one (default 1; 'off': it waits for the next report, for "
              "ever on a silent feed)")
-    probe_step_s: float = 2.0                 # spacing of the common look-ahead times
-    max_age_s: float = 10.0                   # tracks silent longer are not probed
+    probe_step_s: float = setting(2.0, rule=Rule("float", "a number of seconds > 0", lo=0, lo_open=True))
+    max_age_s: float = setting(10.0, rule=Rule("float", "a number of seconds > 0", lo=0, lo_open=True))  # older:
+    # tracks silent longer are not probed
     probe: str = "radius"                     # "radius": minima inflated by error radii; "probability"
     clock: ClockConfig = field(default_factory=ClockConfig)   # what may move the feed clock
-    live: bool = False                        # a receiver's feed: reports are also bounded by the wall clock
+    live: bool = setting(False, rule=Rule("bool", "True or False"))   # a receiver's feed: wall clock bounds too
     sbs_zone: str | None = setting(   # time zone of the SBS stamps (None: UTC; dump1090-mutability: local)
         None, rule=Rule("str", "an IANA time zone name (None: UTC)", special=(None,)), option="--sbs-tz",
         metavar="ZONE", parse=_zone,
@@ -129,7 +132,19 @@ class ServiceConfig:
         help="seconds between status lines on stderr (default %(default)g; 0: none)")
 
     def __post_init__(self):
+        for name, cls in (("tracks", TrackConfig), ("alerts", AlertConfig), ("clock", ClockConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f"ServiceConfig: {name} must be {cls.__name__}, not {getattr(self, name)!r}")
+        if isinstance(self.lookahead_s, list):
+            object.__setattr__(self, "lookahead_s", tuple(self.lookahead_s))
+        if not isinstance(self.lookahead_s, tuple):
+            raise ConfigError(f"ServiceConfig: lookahead_s must be a tuple of seconds, not {self.lookahead_s!r}")
         check(self)
+        if self.sbs_zone is not None:
+            try:
+                object.__setattr__(self, "sbs_zone", _zone(self.sbs_zone))     # "utc": None, as on the command line
+            except argparse.ArgumentTypeError as exc:
+                raise ConfigError(f"ServiceConfig: sbs_zone: {exc}") from None
 
 
 PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2

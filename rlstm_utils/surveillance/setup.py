@@ -17,7 +17,8 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core import settings
+from ..core import settings, validate
+from ..core.errors import ConfigError
 from ..core.settings import check, setting
 from ..core.validate import Rule
 from ..predictors import baselines
@@ -63,6 +64,15 @@ class FollowConfig:
              "negative latitude needs '=': --origin=-33.9,151.2")
 
     def __post_init__(self):
+        if not isinstance(self.service, ServiceConfig):
+            raise ConfigError(f"FollowConfig: service must be ServiceConfig, not {self.service!r}")
+        for name in ("motion_params", "calibration"):              # a path given as text
+            if isinstance(getattr(self, name), str):
+                object.__setattr__(self, name, Path(getattr(self, name)))
+        o = self.origin
+        if o is not None and not (isinstance(o, (tuple, list)) and len(o) == 2 and all(map(validate.finite_number, o))
+                                  and abs(o[0]) <= 90 and abs(o[1]) <= 180):
+            raise ConfigError(f"FollowConfig: origin must be (latitude, longitude) in degrees, not {o!r}")
         check(self)
 
     @property
@@ -81,6 +91,8 @@ def follow_config(base: FollowConfig | None = None, **values) -> FollowConfig:
     ``min_h_m`` (the alerts), ``grid_m`` (the tracks), ``lookahead_s`` (the service), ``predictor`` (here). An
     unknown name is a TypeError; a value out of range a ConfigError naming the field."""
     cfg = base or FollowConfig()
+    if not isinstance(cfg, FollowConfig):
+        raise TypeError(f"base must be a FollowConfig, not {type(cfg).__name__}")
     left = dict(values)
     for cls, where in _LEVELS:
         mine = {k: left.pop(k) for k in [f.name for f in dataclasses.fields(cls)] if k in left}

@@ -172,15 +172,15 @@ class TrackConfig:
     """How tracks are kept; ``grid_m`` and ``expire_s`` are ``follow``'s and ``nodes``' settings too
     (:mod:`rlstm_utils.core.settings`: their option, default and range live here)."""
 
-    capacity: int = 32           # points kept per track (>= window + horizon)
+    capacity: int = setting(32, rule=Rule("int", "an integer >= 2", lo=2))    # points kept per track
     expire_s: float = setting(60.0, rule=Rule("float", "a number of seconds > 0 and <= 86,400", lo=0, lo_open=True,
                                               hi=86_400), option="--expire",
                               help="drop a track silent this many feed seconds (default %(default)g)")
-    max_tracks: int = 50_000     # hard bound on tracks held at once
+    max_tracks: int = setting(50_000, rule=Rule("int", "an integer >= 1", lo=1))   # tracks held at once, at most
     grid_m: float = setting(2000.0, rule=Rule("float", "a number of metres from 10 to 1,000,000", lo=10, hi=1e6),
                             option="--grid-m", help="sub-airspace size g, metres (default %(default)g)")
-    spike_reset: int = 3         # consecutive spikes after which the track restarts
-    confirm_points: int = 3      # kept reports that confirm a track (the first one fixes the origin)
+    spike_reset: int = setting(3, rule=Rule("int", "an integer >= 1", lo=1))   # spikes in a row: the track restarts
+    confirm_points: int = setting(3, rule=Rule("int", "an integer >= 1", lo=1))  # kept reports confirming a track
     cleaning: CleaningConfig = field(default_factory=CleaningConfig)
 
     def __post_init__(self):
