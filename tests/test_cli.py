@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from rlstm_utils import cli as commands
 from rlstm_utils.core import paths
 from rlstm_utils.studies import user_data
 
@@ -14,19 +15,26 @@ pytestmark = pytest.mark.slow      # runs notebooks or the CLI end to end (desel
 
 
 def cli(*args, env=None):
+    """``python -m rlstm_utils ARGS`` in a process of its own (~5 s of imports each)."""
     return subprocess.run([sys.executable, "-m", "rlstm_utils", *map(str, args)], capture_output=True,
                           text=True, cwd=paths.PROJECT_ROOT, env=env)
 
 
-def test_simulate_then_evaluate(quick_report, tmp_path):
+def run_main(*args) -> int:
+    """``python -m rlstm_utils ARGS`` in this process: the exit status; stdout and stderr go to the caller's
+    ``capsys``. (The real command line is sampled in tests/test_fuzz_cli.py, and below where a fresh process
+    is the point.)"""
+    return commands.main([str(a) for a in args])
+
+
+def test_simulate_then_evaluate(quick_report, tmp_path, capsys):
     csv = tmp_path / "uavs.csv"
-    r = cli("simulate", "--out", csv, "--seed", 9, "--n-trajectories", 3)
-    assert r.returncode == 0, r.stderr
+    assert run_main("simulate", "--out", csv, "--seed", 9, "--n-trajectories", 3) == 0, capsys.readouterr().err
     assert pd.read_csv(csv).traj_id.nunique() == 3
     out = tmp_path / "eval"
-    r = cli("evaluate", "--data", csv, "--out", out, "--checkpoint", quick_report["data"] / "processed" / "uav-sim",
-            "--online-iters", 5)
-    assert r.returncode == 0, r.stderr
+    rc = run_main("evaluate", "--data", csv, "--out", out,
+                  "--checkpoint", quick_report["data"] / "processed" / "uav-sim", "--online-iters", 5)
+    assert rc == 0, capsys.readouterr().err
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.model) == set(user_data.default_models())
     assert list(summary.columns) == ["model", "kind", "n_predictions", "n_invalid", "j3d_geodesic_m", "mae_north_m",
@@ -39,28 +47,31 @@ def test_simulate_then_evaluate(quick_report, tmp_path):
     assert (out / "cleaning_log.csv").exists()
 
 
-def test_evaluate_reports_bad_input_clearly(quick_report, tmp_path):
+def test_evaluate_reports_bad_input_clearly(quick_report, tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("traj_id,t,lat,lon,alt\na,0,47.0,8.0,500\na,2,forty-seven,8.0,500\n")
-    r = cli("evaluate", "--data", bad, "--out", tmp_path / "o",
-            "--checkpoint", quick_report["data"] / "processed" / "uav-sim")
-    assert r.returncode == 2
-    assert "column 'lat'" in r.stderr and "line 3" in r.stderr and str(bad) in r.stderr
-    assert "Traceback" not in r.stderr
+    rc = run_main("evaluate", "--data", bad, "--out", tmp_path / "o",
+                  "--checkpoint", quick_report["data"] / "processed" / "uav-sim")
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "column 'lat'" in err and "line 3" in err and str(bad) in err
+    assert "Traceback" not in err
 
 
-def test_evaluate_with_column_mapping_and_missing_checkpoint(tmp_path):
+def test_evaluate_with_column_mapping_and_missing_checkpoint(tmp_path, capsys):
     f = tmp_path / "opensky.csv"
     f.write_text("icao24,time,latitude,longitude,baroaltitude\nabc,0,47,8,100\n")
-    r = cli("evaluate", "--data", f, "--out", tmp_path / "o", "--checkpoint", tmp_path / "nothing",
-            "--column", "icao24=flight_id", "--column", "time=t", "--column", "latitude=lat",
-            "--column", "longitude=lon", "--column", "baroaltitude=alt")
-    assert r.returncode == 3 and "make report" in r.stderr
+    rc = run_main("evaluate", "--data", f, "--out", tmp_path / "o", "--checkpoint", tmp_path / "nothing",
+                  "--column", "icao24=flight_id", "--column", "time=t", "--column", "latitude=lat",
+                  "--column", "longitude=lon", "--column", "baroaltitude=alt")
+    assert rc == 3 and "make report" in capsys.readouterr().err
 
 
 def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_report, tmp_path):
+    """The warning is a log record, which reaches stderr through the handler a real process's ``main`` sets up
+    (pytest's own handlers stand in for it in this process): evaluate runs in a process of its own."""
     csv = tmp_path / "uavs.csv"
-    cli("simulate", "--out", csv, "--n-trajectories", 2)
+    assert run_main("simulate", "--out", csv, "--n-trajectories", 2) == 0
     r = cli("evaluate", "--data", csv, "--out", tmp_path / "o", "--models", "cv",
             "--checkpoint", quick_report["data"] / "processed" / "adsb-real")
     assert r.returncode == 0 and "km from the centre" in r.stderr
@@ -73,7 +84,7 @@ def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
     import os
 
     csv = tmp_path / "uavs.csv"
-    assert cli("simulate", "--out", csv, "--seed", 4, "--n-trajectories", 3).returncode == 0
+    assert run_main("simulate", "--out", csv, "--seed", 4, "--n-trajectories", 3) == 0
     env = {**os.environ, "RLSTM_CACHE": str(tmp_path / "cache")}
     for formulation, extra in (("at", ("--horizons", "30")),):
         out = tmp_path / formulation

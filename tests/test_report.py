@@ -2,8 +2,6 @@
 import json
 import re
 import shutil
-import subprocess
-import sys
 
 import nbformat
 import pandas as pd
@@ -91,7 +89,11 @@ def test_same_seed_same_numbers(quick_report, tmp_path):
         pd.testing.assert_frame_equal(a, b)
 
 
-def test_a_failing_notebook_stops_the_report(tmp_path):
+def test_a_failing_notebook_stops_the_report(tmp_path, capsys):
+    """``python -m rlstm_utils report`` (its ``main``, in this process: the report runs its notebooks in kernels
+    of their own either way)."""
+    from rlstm_utils import cli
+
     src = tmp_path / "notebooks"
     shutil.copytree(paths.NOTEBOOKS, src)
     nb = nbformat.read(src / "01_data_cleaning.ipynb", as_version=4)
@@ -100,12 +102,11 @@ def test_a_failing_notebook_stops_the_report(tmp_path):
     out = tmp_path / "reports"
     out.mkdir()
     (out / "index.html").write_text("an old, complete-looking report")
-    r = subprocess.run([sys.executable, "-m", "rlstm_utils", "report", "--profile", "quick", "--dataset", "uav-sim",
-                        "--out", str(out), "--data-root", str(tmp_path / "data"), "--notebooks", str(src),
-                        "--chapters", "01", "02"],
-                       capture_output=True, text=True, cwd=paths.PROJECT_ROOT)
-    assert r.returncode == 1
-    assert "01_data_cleaning failed in cell" in r.stderr and "boom: injected failure" in r.stderr
+    rc = cli.main(["report", "--profile", "quick", "--dataset", "uav-sim", "--out", str(out),
+                   "--data-root", str(tmp_path / "data"), "--notebooks", str(src), "--chapters", "01", "02"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "01_data_cleaning failed in cell" in err and "boom: injected failure" in err
     assert not (out / "index.html").exists() and not (out / "manifest.json").exists()
     assert (out / "uav-sim" / "01_data_cleaning.ipynb").exists()        # kept for inspection
     assert not (out / "uav-sim" / "02_normalisation.ipynb").exists()    # stopped at the first failure
