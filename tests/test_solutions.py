@@ -45,30 +45,53 @@ def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chap
 ALONE = ("07_surveillance", "08_alerts")   # their answers read neither the data nor the report folders
 
 
+@pytest.fixture(scope="session")
+def zygote():
+    """The warm process the solutions' kernels are forked from, as the report's chapters are
+    (:mod:`rlstm_utils.report.warmkernels`): torch, pandas and the package imported once per worker, not in
+    every kernel (~5 s each); None, and kernels started as usual, where the report would do the same."""
+    from rlstm_utils.report import warmkernels
+
+    if not warmkernels.enabled():
+        yield None
+        return
+    z = warmkernels.Zygote()
+    yield z
+    z.close()
+
+
 @pytest.mark.slow      # runs the solutions notebooks that read the quick report after it (most of it the fixture)
 @pytest.mark.parametrize("chapter", [c for c in chapters.NOTEBOOKS if c not in ALONE])
-def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path):
-    run_solutions(chapter, tmp_path, quick_report["data"], quick_report["out"])
+def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path, zygote):
+    run_solutions(chapter, tmp_path, quick_report["data"], quick_report["out"], zygote)
 
 
 @pytest.mark.slow      # without the quick report: on the other worker, beside it
 @pytest.mark.parametrize("chapter", ALONE)
-def test_solutions_that_read_no_report_run_alone(chapter, tmp_path):
-    run_solutions(chapter, tmp_path, tmp_path / "data", tmp_path / "reports")
+def test_solutions_that_read_no_report_run_alone(chapter, tmp_path, zygote):
+    run_solutions(chapter, tmp_path, tmp_path / "data", tmp_path / "reports", zygote)
 
 
-def run_solutions(chapter, tmp_path, data_root, reports_root):
-    """Execute ``chapter``'s worked solutions headless (quick profile): no cell fails and its sanity value holds."""
+def run_solutions(chapter, tmp_path, data_root, reports_root, zygote=None):
+    """Execute ``chapter``'s worked solutions headless (quick profile) in a fresh kernel (forked from
+    ``zygote`` when given): no cell fails and its sanity value holds."""
     import papermill as pm
+
+    from rlstm_utils.report.warmkernels import WarmKernelManager
 
     src = SOLUTIONS / f"{chapter}_solutions.ipynb"
     given = dict(profile="quick", dataset=DATASET.get(chapter, "uav-sim"), data_root=str(data_root),
                  reports_root=str(reports_root))
     declared = pm.inspect_notebook(str(src))
     target = tmp_path / src.name
-    pm.execute_notebook(src, target, parameters={k: v for k, v in given.items() if k in declared},
-                        cwd=str(SOLUTIONS), progress_bar=False, kernel_name="python3",
-                        extra_arguments=["--IPKernelApp.log_level=ERROR"])
+    WarmKernelManager.zygote = zygote      # set here: a report built in this process in between unsets it
+    try:
+        pm.execute_notebook(src, target, parameters={k: v for k, v in given.items() if k in declared},
+                            cwd=str(SOLUTIONS), progress_bar=False, kernel_name="python3",
+                            extra_arguments=["--IPKernelApp.log_level=ERROR"],
+                            kernel_manager_class=WarmKernelManager)
+    finally:
+        WarmKernelManager.zygote = None
     nb = nbformat.read(target, as_version=4)
     text = "\n".join(o.get("text", "") + o.get("data", {}).get("text/plain", "")
                      for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
