@@ -32,6 +32,20 @@ def traj():
 
 
 @pytest.fixture(scope="session")
+def _uav_sim_corpus():
+    from rlstm_utils.data import simulate
+
+    return simulate.simulate()
+
+
+@pytest.fixture
+def uav_sim_corpus(_uav_sim_corpus):
+    """``simulate.simulate()`` with its defaults: uav-sim's corpus (74 missions, seed 0), ~7 s to draw, drawn
+    once per worker; each test gets a copy of its own."""
+    return _uav_sim_corpus.copy()
+
+
+@pytest.fixture(scope="session")
 def quick_report(tmp_path_factory):
     """The whole report, quick profile, both datasets, into a temporary folder."""
     from rlstm_utils.report import build

@@ -26,11 +26,11 @@ def test_adsb_real_collection_is_one_flight_per_aircraft():
     assert df.gs.max() < 160 * 1852 / 3600 + 1e-6
 
 
-def test_uav_sim_is_deterministic_and_mirrors_the_paper():
+def test_uav_sim_is_deterministic_and_mirrors_the_paper(uav_sim_corpus):
     a, b = simulate.simulate(10, seed=4), simulate.simulate(10, seed=4)
     pd.testing.assert_frame_equal(a, b)
     assert not a.equals(simulate.simulate(10, seed=5))
-    full = simulate.simulate()
+    full = uav_sim_corpus                                       # simulate.simulate()
     sizes = full.groupby("traj_id").size()
     assert len(sizes) == 74 and (sizes > 25).all()
     dt = full.groupby("traj_id").t.diff().dropna()

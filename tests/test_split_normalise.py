@@ -40,15 +40,15 @@ def test_leak_check_catches_a_shared_flight():
         split.check_no_leak(sp)
 
 
-def test_uav_sim_gives_the_papers_67_and_7():
-    df, _ = cleaning.clean(simulate.simulate())
+def test_uav_sim_gives_the_papers_67_and_7(uav_sim_corpus):
+    df, _ = cleaning.clean(uav_sim_corpus)                      # simulate.simulate()
     sp = split.split_by_flight(df)
     assert (sp.role == "train").sum() == 67 and sp.paper_test.sum() == 7
 
 
-def test_test_only_missions_extend_the_test_set_and_change_nothing_else():
+def test_test_only_missions_extend_the_test_set_and_change_nothing_else(uav_sim_corpus):
     """uav-sim's extra missions: the first 74 are the same, the split's training set and T1..T7 too."""
-    base, more = simulate.simulate(74, seed=0), simulate.simulate(74, seed=0, extra_test=6)
+    base, more = uav_sim_corpus, simulate.simulate(74, seed=0, extra_test=6)     # base: simulate.simulate(74, seed=0)
     assert set(more.traj_id[more.test_only]) == {f"sim-{i:03d}" for i in range(74, 80)}
     assert base.drop(columns="test_only").equals(more[~more.test_only].drop(columns="test_only").reset_index(drop=True))
     cfg = cleaning.CleaningConfig(thin_every=1)
