@@ -166,7 +166,7 @@ def test_nodes_local_broker_takes_only_its_own_token(tools):
 
 
 @pytest.mark.parametrize("alerts, message", [("-", "nodes local --alerts -: the alerts consumer is a process"),
-                                             ("feed", "is the --replay file: the alerts would be appended")])
+                                             ("feed", "is also --replay: it would be overwritten")])
 def test_nodes_local_refuses_an_alerts_output_that_would_lose_them(tmp_path, capsys, alerts, message):
     from rlstm_utils.cli import nodes
 

@@ -36,7 +36,7 @@ def _one_line(capsys, code, want, argv):
     ("nats://:4222", "--broker nats://:4222: no host"),
 ])
 @pytest.mark.parametrize("role", [["node", "--block", "0-0"], ["alerts", "--alerts", "-"],
-                                  ["router", "--replay", "x.sbs"]])
+                                  ["router", "--sbs", "127.0.0.1:30003"]])
 def test_a_bad_broker_url_is_one_line_naming_it(keyed, capsys, role, broker_url, want):
     _one_line(capsys, 2, want, ["nodes", *role, ORIGIN, "--broker", broker_url])
 

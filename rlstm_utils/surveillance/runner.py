@@ -145,9 +145,10 @@ def _check_outputs(source: RunConfig, cfg: FollowConfig, learned) -> None:
     names = {motion_of(cfg).name, *([learned.name] if learned is not None else [])}
     derived = {spread_file(cfg.calibration, n) for n in names} | \
         ({learned_calibration(cfg.calibration, learned.name)} if learned is not None else set())
-    for option, path in (("--alerts", source.alerts), ("--status", source.status)):
+    for name in ("alerts", "status"):
+        path = getattr(source, name)
         if path is not None and str(path) != "-" and any(Path(path).absolute() == d.absolute() for d in derived):
-            raise ConfigError(f"{option} {path} is a file the calibration writes beside --calibration "
+            raise ConfigError(f"--{name} {path} is a file the calibration writes beside --calibration "
                               f"{cfg.calibration}: give another file")
 
 
