@@ -6,8 +6,11 @@ import sys
 # cores a second thread per process only spins on the core the other worker needs (a run of the training
 # tests took 4-5x the CPU time without this). Set before numpy and torch are imported; the native kernels
 # take their thread count as an argument (RLSTM_THREADS), so their multi-threaded path is tested as before.
+# Their idle threads sleep (PASSIVE): the kernels run on torch's libgomp, which reads OMP_WAIT_POLICY when
+# torch is imported, before learning.native sets it (test_budget alone on a busy machine: 19 -> 11 s of CPU).
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # nbformat's jsonschema builds rfc3987_syntax's grammar (~2.5 s per process) for "iri" formats that the
 # notebook schemas never use; the report's own processes skip it the same way (report.build._quiet_imports)
 sys.modules.setdefault("rfc3987_syntax", None)
