@@ -271,6 +271,24 @@ async def _drained(url, durable, stream):
         await nc.close()
 
 
+async def _pulling(url, readers):
+    """Wait until every durable consumer of ``readers`` (``(stream, name)``) has a reader pulling from it: the
+    members have taken their leases and made their consumers before the feed starts."""
+    nc = await broker.connect(url, "watch")
+    js = nc.jetstream()
+    try:
+        for stream, name in readers:
+            while True:
+                try:
+                    if (await js.consumer_info(stream, name)).num_waiting > 0:
+                        break
+                except Exception:                # not made yet
+                    pass
+                await asyncio.sleep(0.05)
+    finally:
+        await nc.close()
+
+
 async def _kept(url, floors=False):
     """The streams' last sequences, or the durable consumers' acknowledgement floors."""
     nc = await broker.connect(url, "watch")
@@ -383,6 +401,7 @@ def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(se
                                               SEAL))
                  for b in layout.blocks()]
         tasks.append(asyncio.create_task(alerts.run(alerts.Writer(sink), url, layout.blocks(), SEAL, wait_s=120)))
+        await _pulling(url, [(broker.REPORTS, f"node-{b}") for b in layout.blocks()] + [(broker.ALERTS, "alerts")])
         routed = await router.route(feed(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL,
                                     status_every_s=0)
         done = await asyncio.gather(*tasks)
