@@ -23,9 +23,11 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 		--out reports/history --data-root data/history
 	$(BIN)/python -m rlstm_utils index --out reports
 
+# a module's tests, and those that read the quick report, stay on one worker; tests/conftest.py orders the
+# groups longest first, and --no-loadscope-reorder keeps that order (xdist's own puts the largest counts first)
 test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), then training without a compiler
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
 	$(MAKE) test-no-native
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads

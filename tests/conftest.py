@@ -59,13 +59,45 @@ def quick_report(tmp_path_factory):
     return dict(index=index, out=out, data=data)
 
 
+# The groups that take longest (by `--durations=0` on a 2-core AMD EPYC), in that order; `make test` hands
+# them out first (its --no-loadscope-reorder keeps this order), so that the two workers end together, not one
+# running a long group alone at the end. Every other group comes after them, in collection order.
+LONGEST_FIRST = (
+    "quick_report",                   # ~125 s building the report, then its readers
+    "tests/test_scale.py", "tests/test_solutions.py", "tests/test_broker.py", "tests/test_live_service.py",
+    "tests/test_nodes.py", "tests/test_fuzz_cli.py", "tests/test_cli.py", "tests/test_lab_browser.py",
+    "traffic_samples",                # test_sources, test_heldout, test_cleaning, heldout's doctests: ~28 s
+    "tests/test_evidence.py", "tests/test_probability.py", "tests/test_surveillance.py", "tests/test_report.py",
+    "tests/test_split_normalise.py", "tests/test_sweep.py",
+)
+
+
+# modules whose tests read traffic's bundled samples: importing traffic.data.samples takes ~6 s of CPU in each
+# process, so they share a group (one worker) and pay it once
+TRAFFIC_SAMPLES = ("tests/test_sources.py", "tests/test_heldout.py", "tests/test_cleaning.py",
+                   "rlstm_utils/data/heldout.py")
+
+
+def _group(item) -> str:
+    if "quick_report" in getattr(item, "fixturenames", ()):
+        return "quick_report"
+    module = item.nodeid.split("::")[0]
+    return "traffic_samples" if module in TRAFFIC_SAMPLES else module
+
+
 def pytest_collection_modifyitems(config, items):
     """For pytest-xdist's ``--dist loadgroup`` (``make test`` runs ``-n 2``): a module's tests go to one worker,
     so its module fixtures are made once, and every test that reads the quick report goes to one worker, so
-    the report (a session fixture, made once per worker) is made once."""
+    the report (a session fixture, made once per worker) is made once; the modules of :data:`TRAFFIC_SAMPLES`
+    share one group. On a worker, the groups are put in the order of :data:`LONGEST_FIRST` (each group's
+    tests in their own order)."""
+    groups = {}
     for item in items:
-        group = "quick_report" if "quick_report" in getattr(item, "fixturenames", ()) else item.nodeid.split("::")[0]
-        item.add_marker(pytest.mark.xdist_group(group))
+        groups[item] = _group(item)
+        item.add_marker(pytest.mark.xdist_group(groups[item]))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        rank = {g: k for k, g in enumerate(LONGEST_FIRST)}
+        items.sort(key=lambda item: rank.get(groups[item], len(rank)))      # stable: the rest as collected
 
 
 # the broker tests' fixtures: a nats-server on a free loopback port with a temporary store
