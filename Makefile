@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report report-history test test-no-native benchmark nodes lab clean
+.PHONY: report report-history test test-suite test-no-native benchmark nodes lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,12 +23,17 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 		--out reports/history --data-root data/history
 	$(BIN)/python -m rlstm_utils index --out reports
 
+# the suite on two workers and, beside it, the no-compiler subset in one process (25 s of one core when it ran
+# after the suite; beside it, it shares the cores with the suite's workers); each one's output is printed when
+# it ends
+test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), and training without a compiler
+	$(BIN)/ruff check .
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-suite test-no-native
+
 # a module's tests, and those that read the quick report, stay on one worker; tests/conftest.py orders the
 # groups longest first, and --no-loadscope-reorder keeps that order (xdist's own puts the largest counts first)
-test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), then training without a compiler
-	$(BIN)/ruff check .
+test-suite: $(STAMP)  ## unit tests + every notebook headless (quick profile), on two workers
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
-	$(MAKE) test-no-native
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads
 # make this subset take minutes instead of ~25 s
