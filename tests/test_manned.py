@@ -75,3 +75,22 @@ def test_an_airliner_reporting_every_10_s_is_tracked_without_velocity():
     assert s.skipped.get("spike", 0) == 1
     assert s.stats["reports"] == 59
     assert s.tracks.events["gap"] == 1
+
+
+@pytest.mark.parametrize("with_gs", [True, False])
+def test_offline_cleaning_uses_the_same_per_track_limit(with_gs):
+    """A table of the airliner (230 m/s, exact positions): cleaning keeps every report, as ``follow`` does; by
+    the fixed UAV limit (150 m/s) every report after the first was unreachable. Without a reported speed the
+    track's own speed raises its limit once it has one: the first step (460 m in 2 s) is past 150 m/s, so the
+    table starts slower and accelerates."""
+    import pandas as pd
+
+    from rlstm_utils.data import cleaning
+    t = np.arange(60) * 2.0
+    speed = np.minimum(100.0 + 5.0 * t, 230.0)                   # 100 m/s, accelerating to 230 m/s
+    lat = 48.0 + np.concatenate([[0.0], np.cumsum(speed[1:] * 2.0)]) / 111_200.0
+    df = pd.DataFrame(dict(traj_id="a", flight_id="a", t=t, lat=lat, lon=2.35, alt=3000.0))
+    if with_gs:
+        df["gs"] = speed
+    out, clog = cleaning.clean(df, cleaning.CleaningConfig(min_points=5))
+    assert len(out) == 60, clog.table.groupby("rule").rows.sum().to_dict()

@@ -34,9 +34,10 @@ Rows keep the order they were received in; nothing is sorted or interpolated.
 report joins the most established track (most reports) that could have
 reached it from its last report (:func:`within_reach`, the test ``follow``'s
 online tracks use too, :mod:`rlstm_utils.surveillance.tracks`), or starts a new
-track. A table of exact positions and times gets the fixed ``max_speed_ms``; a
-live track's limit also follows its own or reported speed (a manned aircraft is
-not a spike), allowing for a receiver feed's quantisation and receive-time jitter.
+track. Each track's limit is ``follow``'s (:func:`speed_limit`): ``max_speed_ms``,
+or ``SPEED_MARGIN`` x the track's own last speed or reported ground speed if faster
+(a manned aircraft is not a spike); a receiver's feed also gets an allowance for
+its quantisation and receive-time jitter, a table of exact positions none.
 The largest track is the trajectory; every other track is
 dropped (one report: ``spike``; more: ``spoof``) unless it is separated from
 everything kept by a silence longer than ``max_gap_s`` *and* holds at least
@@ -218,27 +219,37 @@ def within_reach(dist_h, dz, dt, max_speed, max_vrate, quantised: bool = False):
     return (dt > 0) & (dist_h - q_h <= max_speed * span) & (abs(dz) - q_v <= max_vrate * span)
 
 
-def _reachable(e, n, u, t, last, i, cfg):
-    """Which tracks (their last reports ``last``) could have reached report ``i``: the fixed limits, exact
-    positions and times (the datasets are tables of UAVs and light aircraft below 160 kt)."""
+def _reachable(e, n, u, t, last, limit, i, cfg):
+    """Which tracks (their last reports ``last``, their speed limits ``limit``) could have reached report ``i``:
+    exact positions and times (a table, not a receiver's feed)."""
     return within_reach(np.hypot(e[i] - e[last], n[i] - n[last]), u[i] - u[last], t[i] - t[last],
-                        cfg.max_speed_ms, cfg.max_vrate_ms)
+                        limit, cfg.max_vrate_ms)
 
 
-def track_labels(e, n, u, t, cfg: CleaningConfig) -> np.ndarray:
-    """Track number of every report (see the module docstring); track 0 is the first one started."""
+def track_labels(e, n, u, t, cfg: CleaningConfig, gs=None) -> np.ndarray:
+    """Track number of every report (see the module docstring); track 0 is the first one started. Each track's
+    speed limit is ``follow``'s (:func:`speed_limit`): ``max_speed_ms``, or faster after the track's own last
+    step or the ground speed ``gs`` reported with it (NaN or None: none reported)."""
+    gs = np.full(len(t), np.nan) if gs is None else np.asarray(gs, float)
     labels = np.zeros(len(t), int)
-    last, size = [0], [1]       # per track: its last report and its number of reports
+    last, size, own = [0], [1], [0.0]      # per track: its last report, its number of reports, its last speed
+    limit = [speed_limit(cfg, np.nan_to_num(gs[0]))]
     for i in range(1, len(t)):
         big = int(np.argmax(size))
-        if _reachable(e, n, u, t, np.array([last[big]]), i, cfg)[0]:
+        if _reachable(e, n, u, t, np.array([last[big]]), limit[big], i, cfg)[0]:
             k = big                           # the usual case: the established track goes on
         else:
-            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), i, cfg))
+            ok = np.flatnonzero(_reachable(e, n, u, t, np.array(last), np.array(limit), i, cfg))
             k = int(ok[np.argmax(np.array(size)[ok])]) if len(ok) else len(last)
         if k == len(last):
             last.append(i)
             size.append(0)
+            own.append(0.0)
+            limit.append(0.0)
+        else:
+            j = last[k]
+            own[k] = float(np.hypot(e[i] - e[j], n[i] - n[j]) / (t[i] - t[j]))
+        limit[k] = speed_limit(cfg, max(own[k], np.nan_to_num(gs[i])))
         labels[i], last[k], size[k] = k, i, size[k] + 1
     return labels
 
@@ -262,7 +273,7 @@ def _displaced(g, cfg):
     e, n, u = geo.geodetic_to_enu(g.lat.to_numpy(), g.lon.to_numpy(), g.alt.to_numpy(),
                                   g.lat.iloc[0], g.lon.iloc[0], 0.0)
     t = g.t.to_numpy(float)
-    labels = track_labels(e, n, u, t, cfg)
+    labels = track_labels(e, n, u, t, cfg, g.gs.to_numpy(float) if "gs" in g else None)
     sizes = np.bincount(labels)
     verdict = np.where(sizes[labels] == 1, "spike", "spoof")
     verdict[np.isin(labels, _kept_tracks(labels, t, cfg))] = ""
@@ -273,7 +284,8 @@ def drop_spikes(df, clog, cfg):
     """Drop the reports no established track could have reached (rules ``spike`` and ``spoof``)."""
     parts = [_displaced(g, cfg) for _, g in _per_traj(df)]
     verdict = pd.concat(parts).reindex(df.index) if parts else pd.Series("", index=df.index)
-    limits = f"speed > {cfg.max_speed_ms:g} m/s or vertical rate > {cfg.max_vrate_ms:g} m/s"
+    limits = (f"speed > {cfg.max_speed_ms:g} m/s (or {SPEED_MARGIN:g} x the track's own or reported speed) or "
+              f"vertical rate > {cfg.max_vrate_ms:g} m/s")
     df = _drop(df, verdict == "spike", "spike", clog, f"one report unreachable: {limits}")
     return _drop(df, verdict.reindex(df.index) == "spoof", "spoof", clog,
                  f"displaced run of reports, unreachable from the track: {limits}")
