@@ -265,8 +265,26 @@ async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop:
         await nc.close()
 
 
-async def _publish(js, seal: Seal, subject: str, data: bytes, headers: dict):
-    return await js.publish(subject, data, headers=seal.headers(subject, data, headers))
+PUBLISH_GIVE_UP_S = 60.0     # a node waits this long for a broker that went away (restarted) before it stops
+
+
+async def _publish(js, seal: Seal, subject: str, data: bytes, headers: dict, give_up_s: float = PUBLISH_GIVE_UP_S):
+    """Publish and wait for the broker's acknowledgement; while the broker is away (restarted, its store being
+    recovered: no acknowledgement within the client's timeout) try again, every message carrying its
+    ``Nats-Msg-Id`` so that the broker stores it once; after ``give_up_s`` the last error is raised."""
+    import nats.errors
+
+    deadline, wait = time.monotonic() + give_up_s, 0.2
+    while True:
+        try:
+            return await js.publish(subject, data, headers=seal.headers(subject, data, headers))
+        except (nats.errors.Error, asyncio.TimeoutError) as exc:     # timeouts, no responders, reconnecting
+            if "Nats-Msg-Id" not in headers or time.monotonic() + wait > deadline:
+                raise
+            log.warning("node: %s not acknowledged (%s): publishing it again in %.1f s", subject,
+                        type(exc).__name__, wait)
+            await asyncio.sleep(wait)
+            wait = min(2 * wait, 2.0)
 
 
 __all__ = ["Node", "run"]
