@@ -11,6 +11,7 @@ from rlstm_utils.cli import main
 from rlstm_utils.core.errors import OutputError
 from rlstm_utils.encounters import scenario
 from rlstm_utils.feeds import feed, sbs
+from rlstm_utils.surveillance.conflicts import SCHEMA
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.sink import AlertFile
 
@@ -68,7 +69,7 @@ def test_an_alerts_file_removed_while_written_is_made_again(enc, tmp_path, caplo
     service.finish()
     sink.close()
     written = (folder / "a.jsonl").read_text().splitlines()
-    assert written and all(json.loads(line)["schema"] == 1 for line in written)
+    assert written and all(json.loads(line)["schema"] == SCHEMA for line in written)
     assert "was removed while this run wrote it" in caplog.text
 
 

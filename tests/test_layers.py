@@ -9,7 +9,7 @@ PACKAGE = paths.PROJECT_ROOT / "rlstm_utils"
 # their studies drive the surveillance service, and explore's replay and the nodes of a multi-node deployment
 # drive both, so each sits on a rank above what it drives
 RANKS = (("core",), ("data",), ("learning",), ("predictors",), ("studies", "feeds"),
-         ("report", "surveillance", "scale"), ("encounters",), ("explore", "nodes", "evidence"), ("cli",))
+         ("report", "surveillance", "scale"), ("encounters", "screen"), ("explore", "nodes", "evidence"), ("cli",))
 RANK = {layer: i for i, layers in enumerate(RANKS) for layer in layers}
 TOP = {"__init__", "__main__"}            # the package's own two files
 

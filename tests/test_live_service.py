@@ -18,7 +18,7 @@ from rlstm_utils.core.errors import FeedLost, OutputError
 from rlstm_utils.encounters import scenario
 from rlstm_utils.feeds import feed, sbs
 from rlstm_utils.surveillance.clock import FeedClock
-from rlstm_utils.surveillance.conflicts import AlertBook
+from rlstm_utils.surveillance.conflicts import SCHEMA, AlertBook
 from rlstm_utils.surveillance.service import Service, ServiceConfig
 from rlstm_utils.surveillance.signals import Signals, Stop
 from rlstm_utils.surveillance.sink import AlertFile
@@ -114,7 +114,7 @@ def test_a_run_that_fails_at_start_leaves_the_alerts_file_as_it_was_and_a_new_ru
     r = subprocess.run([*FOLLOW, "--replay", enc["path"], "--alerts", out], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     lines = _lines(out)
-    assert lines[0] == {"earlier": "run"} and len(lines) > 1 and lines[1]["schema"] == 1
+    assert lines[0] == {"earlier": "run"} and len(lines) > 1 and lines[1]["schema"] == SCHEMA
 
 
 def test_a_second_follow_on_the_same_alerts_file_is_refused_with_one_line(enc, tmp_path):

@@ -65,6 +65,8 @@ def add_parser(sub):
     add_source_options(p)
     settings.add_options(p, _configs()[2], only=FEED)
     add_service_options(p)
+    from ..screen.server import ScreenConfig
+    settings.add_options(p, ScreenConfig)                # --web, --web-token, --web-tiles: this process only
     p.add_argument("--learned", nargs="?", const="mix", default=None, choices=LEARNED,
                    metavar="{mix,lookahead,lookahead-hindcast}",
                    help="also run one of this project's learned predictors on tracks with enough points (the motion "
@@ -110,7 +112,11 @@ def learned_predictor(name: str | None):
 
 
 def run(args) -> int:
+    from ..core import settings
+    from ..screen.server import Screen, ScreenConfig
     from ..surveillance import runner
 
     cfg, source = config_from_args(args)
-    return runner.run(source, cfg, learned=learned_predictor(args.learned))
+    web = settings.from_args(ScreenConfig, vars(args))
+    return runner.run(source, cfg, learned=learned_predictor(args.learned),
+                      screen=None if web.web is None else Screen(web))

@@ -329,9 +329,12 @@ def _local(args, layout) -> int:
     log.info("nodes local: %d blocks, %.1f s, exit codes %s", len(layout.blocks()), time.perf_counter() - t0, codes)
     if bad or not args.check:
         return 1 if bad else 0
+    from ..surveillance.conflicts import ACK
+
     with open(args.alerts, "rb") as f:
         f.seek(offset)
-        nodes = sorted(json.dumps(json.loads(line), sort_keys=True) for line in f.read().decode().splitlines())
+        nodes = sorted(json.dumps(r, sort_keys=True) for r in map(json.loads, f.read().decode().splitlines())
+                       if r.get("state") != ACK)                        # an operator's acknowledgement: skipped
     one = _one_service(args)
     same = nodes == one
     print(f"{len(nodes)} alert records from {len(layout.blocks())} node(s); one follow --tick-grid on the same "

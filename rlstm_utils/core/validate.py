@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from .errors import ConfigError
 class Rule:
     """What a value may be: ``kind`` int, float, bool, str, choice, names (comma-separated
     choices) or seconds (comma-separated distinct numbers, each within the bounds); ``lo`` / ``hi``
-    bounds (``lo_open``: strictly above ``lo``); ``special``: values
+    bounds (``lo_open``: strictly above ``lo``); ``pattern``: what a str must match; ``special``: values
     allowed besides (0 or -1 meaning "the default", ``None`` "not given"); ``text``: the message."""
 
     kind: str
@@ -39,6 +40,7 @@ class Rule:
     lo_open: bool = False
     choices: tuple = ()
     special: tuple = ()
+    pattern: str | None = None      # a str must match it whole (re.fullmatch)
 
     def ok(self, v) -> bool:
         if any(v is s or (type(v) is type(s) and v == s) for s in self.special):
@@ -46,7 +48,7 @@ class Rule:
         if self.kind == "bool":
             return isinstance(v, bool)
         if self.kind == "str":
-            return isinstance(v, str)
+            return isinstance(v, str) and (self.pattern is None or re.fullmatch(self.pattern, v) is not None)
         if self.kind == "choice":
             return isinstance(v, str) and v in self.choices
         if self.kind == "names":

@@ -21,6 +21,7 @@ import pandas as pd
 
 from ..data import simulate
 from ..feeds import feed, sbs
+from ..surveillance import sink
 from ..surveillance.service import Service, ServiceConfig
 from . import scenario
 
@@ -99,7 +100,7 @@ def follow(sbs_path, out_dir, predictor: str = "cv", level: float = 0.9, learned
     code = runner.run(source, cfg, learned=learned)
     if code != 0:
         raise RuntimeError(f"follow exited {code}: {source}, {cfg}")
-    alerts = [json.loads(line) for line in (out / f"alerts_{stem}.jsonl").read_text().splitlines() if line]
+    alerts = sink.read_records(out / f"alerts_{stem}.jsonl")
     return Run(label, level, alerts, json.loads((out / f"status_{stem}.json").read_text()))
 
 

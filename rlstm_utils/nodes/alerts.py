@@ -75,6 +75,8 @@ class Writer:
 def read_back(path: Path | None, last: int = REMEMBER) -> tuple[list[str], set]:
     """The keys of the last ``last`` alert records of a file and the alerts open at its end (none if it
     does not exist): what a restarted consumer must not write again, and what it may update."""
+    from ..surveillance.conflicts import ACK
+
     keys: deque = deque(maxlen=last)
     opened: set = set()
     if path is None or not Path(path).is_file():
@@ -83,8 +85,10 @@ def read_back(path: Path | None, last: int = REMEMBER) -> tuple[list[str], set]:
         for line in f:
             try:
                 record = json.loads(line)
+                if record.get("state") == ACK:         # an operator's event, not the probe's (sink.read_records)
+                    continue
                 keys.append(wire.alert_key(record))
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError, AttributeError):
                 continue                           # not a record of ours: nothing to de-duplicate against
             if record["state"] == "new":
                 opened.add(record["id"])

@@ -13,5 +13,9 @@ Its input is :mod:`rlstm_utils.feeds` (SBS text, a recorded file or a receiver);
 * :mod:`.sink`            -- where alert records go: whole lines, flushed, appended, locked;
 * :mod:`.signals`         -- SIGTERM / SIGINT stop in order, SIGHUP reopens;
 * :mod:`.service`         -- the service loop owning tracks, predictors and alerts, with status and summary;
-* :mod:`.cli`             -- the ``follow`` command's options, its calibration and run loop, the SBS writer.
+* :mod:`.calibration`     -- the radii and spreads a run calibrates once and keeps beside ``--calibration``;
+* :mod:`.setup`           -- ``follow``'s models and probe as one typed config, and the service built from it;
+* :mod:`.runner`          -- a run: the feed through the service to its outputs, with its exit status.
+
+What an operator looks at is :mod:`rlstm_utils.screen`.
 """

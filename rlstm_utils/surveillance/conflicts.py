@@ -261,7 +261,8 @@ class AlertConfig:
 CARRIED = ("a", "b", "sub_airspace", "time_to_conflict_s", "predicted_horizontal_m", "predicted_vertical_m",
            "predictor", "probability")
 FIELDS = ("t", *CARRIED, "state")
-SCHEMA = 1        # the alert record's version: every record carries it as "schema"
+SCHEMA = 2        # the alert record's version, carried as "schema" (2: the operator's "ack" events, docs/screen.md)
+ACK = "ack"       # an operator's acknowledgement: an event in the alerts file, never a state of the probe
 # why an alert closed ("reason" of a closed record)
 CLEARED, TRACK_LOST, END_OF_INPUT, STOPPED = "cleared", "track_lost", "end_of_input", "stopped"
 
@@ -285,6 +286,7 @@ class AlertBook:
         self.open: dict[tuple[str, str], dict] = {}
         self.counts: Counter = Counter()                 # records emitted, by state
         self.written: deque = deque(maxlen=keep)         # the latest records (for callers and tests)
+        self.acks = 0                                    # operators' acknowledgements written
 
     def _emit(self, alert: dict, state: str, t: float, reason: str | None = None) -> dict:
         rec = {"t": iso(t), **{k: alert.get(k) for k in CARRIED}, "state": state, "id": alert["id"], "schema": SCHEMA}
@@ -333,11 +335,27 @@ class AlertBook:
         return [self._emit(self.open.pop(k), "closed", now, TRACK_LOST) for k in list(self.open)
                 if k[0] in gone or k[1] in gone]
 
+    def acknowledge(self, ident: str, by: str, wall: float) -> dict | None:
+        """An operator acknowledged alert ``ident`` at UNIX time ``wall``: the record ``{"state": "ack", "by": ...}``
+        written to ``out`` (not kept in :attr:`written`, which holds the probe's records); None if no alert of that
+        id is open or among the latest records. Nothing of the probe changes."""
+        known = next((a for a in self.open.values() if a["id"] == ident), None) or \
+            next((r for r in reversed(self.written) if r["id"] == ident), None)
+        if known is None:
+            return None
+        rec = {"t": iso(wall), "a": known["a"], "b": known["b"], "state": ACK, "id": ident, "by": by,
+               "schema": SCHEMA}
+        if self.out is not None:
+            self.out.write_record(rec)
+        self.acks += 1
+        return rec
+
     def close_all(self, now: float, reason: str = END_OF_INPUT) -> list[dict]:
         return [self._emit(self.open.pop(k), "closed", now, reason) for k in list(self.open)]
 
 
 __all__ = [
+    "ACK",
     "CAL_LAGS",
     "FIELDS",
     "AlertBook",

@@ -71,14 +71,15 @@ class RunConfig:
         check(self)
 
 
-def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
+def run(source: RunConfig, cfg: FollowConfig, learned=None, screen=None) -> int:
     """``follow``: 0 at the end of a replay, after ``duration`` or on SIGTERM, 130 on Ctrl-C (open alerts closed as
     ``stopped`` and the status written either way); a live feed lost for good is FeedLost (exit 6: open alerts
     closed as ``feed_lost``, the status written first, its ``reason`` ``feed_lost``); a missing replay file is a
     DataError (exit 2), a feed that cannot be reached a FeedError (exit 4), an output that cannot be written an
     OutputError (exit 5); traffic denser than the service holds a CapacityError (exit 2: open alerts closed as
     ``capacity``, the status written first). The alerts file is opened only once everything that can fail at start
-    has succeeded."""
+    has succeeded. ``screen``: the operator's screen (:class:`rlstm_utils.screen.Screen`), started before the
+    alerts file is opened (an address in use is an OutputError) and fed after every message."""
     address = feed.parse_hostport(source.sbs) if source.sbs is not None else None   # a bad port: before any work
     _check_outputs(source, cfg, learned)
     if source.replay is not None and not source.replay.exists():
@@ -86,6 +87,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
     if source.status is not None and str(source.status) != "-":
         sink.check_writable(sink.status_target(source.status), "--status")   # now, not at exit
     service = build_service(cfg, None, learned)      # calibration, motion-model settings: may fail
+    if screen is not None:
+        screen.start()
     deadline = None if source.duration is None else time.monotonic() + source.duration
     if source.replay is not None:
         messages = feed.replay(source.replay, source.speed, service.skipped, time_unit=source.time_unit,
@@ -101,6 +104,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
             service.alerts.out = (sink.StreamSink(sys.stdout) if str(source.alerts) == "-"
                                   else sink.AlertFile(source.alerts))
             stack.callback(service.alerts.out.close)
+        if screen is not None:                   # closed first: its last acknowledgements go to the alerts file
+            stack.callback(screen.close, service)
 
         def rotate():
             log.info("SIGHUP: reopening %s and rewriting the status", source.alerts)
@@ -110,7 +115,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None) -> int:
 
         signals = stack.enter_context(Signals(on_hup=rotate))
         try:
-            summary = service.run(messages, duration=source.duration, guard=signals.critical)
+            summary = service.run(messages, duration=source.duration, guard=signals.critical,
+                                  observe=None if screen is None else screen.observe)
             if deadline is not None and time.monotonic() >= deadline:     # the feed's own end was the duration
                 summary["reason"] = service.reason = "duration"
         except FeedLost as exc:

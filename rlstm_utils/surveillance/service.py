@@ -547,14 +547,17 @@ class Service:
         log.info("stopped: %s", self._line(summary))
         return summary
 
-    def run(self, messages: Iterable, duration: float | None = None, guard=nullcontext) -> dict:
+    def run(self, messages: Iterable, duration: float | None = None, guard=nullcontext, observe=None) -> dict:
         """Step through ``messages`` until they end (or ``duration`` wall seconds pass); the summary.
-        Each message is handled inside ``guard()`` (:meth:`.signals.Signals.critical` holds signals)."""
+        Each message is handled inside ``guard()`` (:meth:`.signals.Signals.critical` holds signals);
+        ``observe(service)`` is called after each (the operator's screen, :mod:`rlstm_utils.screen`)."""
         deadline = None if duration is None else time.perf_counter() + duration
         ended = END_OF_INPUT
         for message in messages:
             with guard():
                 self.step(message)
+                if observe is not None:
+                    observe(self)
             if deadline is not None and time.perf_counter() >= deadline:
                 log.info("stopping after %.0f s (--duration)", duration)
                 ended = "duration"
@@ -581,7 +584,8 @@ class Service:
                           if k.startswith("predicted_by_")},
             "probed_pairs": self.stats["probed_pairs"],
             "latency_ms": _ms(self.latency), "batch_ms": _ms(self.batch_latency),
-            "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open), "alert_schema": SCHEMA,
+            "alerts": dict(self.alerts.counts), "alerts_open": len(self.alerts.open),
+            "alerts_acknowledged": self.alerts.acks, "alert_schema": SCHEMA,
             "origin": None if tr.grid.origin is None else list(tr.grid.origin), "clock_jumps": self.clock.jumps,
             "feed_silent": time.perf_counter() - self.last_data > self.config.silent_after_s,
             "reason": self.reason,

@@ -145,6 +145,20 @@ def check_writable(target: Path, option: str) -> None:
         raise OutputError(f"{option} {target}: cannot be written ({exc.strerror or exc})") from None
 
 
+def read_records(path) -> list[dict]:
+    """The probe's alert records of an alerts file, in order: its operators' acknowledgements (``"state": "ack"``,
+    schema 2) skipped -- they are events about an alert, not states of it. Every reader of alerts files reads
+    through this (the alert classes, the operating points, ``nodes --check``, a consumer restarting)."""
+    out = []
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if line.strip():
+                record = json.loads(line)
+                if not (isinstance(record, dict) and record.get("state") == "ack"):
+                    out.append(record)
+    return out
+
+
 class StreamSink:
     """JSON lines to an open text stream (stdout), flushed per line."""
 
@@ -171,4 +185,4 @@ class StreamSink:
             pass
 
 
-__all__ = ["AlertFile", "StreamSink", "check_writable", "encode", "quiet_stdout", "status_target"]
+__all__ = ["AlertFile", "StreamSink", "check_writable", "encode", "quiet_stdout", "read_records", "status_target"]
