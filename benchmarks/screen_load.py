@@ -31,6 +31,8 @@ from rlstm_utils.surveillance.service import Service, ServiceConfig
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import labpage  # noqa: E402  (the JupyterLab test's headless Chromium, loopback only)
 
+STATE = "return [window.__screen.snapshots, window.__screen.lastDrawMs]"
+
 
 def _service(motion, spread):
     return Service(ServiceConfig(status_every_s=0, probe="probability"), motion=motion, spread=spread)
@@ -75,7 +77,7 @@ def main() -> None:
         def sample():
             while not stop.is_set():
                 try:
-                    draws.append(driver.execute_script("return [window.__screen.snapshots, window.__screen.lastDrawMs]"))
+                    draws.append(driver.execute_script(STATE))
                 except Exception:
                     pass
                 time.sleep(0.5)

@@ -84,8 +84,9 @@ def test_every_option_takes_its_default_and_range_from_its_config_field(command)
     """follow's every option, and every option nodes shares with it, is a config field's: the same default, and a
     value out of the field's range is refused in the field's words."""
     from rlstm_utils.cli import follow as follow_cli
+    from rlstm_utils.screen import ScreenConfig
 
-    fields = {f.metadata["option"]: f for cls in follow_cli._configs() for f in dataclasses.fields(cls)
+    fields = {f.metadata["option"]: f for cls in (*follow_cli._configs(), ScreenConfig) for f in dataclasses.fields(cls)
               if f.metadata.get("option")}
     own = NOT_SETTINGS | (NODES_OWN if command[0] == "nodes" else set())
     missing = [o for o in _actions(command) if o not in fields and o not in own]

@@ -12,16 +12,17 @@ LEARNED = ("mix", "lookahead", "lookahead-hindcast")
 
 DESCRIPTION = (
     "The data processing centre of the paper's Fig. 1: read SBS (BaseStation) messages from a receiver "
-    "(--sbs HOST:PORT) or a recorded file (--replay: SBS text or a tidy CSV), keep one cleaned track per "
-    "UAV, predict every UAV at each report and raise conflict alerts (JSON lines). Bad lines are counted "
-    "by kind and skipped. Exit status: 0 at the end of a replay, after --duration or on SIGTERM; 2 bad data or "
-    "settings; 3 motion-model settings; 4 a feed that cannot be reached (or never sends a whole line); 5 an "
-    "output that cannot be written; 6 a live feed lost for good (closed or silent, --reconnect used up; the "
-    "final status says reason feed_lost); 130 Ctrl-C. See docs/surveillance.md.")
+    "(--sbs HOST:PORT; its Beast binary: --beast HOST:PORT) or a recorded file (--replay: SBS text or a tidy "
+    "CSV), keep one cleaned track per UAV, predict every UAV at each report and raise conflict alerts (JSON "
+    "lines); --web HOST:PORT serves the operator's screen. Bad lines are counted by kind and skipped. Exit "
+    "status: 0 at the end of a replay, after --duration or on SIGTERM; 2 bad data or settings; 3 motion-model "
+    "settings; 4 a feed that cannot be reached (or never sends a whole line); 5 an output that cannot be "
+    "written; 6 a live feed lost for good (closed or silent, --reconnect used up; the final status says reason "
+    "feed_lost); 130 Ctrl-C. See docs/surveillance.md.")
 
 # the feed and the live batch settings of follow (a node's come from its router)
 FEED = ("sbs_zone", "silent_after_s", "status_every_s", "tick_grid", "flush_after_s")
-SOURCE = ("sbs", "replay")
+SOURCE = ("sbs", "beast", "replay")
 
 
 def _configs():
@@ -48,7 +49,8 @@ def add_service_options(p) -> None:
 
 
 def add_source_options(p, only=None) -> None:
-    """``--sbs`` or ``--replay`` (one of them), and the other options of :class:`RunConfig` (``only``: these)."""
+    """``--sbs``, ``--beast`` or ``--replay`` (one of them), and the other options of :class:`RunConfig`
+    (``only``: these)."""
     from ..core import settings
 
     run = _configs()[-1]
@@ -89,7 +91,7 @@ def config_from_args(args, **service):
 
     alert, track, service_cls, follow, run = _configs()
     given = vars(args)
-    live = given.get("sbs") is not None
+    live = given.get("sbs") is not None or given.get("beast") is not None
     cfg = settings.from_args(service_cls, given, tracks=settings.from_args(track, given),
                              alerts=settings.from_args(alert, given), **{"live": live, **service})
     return settings.from_args(follow, given, service=cfg), settings.from_args(run, given)

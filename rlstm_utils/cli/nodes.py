@@ -214,10 +214,12 @@ def _router(args, layout) -> int:
             raise DataError("replay file not found", file=source.replay)
         records = feed.replay(source.replay, source.speed, skipped, time_unit=source.time_unit, zone=zone)
     else:
-        host, port = feed.parse_hostport(source.sbs)
+        host, port = feed.parse_hostport(source.sbs or source.beast)
         lines = feed.tcp_lines(host, port, reconnect=source.reconnect, backoff=source.backoff,
-                               idle_timeout=service.silent_after_s, counts=skipped)
-        records = router.live_records(lines, skipped, zone)     # None for a heartbeat: the router may flush
+                               idle_timeout=service.silent_after_s, counts=skipped,
+                               cutter=feed.cutter("beast" if source.beast else "sbs", cfg.origin))
+        records = (router.live_records(lines, skipped, zone) if source.sbs else     # None for a heartbeat:
+                   (m or None for m in lines))                                      # the router may flush
     r = router.Router(layout, cfg.origin, service.tracks.grid_m, service.tick_s, live=service.live, skipped=skipped,
                       flush_after_s=service.flush_after_s)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
@@ -226,7 +228,7 @@ def _router(args, layout) -> int:
         summary = _broker_run(router.route(records, r, args.broker, _seal(args), _creds(args), service.status_every_s,
                                            give_up_s=args.give_up), args.broker)
     except ConnectionError as exc:                # the feed (a receiver), not the broker
-        raise FeedError(f"feed {source.sbs}: {exc}") from None
+        raise FeedError(f"feed {source.sbs or source.beast}: {exc}") from None
     print(json.dumps(summary))
     return 0
 

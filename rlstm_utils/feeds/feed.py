@@ -150,6 +150,8 @@ class Lines:
     ``MAX_LINE`` is dropped and counted as ``too_long`` (it is never held in memory whole); :meth:`end`
     passes on the piece after the last line end when it is a whole line, else counts it as ``truncated``."""
 
+    unit = "line"
+
     def __init__(self, counts: Counter):
         self.counts, self.rest, self.long = counts, b"", False
         self.whole = 0                        # whole lines passed on (a heartbeat's empty line excluded)
@@ -190,8 +192,10 @@ def backoff_wait(backoff: float, failures: int, cap: float = 60.0, rng=random.ra
 
 def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, deadline: float | None = None,
               timeout: float = 1.0, events: Counter | None = None, idle_timeout: float = 15.0,
-              counts: Counter | None = None) -> Iterator[bytes]:
-    """Lines from a TCP server (e.g. dump1090/readsb SBS output on port 30003).
+              counts: Counter | None = None, cutter=Lines) -> Iterator[bytes]:
+    """Lines from a TCP server (e.g. dump1090/readsb SBS output on port 30003); with another ``cutter`` (a class
+    like :class:`Lines`: ``cutter(counts)`` with ``feed(chunk)``, ``end()``, ``whole`` and ``unit``), what it cuts
+    the stream into (:class:`.beast.Cutter`: a receiver's Beast output, port 30005, as decoded messages).
 
     When the peer closes the connection, or it delivers nothing for ``idle_timeout`` seconds (a half-open
     connection: the peer stopped sending but never closed; counted as ``idle_drops``), it tries again if
@@ -207,7 +211,7 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
     counts = Counter() if counts is None else counts      # lines skipped here: truncated, too_long
     failures, lines_in = 0, 0
     while deadline is None or time.monotonic() < deadline:
-        cut = Lines(counts)
+        cut = cutter(counts)
         try:
             with socket.create_connection((host, port), timeout=timeout) as sock:
                 events["connected"] += 1
@@ -249,8 +253,18 @@ def tcp_lines(host: str, port: int, reconnect: int = 0, backoff: float = 1.0, de
     tries = f"{failures} failed attempt{'s' * (failures != 1)} in a row" if reconnect else "no --reconnect"
     if not lines_in:
         raise ConnectionError(f"{host}:{port} accepted {events['connected']} connection(s) but sent not one "
-                              f"whole line ({tries})")
-    raise FeedLost(f"feed {host}:{port} lost after {lines_in:,} lines ({tries})")
+                              f"whole {cut.unit} ({tries})")
+    raise FeedLost(f"feed {host}:{port} lost after {lines_in:,} {cut.unit}s ({tries})")
+
+
+def cutter(kind: str, ref: tuple[float, float] | None = None):
+    """What :func:`tcp_lines` cuts a receiver's stream into: ``"sbs"`` lines, or ``"beast"`` decoded messages
+    (:class:`.beast.Cutter`; ``ref``, the receiver's site, for surface positions)."""
+    if kind == "sbs":
+        return Lines
+    from . import beast
+
+    return lambda counts: beast.Cutter(counts, ref=ref)
 
 
 def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
@@ -270,4 +284,4 @@ def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
     return host or "127.0.0.1", int(port) if port else default_port
 
 
-__all__ = ["Lines", "backoff_wait", "csv_records", "is_sbs", "paced", "parse_hostport", "replay", "tcp_lines"]
+__all__ = ["Lines", "backoff_wait", "csv_records", "cutter", "is_sbs", "paced", "parse_hostport", "replay", "tcp_lines"]

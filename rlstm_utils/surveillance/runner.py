@@ -35,10 +35,13 @@ CAPACITY = "capacity"      # why a run ended (and its open alerts closed): traff
 
 @dataclass(frozen=True)
 class RunConfig:
-    """The feed and the outputs of one run (``sbs`` or ``replay``, not both)."""
+    """The feed and the outputs of one run (one of ``sbs``, ``beast``, ``replay``)."""
 
     sbs: str | None = setting(None, option="--sbs", metavar="HOST:PORT",
                               help="SBS-1/BaseStation TCP feed (dump1090/readsb port 30003)")
+    beast: str | None = setting(None, option="--beast", metavar="HOST:PORT",
+                                help="Beast binary TCP feed, a receiver's native output (dump1090/readsb port 30005), "
+                                     "decoded with pyModeS; each message stamped with the time it is read")
     replay: Path | None = setting(None, option="--replay", parse=Path, metavar="FILE",
                                   help="SBS text file or a CSV in the tidy schema")
     time_unit: str = setting("s", rule=Rule("choice", "one of " + ", ".join(sources.TIME_UNITS),
@@ -80,7 +83,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None, screen=None) -> int:
     ``capacity``, the status written first). The alerts file is opened only once everything that can fail at start
     has succeeded. ``screen``: the operator's screen (:class:`rlstm_utils.screen.Screen`), started before the
     alerts file is opened (an address in use is an OutputError) and fed after every message."""
-    address = feed.parse_hostport(source.sbs) if source.sbs is not None else None   # a bad port: before any work
+    live = source.sbs if source.sbs is not None else source.beast
+    address = feed.parse_hostport(live) if live is not None else None               # a bad port: before any work
     _check_outputs(source, cfg, learned)
     if source.replay is not None and not source.replay.exists():
         raise DataError("replay file not found", file=source.replay)
@@ -97,7 +101,8 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None, screen=None) -> int:
         host, port = address
         messages = feed.tcp_lines(host, port, reconnect=source.reconnect, backoff=source.backoff, deadline=deadline,
                                   events=service.stats, idle_timeout=service.config.silent_after_s,
-                                  counts=service.skipped)
+                                  counts=service.skipped, cutter=feed.cutter("beast" if source.beast else "sbs",
+                                                                              cfg.origin))
     code, lost = 0, None
     with ExitStack() as stack:
         if source.alerts is not None:
@@ -125,7 +130,7 @@ def run(source: RunConfig, cfg: FollowConfig, learned=None, screen=None) -> int:
         except CapacityError as exc:          # open alerts closed and the status written, then the one line
             lost, summary = exc, service.stop(CAPACITY, process=False)
         except ConnectionError as exc:
-            raise FeedError(f"feed {source.sbs}: {exc}") from None
+            raise FeedError(f"feed {live}: {exc}") from None
         except Stop as stop:
             log.info("%s: stopping", signal.Signals(stop.signum).name)
             summary = service.stop(why="interrupted" if stop.signum == signal.SIGINT else None)
