@@ -278,7 +278,7 @@ async def _publish(js, seal: Seal, subject: str, data: bytes, headers: dict, giv
     while True:
         try:
             return await js.publish(subject, data, headers=seal.headers(subject, data, headers))
-        except (nats.errors.Error, asyncio.TimeoutError) as exc:     # timeouts, no responders, reconnecting
+        except (TimeoutError, nats.errors.Error) as exc:     # timeouts, no responders, reconnecting
             if "Nats-Msg-Id" not in headers or time.monotonic() + wait > deadline:
                 raise
             log.warning("node: %s not acknowledged (%s): publishing it again in %.1f s", subject,
