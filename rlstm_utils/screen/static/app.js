@@ -258,10 +258,19 @@ function selectTrack(hex) {
   if (state.page !== null) fetch(`select?page=${state.page}&hex=${encodeURIComponent(hex)}`).catch(() => {});
   renderTrack(); draw();
 }
+function fit(points, margin = 1.6) {      // centre and zoom the view on (lat, lon) points
+  if (!points.length) return;
+  const xy = points.map((p) => merc(p[0], p[1]));
+  const xs = xy.map((p) => p[0]), ys = xy.map((p) => p[1]);
+  const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  state.view.cx = (x0 + x1) / 2; state.view.cy = (y0 + y1) / 2;
+  state.view.res = Math.max(0.5, margin * Math.max((x1 - x0) / canvas.width, (y1 - y0) / canvas.height));
+}
 function selectAlert(a) {
   state.selAlert = a.id;
-  const ta = state.byHex.get(a.a), tb = state.byHex.get(a.b);
-  if (ta && tb) centreOn((ta.lat + tb.lat) / 2, (ta.lon + tb.lon) / 2);
+  const pts = [a.a, a.b].flatMap((h) => (state.pred[h] || []).map((r) => [r[1], r[2]]));
+  for (const h of [a.a, a.b]) { const t = state.byHex.get(h); if (t) pts.push([t.lat, t.lon]); }
+  fit(pts, 2.5);
   renderOpen(); draw();
 }
 function acknowledge(id) {
@@ -295,9 +304,10 @@ function onSnapshot(snap) {
   state.tracks = snap.tracks; state.open = snap.open; state.pred = snap.pred; state.status = snap.status;
   state.byHex = new Map(snap.tracks.map((t) => [t.hex, t]));
   if (snap.tiles !== undefined) state.tiles = snap.tiles;
-  if (!state.view && snap.status.origin) {
+  if (!state.view && snap.status.origin) {               // first: every track in view
     const [x, y] = merc(...snap.status.origin);
     state.view = { cx: x, cy: y, res: 10 };
+    if (snap.tracks.length) fit(snap.tracks.map((t) => [t.lat, t.lon]), 1.3);
   }
   if (takeRecords(snap.records)) beep();
   renderStatus(snap.status); renderOpen(); renderClosed(); renderTrack();
