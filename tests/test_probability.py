@@ -194,3 +194,16 @@ def test_a_stacked_pair_climbing_alike_is_surer_apart_with_correlated_errors():
     assert rho[0] == pytest.approx(0.9)
     p0, p9 = (probability.probe(pos, s, sig_h, sig_v, pairs, rho=r)["probability"][0] for r in (None, rho))
     assert p9 < p0 / 10
+
+
+def test_the_non_central_chi_square_without_scipy_stats_is_scipys_to_the_bit():
+    """probability.ncx2_cdf_2 stands in for scipy.stats.ncx2.cdf(x, 2, nc) (importing scipy.stats takes ~0.6 s
+    in every follow process): equal to the bit, the central case nc = 0 included."""
+    from scipy.stats import ncx2
+
+    from rlstm_utils.surveillance.probability import ncx2_cdf_2
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(1e-9, 1e4, 50_000)
+    nc = np.where(rng.random(50_000) < 0.1, 0.0, rng.exponential(50.0, 50_000))
+    assert np.array_equal(ncx2_cdf_2(x, nc), ncx2.cdf(x, 2, nc))

@@ -20,11 +20,18 @@ times is not missed.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import ncx2, norm
+from scipy.special import chdtr, chndtr, ndtr
 
 from .conflicts import relative
 
 NEGLIGIBLE_Z = 4.0     # a pair this many sigmas outside the minima on either axis: P < 3.2e-5, taken as 0
+
+
+def ncx2_cdf_2(x: np.ndarray, nc: np.ndarray) -> np.ndarray:
+    """``scipy.stats.ncx2.cdf(x, 2, nc)`` to the bit for ``x > 0``, ``nc >= 0`` (what it computes: the non-central
+    chi-square's ``chndtr``, the central one's ``chdtr`` where ``nc == 0``), without importing scipy.stats: that
+    takes ~0.6 s, in every ``follow`` process."""
+    return np.where(nc != 0, chndtr(x, 2.0, nc), chdtr(2.0, x))
 
 
 def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v: np.ndarray,
@@ -42,8 +49,8 @@ def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v
     out = np.zeros(np.broadcast(d_h2, d_v, var_h, sig_v).shape)
     if near.any():
         dh2, dv, vh, sv = (np.broadcast_to(x, out.shape)[near] for x in (d_h2, d_v, var_h, sig_v))
-        ph = ncx2.cdf(min_h * min_h / vh, 2, dh2 / vh)
-        pv = norm.cdf((min_v - dv) / sv) - norm.cdf((-min_v - dv) / sv)
+        ph = ncx2_cdf_2(min_h * min_h / vh, dh2 / vh)
+        pv = ndtr((min_v - dv) / sv) - ndtr((-min_v - dv) / sv)             # scipy.stats.norm.cdf
         out[near] = ph * pv
     return out
 

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import norm
+from scipy.special import ndtri
 
 from ..predictors import kinematics
 from .conflicts import Radius, calibrate_radius
@@ -60,7 +60,7 @@ def track_scale(X: np.ndarray, T: np.ndarray, tau_f: np.ndarray, m: int | None =
 
 def gaussian_factor(level: float) -> tuple[float, float]:
     """Divisors (horizontal, vertical) that turn a coverage-``level`` radius into a per-axis Gaussian sigma."""
-    return math.sqrt(-2.0 * math.log1p(-level)), float(norm.ppf(0.5 + level / 2))
+    return math.sqrt(-2.0 * math.log1p(-level)), float(ndtri(0.5 + level / 2))   # scipy.stats.norm.ppf
 
 
 @dataclass(frozen=True)
