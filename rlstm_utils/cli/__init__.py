@@ -20,16 +20,24 @@ COMMANDS = ("report", "index", "simulate", "evaluate", "sweep", "follow", "sbs",
 log = logging.getLogger("rlstm_utils")
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or with ``only`` (a command's name) that command's part alone: a command's
+    process imports its own module, not every command's (``nodes local`` starts several processes)."""
     p = argparse.ArgumentParser(prog="python -m rlstm_utils", description=__doc__.splitlines()[0],
                                 epilog=f"commands: {', '.join(COMMANDS)}; "
                                        "`python -m rlstm_utils COMMAND --help` for each")
     p.add_argument("-v", "--verbose", action="store_true", help="debug messages on stderr")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         module = importlib.import_module(f"{__name__}.{name}")
         module.add_parser(sub).set_defaults(fn=module.run)
     return p
+
+
+def _command(argv) -> str | None:
+    """The command ``argv`` names (its first word that is no option), if it is one of :data:`COMMANDS`."""
+    words = [a for a in argv if not a.startswith("-")]
+    return words[0] if words and words[0] in COMMANDS else None
 
 
 def on_sigterm(signum, frame):
@@ -50,7 +58,8 @@ def startup(argv=None) -> None:
 
 def main(argv=None) -> int:
     try:
-        args = parser().parse_args(argv)          # imports every command: a Ctrl-C here is no traceback
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = parser(_command(argv)).parse_args(argv)     # imports the command: a Ctrl-C here is no traceback
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

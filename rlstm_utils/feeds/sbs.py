@@ -37,13 +37,15 @@ from collections import Counter
 from collections.abc import Iterable, Iterator
 from datetime import UTC, datetime, tzinfo
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 from zoneinfo import ZoneInfo
 
 import numpy as np
-import pandas as pd
 
 from ..core import paths
+
+if TYPE_CHECKING:                       # pandas only for the tables to_sbs writes: a router imports this
+    import pandas as pd
 
 FEET = 0.3048
 OTHER_RECORDS = {"SEL", "ID", "AIR", "STA", "CLK"}

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..core.settings import check, setting
 from ..core.validate import Rule
@@ -115,6 +114,8 @@ def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
     """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``."""
     if len(xy) < 2:
         return np.zeros((0, 2), int)
+    from scipy.spatial import cKDTree  # here: ~0.3 s to import, and a router or a consumer never needs it
+
     pairs = cKDTree(xy).query_pairs(2 * float(reach.max()), output_type="ndarray")
     return _within(xy, reach, pairs)
 
@@ -132,6 +133,8 @@ def candidate_chunks(xy: np.ndarray, reach: np.ndarray, chunk: int, whole: int):
     if len(xy) < 2:
         yield np.zeros((0, 2), int)
         return
+    from scipy.spatial import cKDTree
+
     tree, r = cKDTree(xy), 2 * float(reach.max())
     if (tree.count_neighbors(tree, r) - len(xy)) // 2 <= whole:
         yield _within(xy, reach, tree.query_pairs(r, output_type="ndarray"))
