@@ -123,9 +123,9 @@ def test_follow_beast_reads_a_paced_receiver_and_ends_as_a_live_feed_lost(tmp_pa
     does): a track with reports, its callsign; the receiver closing is a live feed lost (exit 6)."""
     import time
 
-    from rlstm_utils.cli import main
-
     import traffic.data.samples as s
+
+    from rlstm_utils.cli import main
     path = Path(s.__file__).parent / "rs1090" / "full_flight_short.jsonl"
     with open(path) as f:
         rows = [json.loads(line) for line in f]
