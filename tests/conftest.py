@@ -59,16 +59,21 @@ def quick_report(tmp_path_factory):
     return dict(index=index, out=out, data=data)
 
 
-# The groups that take longest (by `--durations=0` on a 2-core AMD EPYC), in that order; `make test` hands
-# them out first (its --no-loadscope-reorder keeps this order), so that the two workers end together, not one
-# running a long group alone at the end. Every other group comes after them, in collection order.
+# The order the groups are handed out in (`make test` keeps it with --no-loadscope-reorder), from
+# `--durations=0` on a 2-core AMD EPYC: the quick report's group first (its build, ~100 s, uses both cores);
+# beside it, on the other worker, the groups that mostly wait (on a Dask cluster, nats-server, processes
+# they start), so the build's second process has a core; then the longest, so that the two workers end
+# together. Every other group comes after them, in collection order.
 LONGEST_FIRST = (
-    "quick_report",                   # ~125 s building the report, then its readers
-    "tests/test_scale.py", "tests/test_solutions.py", "tests/test_broker.py", "tests/test_live_service.py",
-    "tests/test_nodes.py", "tests/test_fuzz_cli.py", "tests/test_cli.py", "tests/test_lab_browser.py",
+    "quick_report",                                          # ~125 s building the report, then its readers
+    "tests/test_scale.py", "tests/test_fuzz_nodes.py", "tests/test_deployment_security.py",     # mostly waiting
+    "tests/test_screen.py", "tests/test_beast.py",
+    "tests/test_solutions.py", "tests/test_broker.py", "tests/test_live_service.py", "tests/test_nodes.py",
+    "tests/test_fuzz_cli.py", "tests/test_cli.py", "tests/test_lab_browser.py",
     "traffic_samples",                # test_sources, test_heldout, test_cleaning, heldout's doctests: ~28 s
     "tests/test_evidence.py", "tests/test_probability.py", "tests/test_surveillance.py", "tests/test_report.py",
-    "tests/test_split_normalise.py", "tests/test_sweep.py",
+    "tests/test_sweep.py", "tests/test_fuzz_follow.py", "tests/test_generator.py", "tests/test_warmkernels.py",
+    "tests/test_split_normalise.py",
 )
 
 
