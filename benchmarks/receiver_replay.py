@@ -149,16 +149,18 @@ def main() -> None:
     p.add_argument("--record", type=Path, default=None, help="keep dump1090's SBS output here")
     p.add_argument("--dump1090", default="dump1090-mutability")
     p.add_argument("--follow-arg", action="append", default=[], help="one more argument for follow")
+    p.add_argument("--beast", action="store_true", help="also run a second follow on dump1090's Beast output "
+                                                         "(--beast), beside the one on its SBS output")
     a = p.parse_args()
     exe = shutil.which(a.dump1090)
     if exe is None:
         sys.exit(f"{a.dump1090} not found: apt-get install -y dump1090-mutability")
     recorded = frames(a.frames or samples() / SAMPLE, a.start_min, a.minutes)
     work = Path(tempfile.mkdtemp(prefix="receiver_"))
-    bi, sbs_port = free_port(), free_port()
+    bi, sbs_port, bo = free_port(), free_port(), free_port()
     d1090 = subprocess.Popen([exe, "--net-only", "--net-bind-address", "127.0.0.1", "--net-bi-port", str(bi),
                               "--net-sbs-port", str(sbs_port), "--net-ri-port", "0", "--net-ro-port", "0",
-                              "--net-bo-port", "0", "--net-http-port", "0", "--quiet"],
+                              "--net-bo-port", str(bo if a.beast else 0), "--net-http-port", "0", "--quiet"],
                              env={**os.environ, "TZ": a.tz}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         tap = connect(sbs_port)
@@ -174,19 +176,36 @@ def main() -> None:
                                       stderr=subprocess.PIPE, text=True)
             connected = threading.Event()
             threading.Thread(target=echo, args=(follow.stderr, connected), daemon=True).start()
+            runs = [(follow, status)]
+            if a.beast:                        # the same frames, from dump1090's Beast output, decoded by follow
+                b_status = work / "status_beast.json"
+                b_follow = subprocess.Popen([sys.executable, "-m", "rlstm_utils", "follow", "--beast",
+                                             f"127.0.0.1:{bo}", "--status", str(b_status), "--status-every", "0",
+                                             "--idle-timeout", "600", *a.follow_arg], stderr=subprocess.PIPE, text=True)
+                b_connected = threading.Event()
+                threading.Thread(target=echo, args=(b_follow.stderr, b_connected), daemon=True).start()
+                if not b_connected.wait(300):
+                    sys.exit("follow --beast did not connect to dump1090's Beast port")
+                runs.append((b_follow, b_status))
             if not connected.wait(300):        # follow's start-up (imports, calibration) before the first frame
                 sys.exit("follow did not connect to dump1090's SBS port")
             sent_wall = play(bi, recorded, a.speed)
             time.sleep(3)
-            follow.send_signal(signal.SIGTERM)
-            follow.wait(60)
+            for proc, _ in runs:
+                proc.send_signal(signal.SIGTERM)
+            for proc, _ in runs:
+                proc.wait(60)
             stop.set()
             rec.join(5)
         report = {"frames": len(recorded), "speed": a.speed, "tz": a.tz, "start_min": a.start_min,
                   **describe(sbs_file, recorded, sent_wall, a.speed)}
-        s = json.loads(status.read_text())
-        report["follow"] = {k: s[k] for k in ("messages", "reports", "tracks_started", "uavs_followed",
-                                              "track_events", "skipped", "clock_jumps", "alerts", "reason")}
+        keys = ("messages", "reports", "tracks_started", "uavs_followed", "track_events", "skipped", "clock_jumps",
+                "alerts", "reason")
+        for name, (_, path) in zip(("follow", "follow_beast"), runs):
+            s = json.loads(path.read_text())
+            report[name] = {k: s[k] for k in keys}
+        if a.beast:
+            report["beast_kept_of_sbs_kept"] = round(report["follow_beast"]["reports"] / report["follow"]["reports"], 4)
         print(json.dumps(report, indent=1))
     finally:
         d1090.terminate()

@@ -458,3 +458,51 @@ def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_c
     assert f"{n} alert records from 1 node(s); one follow --tick-grid on the same replay: {n}; the same records: yes" \
         in said.out
     assert [p.name for p in (tmp_path / "status").glob("*.json")] == ["node-0-0.json"]
+
+
+def test_the_deployments_consumer_serves_the_screen_of_every_nodes_alerts(url, tmp_path):
+    """``nodes alerts --web``: the page of a deployment shows every node's alerts (no tracks: the consumer sees no
+    reports); an acknowledgement from it is appended to the deployment's alerts file, and a consumer restarted on
+    that file skips it (sink.read_records, alerts.read_back)."""
+    import http.client
+
+    from rlstm_utils.screen import Screen, ScreenConfig
+    from rlstm_utils.surveillance.sink import read_records
+
+    layout = Layout.parse("0", "", nodefeed.HALO)
+    out = tmp_path / "alerts.jsonl"
+    screen = Screen(ScreenConfig(web="127.0.0.1:0", web_token="deployment-screen-token")).start()
+    sink = AlertFile(out)
+    writer = alerts.Writer(sink)
+
+    async def deployment():
+        tasks = [asyncio.create_task(node.run(node.Node(b, layout, nodefeed.service(), nodefeed.V_MAX), url, SEAL))
+                 for b in layout.blocks()]
+        tasks.append(asyncio.create_task(alerts.run(writer, url, layout.blocks(), SEAL, observe=screen.observe)))
+        await router.route(nodefeed.records(), router.Router(layout, nodefeed.ORIGIN, nodefeed.GRID_M), url, SEAL)
+        return await asyncio.gather(*tasks)
+
+    def call(method, path, body=None):
+        c = http.client.HTTPConnection("127.0.0.1", screen.port, timeout=10)
+        host = f"127.0.0.1:{screen.port}"
+        c.request(method, f"/t/deployment-screen-token/{path}", body=body,
+                  headers={"Host": host, "Origin": f"http://{host}", "Content-Type": "application/json"})
+        r = c.getresponse()
+        return r.status, r.read()
+
+    try:
+        asyncio.run(asyncio.wait_for(deployment(), 120))
+        screen.flush(writer)                                   # the consumer's last snapshot
+        shown = json.loads(call("GET", "data/alerts.json")[1])
+        written = read_records(out)
+        assert written and [r["id"] for r in shown["recent"]] == [r["id"] for r in written][-len(shown["recent"]):]
+        assert call("POST", "ack", json.dumps({"id": written[0]["id"], "by": "supervisor"}))[0] == 202
+        screen.flush(writer)                                   # drained in the consumer's thread
+    finally:
+        screen.close()
+        sink.close()
+    lines = _lines(out)
+    assert [r["state"] for r in lines].count("ack") == 1 and lines[-1]["by"] == "supervisor"
+    assert nodefeed.canon(read_records(out)) == nodefeed.canon(nodefeed.single())     # the acks skipped
+    keys, _ = alerts.read_back(out)
+    assert len(keys) == len(written)

@@ -84,6 +84,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "only the batches since (default 60; 0: never, a restart replays the whole stream)")
     a = s.add_parser("alerts", help="write the nodes' alerts as JSON lines (as follow --alerts)")
     a.add_argument("--alerts", type=Path, required=True, help="append alerts to this file ('-': stdout)")
+    from ..screen.server import ScreenConfig
+    settings.add_options(a, ScreenConfig)               # the operator's screen of every node's alerts: this process
     loc = s.add_parser("local", help="broker, router, nodes and alerts consumer on this machine, on a replay")
     loc.add_argument("--replay", type=Path, required=True, metavar="FILE", help="SBS text file or a tidy CSV")
     loc.add_argument("--alerts", type=Path, required=True, help="append alerts to this file")
@@ -253,7 +255,9 @@ def _node(args, layout) -> int:
 
 
 def _alerts(args, layout) -> int:
+    from ..core import settings
     from ..nodes import alerts, fingerprint
+    from ..screen.server import Screen, ScreenConfig
     from ..surveillance import sink
 
     seal = _seal(args)
@@ -261,8 +265,14 @@ def _alerts(args, layout) -> int:
     try:
         writer = alerts.Writer(out, *alerts.read_back(None if str(args.alerts) == "-" else args.alerts))
         mine = fingerprint.layout_settings(layout, args.origin, args.grid_m, args.tick)
-        summary = _broker_run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args), layout=mine),
-                              args.broker)
+        web = settings.from_args(ScreenConfig, vars(args))
+        screen = None if web.web is None else Screen(web).start()
+        try:
+            summary = _broker_run(alerts.run(writer, args.broker, layout.blocks(), seal, _creds(args), layout=mine,
+                                             observe=None if screen is None else screen.observe), args.broker)
+        finally:
+            if screen is not None:
+                screen.close(writer)
     finally:
         out.close()
     log.info("alerts: %s", summary)

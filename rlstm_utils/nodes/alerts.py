@@ -43,6 +43,7 @@ class Writer:
         self.seen = set(self.order)
         self.opened = set(opened)                  # alerts open in the file
         self.counts: Counter = Counter()
+        self.taken: deque = deque(maxlen=1000)     # the latest records written (for the operator's screen)
 
     def take(self, record: dict) -> bool:
         key = wire.alert_key(record)
@@ -55,6 +56,7 @@ class Writer:
         self.seen.add(key)
         self._check(record)
         self.sink.write_record(record)
+        self.taken.append(record)
         self.counts["written"] += 1
         return True
 
@@ -145,13 +147,14 @@ class Order:
 
 
 async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None = None,
-              stop: asyncio.Event | None = None, wait_s: float = 10.0, layout: dict | None = None) -> dict:
+              stop: asyncio.Event | None = None, wait_s: float = 10.0, layout: dict | None = None,
+              observe=None) -> dict:
     """Write the alert records of the nodes of ``blocks`` from the broker in the order of their instants,
     waiting ``wait_s`` wall seconds at most for a silent node (:class:`Order`), until every one of them is
     done (or ``stop``); the counts. A message without this deployment's ``seal``, or one that cannot be read,
     is logged, counted (``refused``, ``undecodable``), acknowledged and skipped. A node whose settings differ
     from ``layout`` (:func:`.fingerprint.layout_settings`) or from the first node heard is a ConfigError naming
-    them."""
+    them. ``observe(writer)`` is called after each fetch (the operator's screen, :mod:`rlstm_utils.screen`)."""
     nc = await broker.connect(url, "alerts", **(creds or {}))
     lease = None
     try:
@@ -196,6 +199,8 @@ async def run(writer: Writer, url: str, blocks, seal: Seal, creds: dict | None =
             for record, msg in order.ready(time.monotonic()):
                 writer.take(record)
                 await msg.ack()
+            if observe is not None:
+                observe(writer)
         summary = {**dict(writer.counts), "written_early": order.early, "held": len(order.held),
                    "nodes_done": sorted(done)}
         log.info("alerts consumer finished: %s", summary)

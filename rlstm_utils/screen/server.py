@@ -34,7 +34,7 @@ from urllib.parse import parse_qs, urlsplit
 from ..core.errors import ConfigError, OutputError
 from ..core.settings import check, setting
 from ..core.validate import Rule
-from . import snapshot
+from . import snapshot, views
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +120,7 @@ class Screen:
         self._seen = 0                                # alert records of the service sent so far
         self._acked: list[dict] = []                  # acknowledgements written since the last snapshot
         self._writers: dict[int, asyncio.StreamWriter] = {}
+        self._view = self._view_source = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
@@ -144,12 +145,13 @@ class Screen:
         print(f"the operator's screen: {self.url}", file=sys.stderr, flush=True)   # the token: shown once
         return self
 
-    def observe(self, service) -> None:
-        """The hook :meth:`.Service.run` calls after each message: acknowledgements written, and a snapshot
-        sent if one is due."""
+    def observe(self, source) -> None:
+        """The hook the service (:meth:`.Service.run`) or a deployment's alerts consumer calls after each message:
+        acknowledgements written, and a snapshot sent if one is due (:mod:`.views`: what ``source`` shows)."""
+        view = self._view_of(source)
         while not self.acks.empty():
             ident, by = self.acks.get_nowait()
-            rec = service.alerts.acknowledge(ident, by, time.time())
+            rec = view.acknowledge(ident, by, time.time())
             self.events["acks" if rec is not None else "acks_unknown"] += 1
             if rec is not None:
                 self._acked.append(rec)
@@ -157,22 +159,20 @@ class Screen:
         if wall - self._last < 1.0 / self.config.web_rate or self._loop is None:
             return
         self._last = wall
-        self.publish(service)
+        self.publish(source)
 
-    def publish(self, service) -> None:
-        """Take a snapshot now and send it to every page."""
-        book = service.alerts
-        total = sum(book.counts.values())
-        new = min(total - self._seen, len(book.written))
-        self._seen = total
-        records = list(book.written)[len(book.written) - new:] if new > 0 else []
-        records, self._acked = records + self._acked, []
-        open_ = [_open_record(a) for a in book.open.values()]
-        wanted = {h for a in book.open.values() for h in (a["a"], a["b"])} | set(self.selected.values())
-        snap = {"status": snapshot.status(service) | {"screen": dict(self.events)},
-                "tracks": snapshot.tracks(service), "open": open_, "records": records,
-                "pred": snapshot.predictions(service, sorted(wanted)), "tiles": self.config.web_tiles}
+    def publish(self, source) -> None:
+        """Take a snapshot of ``source`` now and send it to every page."""
+        snap = self._view_of(source).snapshot(set(self.selected.values()))
+        snap["records"], self._acked = snap["records"] + self._acked, []
+        snap["status"]["screen"] = dict(self.events)
+        snap["tiles"] = self.config.web_tiles
         self._loop.call_soon_threadsafe(self._fanout, snap)
+
+    def _view_of(self, source):
+        if self._view is None or self._view_source is not source:
+            self._view, self._view_source = views.view_of(source), source
+        return self._view
 
     def flush(self, service) -> None:
         """Write the acknowledgements waiting and send a snapshot now (in the service's thread)."""
@@ -339,12 +339,6 @@ class Screen:
             return _reply(writer, 400, "text/plain", b'expected {"id": "<alert id>", "by": "<name>"}\n')
         self.acks.put((ident, by))
         return _reply(writer, 202, "application/json", b'{"queued": true}')
-
-
-def _open_record(alert: dict) -> dict:
-    from ..surveillance.conflicts import CARRIED, iso
-
-    return {"t": iso(alert["last_emit"]), **{k: alert.get(k) for k in CARRIED}, "id": alert["id"], "state": "open"}
 
 
 def _parse_head(head: bytes) -> tuple[str, str, dict]:
