@@ -68,13 +68,19 @@ def _sample(n=6000):
         return [json.loads(line) for _, line in zip(range(n), f)]
 
 
-def test_a_recorded_flight_decodes_where_rs1090_put_it():
-    """The first 6,000 frames of traffic's rs1090 sample (an airliner at Paris CDG, taxiing and taking off):
-    every position we decode is rs1090's to 1e-5 degrees, and we miss none it placed once the first fix is
-    made (surface positions with the airport as the receiver's site)."""
-    rows = _sample()
+@pytest.mark.parametrize("window", ["taxiing", "take-off"])
+def test_a_recorded_flight_decodes_where_rs1090_put_it(window):
+    """traffic's rs1090 sample (an airliner at Paris CDG): its first 6,000 frames (taxiing), or minutes 13.5-18
+    (the take-off, surface frames then airborne ones, with no receiver site: no surface fix): every position we
+    decode is rs1090's to 1e-5 degrees, and we miss at most 2 % of those it placed after our first fix (taxiing:
+    surface positions against the airport as the receiver's site). A surface frame paired with an airborne one
+    gave a first fix 30 degrees off."""
+    rows = _sample() if window == "taxiing" else _sample(30_000)
+    if window == "take-off":
+        t0 = rows[0]["timestamp"]
+        rows = [r for r in rows if 13.5 * 60 <= r["timestamp"] - t0 < 18 * 60]
     counts = Counter()
-    d = beast.Decoder(counts, ref=(49.0, 2.55))
+    d = beast.Decoder(counts, ref=(49.0, 2.55) if window == "taxiing" else None)
     ours, theirs = {}, {}
     for k, r in enumerate(rows):
         m = d.decode(bytes.fromhex(r["frame"]), r["timestamp"])
@@ -82,7 +88,7 @@ def test_a_recorded_flight_decodes_where_rs1090_put_it():
             ours[k] = (m.lat, m.lon)
         if r.get("latitude") is not None:
             theirs[k] = (r["latitude"], r["longitude"])
-    assert len(ours) > 500
+    assert len(ours) > (500 if window == "taxiing" else 150)
     assert all(abs(ours[k][0] - theirs[k][0]) < 1e-5 and abs(ours[k][1] - theirs[k][1]) < 1e-5 for k in ours)
     first = min(ours)
     placed_later = [k for k in theirs if k > first]

@@ -110,7 +110,7 @@ class Decoder:
         import pyModeS
 
         self.pms, self.counts, self.ref = pyModeS, counts, ref
-        self.cpr: dict[str, list] = {}             # hex -> [(msg, t) even, (msg, t) odd]
+        self.cpr: dict[tuple, list] = {}           # (hex, surface) -> [(msg, t) even, (msg, t) odd]
         self.fix: dict[str, tuple[float, float]] = {}
 
     def decode(self, frame: bytes, t: float):
@@ -139,7 +139,7 @@ class Decoder:
 
     def _position(self, msg: str, ident: str, tc: int, t: float):
         pms, surface = self.pms, tc <= 8
-        pair = self.cpr.setdefault(ident, [None, None])
+        pair = self.cpr.setdefault((ident, surface), [None, None])     # never a surface frame with an airborne one
         pair[pms.adsb.oe_flag(msg)] = (msg, t)
         last = self.fix.get(ident)
         if last is not None:
