@@ -3,9 +3,10 @@
 N UAVs reporting every 2 s (``scenario_study.traffic``, chapter 7's throughput load) go through the service as fast
 as possible, the Kalman filter and the probability probe, twice in one run: alone, then with ``follow --web``'s
 screen serving a page open in headless Chromium. The service is pinned to core 0 and the browser to core 1
-(``taskset``), as an operator's machine would run them side by side. Reported: feed seconds per wall second in
-both runs and their ratio; the page's snapshots received and its redraw time (``window.__screen.lastDrawMs``,
-the Performance API, sampled every 0.5 s); the bytes of one snapshot.
+(``taskset``), as an operator's machine would run them side by side. Reported: feed seconds per wall second
+alone (before and after) and with the page, and the slowdown against the mean alone; the page's snapshots received
+and its redraw time (``window.__screen.lastDrawMs``, the Performance API, sampled every 0.5 s); the bytes of one
+snapshot.
 
     python benchmarks/screen_load.py [--uavs 2000] [--feed-s 60] [--screenshot docs/screen.png]
 """
@@ -93,11 +94,14 @@ def main() -> None:
     finally:
         driver.quit()
         screen.close()
+    after, _ = run(lines, motion, spread)               # alone again: the machine's drift between the runs
     size = len(screen.latest.get("text", ""))
     ms = np.array([d[1] for d in draws if d and d[0] > 0], float)
     out = {"uavs": args.uavs, "feed_s": args.feed_s, "reports": service.stats["reports"],
-           "realtime_alone": round(args.feed_s / alone, 2), "realtime_with_page": round(args.feed_s / served, 2),
-           "slowdown": round(served / alone - 1.0, 3), "snapshots_received": int(max((d[0] for d in draws), default=0)),
+           "realtime_alone": [round(args.feed_s / alone, 2), round(args.feed_s / after, 2)],
+           "realtime_with_page": round(args.feed_s / served, 2),
+           "slowdown": round(served / (0.5 * (alone + after)) - 1.0, 3),
+           "snapshots_received": int(max((d[0] for d in draws), default=0)),
            "snapshot_bytes": size, "redraw_ms_p50": round(float(np.median(ms)), 1) if len(ms) else None,
            "redraw_ms_max": round(float(ms.max()), 1) if len(ms) else None, "screen": dict(screen.events)}
     print(json.dumps(out, indent=1))

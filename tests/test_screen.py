@@ -160,9 +160,11 @@ def test_a_stuck_page_is_dropped_and_never_stalls_the_service(served):
     stuck.connect(("127.0.0.1", screen.port))
     stuck.sendall(f"GET /t/{TOKEN}/events HTTP/1.1\r\nHost: 127.0.0.1:{screen.port}\r\n\r\n".encode())
     _wait("the page connected", lambda: screen.events["connected"] == 1, 10)
-    for _ in range(400):                      # snapshots far beyond what the socket holds, never read: each
+    for _ in range(5000):                     # snapshots far beyond what the socket holds, never read: each
         screen.publish(service)               # publish returns at once (the server's loop does the sending)
-        time.sleep(0.002)
+        time.sleep(0.001)
+        if screen.events["dropped_slow"]:
+            break
     _wait("the stuck page dropped", lambda: screen.events["dropped_slow"] >= 1, 10)
     assert _get(screen, f"/t/{TOKEN}/data/aircraft.json")[0] == 200       # the server goes on
     stuck.close()

@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 
 QUEUE = 2                    # snapshots waiting for one page at most; one more and the page is dropped
 MAX_CLIENTS = 32             # pages at once (more: 503)
+BUDGET = 0.05               # of the process's time for snapshots at most: heavier ones come less often than 1/s
 SEND_BUFFER = 262_144        # bytes the kernel holds for one page (a snapshot of 2,000 UAVs is ~0.6 MB)
 MAX_HEAD = 16_384            # bytes of a request's line and headers
 MAX_BODY = 4_096             # bytes of an acknowledgement's body
@@ -121,6 +122,7 @@ class Screen:
         self._acked: list[dict] = []                  # acknowledgements written since the last snapshot
         self._writers: dict[int, asyncio.StreamWriter] = {}
         self._view = self._view_source = None
+        self._build = self._cost = 0.0                # seconds the latest snapshot took to build, and to send
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
@@ -156,14 +158,16 @@ class Screen:
             if rec is not None:
                 self._acked.append(rec)
         wall = time.perf_counter()
-        if wall - self._last < 1.0 / self.config.web_rate or self._loop is None:
+        if wall - self._last < max(1.0 / self.config.web_rate, self._cost / BUDGET) or self._loop is None:
             return
         self._last = wall
         self.publish(source)
 
     def publish(self, source) -> None:
         """Take a snapshot of ``source`` now and send it to every page."""
+        t0 = time.perf_counter()
         snap = self._view_of(source).snapshot(set(self.selected.values()))
+        self._build = time.perf_counter() - t0
         snap["records"], self._acked = snap["records"] + self._acked, []
         snap["status"]["screen"] = dict(self.events)
         snap["tiles"] = self.config.web_tiles
@@ -212,7 +216,9 @@ class Screen:
 
     def _fanout(self, snap: dict) -> None:
         self.recent.extend(snap["records"])
+        t0 = time.perf_counter()
         text = json.dumps(snap, separators=(",", ":"), allow_nan=False)
+        self._cost = self._build + time.perf_counter() - t0         # what one snapshot took of the process
         self.latest = {"snap": snap, "text": text}
         for cid, q in list(self.clients.items()):
             if q.full():                                # a page that cannot keep up: dropped, counted

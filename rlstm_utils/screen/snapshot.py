@@ -17,7 +17,7 @@ import numpy as np
 
 from ..surveillance.tracks import metres_per_degree
 
-TRAIL = 12                  # points of each track's trail (its latest kept reports)
+TRAIL = 8                   # points of each track's trail (its latest kept reports)
 R95 = math.sqrt(-2.0 * math.log(0.05))   # 2.45: a 2-D isotropic Gaussian's 95 % radius, in sigmas
 FT, KT = 0.3048, 0.514444
 
@@ -35,28 +35,45 @@ def _r(v, nd=1):
     return None if v is None or not np.isfinite(v) else round(float(v), nd)
 
 
-def tracks(service, stale_s: float = 10.0) -> list[dict]:
-    """Every active track: hex, callsign, lat, lon, alt (m), speed (m/s: reported, else its last step's), heading
-    (degrees), age (feed seconds since its last kept report; ``stale`` past ``stale_s``) and ``trail``."""
+def _values(x, nd: int) -> list:
+    """A column as JSON numbers rounded to ``nd`` decimals, None where not finite."""
+    x = np.round(np.asarray(x, float), nd)
+    return [v if v == v and abs(v) != np.inf else None for v in x.tolist()]
+
+
+def tracks(service, stale_s: float = 10.0) -> dict:
+    """Every active track, as columns (one list per field, a track per index: a tenth of the bytes of one object
+    per track, built without a Python loop over the fields): ``hex``, ``call``, ``lat``, ``lon``, ``alt_m``,
+    ``speed_ms`` (reported, else its last step's), ``heading`` (degrees), ``age_s`` (feed seconds since its last
+    kept report), ``stale`` (past ``stale_s``), ``frozen``, and ``trail_lat`` / ``trail_lon`` (its last ``TRAIL``
+    kept reports, oldest first; a track with fewer repeats its first)."""
     tr = service.tracks
     slots = tr.active()
     if not len(slots):
-        return []
-    n = np.minimum(tr.points(slots), TRAIL)
-    X, T = tr.windows(slots, TRAIL, pad=True)       # fewer points: the first one repeated (drawn as one)
+        return no_tracks()
+    X, T = tr.windows(slots, TRAIL, pad=True)
     now = service.now if np.isfinite(service.now) else float(T[:, -1].max())
     speed = np.where(tr.reported_speed[slots] > 0, tr.reported_speed[slots], tr.own_speed[slots])
-    head = _heading(X)
-    out = []
-    for k, s in enumerate(slots.tolist()):
-        lat, lon, alt = X[k, -1]
-        age = now - T[k, -1]
-        trail = X[k, TRAIL - int(n[k]):, :2]
-        out.append({"hex": tr.hex_of[s], "call": tr.callsign[s].strip(), "lat": round(float(lat), 6),
-                    "lon": round(float(lon), 6), "alt_m": _r(alt), "speed_ms": _r(speed[k]),
-                    "heading": _r(head[k], 0), "age_s": _r(age), "stale": bool(age > stale_s),
-                    "frozen": bool(tr.frozen[s]), "trail": np.round(trail, 6).tolist()})
-    return out
+    age = now - T[:, -1]
+    return {"hex": [tr.hex_of[s] for s in slots.tolist()], "call": [tr.callsign[s].strip() for s in slots.tolist()],
+            "lat": _values(X[:, -1, 0], 6), "lon": _values(X[:, -1, 1], 6), "alt_m": _values(X[:, -1, 2], 1),
+            "speed_ms": _values(speed, 1), "heading": _values(_heading(X), 0), "age_s": _values(age, 1),
+            "stale": (age > stale_s).tolist(), "frozen": tr.frozen[slots].tolist(),
+            "trail_lat": np.round(X[..., 0], 5).tolist(), "trail_lon": np.round(X[..., 1], 5).tolist()}
+
+
+COLUMNS = ("hex", "call", "lat", "lon", "alt_m", "speed_ms", "heading", "age_s", "stale", "frozen", "trail_lat",
+           "trail_lon")
+
+
+def no_tracks() -> dict:
+    return {k: [] for k in COLUMNS}
+
+
+def rows(columns: dict) -> list[dict]:
+    """:func:`tracks`' columns as one dict per track."""
+    keys = list(columns)
+    return [dict(zip(keys, values)) for values in zip(*columns.values())]
 
 
 def predictions(service, idents) -> dict:
@@ -110,13 +127,13 @@ def status(service, recent: int = 5000) -> dict:
             "grid_m": service.tracks.grid.g_m}
 
 
-def aircraft_from(tracks_: list[dict], status_: dict) -> dict:
+def aircraft_from(tracks_: dict, status_: dict) -> dict:
     """readsb's ``data/aircraft.json`` from a snapshot's :func:`tracks` and :func:`status`: ``now`` (UNIX s),
     ``messages``, and per aircraft ``hex``, ``flight`` (8 characters, space-padded), ``alt_geom`` (ft: the feed's
     altitude), ``gs`` (kt), ``track`` (deg), ``lat``, ``lon``, ``seen`` and ``seen_pos`` (s since its last
     report); no per-aircraft message count (none is kept)."""
     aircraft = []
-    for t in tracks_:
+    for t in rows(tracks_):
         a = {"hex": t["hex"].lower(), "lat": t["lat"], "lon": t["lon"], "seen": t["age_s"], "seen_pos": t["age_s"]}
         if t["call"]:
             a["flight"] = t["call"].ljust(8)
@@ -139,4 +156,4 @@ def receiver_from(status_: dict, refresh_ms: int = 1000) -> dict:
     return out
 
 
-__all__ = ["R95", "aircraft_from", "predictions", "receiver_from", "status", "tracks"]
+__all__ = ["COLUMNS", "R95", "aircraft_from", "no_tracks", "predictions", "receiver_from", "rows", "status", "tracks"]

@@ -10,6 +10,8 @@ import time
 
 from . import snapshot
 
+PATHS = 50        # open alerts whose predicted paths a snapshot carries (the most probable; and the selected track)
+
 
 def _open_record(alert: dict) -> dict:
     from ..surveillance.conflicts import CARRIED, iso
@@ -28,7 +30,8 @@ class ServiceView:
         total = sum(book.counts.values())
         new = min(total - self._seen, len(book.written))
         self._seen = total
-        wanted = {h for a in book.open.values() for h in (a["a"], a["b"])} | selected
+        top = sorted(book.open.values(), key=lambda a: -(a.get("probability") or 1.0))[:PATHS]
+        wanted = {h for a in top for h in (a["a"], a["b"])} | selected
         return {"status": snapshot.status(service), "tracks": snapshot.tracks(service),
                 "open": [_open_record(a) for a in book.open.values()],
                 "records": list(book.written)[len(book.written) - new:] if new > 0 else [],
@@ -61,7 +64,8 @@ class ConsumerView:
                   "latency_p99_ms": None, "tracks": 0, "alerts_open": len(self.open), "feed_silent": False,
                   "skipped": {k: v for k, v in counts.items() if k != "written"}, "probe": None, "origin": None,
                   "grid_m": None, "consumer": counts}
-        return {"status": status, "tracks": [], "open": list(self.open.values()), "records": new, "pred": {}}
+        return {"status": status, "tracks": snapshot.no_tracks(), "open": list(self.open.values()), "records": new,
+                "pred": {}}
 
     def acknowledge(self, ident: str, by: str, wall: float) -> dict | None:
         from ..surveillance.conflicts import ACK, SCHEMA, iso

@@ -301,13 +301,17 @@ function takeRecords(records) {
 function onSnapshot(snap) {
   window.__screen.snapshots += 1;
   window.__screen.lastSnapshotWall = Date.now();
-  state.tracks = snap.tracks; state.open = snap.open; state.pred = snap.pred; state.status = snap.status;
-  state.byHex = new Map(snap.tracks.map((t) => [t.hex, t]));
+  const c = snap.tracks;                    // columns, one list per field (screen/snapshot.py)
+  state.tracks = c.hex.map((hex, k) => ({ hex, call: c.call[k], lat: c.lat[k], lon: c.lon[k], alt_m: c.alt_m[k],
+    speed_ms: c.speed_ms[k], heading: c.heading[k], age_s: c.age_s[k], stale: c.stale[k], frozen: c.frozen[k],
+    trail: c.trail_lat[k].map((la, j) => [la, c.trail_lon[k][j]]) }));
+  state.open = snap.open; state.pred = snap.pred; state.status = snap.status;
+  state.byHex = new Map(state.tracks.map((t) => [t.hex, t]));
   if (snap.tiles !== undefined) state.tiles = snap.tiles;
   if (!state.view && snap.status.origin) {               // first: every track in view
     const [x, y] = merc(...snap.status.origin);
     state.view = { cx: x, cy: y, res: 10 };
-    if (snap.tracks.length) fit(snap.tracks.map((t) => [t.lat, t.lon]), 1.3);
+    if (state.tracks.length) fit(state.tracks.map((t) => [t.lat, t.lon]), 1.3);
   }
   if (takeRecords(snap.records)) beep();
   renderStatus(snap.status); renderOpen(); renderClosed(); renderTrack();
