@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report report-history test test-suite test-no-native benchmark nodes lab clean
+.PHONY: report report-history test test-suite test-no-native test-heavy benchmark nodes lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,7 +33,11 @@ test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), a
 # a module's tests, and those that read the quick report, stay on one worker; tests/conftest.py orders the
 # groups longest first, and --no-loadscope-reorder keeps that order (xdist's own puts the largest counts first)
 test-suite: $(STAMP)  ## unit tests + every notebook headless (quick profile), on two workers
-	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder
+	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder -m "not heavy"
+
+# what make test leaves out to stay within five minutes (pyproject.toml's `heavy` marker); CI runs it after make test
+test-heavy: $(STAMP)  ## faults injected into real processes, deployments started twice, the worked solutions
+	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder -m heavy
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads
 # make this subset take minutes instead of ~25 s

@@ -155,6 +155,7 @@ async def _caught_up(url, durable):
         await nc.close()
 
 
+@pytest.mark.heavy
 def test_a_node_killed_mid_stream_and_restarted_loses_no_alert_and_repeats_none(url, tmp_path):
     """The router stops halfway (as if killed) and a new one goes on from the report that opened its last
     batch; the node of block 0-0 is SIGKILLed there and restarted, and so is the alerts consumer."""
@@ -307,6 +308,7 @@ def _halfway(layout, records):
     return next(k for k, rec in enumerate(records) if probe.take(rec) and k > len(records) // 2) + 1
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("clients", ["restarted", "reconnecting"])
 def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(server, tmp_path, clients):
     """Halfway through the feed, with the nodes and the alerts consumer caught up and connected, nats-server
@@ -375,6 +377,7 @@ def test_the_broker_restarted_on_its_store_loses_no_alert_and_repeats_none(serve
     assert stored == len(got) + 2 * (routed["batches"] - 1) + 2
 
 
+@pytest.mark.heavy
 def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(server, tmp_path):
     """Halfway through the feed, with batches still unacknowledged, nats-server is SIGKILLed and started again on
     its store a second later; the router keeps reading (its publisher holds what the broker did not take and
@@ -414,6 +417,7 @@ def test_the_broker_killed_under_a_running_router_loses_no_batch_and_no_alert(se
     assert all(d["last_batch"] == routed["batches"] for d in done[:-1])
 
 
+@pytest.mark.heavy
 def test_the_broker_killed_for_good_stops_the_router_after_its_give_up_time(server, caplog):
     """nats-server SIGKILLed halfway and not started again: the router stops with one BrokerError within its give-up
     time (2 s here) and a few seconds of the client's own timeouts, its publishes given up, none left unretrieved."""

@@ -77,6 +77,7 @@ def test_evaluate_warns_when_the_data_are_far_from_the_training_region(quick_rep
     assert r.returncode == 0 and "km from the centre" in r.stderr
 
 
+@pytest.mark.heavy
 def test_evaluate_from_a_fresh_clone_needs_no_report(tmp_path):
     """No data/processed, no cache: the learned predictor is the one shipped with the package (the ``at``
     formulation, which ``--horizons`` uses again; ``next`` is shipped beside it), nothing is trained, and the

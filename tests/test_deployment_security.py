@@ -180,6 +180,7 @@ def test_nodes_local_refuses_an_alerts_output_that_would_lose_them(tmp_path, cap
     assert feed.read_bytes() == before
 
 
+@pytest.mark.heavy
 def test_nodes_local_gives_each_role_a_credential_that_writes_only_what_the_role_writes(tools):
     """A node's credential cannot publish a report batch, the consumer's neither reports nor alerts, nobody purges
     a stream; each role still writes its own subject."""

@@ -53,6 +53,7 @@ def test_a_node_status_that_cannot_be_written_is_refused_before_the_run(keyed, c
                                       "--broker", f"nats://127.0.0.1:{broker.free_port()}"])
 
 
+@pytest.mark.heavy
 def test_a_broker_that_is_not_there_is_one_line_and_exit_4(keyed, capsys):
     _one_line(capsys, 4, "cannot connect", ["nodes", "node", "--block", "0-0", ORIGIN,
                                             "--broker", f"nats://127.0.0.1:{broker.free_port()}"])
@@ -104,6 +105,7 @@ async def _deployment(url, tmp_path, layout, extra_node=None, extra_consumer=Fal
     return done
 
 
+@pytest.mark.heavy
 def test_a_second_alerts_consumer_is_refused_not_given_half_the_records(url, tmp_path):
     layout = Layout.parse("0", "", nodefeed.HALO)
     *_, first, second = asyncio.run(asyncio.wait_for(_deployment(url, tmp_path, layout, extra_consumer=True), 120))
@@ -112,6 +114,7 @@ def test_a_second_alerts_consumer_is_refused_not_given_half_the_records(url, tmp
     assert (tmp_path / "alerts1.jsonl").read_text() == ""
 
 
+@pytest.mark.heavy
 def test_a_second_node_of_one_block_is_refused(url, tmp_path):
     layout = Layout.parse("0", "", nodefeed.HALO)
     results = asyncio.run(asyncio.wait_for(_deployment(url, tmp_path, layout, extra_node="0-0"), 120))
@@ -122,6 +125,7 @@ def test_a_second_node_of_one_block_is_refused(url, tmp_path):
         sorted(r["id"] for r in one)
 
 
+@pytest.mark.heavy
 def test_an_alerts_consumer_restarted_after_the_deployment_ended_ends_too(url, tmp_path):
     layout = Layout.parse("0", "", nodefeed.HALO)
     asyncio.run(asyncio.wait_for(_deployment(url, tmp_path, layout), 120))

@@ -78,6 +78,7 @@ def test_notebook_01_reports_the_cleaning_and_the_split(quick_report):
     assert "training trajectories" in text and "67" in text
 
 
+@pytest.mark.heavy
 def test_same_seed_same_numbers(quick_report, tmp_path):
     """Run the uav-sim chain again into another folder, as far as chapter 3 (its results, every predictor on the
     same pairs, compared): identical results. (Online RLSTM's own repeatability: tests/test_online.py.)"""

@@ -227,6 +227,7 @@ def _kill_a_busy_worker(client, run_dir, source, cfg):
     return lost, story, removed_at, errors
 
 
+@pytest.mark.heavy
 @pytest.mark.slow
 def test_a_killed_worker_has_its_partition_recomputed(sim, local_client, tmp_path):
     df = simulate.simulate(n_trajectories=6, seed=7)

@@ -60,12 +60,14 @@ def zygote():
     z.close()
 
 
+@pytest.mark.heavy
 @pytest.mark.slow      # runs the solutions notebooks that read the quick report after it (most of it the fixture)
 @pytest.mark.parametrize("chapter", [c for c in chapters.NOTEBOOKS if c not in ALONE])
 def test_solutions_run_on_the_quick_report(quick_report, chapter, tmp_path, zygote):
     run_solutions(chapter, tmp_path, quick_report["data"], quick_report["out"], zygote)
 
 
+@pytest.mark.heavy
 @pytest.mark.slow      # without the quick report: on the other worker, beside it
 @pytest.mark.parametrize("chapter", ALONE)
 def test_solutions_that_read_no_report_run_alone(chapter, tmp_path, zygote):
