@@ -226,3 +226,21 @@ def test_the_page_shows_tracks_alerts_paths_and_acknowledges_in_a_browser(served
         print(f"alert on the page {shown_after:.2f} s after it was written")
     finally:
         driver.quit()
+
+
+def test_nobody_watching_costs_no_snapshot_and_a_poll_of_aircraft_json_starts_them(tmp_path):
+    service = Service(ServiceConfig(status_every_s=0, probe="probability"), motion=predict.motion("kf"),
+                      spread=nodefeed.SPREAD, origin=(36.0, 120.0))
+    screen = Screen(ScreenConfig(web="127.0.0.1:0", web_token=TOKEN)).start()
+    try:
+        for msg in _feed(0.0, hold_s=5.0):
+            service.step(msg)
+            screen.observe(service)
+        assert screen.latest == {}                                    # no page, no poll: nothing built
+        assert _get(screen, f"/t/{TOKEN}/data/aircraft.json")[0] == 404      # nothing yet, but now wanted
+        screen._last = -1e9
+        screen.observe(service)
+        _wait("a snapshot", lambda: "text" in screen.latest, 10)
+        assert json.loads(_get(screen, f"/t/{TOKEN}/data/aircraft.json")[1])["aircraft"]
+    finally:
+        screen.close()

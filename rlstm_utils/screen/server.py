@@ -123,6 +123,7 @@ class Screen:
         self._writers: dict[int, asyncio.StreamWriter] = {}
         self._view = self._view_source = None
         self._build = self._cost = 0.0                # seconds the latest snapshot took to build, and to send
+        self._wanted_until = -1e9                     # a data/ file was asked for lately: keep snapshots coming
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
@@ -160,6 +161,8 @@ class Screen:
         wall = time.perf_counter()
         if wall - self._last < max(1.0 / self.config.web_rate, self._cost / BUDGET) or self._loop is None:
             return
+        if not self.clients and wall > self._wanted_until:     # nobody watching: no snapshot to pay for
+            return
         self._last = wall
         self.publish(source)
 
@@ -179,8 +182,8 @@ class Screen:
         return self._view
 
     def flush(self, service) -> None:
-        """Write the acknowledgements waiting and send a snapshot now (in the service's thread)."""
-        self._last = -1e9
+        """Write the acknowledgements waiting and send a snapshot now, watched or not (in the service's thread)."""
+        self._last, self._wanted_until = -1e9, time.perf_counter() + 1.0
         self.observe(service)
 
     def close(self, service=None) -> None:
@@ -284,6 +287,7 @@ class Screen:
                 "base-uri 'none'; form-action 'none'; frame-ancestors 'none'")
 
     def _data(self, name: str, writer) -> None:
+        self._wanted_until = time.perf_counter() + 10.0          # tar1090 polls every second
         snap = self.latest.get("snap")
         if name == "aircraft.json" and snap is not None:
             body = snapshot.aircraft_from(snap["tracks"], snap["status"])
@@ -307,6 +311,7 @@ class Screen:
         self.clients[cid] = q
         self._writers[cid] = writer
         self.events["connected"] += 1
+        self._last = -1e9                             # a snapshot at the service's next message
         writer.write(b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\n"
                      b"X-Content-Type-Options: nosniff\r\nConnection: close\r\n\r\n")
         hello = {"page": cid, "recent": list(self.recent), "tiles": self.config.web_tiles,
