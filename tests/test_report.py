@@ -156,3 +156,16 @@ def test_an_executed_chapter_names_no_folder_of_the_machine_that_built_it(tmp_pa
     assert build.parameters_for("uav-sim", "quick", tmp_path, None)["reports_root"] == str(tmp_path)  # elsewhere
     assert paths.shown(paths.RAW / "uav-sim" / "trajectories.csv") == "data/raw/uav-sim/trajectories.csv"
     assert paths.shown(tmp_path / "x") == str(tmp_path / "x")
+
+
+def test_a_run_of_some_chapters_keeps_the_others_provenance_in_the_manifest():
+    """``report --chapters 07 08`` over a whole report keeps the other chapters' timings and the commit each was
+    made at (``made``); over a report of another profile, or when every chapter runs, it keeps nothing."""
+    previous = {"profile": "paper", "commit": "aaa", "wall_s": {"uav-sim": {"01_data_cleaning": 5.0, "08_alerts": 9.0}},
+                "validation_choices": {"uav-sim": {"x": 1}}}
+    kept = build._kept_from(previous, "paper", None, ("08_alerts",))
+    assert kept["made"] == {"uav-sim": {"01_data_cleaning": "aaa", "08_alerts": "aaa"}}
+    assert kept["wall_s"] == previous["wall_s"] and kept["validation_choices"] == {"uav-sim": {"x": 1}}
+    assert build._kept_from(previous, "quick", None, ("08_alerts",)) == {}
+    assert build._kept_from(previous, "paper", {"normalisation": "history"}, ("08_alerts",)) == {}
+    assert build._kept_from(previous, "paper", None, chapters.NOTEBOOKS) == {}

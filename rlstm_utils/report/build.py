@@ -316,17 +316,21 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     copy_plotly(out / "static")
     runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters, previous)
     total = time.perf_counter() - started
+    commit = git_commit()
+    kept = _kept_from(previous, profile, params, chapters)
     manifest = dict(
         created=datetime.now(UTC).isoformat(timespec="seconds"),
-        commit=git_commit(), dirty=_dirty(), profile=profile, datasets=list(datasets),
+        commit=commit, dirty=_dirty(), profile=profile, datasets=list(datasets),
         command=" ".join(["python -m rlstm_utils", *sys.argv[1:]]), wall_s_total=round(total, 1),
-        wall_s=({ds: runs[ds]["timings"] for ds in datasets}),
+        wall_s={ds: {**kept.get("wall_s", {}).get(ds, {}), **runs[ds]["timings"]} for ds in datasets},
+        made={ds: {**kept.get("made", {}).get(ds, {}), **{c: commit for c in runs[ds]["timings"]}} for ds in datasets},
         parameters={ds: {k: _relative(v) if k.endswith("_root") else v for k, v in runs[ds]["parameters"].items()}
                     for ds in datasets},
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
         warm_default_model_s={ds: runs[ds]["warm_s"] for ds in datasets if runs[ds].get("warm_s") is not None},
-        validation_choices=_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]]),
+        validation_choices={**kept.get("validation_choices", {}),
+                            **_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]])},
     )
     from . import index
 
@@ -385,6 +389,20 @@ def _dirty() -> bool:
         return bool(r.stdout.strip())
     except (OSError, subprocess.CalledProcessError):
         return False
+
+
+def _kept_from(previous: dict, profile: str, params: dict | None, chapters) -> dict:
+    """What a run of some chapters keeps of the report it updates (``previous``, its manifest): the other chapters'
+    timings, the commit each was made at (``made``) and the validation choices -- when that report has the same
+    profile and normalisation and this run leaves chapters out; else nothing."""
+    same = (previous.get("profile") == profile
+            and previous.get("normalisation", "train") == (params or {}).get("normalisation", "train"))
+    if not previous or not same or set(chapters) >= set(NOTEBOOKS):
+        return {}
+    made = {ds: {c: previous.get("made", {}).get(ds, {}).get(c, previous.get("commit")) for c in t}
+            for ds, t in previous.get("wall_s", {}).items()}
+    return {"wall_s": previous.get("wall_s", {}), "made": made,
+            "validation_choices": previous.get("validation_choices", {})}
 
 
 def _previous_manifest(out: Path) -> dict:
