@@ -267,9 +267,10 @@ def cutter(kind: str, ref: tuple[float, float] | None = None):
     return lambda counts: beast.Cutter(counts, ref=ref)
 
 
-def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
+def parse_hostport(text: str, default_port: int = 30003, option: str = "--sbs", lowest: int = 1) -> tuple[str, int]:
     """``"host:port"``, ``"host"``, ``"[v6addr]:port"`` or a bare IPv6 address -> (host, port); a port
-    that is not a number in 1..65535 is a :class:`~rlstm_utils.core.errors.ConfigError`."""
+    that is not a number in ``lowest``..65535 is a :class:`~rlstm_utils.core.errors.ConfigError` naming ``option``
+    (``follow --web`` takes port 0: one the system chooses)."""
     text = text.strip()
     if text.startswith("["):                          # [::1]:30003
         host, _, rest = text[1:].partition("]")
@@ -278,8 +279,8 @@ def parse_hostport(text: str, default_port: int = 30003) -> tuple[str, int]:
         host, _, port = text.partition(":")
     else:                                             # a host name, or an IPv6 address without a port
         host, port = text, ""
-    if port and not (port.isdigit() and 1 <= int(port) <= 65535):
-        raise ConfigError(f"--sbs {text!r}: the port must be a number in 1..65535, not {port!r} "
+    if port and not (port.isdigit() and lowest <= int(port) <= 65535):
+        raise ConfigError(f"{option} {text!r}: the port must be a number in {lowest}..65535, not {port!r} "
                           f"(write HOST:PORT, or [IPv6]:PORT)")
     return host or "127.0.0.1", int(port) if port else default_port
 

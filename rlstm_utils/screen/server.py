@@ -31,9 +31,10 @@ from dataclasses import dataclass
 from importlib import resources
 from urllib.parse import parse_qs, urlsplit
 
-from ..core.errors import ConfigError, OutputError
+from ..core.errors import OutputError
 from ..core.settings import check, setting
 from ..core.validate import Rule
+from ..feeds.feed import parse_hostport
 from . import snapshot, views
 
 log = logging.getLogger(__name__)
@@ -47,22 +48,6 @@ MAX_BODY = 4_096             # bytes of an acknowledgement's body
 RECENT = 200                 # alert records a page gets when it connects (the newest)
 STATIC = {"index.html": "text/html; charset=utf-8", "app.js": "text/javascript; charset=utf-8",
           "app.css": "text/css; charset=utf-8", "LICENSE.txt": "text/plain; charset=utf-8"}
-
-
-def _hostport(text: str) -> tuple[str, int]:
-    """``--web``: ``HOST:PORT``, ``[v6addr]:PORT`` or ``HOST`` (port 8080); port 0: one the system chooses."""
-    text = text.strip()
-    if text.startswith("["):
-        host, _, rest = text[1:].partition("]")
-        port = rest[1:]
-    elif text.count(":") == 1:
-        host, _, port = text.partition(":")
-    else:
-        host, port = text, "8080"
-    if not host or not (port.isdigit() and 0 <= int(port) <= 65535):
-        raise ConfigError(f"--web {text!r}: expected HOST:PORT with a port in 0..65535 (0: any free one), "
-                          "e.g. 127.0.0.1:8080")
-    return host, int(port)
 
 
 @dataclass(frozen=True)
@@ -108,7 +93,7 @@ class Screen:
 
     def __init__(self, config: ScreenConfig):
         self.config = config
-        self.host, self.port = _hostport(config.web)
+        self.host, self.port = parse_hostport(config.web, 8080, option="--web", lowest=0)
         self.token = config.web_token or secrets.token_urlsafe(18)
         self.prefix = f"/t/{self.token}/"
         self.events: Counter = Counter()              # pages connected, dropped, refused; acks

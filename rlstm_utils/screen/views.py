@@ -68,13 +68,12 @@ class ConsumerView:
                 "pred": {}}
 
     def acknowledge(self, ident: str, by: str, wall: float) -> dict | None:
-        from ..surveillance.conflicts import ACK, SCHEMA, iso
+        from ..surveillance.conflicts import ack_record
 
         known = self.open.get(ident) or next((r for r in reversed(self.writer.taken) if r["id"] == ident), None)
         if known is None:
             return None
-        rec = {"t": iso(wall), "a": known["a"], "b": known["b"], "state": ACK, "id": ident, "by": by,
-               "schema": SCHEMA}
+        rec = ack_record(known, by, wall)
         self.writer.sink.write_record(rec)
         self.writer.counts["acknowledged"] += 1
         return rec

@@ -270,6 +270,12 @@ ACK = "ack"       # an operator's acknowledgement: an event in the alerts file, 
 CLEARED, TRACK_LOST, END_OF_INPUT, STOPPED = "cleared", "track_lost", "end_of_input", "stopped"
 
 
+def ack_record(alert: dict, by: str, wall: float) -> dict:
+    """An operator's acknowledgement of ``alert`` (a record or an open alert) at UNIX time ``wall``."""
+    return {"t": iso(wall), "a": alert["a"], "b": alert["b"], "state": ACK, "id": alert["id"], "by": by,
+            "schema": SCHEMA}
+
+
 def alert_id(a: str, b: str, t_open: float) -> str:
     """The id of the alert of pair (a, b) opened at feed time ``t_open``: the same in every run and on every
     node that sees the same reports, and never the same for two alerts (one pair has one open alert)."""
@@ -346,8 +352,7 @@ class AlertBook:
             next((r for r in reversed(self.written) if r["id"] == ident), None)
         if known is None:
             return None
-        rec = {"t": iso(wall), "a": known["a"], "b": known["b"], "state": ACK, "id": ident, "by": by,
-               "schema": SCHEMA}
+        rec = ack_record(known, by, wall)
         if self.out is not None:
             self.out.write_record(rec)
         self.acks += 1
@@ -359,6 +364,7 @@ class AlertBook:
 
 __all__ = [
     "ACK",
+    "ack_record",
     "CAL_LAGS",
     "FIELDS",
     "AlertBook",
