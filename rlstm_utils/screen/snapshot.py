@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from itertools import islice
 
 import numpy as np
 
@@ -114,7 +115,7 @@ def status(service, recent: int = 5000) -> dict:
     """The status strip: reports per second since the start, latency p50/p99 of the last ``recent`` reports (ms),
     tracks, alerts open, the feed silent or not, drops by reason."""
     wall = time.perf_counter() - service.started
-    lat = np.asarray(list(service.latency)[-recent:]) * 1e3 if service.latency else np.zeros(0)
+    lat = np.fromiter(islice(reversed(service.latency), recent), float) * 1e3    # the newest, not a copy of 200,000
     q = np.percentile(lat, [50, 99]).round(1).tolist() if len(lat) else [None, None]
     return {"feed_time": service.now if np.isfinite(service.now) else None,
             "reports": service.stats["reports"], "messages": service.stats["messages"],
