@@ -22,7 +22,7 @@ from rlstm_utils.core.errors import ConfigError
 from rlstm_utils.data import normalise, simulate
 from rlstm_utils.learning import checkpoints, models
 from rlstm_utils.predictors import baselines, kinematics
-from rlstm_utils.studies import evaluate, user_data
+from rlstm_utils.studies import evaluate, results_folder, user_data
 
 PY = [sys.executable, "-m", "rlstm_utils"]
 
@@ -78,7 +78,8 @@ def test_a_diverged_copy_is_counted_not_averaged(ck, tmp_path):
 def test_run_json_and_refusal_of_earlier_results(ck, tmp_path):
     out = tmp_path / "out"
     summary = user_data.evaluate_file(ck["data"], out, cfg(ck), command=["test"])
-    written = sorted(n for n in user_data.RESULTS if n != "horizons.csv")      # horizons.csv: with --horizons only
+    written = sorted(n for n in results_folder.RESULTS     # horizons.csv: with --horizons only; the others: sweeps
+                     if n not in ("horizons.csv", "predictions", "sweep_summary.csv"))
     assert sorted(p.name for p in out.iterdir()) == written
     run = json.loads((out / "run.json").read_text())
     assert run["outcome"] == "ok" and run["command"] == ["test"] and run["version"]
@@ -271,9 +272,9 @@ def test_unwritable_output_is_a_config_error(tmp_path, monkeypatch):
     monkeypatch.setattr(validate.os, "access", lambda p, mode: False)      # as root, chmod would not bite
     with pytest.raises(ConfigError, match="not writable"):
         validate.check_output_path("--out", tmp_path / "x.csv")
-    monkeypatch.setattr(user_data.os, "access", lambda p, mode: False)
+    monkeypatch.setattr(results_folder.os, "access", lambda p, mode: False)
     with pytest.raises(ConfigError, match="not writable"):
-        user_data.check_out(tmp_path / "o")
+        results_folder.check(tmp_path / "o")
 
 
 def test_unit_mistake_ends_with_the_hint(ck, tmp_path, capsys):

@@ -73,9 +73,8 @@ def _actions(argv_prefix):
 
 
 NOT_SETTINGS = {"--learned"}                       # which predictor object to build, not a value of a config
-NODES_OWN = {"--broker", "--token", "--user", "--password", "--tls-ca", "--key-file", "--cut-x", "--cut-y", "--halo",
-             "--max-speed", "--report-interval", "--halo-radius", "--block", "--snapshot-every", "--nodes", "--check",
-             "--status", "--alerts", "--replay", "--give-up"}   # the deployment's own (core.validate's nodes rules)
+NODES_OWN = {"--broker", "--token", "--user", "--password", "--tls-ca", "--key-file", "--block", "--nodes", "--check",
+             "--status", "--alerts", "--replay"}      # where a member connects, who it is, what it reads and writes
 
 
 @pytest.mark.parametrize("command", [["follow"], ["nodes", "router"], ["nodes", "node"], ["nodes", "alerts"],
@@ -84,10 +83,13 @@ def test_every_option_takes_its_default_and_range_from_its_config_field(command)
     """follow's every option, and every option nodes shares with it, is a config field's: the same default, and a
     value out of the field's range is refused in the field's words."""
     from rlstm_utils.cli import follow as follow_cli
+    from rlstm_utils.nodes.layout import LayoutConfig
+    from rlstm_utils.nodes.node import NodeConfig
+    from rlstm_utils.nodes.router import RouterConfig
     from rlstm_utils.screen import ScreenConfig
 
-    fields = {f.metadata["option"]: f for cls in (*follow_cli._configs(), ScreenConfig) for f in dataclasses.fields(cls)
-              if f.metadata.get("option")}
+    configs = (*follow_cli._configs(), ScreenConfig, LayoutConfig, RouterConfig, NodeConfig)
+    fields = {f.metadata["option"]: f for cls in configs for f in dataclasses.fields(cls) if f.metadata.get("option")}
     own = NOT_SETTINGS | (NODES_OWN if command[0] == "nodes" else set())
     missing = [o for o in _actions(command) if o not in fields and o not in own]
     assert not missing, f"{command}: options with no config field: {missing}"
@@ -149,3 +151,23 @@ def test_follow_config_puts_each_setting_where_it_lives():
     cfg = follow_config(probe="radius", grid_m=3000.0, p_alert=0.1, lookahead_s=(30.0,), predictor="cv")
     assert cfg.probe == cfg.service_config.probe == "radius"                  # the service runs the probe asked
     assert (cfg.service.tracks.grid_m, cfg.service.alerts.p_alert, cfg.service.lookahead_s) == (3000.0, 0.1, (30.0,))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["nodes", "node", "--block", "0-0", "--halo", "-1"], "--halo must be an integer number of cells >= 0"),
+    (["nodes", "node", "--block", "0-0", "--cut-x", "a"], "--cut-x must be comma-separated cell numbers"),
+    (["nodes", "node", "--block", "0-0", "--cut-y", "1,1"], "--cut-y must be comma-separated cell numbers, none twice"),
+    (["nodes", "node", "--block", "0-0", "--max-speed", "0"], "--max-speed must be a speed > 0 and <= 1,000 m/s"),
+    (["nodes", "node", "--block", "0-0", "--snapshot-every", "-2"], "--snapshot-every must be an integer number of "
+                                                                   "batches >= 0"),
+    (["nodes", "router", "--replay", "x", "--give-up", "0"], "--give-up must be a number of seconds > 0"),
+])
+def test_the_deployment_refuses_a_bad_layout_setting_in_its_config_words(argv, message, capsys, monkeypatch):
+    from rlstm_utils.nodes.layout import LayoutConfig
+
+    monkeypatch.setenv(KEY_ENV, nodefeed.SEAL.hex())
+    assert main([*argv, "--origin=36,120"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(ConfigError, match="LayoutConfig: halo must be"):
+        LayoutConfig(halo=-1)

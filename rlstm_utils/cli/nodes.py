@@ -26,6 +26,7 @@ CUTS = {1: ("", ""), 2: ("0", ""), 4: ("0", "0")}     # nodes local --nodes N: c
 
 def _common(p: argparse.ArgumentParser) -> None:
     from ..core import settings
+    from ..nodes.layout import LayoutConfig
     from ..surveillance.service import ServiceConfig
     from .follow import LEARNED, add_service_options
 
@@ -41,17 +42,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="the deployment key (64 hex digits, a file only its owner can read; or RLSTM_DEPLOYMENT_KEY): "
                         "every member seals what it writes and refuses what is not sealed with it (nodes local "
                         "makes one per run)")
-    p.add_argument("--cut-x", default="", metavar="COLS",
-                   help="cell columns where a new block begins, e.g. 0 or -5,5 (cells as follow's sub_airspace)")
-    p.add_argument("--cut-y", default="", metavar="ROWS", help="cell rows where a new block begins")
-    p.add_argument("--halo", type=int, default=None, metavar="CELLS",
-                   help="cells each node sees around its block (default: from --max-speed, the look-ahead and "
-                        "the prediction window, docs/scale.md)")
-    p.add_argument("--max-speed", type=float, default=40.0, help="largest UAV speed the halo is sized for, m/s")
-    p.add_argument("--report-interval", type=float, default=3.0,
-                   help="longest interval between a UAV's reports the halo is sized for, seconds")
-    p.add_argument("--halo-radius", type=float, default=500.0,
-                   help="allowance in the halo for the probe's error radius or 4 sigmas of its spread, metres")
+    settings.add_options(p, LayoutConfig)
     settings.add_options(p, ServiceConfig, only=("tick_s", "status_every_s"))
     add_service_options(p)
     p.add_argument("--learned", default=None, choices=LEARNED, metavar="lookahead",
@@ -63,7 +54,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     from ..core import settings
-    from ..nodes.router import GIVE_UP_S
+    from ..nodes.layout import LayoutConfig
+    from ..nodes.node import NodeConfig
+    from ..nodes.router import RouterConfig
     from ..surveillance.service import ServiceConfig
     from .follow import add_source_options
 
@@ -73,15 +66,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r = s.add_parser("router", help="read the feed, publish its batches per block")
     add_source_options(r, only=("time_unit", "speed", "reconnect", "backoff"))     # as follow's
     settings.add_options(r, ServiceConfig, only=("sbs_zone", "silent_after_s", "flush_after_s"))
-    r.add_argument("--give-up", type=float, default=GIVE_UP_S, metavar="S",
-                   help="seconds without the broker (from the first batch it did not take) after which the router "
-                        "stops with exit 4 (default %(default)g)")
+    settings.add_options(r, RouterConfig)
     n = s.add_parser("node", help="run the service on one block, publish the alerts it owns")
     n.add_argument("--block", required=True, help="the block, 'BX-BY' (0-0 without cuts)")
     n.add_argument("--status", type=Path, default=None, help="write the node's summary JSON here at exit")
-    n.add_argument("--snapshot-every", type=int, default=60, metavar="BATCHES",
-                   help="store the node's state in the broker every this many batches, so that a restart replays "
-                        "only the batches since (default 60; 0: never, a restart replays the whole stream)")
+    settings.add_options(n, NodeConfig)
     a = s.add_parser("alerts", help="write the nodes' alerts as JSON lines (as follow --alerts)")
     a.add_argument("--alerts", type=Path, required=True, help="append alerts to this file ('-': stdout)")
     from ..screen.server import ScreenConfig
@@ -95,37 +84,35 @@ def add_parser(sub) -> argparse.ArgumentParser:
     loc.add_argument("--check", action="store_true",
                      help="then run one service on the same replay here (follow --tick-grid) and say whether its "
                           "alerts are the nodes' (exit 1 if not)")
-    for q in (r, n, a, loc):
-        _common(q)
+    own = {"router": (RouterConfig,), "node": (NodeConfig,), "alerts": (ScreenConfig,), "local": ()}
+    for role, q in zip(own, (r, n, a, loc)):
+        _common(q)                  # then every setting is checked from its config field before the role starts
+        q.set_defaults(configs=(*q.get_default("configs"), LayoutConfig, *own[role]))
     p.set_defaults(fn=run)
     return p
 
 
 def _layout(args):
+    """The deployment's blocks and halo from the layout options and the service's (:class:`.LayoutConfig`)."""
+    import dataclasses
+
+    from ..core import settings
     from ..core.errors import ConfigError
-    from ..nodes.layout import Layout, halo_cells, halo_m
+    from ..nodes.layout import LayoutConfig
     from ..surveillance.predict import WINDOW
-    from ..surveillance.service import ServiceConfig
-    from ..surveillance.tracks import FAR_KM, Grid
+    from .follow import config_from_args
 
     if args.origin is None:
         raise ConfigError("nodes need --origin LAT,LON: the router and every node share one plane and grid")
+    cfg = settings.from_args(LayoutConfig, vars(args))
     if getattr(args, "nodes", None) in CUTS and args.role == "local":
-        if args.cut_x or args.cut_y:
+        if cfg.cut_x or cfg.cut_y:
             raise ConfigError("nodes local --nodes N cuts the plane itself: give --nodes or --cut-x/--cut-y, not both")
-        args.cut_x, args.cut_y = CUTS[args.nodes]
+        cfg = dataclasses.replace(cfg, cut_x=CUTS[args.nodes][0], cut_y=CUTS[args.nodes][1])
     window = max(WINDOW, _learned_window(args))          # the reports a prediction looks at
-    halo = args.halo
-    if halo is None:
-        width = halo_m(max(args.horizons), ServiceConfig.max_age_s, window, args.report_interval, args.max_speed,
-                       args.halo_radius, args.min_h)
-        # true metres, measured on the plane: widened by its stretch at the distance beyond which reports warn
-        plane = Grid(args.grid_m, args.origin)
-        width *= max(float(plane.stretch(x, y)) for x, y in ((FAR_KM * 1e3, 0.0), (FAR_KM * 1e3, -FAR_KM * 1e3),
-                                                              (FAR_KM * 1e3, FAR_KM * 1e3)))
-        halo = halo_cells(width, args.grid_m)
+    follow = config_from_args(args, tick_grid=True)[0]
     try:
-        return Layout.parse(args.cut_x, args.cut_y, halo)
+        return cfg.layout(follow.service, follow.origin, window)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -203,6 +190,7 @@ def _broker_run(coro, url: str):
 def _router(args, layout) -> int:
     from collections import Counter
 
+    from ..core import settings
     from ..core.errors import DataError, FeedError
     from ..feeds import feed
     from ..nodes import router
@@ -226,9 +214,10 @@ def _router(args, layout) -> int:
                       flush_after_s=service.flush_after_s)
     log.info("router: %d blocks %s, halo %d cells of %.0f m", len(layout.blocks()), layout.blocks(), layout.halo,
              args.grid_m)
+    give_up = settings.from_args(router.RouterConfig, vars(args)).give_up_s
     try:
         summary = _broker_run(router.route(records, r, args.broker, _seal(args), _creds(args), service.status_every_s,
-                                           give_up_s=args.give_up), args.broker)
+                                           give_up_s=give_up), args.broker)
     except ConnectionError as exc:                # the feed (a receiver), not the broker
         raise FeedError(f"feed {source.sbs or source.beast}: {exc}") from None
     print(json.dumps(summary))
@@ -236,6 +225,7 @@ def _router(args, layout) -> int:
 
 
 def _node(args, layout) -> int:
+    from ..core import settings
     from ..core.errors import ConfigError
     from ..nodes import node
     from ..surveillance.setup import build_service
@@ -248,7 +238,8 @@ def _node(args, layout) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     log.info("node %s: halo %d cells of %.0f m", args.block, layout.halo, args.grid_m)
-    summary = _broker_run(node.run(n, args.broker, seal, _creds(args), snapshot_every=args.snapshot_every),
+    own = settings.from_args(node.NodeConfig, vars(args))
+    summary = _broker_run(node.run(n, args.broker, seal, _creds(args), snapshot_every=own.snapshot_every),
                           args.broker)
     _write_json(args.status, summary)
     return 0

@@ -218,14 +218,9 @@ def _option_rules() -> dict:
         "simulate": {"seed": _int(0), "n_trajectories": _int(1, hi=100_000)},
         "report": {"jobs": _int(1, hi=64)},
     }
-    # follow's settings and those nodes shares with it are checked by their configs (core.settings): the run's,
-    # the service's, its tracks' and alerts' (surveillance.runner.RunConfig, surveillance.setup.FollowConfig, ...)
-    rules["nodes"] = {"halo": _int(0, "an integer number of cells >= 0 (left out: from --max-speed)", special=_GIVEN),
-                      "max_speed": _pos("a speed > 0 and <= 1,000 m/s", hi=1000),
-                      "report_interval": _pos("a number of seconds > 0 and <= 60", hi=60),
-                      "halo_radius": Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5),
-                      "snapshot_every": _int(0, "an integer number of batches >= 0 (0: never)"),
-                      "give_up": _pos("a number of seconds > 0 and <= 86,400", hi=86_400)}
+    # follow's and nodes' settings are checked by their configs (core.settings): the run's, the service's, its
+    # tracks' and alerts' (surveillance.runner.RunConfig, surveillance.setup.FollowConfig, ...), the deployment's
+    # layout and its roles' (nodes.layout.LayoutConfig, nodes.router.RouterConfig, nodes.node.NodeConfig)
     return rules
 
 
@@ -243,7 +238,7 @@ _OUTPUTS = {
     "sbs": (("out", "file"),),
     "follow": (("alerts", "file"), ("status", "file"), ("calibration", "file")),
     "nodes": (("alerts", "file"), ("calibration", "file")),     # --status: a file (node) or a folder (local)
-    # evaluate's and sweep's --out: rlstm_utils.studies.user_data.check_out (it also refuses earlier results)
+    # evaluate's and sweep's --out: rlstm_utils.studies.results_folder.check (it also refuses earlier results)
 }
 
 

@@ -18,6 +18,10 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from functools import lru_cache
 
+from ..core import settings
+from ..core.settings import setting
+from ..core.validate import Rule
+
 
 def halo_m(lookahead_s: float, max_age_s: float, window: int, report_s: float, v_max: float,
            radius_m: float = 0.0, min_h_m: float = 50.0) -> float:
@@ -85,4 +89,63 @@ def halo_cells(width_m: float, grid_m: float) -> int:
     return max(0, math.ceil(width_m / grid_m - 1e-9))
 
 
-__all__ = ["Layout", "halo_cells", "halo_m"]
+def _cuts_ok(text) -> bool:
+    try:
+        return isinstance(text, str) and _ints(text, "") is not None
+    except ValueError:
+        return False
+
+
+_CUTS = "comma-separated cell numbers, none twice (e.g. 0 or -5,5)"
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """How a deployment cuts the plane and sizes each node's halo: settings every member of it shares
+    (``nodes``' options take their default, range and help from here, :mod:`rlstm_utils.core.settings`)."""
+
+    cut_x: str = setting("", rule=Rule("str", _CUTS, pattern=r"[-+0-9, ]*"), option="--cut-x", metavar="COLS",
+                         help="cell columns where a new block begins, e.g. 0 or -5,5 (cells as follow's sub_airspace)")
+    cut_y: str = setting("", rule=Rule("str", _CUTS, pattern=r"[-+0-9, ]*"), option="--cut-y", metavar="ROWS",
+                         help="cell rows where a new block begins")
+    halo: int | None = setting(
+        None, rule=Rule("int", "an integer number of cells >= 0 (left out: from --max-speed)", lo=0, special=(None,)),
+        option="--halo", parse=int, metavar="CELLS",
+        help="cells each node sees around its block (default: from --max-speed, the look-ahead and the prediction "
+             "window, docs/scale.md)")
+    max_speed: float = setting(40.0, rule=Rule("float", "a speed > 0 and <= 1,000 m/s", lo=0, lo_open=True, hi=1000),
+                               option="--max-speed", help="largest UAV speed the halo is sized for, m/s")
+    report_interval: float = setting(
+        3.0, rule=Rule("float", "a number of seconds > 0 and <= 60", lo=0, lo_open=True, hi=60),
+        option="--report-interval", help="longest interval between a UAV's reports the halo is sized for, seconds")
+    halo_radius: float = setting(
+        500.0, rule=Rule("float", "a number of metres >= 0 and <= 100,000", lo=0, hi=1e5), option="--halo-radius",
+        help="allowance in the halo for the probe's error radius or 4 sigmas of its spread, metres")
+
+    def __post_init__(self):
+        settings.check(self)
+
+    @staticmethod
+    def cross_checks(values: dict, label) -> list[str]:
+        return [f"{label(name)} must be {_CUTS}, not {values[name]!r}" for name in ("cut_x", "cut_y")
+                if not _cuts_ok(values[name])]
+
+    def layout(self, service, origin, window: int) -> Layout:
+        """The blocks and halo of this layout for ``service`` (a
+        :class:`~rlstm_utils.surveillance.service.ServiceConfig`) on the plane at ``origin`` whose predictions look
+        at ``window`` reports: the halo as given, else :func:`halo_m`'s width in true metres (the plane's stretch
+        at the distance beyond which reports warn widens it) in cells."""
+        from ..surveillance.tracks import FAR_KM, Grid
+
+        halo = self.halo
+        if halo is None:
+            width = halo_m(max(service.lookahead_s), service.max_age_s, window, self.report_interval, self.max_speed,
+                           self.halo_radius, service.alerts.min_h_m)
+            plane = Grid(service.tracks.grid_m, origin)
+            far = FAR_KM * 1e3
+            width *= max(float(plane.stretch(x, y)) for x, y in ((far, 0.0), (far, -far), (far, far)))
+            halo = halo_cells(width, service.tracks.grid_m)
+        return Layout.parse(self.cut_x, self.cut_y, halo)
+
+
+__all__ = ["Layout", "LayoutConfig", "halo_cells", "halo_m"]

@@ -23,10 +23,14 @@ import logging
 import pickle
 import time
 from collections import Counter, deque
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import settings
 from ..core.errors import ConfigError
+from ..core.settings import setting
+from ..core.validate import Rule
 from ..surveillance.service import Service
 from . import broker, fingerprint, wire
 from .layout import Layout
@@ -213,8 +217,22 @@ async def _replay(js, node: Node, after: int, upto: int, seal: Seal) -> None:
     log.info("node %s: rebuilt from its stream, batches %d to %d replayed", node.block, first + 1, node.n)
 
 
+@dataclass(frozen=True)
+class NodeConfig:
+    """A node's own setting (``nodes node``'s option takes its default, range and help from here)."""
+
+    snapshot_every: int = setting(
+        60, rule=Rule("int", "an integer number of batches >= 0 (0: never)", lo=0), option="--snapshot-every",
+        metavar="BATCHES",
+        help="store the node's state in the broker every this many batches, so that a restart replays only the "
+             "batches since (default 60; 0: never, a restart replays the whole stream)")
+
+    def __post_init__(self):
+        settings.check(self)
+
+
 async def run(node: Node, url: str, seal: Seal, creds: dict | None = None, stop: asyncio.Event | None = None,
-              fetch: int = 64, snapshot_every: int = 60) -> dict:
+              fetch: int = 64, snapshot_every: int = NodeConfig.snapshot_every) -> dict:
     """Serve ``node`` from the broker until the router's last batch (or ``stop``), storing a snapshot every
     ``snapshot_every`` batches (0: never); its summary. What it reads must carry ``seal``'s seal; what it
     writes carries it."""
@@ -287,4 +305,4 @@ async def _publish(js, seal: Seal, subject: str, data: bytes, headers: dict, giv
             wait = min(2 * wait, 2.0)
 
 
-__all__ = ["Node", "run"]
+__all__ = ["Node", "NodeConfig", "run"]

@@ -25,7 +25,11 @@ import math
 import time
 from collections import Counter, deque
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 
+from ..core import settings
+from ..core.settings import setting
+from ..core.validate import Rule
 from ..feeds.sbs import Callsign, Parser, Position, Velocity
 from ..surveillance.clock import ClockConfig, FeedClock, TickGrid
 from ..surveillance.tracks import metres_per_degree
@@ -129,6 +133,20 @@ class Router:
 
 
 GIVE_UP_S = 60.0         # seconds without the broker after which the router stops (nodes router --give-up)
+
+
+@dataclass(frozen=True)
+class RouterConfig:
+    """The router's own setting (``nodes router``'s option takes its default, range and help from here)."""
+
+    give_up_s: float = setting(
+        GIVE_UP_S, rule=Rule("float", "a number of seconds > 0 and <= 86,400", lo=0, lo_open=True, hi=86_400),
+        option="--give-up", metavar="S",
+        help="seconds without the broker (from the first batch it did not take) after which the router stops with "
+             "exit 4 (default %(default)g)")
+
+    def __post_init__(self):
+        settings.check(self)
 
 
 class Publisher:
@@ -257,7 +275,7 @@ def live_records(lines: Iterable, skipped: Counter | None = None, zone: str | No
 
 
 async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: dict | None = None,
-                status_every_s: float = 10.0, give_up_s: float = GIVE_UP_S) -> dict:
+                status_every_s: float = 10.0, give_up_s: float = RouterConfig.give_up_s) -> dict:
     """Run ``router`` over ``records`` against the broker at ``url``; its summary at the end of the input.
     A None among ``records`` is a moment with no record (a live feed's heartbeat, a line skipped): the
     router's chance to flush a batch that waited too long (:meth:`Router.flush`) and the event loop's to
@@ -313,4 +331,4 @@ async def route(records: Iterable, router: Router, url: str, seal: Seal, creds: 
         await nc.close()
 
 
-__all__ = ["GIVE_UP_S", "Publisher", "Router", "live_records", "resume", "route"]
+__all__ = ["GIVE_UP_S", "Publisher", "Router", "RouterConfig", "live_records", "resume", "route"]

@@ -5,9 +5,7 @@ import collections
 import contextlib
 import hashlib
 import logging
-import os
 import pickle
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -16,51 +14,17 @@ import pandas as pd
 
 from ..core.errors import ConfigError, DataError
 from ..predictors import registry
-from ..studies import mergeable, user_data
+from ..studies import mergeable, results_folder, user_data
 from . import cluster, cost, inputs, task
 
 log = logging.getLogger(__name__)
 
-RESULTS = ("predictions", "summary.csv", "cleaning_log.csv", "run.json")   # predictions/part-*.parquet
 
 
 def wants_scale(data, scheduler=None, partition_flights=None) -> bool:
     """Whether ``evaluate`` takes the partitioned path: a scheduler or a partition size was given,
     or ``data`` is a folder or a glob (a single file with neither runs in-process as before)."""
     return scheduler is not None or partition_flights is not None or not Path(str(data)).is_file()
-
-
-def _check_out(out, overwrite: bool) -> Path:
-    out = user_data.check_out(out, overwrite)
-    if (out / "predictions").exists() and not overwrite:
-        raise ConfigError(f"--out {out} holds earlier results (predictions/); pass --overwrite to replace them, "
-                          f"or choose another folder")
-    return out
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """As :func:`rlstm_utils.studies.user_data._move_into_place`, with the ``predictions/`` folder; an earlier
-    in-process run's ``predictions.csv`` and ``horizons.csv`` are removed so no stale result is left beside the
-    new ones."""
-    if out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
-    if not out.exists():
-        os.replace(tmp, out)
-        return
-    for stale in ("run.json", "summary.csv", "predictions.csv", "horizons.csv"):
-        (out / stale).unlink(missing_ok=True)
-    shutil.rmtree(out / "predictions", ignore_errors=True)
-    for name in ("predictions", "cleaning_log.csv", "summary.csv", "run.json"):
-        if (tmp / name).exists():              # no predictions/ with predictions=False
-            os.replace(tmp / name, out / name)
-    shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _record_failure(tmp: Path, out: Path, record: dict) -> None:
-    out.mkdir(exist_ok=True)
-    shutil.rmtree(out / "predictions", ignore_errors=True)
-    (out / "predictions.csv").unlink(missing_ok=True)
-    user_data._record_failure(tmp, out, record)
 
 
 def _setup(checkpoint: Path | None, cfg):
@@ -215,17 +179,16 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     cluster.check_cluster(scheduler, workers, client)
     partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
     files = inputs.discover(data)
-    out = _check_out(out, overwrite)
+    out = results_folder.check(out, overwrite)
     checkpoint = user_data.trained(cfg.checkpoint)
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
                   default_model=str(beyond.default_location(cfg.formulation)),
                   data=dict(path=str(data), files=[]),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),
-                  config=cfg.to_dict(), started=user_data._now(), ended=None, outcome=None,
+                  config=cfg.to_dict(), started=results_folder.now(), ended=None, outcome=None,
                   scale=dict(scheduler=scheduler, partition_flights=partition_flights, predictions=predictions))
-    tmp = user_data.temporary_out(out)
-    try:
+    with results_folder.writing(out, record) as tmp:
         log.info("checkpoint: %s", checkpoint or "none (this project's learned predictor and the motion models)")
         predictors, frame, window, horizon = _setup(checkpoint, cfg)
         start = time.perf_counter()
@@ -287,21 +250,9 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
         record["scale"].update(workers=n_workers, partitions=n_parts, cost=measured, estimate=table,
                                per_partition=[{k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items()}
                                               for s in sorted(stats, key=lambda s: s["number"])])
-        record.update(ended=user_data._now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
+        record.update(outcome="ok", n_predictions=int(summary.n_predictions.sum()),
                       n_invalid=int(summary.n_invalid.sum()))
-        user_data._write_json(tmp / "run.json", record)
-        _move_into_place(tmp, out)
-        return summary, record
-    except BaseException as exc:
-        outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
-        record.update(ended=user_data._now(), outcome=outcome)
-        try:
-            _record_failure(tmp, out, record)
-        except OSError as write_error:
-            log.debug("could not record the failure in %s: %s", out, write_error)
-        raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    return summary, record
 
 
 def read_predictions(out) -> pd.DataFrame:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-import shutil
 import sys
 import time
 from dataclasses import fields, replace
@@ -37,14 +36,13 @@ from ..core.config import EvalConfig
 from ..core.errors import ConfigError, DataError
 from ..data import cleaning
 from ..predictors import registry
-from ..studies import mergeable, user_data
+from ..studies import mergeable, results_folder, user_data
 from . import cluster, cost, inputs, run, task
 
 log = logging.getLogger(__name__)
 
 SWEEPABLE = ("models", "checkpoint", "online_iters", "repeats", "thin_every", "formulation")
 READING = ("columns", "time_unit", "alt_unit")      # how the files are read: one value for the whole sweep
-RESULTS = ("predictions", "cleaning_log.csv", "sweep_summary.csv", "run.json")   # in the order they are moved
 HINTS = {"window": "the window and horizon are the checkpoint's (its networks were trained for them); "
                    "sweep checkpoint over checkpoints trained with each window",
          "horizon": "the window and horizon are the checkpoint's; sweep checkpoint instead"}
@@ -138,35 +136,6 @@ def _columns(number: int, chosen: dict) -> dict:
 
 # -- running it -------------------------------------------------------------------------------------
 
-def _check_out(out, overwrite: bool) -> Path:
-    out = user_data.check_out(out, overwrite)
-    earlier = [n for n in RESULTS if (out / n).exists()]
-    if earlier and not overwrite:
-        raise ConfigError(f"--out {out} holds earlier results ({', '.join(earlier)}); pass --overwrite to replace "
-                          f"them, or choose another folder")
-    return out
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """The finished sweep into ``out``: the whole folder when ``out`` is new or empty, else the stale
-    results removed first and ``sweep_summary.csv`` and ``run.json`` moved last."""
-    if out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
-    if not out.exists():
-        tmp.replace(out)
-        return
-    _remove_results(out)
-    for name in RESULTS:
-        (tmp / name).replace(out / name)
-    shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _remove_results(out: Path) -> None:
-    for name in ("run.json", "sweep_summary.csv", "summary.csv", "predictions.csv", "cleaning_log.csv"):
-        (out / name).unlink(missing_ok=True)
-    shutil.rmtree(out / "predictions", ignore_errors=True)
-
-
 def _run_tasks(jobs, parts, origin, client, progress: bool, on_result) -> None:
     """Every (setting, partition) task; ``on_result(setting, stats)`` as each finishes (in any order).
     ``jobs``: per setting, ``(config, predictors, frame, window, horizon)``."""
@@ -245,7 +214,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
     cluster.check_cluster(scheduler, workers, client)
     partition_flights = partition_flights or inputs.DEFAULT_PARTITION_FLIGHTS
     files = inputs.discover(data)
-    out = _check_out(out, overwrite)
+    out = results_folder.check(out, overwrite)
     for _, cfg in settings:
         user_data.trained(cfg.checkpoint)
     columns = [_columns(s, chosen) for s, (chosen, _) in enumerate(settings)]
@@ -253,10 +222,9 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
                   default_model=str(beyond.default_location(base.formulation)), data=dict(path=str(data), files=[]),
                   config=base.to_dict(), grid={k: list(dict.fromkeys(label(c[k]) for c, _ in settings)) for k in grid},
                   settings=[dict(c, config=cfg.to_dict()) for c, (_, cfg) in zip(columns, settings)],
-                  started=user_data._now(), ended=None, outcome=None,
+                  started=results_folder.now(), ended=None, outcome=None,
                   scale=dict(scheduler=scheduler, partition_flights=partition_flights))
-    tmp = user_data.temporary_out(out)
-    try:
+    with results_folder.writing(out, record) as tmp:
         # every setting's predictors first: a bad checkpoint or --repeats fails before any work
         jobs = [(cfg, *run._setup(Path(cfg.checkpoint) if cfg.checkpoint else None, cfg)) for _, cfg in settings]
         start = time.perf_counter()
@@ -324,22 +292,8 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
         summary.to_csv(tmp / "sweep_summary.csv", index=False)
         measured = cost.measure(sorted(stats, key=lambda st: (st["setting"], st["number"])), wall, n_workers)
         record["scale"].update(workers=n_workers, partitions=len(parts), tasks=len(stats), cost=measured)
-        record.update(ended=user_data._now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()))
-        user_data._write_json(tmp / "run.json", record)
-        _move_into_place(tmp, out)
-        return summary
-    except BaseException as exc:
-        record.update(ended=user_data._now(),
-                      outcome="interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}")
-        try:
-            out.mkdir(exist_ok=True)
-            _remove_results(out)
-            user_data._write_json(out / "run.json", record)
-        except OSError as write_error:
-            log.debug("could not record the failure in %s: %s", out, write_error)
-        raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        record.update(outcome="ok", n_predictions=int(summary.n_predictions.sum()))
+    return summary
 
 
 def read_sweep(out, setting: int | None = None) -> pd.DataFrame:

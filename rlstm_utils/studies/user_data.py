@@ -9,27 +9,20 @@ look-ahead table of :mod:`.horizons` on the same windows.
 """
 from __future__ import annotations
 
-import datetime
-import errno
-import json
 import logging
-import os
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..core import paths
 from ..core.config import EvalConfig, OnlineConfig
-from ..core.errors import CheckpointError, ConfigError, DataError, OutputError, RLSTMError
+from ..core.errors import CheckpointError, ConfigError, DataError
 from ..data import cleaning, geo, hints, sources
 from ..learning import checkpoints
 from ..predictors import FrozenNetwork, MotionPredictor, OnlineRLSTM, baselines, registry
-from . import evaluate, horizons, mergeable
+from . import evaluate, horizons, mergeable, results_folder
 
 log = logging.getLogger(__name__)
 
@@ -109,32 +102,6 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
     return mergeable.finish(mergeable.partial(results))
 
 
-RESULTS = ("predictions.csv", "summary.csv", "cleaning_log.csv", horizons.FILE, "run.json")   # what evaluate writes
-WRITE_ERRNOS = {errno.ENOSPC, errno.EIO, errno.EDQUOT, errno.EROFS, errno.EFBIG}   # an output that fails
-
-
-def check_out(out, overwrite: bool = False) -> Path:
-    """Refuse an ``--out`` that cannot hold results: a file, a folder under a file, one that
-    cannot be written, or one holding earlier results (unless ``overwrite``). Makes its parent."""
-    out = Path(out)
-    for p in (out, *out.parents):
-        if p.exists() and not p.is_dir():
-            where = "is a file" if p == out else f"is under {p}, which is a file"
-            raise ConfigError(f"--out {out} {where}; give a folder")
-    if out.is_dir():
-        earlier = [f for f in RESULTS if (out / f).exists()]
-        if earlier and not overwrite:
-            raise ConfigError(f"--out {out} holds earlier results ({', '.join(earlier)}); "
-                              f"pass --overwrite to replace them, or choose another folder")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot create its folder ({exc.strerror or exc})") from None
-    for p in (out, out.parent):
-        if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
-            raise ConfigError(f"--out {out}: {p} is not writable")
-    return out
-
 
 def _sha256(path) -> str | None:
     try:
@@ -148,44 +115,6 @@ def _checkpoint_files(checkpoint: Path) -> dict:
     if (checkpoint / "models").is_dir():
         files += sorted(f for f in (checkpoint / "models").iterdir() if f.is_file())
     return {str(f.relative_to(checkpoint)): _sha256(f) for f in files if f.exists()}
-
-
-def _now() -> str:
-    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
-
-
-def _write_json(path: Path, record: dict) -> None:
-    paths.write_atomic(path, lambda tmp: tmp.write_text(json.dumps(record, indent=1, default=str) + "\n"))
-
-
-def temporary_out(out: Path) -> Path:
-    """A new temporary folder beside ``out`` (``.<name>.tmp-*``) that the results are written into and
-    then moved into place; its mode is what a folder made by ``mkdir`` would get (the umask's), not
-    ``mkdtemp``'s private 0700."""
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)
-    return tmp
-
-
-def _move_into_place(tmp: Path, out: Path, names) -> None:
-    """Move ``names`` from ``tmp`` into ``out``: the whole folder at once when ``out`` is new or
-    empty, else file by file with ``summary.csv`` and ``run.json`` last (the stale ones removed first,
-    and an earlier result this run does not write, such as ``horizons.csv``, removed too)."""
-    if out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
-    if not out.exists():
-        os.replace(tmp, out)
-        return
-    for stale in ("run.json", "summary.csv", *(n for n in RESULTS if n not in names)):
-        (out / stale).unlink(missing_ok=True)
-    for name in sorted(names, key=lambda n: (n in ("summary.csv", "run.json"), n == "run.json")):
-        os.replace(tmp / name, out / name)
-    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def trained(checkpoint) -> Path | None:
@@ -214,7 +143,7 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
     """
     from .. import __version__
 
-    out = check_out(out, overwrite)
+    out = results_folder.check(out, overwrite)
     checkpoint = trained(cfg.checkpoint)
     from . import beyond
 
@@ -223,40 +152,14 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
                   data=dict(path=str(Path(data).resolve()), sha256=_sha256(data) if Path(data).is_file() else None),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=_checkpoint_files(checkpoint) if checkpoint else {}),
-                  config=cfg.to_dict(), started=_now(), ended=None, outcome=None)
+                  config=cfg.to_dict(), started=results_folder.now(), ended=None, outcome=None)
     if lookahead is not None:
         record.update(horizons_s=list(lookahead.seconds), horizons_level=lookahead.level)
-    tmp = temporary_out(out)
-    try:
+    with results_folder.writing(out, record) as tmp:
         summary = _evaluate_into(data, tmp, out, checkpoint, cfg, lookahead)
-        record.update(ended=_now(), outcome="ok", n_predictions=int(summary.n_predictions.sum()),
+        record.update(outcome="ok", n_predictions=int(summary.n_predictions.sum()),
                       n_invalid=int(summary.n_invalid.sum()))
-        _write_json(tmp / "run.json", record)
-        _move_into_place(tmp, out, [n for n in RESULTS if (tmp / n).exists()])
-        return summary
-    except BaseException as exc:
-        outcome = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
-        record.update(ended=_now(), outcome=outcome)
-        try:
-            _record_failure(tmp, out, record)
-        except OSError as write_error:
-            log.debug("could not record the failure in %s: %s", out, write_error)
-        if isinstance(exc, OSError) and not isinstance(exc, RLSTMError) and exc.errno in WRITE_ERRNOS:
-            raise OutputError(f"--out {out}: cannot write the results ({exc.strerror}); nothing in it looks "
-                              f"complete") from None
-        raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _record_failure(tmp: Path, out: Path, record: dict) -> None:
-    """A failed run: no results that look current in ``out``; its cleaning log and run.json."""
-    out.mkdir(exist_ok=True)
-    for stale in ("summary.csv", "predictions.csv", "cleaning_log.csv", horizons.FILE, "run.json"):
-        (out / stale).unlink(missing_ok=True)
-    if (tmp / "cleaning_log.csv").exists():
-        os.replace(tmp / "cleaning_log.csv", out / "cleaning_log.csv")
-    _write_json(out / "run.json", record)
+    return summary
 
 
 def _next_reports(predictors: list, win, cfg: EvalConfig, tmp: Path) -> pd.DataFrame:
