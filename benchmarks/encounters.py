@@ -33,10 +33,11 @@ from rlstm_utils.encounters import pattern_study as study
 def _learned() -> list:
     """Chapter 6's online mixture (what ``follow --learned`` runs) and chapter 8's look-ahead network."""
     from rlstm_utils.encounters import lookahead_spread
-    from rlstm_utils.studies import beyond
+    from rlstm_utils.studies import default_model
     from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
-    return [MixtureAdapter(beyond.load_default_mixture("at")), lookahead_spread.load_default()]   # with its spread
+    mix = MixtureAdapter(default_model.load_default_mixture("at"))
+    return [mix, lookahead_spread.load_default()]   # the network with its spread
 
 
 VERSION = code_version()

@@ -42,10 +42,10 @@ def main() -> None:
     name = f"without-{args.pattern}"
     set_name = f"{name}-{leave_out.SEED}"
     held_out = leave_out.network(args.pattern, log_fn=logging.getLogger("train").info)
-    from rlstm_utils.studies import beyond
+    from rlstm_utils.studies import default_model
     from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
-    mix = MixtureAdapter(beyond.load_default_mixture("at"))     # chapter 6's: never trained on the generator
+    mix = MixtureAdapter(default_model.load_default_mixture("at"))     # chapter 6's: never trained on the generator
     learned = [mix, lookahead_spread.load_default(), held_out, Hindcast(held_out)]
     dets = list(ps.detectors(motion=ps.MOTION, learned=learned, radius=False))
     try:

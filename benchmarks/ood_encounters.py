@@ -38,11 +38,11 @@ SETS = ("bluesky", *families.FAMILIES)
 def _learned() -> list:
     from rlstm_utils.encounters import lookahead_spread
     from rlstm_utils.predictors.hindcast import Hindcast
-    from rlstm_utils.studies import beyond
+    from rlstm_utils.studies import default_model
     from rlstm_utils.surveillance.mixture_adapter import MixtureAdapter
 
     net = lookahead_spread.load_default()
-    return [MixtureAdapter(beyond.load_default_mixture("at")), net, Hindcast(net)]
+    return [MixtureAdapter(default_model.load_default_mixture("at")), net, Hindcast(net)]
 
 
 def set_id(name: str) -> str:

@@ -5,7 +5,7 @@ Layers, each a folder; a module imports from its own layer or a lower one
 
     core         config, profiles, errors, validate, paths         (imported by all)
     data         sources, simulate, heldout, schema, cleaning, hints, split, normalise, windows, geo
-    learning     models, fast, native + _kernels.c, training, online, checkpoints
+    learning     models, fast, native + _kernels.c and _imm.c, training, online, checkpoints
     predictors   the Predictor interface and registry; motion models (kinematics, imm, baselines);
                  networks, residual, mixture
     studies      the chapters' protocols: evaluate, metrics, paper, beyond, readings, budget, user_data

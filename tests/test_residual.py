@@ -12,7 +12,7 @@ from rlstm_utils.data import geo
 from rlstm_utils.learning import models
 from rlstm_utils.predictors import MotionPredictor, baselines
 from rlstm_utils.predictors.residual import LocalFrame, ResidualPredictor, rotate
-from rlstm_utils.studies import beyond, evaluate
+from rlstm_utils.studies import beyond, default_model, evaluate
 
 
 def _track(lat0, lon0, heading_deg=30.0, n=40, seed=0, turn_deg_s=0.0):
@@ -82,19 +82,19 @@ def test_a_saved_predictor_reloads_to_the_same_predictions(tmp_path):
                     for s in range(6)], ignore_index=True)
     cfg = BeyondConfig(motion=("cv",), priors=("cv",), epochs=1, iters_per_traj=5, repeats=2)
     p = beyond.build(df, dict(prior="cv", online_iters=0, formulation="next"), cfg)
-    beyond.save(p, tmp_path, cfg, {}, [])
-    q = beyond.load(tmp_path)
+    default_model.save(p, tmp_path, cfg, {}, [])
+    q = default_model.load(tmp_path)
     win = evaluate.make_windows(df, 15, 2)
     np.testing.assert_array_equal(p.predict(win), q.predict(win))
 
 
 @pytest.mark.parametrize("formulation", ["next", "at"])
 def test_the_shipped_default_model_is_made_by_this_code(formulation):
-    made = json.loads((beyond.shipped_dir(formulation) / "made.json").read_text())
-    assert made["folder"] == beyond.default_dir(formulation).name, (
+    made = json.loads((default_model.shipped_dir(formulation) / "made.json").read_text())
+    assert made["folder"] == default_model.default_dir(formulation).name, (
         "the default model's training code or settings changed: ship it again with "
         "`python -m rlstm_utils.studies.beyond` (about a minute on 2 cores)")
-    assert not made["dirty"] and beyond.default_location(formulation) == beyond.shipped_dir(formulation)
+    assert not made["dirty"] and default_model.default_location(formulation) == default_model.shipped_dir(formulation)
 
 
 def test_a_shipped_model_made_by_other_code_is_not_used(tmp_path, monkeypatch):
@@ -104,11 +104,11 @@ def test_a_shipped_model_made_by_other_code_is_not_used(tmp_path, monkeypatch):
 
     monkeypatch.setenv("RLSTM_CACHE", str(tmp_path / "cache"))
     stale = tmp_path / "weights" / "mix-next"
-    shutil.copytree(beyond.shipped_dir("next"), stale)
+    shutil.copytree(default_model.shipped_dir("next"), stale)
     (stale / "made.json").write_text(json.dumps({"folder": "beyond-0.0.0-next-000000000000"}))
     monkeypatch.setattr(beyond, "SHIPPED", tmp_path / "weights")
-    cache = beyond.default_dir("next")
-    assert beyond.default_location("next") == cache
+    cache = default_model.default_dir("next")
+    assert default_model.default_location("next") == cache
     shutil.copytree(stale, cache)
-    p = beyond.load_default("next")
-    assert p.folder == cache and p.choice == beyond.load(beyond.shipped_dir("next")).choice
+    p = default_model.load_default("next")
+    assert p.folder == cache and p.choice == default_model.load(default_model.shipped_dir("next")).choice

@@ -16,7 +16,8 @@ from rlstm_utils import cli
 from rlstm_utils.core.config import EvalConfig
 from rlstm_utils.data import simulate
 from rlstm_utils.scale import evaluate_partitioned, inputs, read_predictions
-from rlstm_utils.studies import beyond, user_data
+from rlstm_utils.studies import default_model as shipped_model
+from rlstm_utils.studies import user_data
 
 MODELS = ("cv", "kf", "res-rlstm")
 
@@ -31,7 +32,7 @@ def sim(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def default_model():
-    return beyond.load_default("next")     # once per cache, as evaluate's first use would
+    return shipped_model.load_default("next")     # once per cache, as evaluate's first use would
 
 
 @pytest.fixture

@@ -136,13 +136,13 @@ def lookahead_request(cfg: EvalConfig, seconds: tuple):
                     ",".join(AT_MODELS), ",".join(left))
 
     def build():
-        from ..studies import beyond
+        from ..studies import default_model
         from ..surveillance import calibration, conflicts, predict
         from ..surveillance.mixture_adapter import MixtureAdapter
 
         motion = [n for n in wanted if n in AT_MODELS and n not in ("mix", "lookahead")]
         checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
-        out = [MixtureAdapter(beyond.load_default_mixture("at"))] if "mix" in wanted else []
+        out = [MixtureAdapter(default_model.load_default_mixture("at"))] if "mix" in wanted else []
         if "lookahead" in wanted:
             from ..encounters import lookahead_training
 

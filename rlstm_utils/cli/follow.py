@@ -107,7 +107,7 @@ def learned_predictor(name: str | None):
 
         net = lookahead_spread.load_default()            # the network with its own spread
         return net if name == "lookahead" else Hindcast(net)
-    from ..studies.beyond import load_default_mixture
+    from ..studies.default_model import load_default_mixture
     from ..surveillance.mixture_adapter import MixtureAdapter
 
     return MixtureAdapter(load_default_mixture("at"))

@@ -180,9 +180,9 @@ def fit(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit(), protocol=None, lo
     t0 = time.perf_counter()
     parts = [sl.encounter_flights(protocol.train_seeds, protocol.per_seed, protocol.exclude_patterns)]
     if protocol.bundled:
-        from ..studies import beyond
+        from ..studies import default_model
 
-        parts.append(beyond.default_training_data()[0])
+        parts.append(default_model.default_training_data()[0])
     x, y, _ = sl.samples(pd.concat(parts, ignore_index=True), predictor.prior)
     x, y = la._mirrored(x, y)
     e = errors(predictor.net, x, y)
@@ -212,10 +212,10 @@ def attach(predictor: la.LookAhead, cfg: SpreadFit = SpreadFit()) -> LookAheadWi
             return _with(predictor, q)
         log.warning("the shipped look-ahead spread was made for other weights or code: using the user's cache")
     from ..core import paths
-    from ..studies.beyond import _training_lock
+    from ..studies.default_model import training_lock
 
     cached = paths.cache_dir() / f"lookahead-spread-{key}" / "spread.npz"
-    with _training_lock(cached.parent):         # two processes at first use: one fits, the other waits and loads
+    with training_lock(cached.parent):         # two processes at first use: one fits, the other waits and loads
         if not cached.exists():
             log.warning("fitting the look-ahead network's spread (first use, ~3 min; cached in %s)", cached.parent)
             cached.parent.mkdir(parents=True, exist_ok=True)

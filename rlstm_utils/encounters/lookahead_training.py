@@ -2,7 +2,7 @@
 
 * **Training flights**: the encounter model's training seeds (:data:`.generator.SEEDS` ``train``:
   1000-1089, :data:`PER_SEED` encounters each, two flights per encounter, every pattern) plus every training
-  flight of both bundled datasets (:func:`rlstm_utils.studies.beyond.default_training_data`: simulated
+  flight of both bundled datasets (:func:`rlstm_utils.studies.default_model.default_training_data`: simulated
   missions and real ADS-B aircraft, chapter 1's split);
 * **early stopping** on seeds 1090-1099 of the same training range (never the validation or test encounters);
 * **the choice** whether the network is used at all is made on the validation encounters (seed 2001), where
@@ -120,7 +120,7 @@ def samples(df: pd.DataFrame, prior: IMM) -> tuple[np.ndarray, ...]:
 
 def train(protocol: Protocol = Protocol(), log_fn=None) -> tuple[la.LookAhead, dict]:
     """Train the network by ``protocol``: (the predictor, what was trained on and how it went)."""
-    from ..studies import beyond
+    from ..studies import default_model
 
     t0 = time.perf_counter()
     prior = IMM()
@@ -129,7 +129,7 @@ def train(protocol: Protocol = Protocol(), log_fn=None) -> tuple[la.LookAhead, d
                     per_seed=protocol.per_seed, trajectories=int(parts[0].traj_id.nunique()), reports=len(parts[0]),
                     **({"without_patterns": list(protocol.exclude_patterns)} if protocol.exclude_patterns else {}))]
     if protocol.bundled:
-        bundled, listed = beyond.default_training_data()
+        bundled, listed = default_model.default_training_data()
         parts.append(bundled)
         sources += listed
     x, y, e = samples(pd.concat(parts, ignore_index=True), prior)
@@ -172,13 +172,13 @@ def load_default(protocol: Protocol = Protocol()) -> la.LookAhead:
             return la.LookAhead(net, IMM())
         log.warning("the shipped look-ahead weights were made by other code (%s, not %s): using the user's cache",
                     net.info.get("cache_key"), key)
-    # studies.beyond imports torch (~2.5 s): only where the shipped weights are not used
+    # studies.default_model imports torch (~2.5 s): only where the shipped weights are not used
     from ..core import paths
-    from ..studies.beyond import _training_lock
+    from ..studies.default_model import training_lock
 
     folder = paths.cache_dir() / f"lookahead-{key}"
     path = folder / "weights.npz"
-    with _training_lock(folder):
+    with training_lock(folder):
         if path.exists():
             return la.LookAhead(la.Net.load(path), IMM())
         log.warning("training the look-ahead network (first use, ~15 min; cached in %s)", folder)

@@ -41,13 +41,13 @@ def protocol(pattern: str = PATTERN) -> lt.Protocol:
 def network(pattern: str = PATTERN, log_fn=None) -> ls.LookAheadWithSpread:
     """The look-ahead network and its spread fitted without ``pattern``, named ``lookahead-no-<pattern>``:
     from the user's cache, else trained now and cached."""
-    from ..studies.beyond import _training_lock
+    from ..studies.default_model import training_lock
 
     proto = protocol(pattern)
     key = lt.cache_key(proto)
     folder = paths.cache_dir() / f"lookahead-no-{pattern}-{key}"
     weights, spread = folder / "weights.npz", folder / "spread.npz"
-    with _training_lock(folder):
+    with training_lock(folder):
         if not (weights.exists() and spread.exists()):
             log.warning("training the look-ahead network without %s (~15 min; cached in %s)", pattern, folder)
             predictor, _ = lt.train(proto, log_fn=log_fn)

@@ -1,8 +1,9 @@
-"""The native training loop (``_kernels.c``), compiled on first use.
+"""The native kernels, compiled on first use: the training loop (``_kernels.c``) and the IMM filter
+(``_imm.c``, a motion model of :mod:`rlstm_utils.predictors.imm`).
 
-The C file is compiled with the system C compiler (``$CC``, default ``cc``)
-into a shared library cached under ``~/.cache/rlstm_utils/`` by a hash of the
-source, the flags and the CPU; loading it takes milliseconds afterwards. Two
+The C files are compiled with the system C compiler (``$CC``, default ``cc``)
+into one shared library cached under ``~/.cache/rlstm_utils/`` by a hash of the
+sources, the flags and the CPU; loading it takes milliseconds afterwards. Two
 builds: ``portable``, the default, gives the same bits on any x86-64 machine and
 thread count; ``fast`` (opt-in, ``RLSTM_BUILD=fast``) is the machine's fastest. If
 no compiler is available the project still works: :func:`available` returns
@@ -26,7 +27,7 @@ from ..core import paths
 
 log = logging.getLogger(__name__)
 
-SOURCE = Path(__file__).with_name("_kernels.c")
+SOURCES = (Path(__file__).with_name("_kernels.c"), Path(__file__).with_name("_imm.c"))
 COMMON = ["-O3", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
 # portable (the default): IEEE arithmetic in source order, fused multiply-adds only where the kernel writes
 # them (fmaf / vfma: rounded once, so the same value with or without FMA hardware), exp/tanh written in the
@@ -83,7 +84,8 @@ def built_path(build: str) -> Path:
     """Where the compiled library of ``build`` is cached: keyed by the source, the compiler, its flags and
     the CPU, so a changed kernel or machine never loads a stale build."""
     cc = os.environ.get("CC", "cc")
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join([cc] + flags(build)).encode() + _cpu_id().encode())
+    code = b"".join(f.read_bytes() for f in SOURCES)
+    key = hashlib.sha256(code + " ".join([cc] + flags(build)).encode() + _cpu_id().encode())
     return paths.cache_dir() / f"kernels-{build}-{key.hexdigest()[:16]}.so"
 
 
@@ -97,7 +99,7 @@ def _load(path: Path):
 
 
 def _compile(cc: str, opts: list, tmp: Path) -> None:
-    subprocess.run([cc, *opts, str(SOURCE), "-o", str(tmp), "-lm"], check=True, capture_output=True, text=True)
+    subprocess.run([cc, *opts, *map(str, SOURCES), "-o", str(tmp), "-lm"], check=True, capture_output=True, text=True)
     _load(tmp)                      # a compiler that wrote a broken file: refused before it is cached
 
 

@@ -186,7 +186,7 @@ class ResidualPredictor:
         self.online_cfg, self.gate_speed, self.gate_sigma, self.progress = online_cfg, gate_speed, gate_sigma, progress
         self.fallbacks = self.resets = None
         self.fallback_mask: np.ndarray | None = None
-        self.choice: dict | None = None       # set by beyond.load: what validation chose ...
+        self.choice: dict | None = None       # set by default_model.load: what validation chose ...
         self.folder = None                    # ... and the checkpoint folder it was loaded from
         self._last = (None, None, None)       # (windows, formulation, prediction): an online mixture reuses it
 

@@ -41,16 +41,16 @@ PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "plotly", "ipywid
 
 
 def warm_default_model() -> float:
-    """Train (or load) the learned model chapter 7 runs, :func:`rlstm_utils.studies.beyond.load_default_mixture`
+    """Train (or load) the learned model chapter 7 runs, :func:`rlstm_utils.studies.default_model.load_default_mixture`
     ``("at")``, so that chapter 7 finds it cached; returns the seconds it took. A task of its own in a
     parallel report (:mod:`rlstm_utils.report.schedule`), beside the datasets' chapters."""
     import torch
 
-    from ..studies import beyond
+    from ..studies import default_model
 
     tic = time.perf_counter()
     torch.set_num_threads(1)
-    beyond.load_default_mixture("at")
+    default_model.load_default_mixture("at")
     return round(time.perf_counter() - tic, 2)
 
 

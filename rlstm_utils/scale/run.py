@@ -173,7 +173,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     Returns ``(summary, run record)``."""
     from .. import __version__
     from ..core.config import EvalConfig
-    from ..studies import beyond
+    from ..studies import default_model
 
     cfg = cfg or EvalConfig()
     cluster.check_cluster(scheduler, workers, client)
@@ -182,7 +182,7 @@ def evaluate_partitioned(data, out, cfg=None, overwrite: bool = False, command=N
     out = results_folder.check(out, overwrite)
     checkpoint = user_data.trained(cfg.checkpoint)
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_location(cfg.formulation)),
+                  default_model=str(default_model.default_location(cfg.formulation)),
                   data=dict(path=str(data), files=[]),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=user_data._checkpoint_files(checkpoint) if checkpoint else {}),

@@ -207,7 +207,7 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
     ``client``. Writes the module's outputs into ``out`` and returns the summary table
     (``sweep_summary.csv``); :func:`read_sweep` reads the predictions back."""
     from .. import __version__
-    from ..studies import beyond
+    from ..studies import default_model
 
     base = base_config(base)
     settings = expand(grid, base)
@@ -219,7 +219,8 @@ def sweep(data, grid: dict, base=None, *, out, scheduler: str | None = None, wor
         user_data.trained(cfg.checkpoint)
     columns = [_columns(s, chosen) for s, (chosen, _) in enumerate(settings)]
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_location(base.formulation)), data=dict(path=str(data), files=[]),
+                  default_model=str(default_model.default_location(base.formulation)),
+                  data=dict(path=str(data), files=[]),
                   config=base.to_dict(), grid={k: list(dict.fromkeys(label(c[k]) for c, _ in settings)) for k in grid},
                   settings=[dict(c, config=cfg.to_dict()) for c, (_, cfg) in zip(columns, settings)],
                   started=results_folder.now(), ended=None, outcome=None,

@@ -59,16 +59,16 @@ def _warn_far_from_training(frame, clean: pd.DataFrame) -> None:
 def build_predictors(checkpoint: Path | None, wanted, cfg: EvalConfig, frame, formulation: str = "next") -> list:
     """The predictors of ``wanted`` (registry names): the paper's from the models saved in
     ``checkpoint``; ``mix``, ``mix-motion``, ``res-rlstm`` and -- without a checkpoint -- the motion
-    models from the default learned model (:func:`rlstm_utils.studies.beyond.load_default`)."""
-    from . import beyond
+    models from the default learned model (:func:`rlstm_utils.studies.default_model.load_default`)."""
+    from . import beyond, default_model
 
     out, loaded, residual = [], {}, None
     motion = [n for n in wanted if registry.get(n).family == "motion"]
     if {"res-rlstm", "mix", "mix-motion"} & set(wanted) or (motion and checkpoint is None):
-        residual = beyond.load_default(formulation)        # its folder holds the fitted motion models too
+        residual = default_model.load_default(formulation)        # its folder holds the fitted motion models too
         out += [residual] if "res-rlstm" in wanted else []
         for name in {"mix", "mix-motion"} & set(wanted):
-            mix = beyond.load_mixture(residual.folder, residual, name)
+            mix = default_model.load_mixture(residual.folder, residual, name)
             out.append(mix if name == "mix" else beyond.build_mixture(
                 residual, {e.name: e for e in mix.experts[1:]}, residual.choice, name, with_residual=False))
     take = lambda m: m.select(range(min(cfg.repeats or m.n_copies, m.n_copies)))  # noqa: E731
@@ -145,10 +145,10 @@ def evaluate_file(data, out, cfg: EvalConfig = EvalConfig(), overwrite: bool = F
 
     out = results_folder.check(out, overwrite)
     checkpoint = trained(cfg.checkpoint)
-    from . import beyond
+    from . import default_model
 
     record = dict(command=list(sys.argv) if command is None else list(command), version=__version__,
-                  default_model=str(beyond.default_location(cfg.formulation)),
+                  default_model=str(default_model.default_location(cfg.formulation)),
                   data=dict(path=str(Path(data).resolve()), sha256=_sha256(data) if Path(data).is_file() else None),
                   checkpoint=dict(path=str(checkpoint.resolve()) if checkpoint else None,
                                   files=_checkpoint_files(checkpoint) if checkpoint else {}),
