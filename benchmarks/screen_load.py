@@ -2,8 +2,9 @@
 
 N UAVs reporting every 2 s (``scenario_study.traffic``, chapter 7's throughput load) go through the service as fast
 as possible, the Kalman filter and the probability probe, twice in one run: alone, then with ``follow --web``'s
-screen serving a page open in headless Chromium. The service is pinned to core 0 and the browser to core 1
-(``taskset``), as an operator's machine would run them side by side. Reported: feed seconds per wall second
+screen serving a page open in headless Chromium. The service is pinned to core 0, the browser and the screen's
+page server (a process of its own) to core 1 (``taskset``, ``sched_setaffinity``), as an operator's machine would
+run them side by side. Reported: feed seconds per wall second
 alone (before and after) and with the page, and the slowdown against the mean alone; the page's snapshots received
 and its redraw time (``window.__screen.lastDrawMs``, the Performance API, sampled every 0.5 s); the bytes of one
 snapshot.
@@ -67,6 +68,7 @@ def main() -> None:
     pinned.write_text(f"#!/bin/sh\nexec taskset -c 1 {chromedriver} \"$@\"\n")
     pinned.chmod(0o755)
     screen = Screen(ScreenConfig(web="127.0.0.1:0")).start()
+    os.sched_setaffinity(screen.pid, {1})                # the page server beside the browser
     profile = Path("/tmp/screen_load_profile")
     shutil.rmtree(profile, ignore_errors=True)
     driver = labpage.browser(chromium, str(pinned), profile, width=1400, height=900)

@@ -10,6 +10,7 @@ import json
 import os
 import signal
 import sys
+import time
 
 import nodefeed
 import pytest
@@ -464,6 +465,16 @@ def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_c
     assert [p.name for p in (tmp_path / "status").glob("*.json")] == ["node-0-0.json"]
 
 
+def _until(ready, timeout_s: float = 10.0):
+    """``ready()``'s first true value within ``timeout_s`` (the page server is another process: what it is told
+    arrives a moment later)."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := ready()):
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+    return value
+
+
 def test_the_deployments_consumer_serves_the_screen_of_every_nodes_alerts(url, tmp_path):
     """``nodes alerts --web``: the page of a deployment shows every node's alerts (no tracks: the consumer sees no
     reports); an acknowledgement from it is appended to the deployment's alerts file, and a consumer restarted on
@@ -496,12 +507,17 @@ def test_the_deployments_consumer_serves_the_screen_of_every_nodes_alerts(url, t
 
     try:
         asyncio.run(asyncio.wait_for(deployment(), 120))
-        screen.flush(writer)                                   # the consumer's last snapshot
-        shown = json.loads(call("GET", "data/alerts.json")[1])
         written = read_records(out)
+
+        def served():                                          # the consumer's last snapshot, at the page server
+            screen.flush(writer)
+            status, body = call("GET", "data/alerts.json")
+            return status == 200 and json.loads(body)["recent"] and json.loads(body)
+
+        shown = _until(served)
         assert written and [r["id"] for r in shown["recent"]] == [r["id"] for r in written][-len(shown["recent"]):]
         assert call("POST", "ack", json.dumps({"id": written[0]["id"], "by": "supervisor"}))[0] == 202
-        screen.flush(writer)                                   # drained in the consumer's thread
+        _until(lambda: screen.flush(writer) or screen.events["acks"])     # drained in the consumer's thread
     finally:
         screen.close()
         sink.close()

@@ -238,9 +238,8 @@ def test_nobody_watching_costs_no_snapshot_and_a_poll_of_aircraft_json_starts_th
             screen.observe(service)
         assert screen.latest == {}                                    # no page, no poll: nothing built
         assert _get(screen, f"/t/{TOKEN}/data/aircraft.json")[0] == 404      # nothing yet, but now wanted
-        screen._last = -1e9
-        screen.observe(service)
-        _wait("a snapshot", lambda: "text" in screen.latest, 10)
+        _wait("a snapshot", lambda: screen.observe(service) or "text" in screen.latest, 10)   # as its next report
+        _wait("the snapshot served", lambda: _get(screen, f"/t/{TOKEN}/data/aircraft.json")[0] == 200, 10)
         assert json.loads(_get(screen, f"/t/{TOKEN}/data/aircraft.json")[1])["aircraft"]
     finally:
         screen.close()

@@ -4,7 +4,9 @@
 
 * :mod:`.snapshot` -- what the page shows, copied from the service in its own thread; readsb's
   ``aircraft.json`` and ``receiver.json``;
-* :mod:`.server`   -- the asyncio HTTP server: the page, one Server-Sent Event a second, acknowledgements;
+* :mod:`.server`   -- the service's side: when to take a snapshot, the page server started and fed, acknowledgements
+  written;
+* :mod:`.page_server` -- the asyncio HTTP server, a process of its own: the page, one Server-Sent Event a second;
 * ``static/``      -- the page itself (HTML, a canvas drawn by plain JavaScript, CSS): no CDN, no library.
 """
 from .server import Screen, ScreenConfig
