@@ -106,7 +106,7 @@ def test_a_shipped_model_made_by_other_code_is_not_used(tmp_path, monkeypatch):
     stale = tmp_path / "weights" / "mix-next"
     shutil.copytree(default_model.shipped_dir("next"), stale)
     (stale / "made.json").write_text(json.dumps({"folder": "beyond-0.0.0-next-000000000000"}))
-    monkeypatch.setattr(beyond, "SHIPPED", tmp_path / "weights")
+    monkeypatch.setattr(default_model, "SHIPPED", tmp_path / "weights")
     cache = default_model.default_dir("next")
     assert default_model.default_location("next") == cache
     shutil.copytree(stale, cache)

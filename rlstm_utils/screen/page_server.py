@@ -2,11 +2,11 @@
 :class:`.server.Screen`): the service's interpreter never runs a line of it, so neither its lock nor its core is
 shared with the pages.
 
-It inherits the listening socket (``--fd``) and talks to the service over two pipes. On its standard input,
+It inherits the listening socket (its file descriptor, the one argument) and talks to the service over two pipes. On its standard input,
 frames of a 4-byte big-endian length and a payload: first its settings as JSON (the token among them: never
 on a command line, which every local user can read), then each snapshot as JSON text. On its standard output,
-one JSON object a line: ``{"ack": [id, by]}`` for an operator's acknowledgement, ``{"state": ...}`` when what the
-service must know changes (pages open, tracks they selected, a ``data/`` file asked for lately, its counts;
+one JSON object a line: ``{"ack": [id, by]}`` for an operator's acknowledgement, ``{"took": n}`` once it has the
+service's n-th snapshot, ``{"state": ...}`` when what the service must know changes (pages open, tracks they selected, a ``data/`` file asked for lately, its counts;
 ``"fresh": true`` asks for a snapshot now). End of input: it stops.
 
 Everything a page sees goes through here (``docs/screen.md``): ``/t/<token>/`` compared in constant time, the
@@ -90,6 +90,7 @@ class PageServer:
         self.wanted_until = -1e9                      # time.monotonic(): a data/ file was asked for lately
         self._writers: dict[int, asyncio.StreamWriter] = {}
         self._said = None
+        self.taken = 0                                # snapshots taken from the service
         self.loop: asyncio.AbstractEventLoop | None = None
 
     # -- to the service
@@ -129,6 +130,8 @@ class PageServer:
                 self._writers.pop(cid).transport.abort()
                 continue
             q.put_nowait(out)
+        self.taken += 1
+        self._say({"took": self.taken})               # the service's flush waits for this
 
     def serve(self, frames) -> None:
         """Serve until ``frames`` (the service's snapshots, an iterator of bytes read in a thread) ends."""
@@ -303,7 +306,7 @@ def _reply(writer, code: int, kind: str, body: bytes, csp: str | None = None) ->
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="the operator's screen's page server (started by follow --web)")
-    p.add_argument("--fd", type=int, required=True, help="the listening socket, inherited")
+    p.add_argument("fd", type=int, help="the listening socket's file descriptor, inherited")
     args = p.parse_args(argv)
     stdin = sys.stdin.buffer
     first = read_frame(stdin)

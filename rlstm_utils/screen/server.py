@@ -84,6 +84,7 @@ class Screen:
         self._view = self._view_source = None
         self._cost = 0.0                              # seconds the latest snapshot took (built and written)
         self._outbox: queue.Queue = queue.Queue(1)    # the snapshot on its way to the page server
+        self._published = self._took = 0              # snapshots handed over; taken by the page server
         self._ready = threading.Event()
         self._proc: subprocess.Popen | None = None
 
@@ -105,7 +106,7 @@ class Screen:
         self.port = sock.getsockname()[1]                        # port 0: the one the system chose
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", "rlstm_utils.screen.page_server",
-                                           "--fd", str(sock.fileno())], pass_fds=(sock.fileno(),),
+                                           str(sock.fileno())], pass_fds=(sock.fileno(),),
                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         finally:
             sock.close()                                         # the page server holds it now
@@ -153,6 +154,7 @@ class Screen:
         self.latest = {"text": text}
         try:
             self._outbox.put_nowait(text)
+            self._published += 1
         except queue.Full:
             self.own["snapshots_skipped"] += 1
 
@@ -161,10 +163,14 @@ class Screen:
             self._view, self._view_source = views.view_of(source), source
         return self._view
 
-    def flush(self, service) -> None:
-        """Write the acknowledgements waiting and send a snapshot now, watched or not (in the service's thread)."""
+    def flush(self, service, wait_s: float = 5.0) -> None:
+        """Write the acknowledgements waiting and send a snapshot now, watched or not (in the service's thread);
+        return once the page server has it (at most ``wait_s``): what a page asks for next is this snapshot."""
         self._last, self._wanted_until = -1e9, time.monotonic() + 1.0
         self.observe(service)
+        deadline = time.monotonic() + wait_s
+        while self._took < self._published and time.monotonic() < deadline and self._proc is not None:
+            time.sleep(0.005)
 
     def close(self, service=None) -> None:
         """Stop serving; with ``service``, :meth:`flush` first (the run's end)."""
@@ -200,7 +206,9 @@ class Screen:
                 msg = json.loads(line)
             except ValueError:
                 continue
-            if "ack" in msg:
+            if "took" in msg:
+                self._took = int(msg["took"])
+            elif "ack" in msg:
                 self.acks.put((str(msg["ack"][0]), str(msg["ack"][1])))
             elif "state" in msg:
                 s = msg["state"]
