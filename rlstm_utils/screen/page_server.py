@@ -2,12 +2,13 @@
 :class:`.server.Screen`): the service's interpreter never runs a line of it, so neither its lock nor its core is
 shared with the pages.
 
-It inherits the listening socket (its file descriptor, the one argument) and talks to the service over two pipes. On its standard input,
-frames of a 4-byte big-endian length and a payload: first its settings as JSON (the token among them: never
-on a command line, which every local user can read), then each snapshot as JSON text. On its standard output,
-one JSON object a line: ``{"ack": [id, by]}`` for an operator's acknowledgement, ``{"took": n}`` once it has the
-service's n-th snapshot, ``{"state": ...}`` when what the service must know changes (pages open, tracks they selected, a ``data/`` file asked for lately, its counts;
-``"fresh": true`` asks for a snapshot now). End of input: it stops.
+It inherits the listening socket (its file descriptor: the one argument) and talks to the service over two
+pipes. On its standard input, frames of a 4-byte big-endian length and a payload: first its settings as JSON (the
+token among them: never on a command line, which every local user can read), then each snapshot as JSON text. On
+its standard output, one JSON object a line: ``{"ack": [id, by]}`` for an operator's acknowledgement,
+``{"took": n}`` once it has the service's n-th snapshot, ``{"state": ...}`` when what the service must know changes
+(pages open, tracks they selected, a ``data/`` file asked for lately, its counts; ``"fresh": true`` asks for a
+snapshot now). End of input: it stops.
 
 Everything a page sees goes through here (``docs/screen.md``): ``/t/<token>/`` compared in constant time, the
 Host header (no DNS rebinding), the page's Origin for an acknowledgement, a strict Content-Security-Policy, no
