@@ -40,9 +40,12 @@ test-heavy: $(STAMP)  ## faults injected into real processes, deployments starte
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder -m heavy
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads
-# make this subset take minutes instead of ~25 s
+# make this subset take minutes instead of ~25 s. Left out here (run natively in the suite): the early-stopping
+# options and pretraining's loss curve, 66 s on the PyTorch path, whose steps the backends-agree tests compare
 test-no-native: $(STAMP)  ## training and the online loop as on a machine without `cc` (PyTorch fast path)
 	RLSTM_NATIVE=0 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow" \
+		--deselect tests/test_online.py::test_fewer_iterations_options \
+		--deselect tests/test_training.py::test_pretraining_lowers_the_loss_and_is_reproducible \
 		tests/test_online.py tests/test_training.py tests/test_guards.py tests/test_fast.py
 
 benchmark: $(STAMP)  ## online throughput: naive loop vs lockstep trainer
