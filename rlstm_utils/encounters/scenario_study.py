@@ -172,6 +172,47 @@ def findings(scores: pd.DataFrame, warning_s: float = 15.0) -> str:
                                f"at level {best.level:g}, {best.false_alerts}.")
 
 
+MOTION = ("cv", "ca", "kf", "imm")
+
+
+def reading(scores: pd.DataFrame, warning_s: float = 15.0) -> str:
+    """Chapter 7's reading of the :func:`aggregate` table, in words, every number taken from it (Markdown): the
+    motion models and the learned detectors at the lowest level (warning, false alerts), then what the highest
+    level changes."""
+    lo, hi = scores.level.min(), scores.level.max()
+    at = {lvl: scores[scores.level == lvl].set_index("detector") for lvl in (lo, hi)}
+    motion = [d for d in at[lo].index if d in MOTION]
+    learned = [d for d in at[lo].index if d not in MOTION]
+
+    def plural(n, word):
+        return f"{int(n)} {word}{'' if int(n) == 1 else 's'}"
+
+    def span(values, fmt="{:.0f}"):
+        a, b = min(values), max(values)
+        return fmt.format(a) if fmt.format(a) == fmt.format(b) else f"{fmt.format(a)}-{fmt.format(b)}"
+
+    m = at[lo].loc[motion]
+    out = [f"With the bare minima (level {lo:g}) the motion models ({', '.join(motion)}) alert "
+           f"{span(m.alerted)} of {int(m.losses.iloc[0])} losses, a median {span(m.warning_s_median)} s before the "
+           f"closest approach; false alerts: {', '.join(f'{d} {int(n)}' for d, n in m.false_alerts.items())}."]
+    for d in learned:
+        r = at[lo].loc[d]
+        fewer = "fewer" if r.false_alerts < m.false_alerts.min() else "no fewer"
+        out.append(f"The learned detector `{d}` alerts {int(r.alerted)} of {int(r.losses)}, {int(r.alerted_by_warning)}"
+                   f" of them at least {warning_s:g} s ahead (least warning {r.warning_s_min:.1f} s), with "
+                   f"{plural(r.false_alerts, 'false alert')}: {fewer} than any motion model.")
+    if hi != lo:
+        h = at[hi]
+        out.append(f"At level {hi:g} the median warning grows to {span(h.warning_s_median)} s and the false alerts to "
+                   f"{span(h.false_alerts)} (from {span(at[lo].false_alerts)}).")
+        for d in learned:
+            more = h.loc[d].false_alerts > h.loc[motion].false_alerts.min()
+            out.append(f"`{d}` raises {int(h.loc[d].false_alerts)} there, "
+                       f"{'more' if more else 'no more'} than the best motion model "
+                       f"({int(h.loc[motion].false_alerts.min())}).")
+    return " ".join(out)
+
+
 INTERVAL_S = 2.0
 
 
@@ -217,5 +258,6 @@ def measure(n: int, feed_s: float, motion, radius, learned=None, spread=None) ->
             "alerts": s["alerts"].get("new", 0)}
 
 
-__all__ = ["INTERVAL_S", "PROFILES", "Run", "aggregate", "alerts_frame", "calibration_file", "findings", "follow",
-           "fresh_folder", "measure", "origin_of", "radii", "score_table", "settings", "traffic"]
+__all__ = ["INTERVAL_S", "MOTION", "PROFILES", "Run", "aggregate", "alerts_frame", "calibration_file", "findings",
+           "follow", "fresh_folder", "measure", "origin_of", "radii", "reading", "score_table", "settings",
+           "traffic"]
