@@ -38,6 +38,19 @@ def _count(out: Path, ds: str, name: str) -> str:
     return f" ({pd.read_csv(f, usecols=['traj_id']).traj_id.nunique()} trajectories)"
 
 
+def _wall(m: dict) -> str:
+    """The run's wall time; after a run of some chapters, which ones it was (the others kept from the runs the
+    manifest's ``made`` names)."""
+    made = m.get("made", {})
+    ran = sorted({c for chapters in made.values() for c, commit in chapters.items() if commit == m["commit"]})
+    every = sorted({c for chapters in made.values() for c in chapters})
+    if not made or ran == every:
+        return f"total wall time {m['wall_s_total']:.0f} s"
+    kept = sorted({commit[:7] for chapters in made.values() for commit in chapters.values()} - {m["commit"][:7]})
+    return (f"wall time {m['wall_s_total']:.0f} s for chapters {html.escape(', '.join(c[:2] for c in ran))}, the "
+            f"others made at {html.escape(', '.join(kept))}")
+
+
 def _headline(out: Path, ds: str) -> str:
     parts, seen = [], None
     for name, label in (("T1-T7", "the paper's 7 test trajectories"), ("extended", "the extended test set")):
@@ -178,7 +191,7 @@ def render(out: Path, manifest: dict) -> str:
 <p class=meta>Profile <b>{html.escape(m['profile'])}</b> · normalisation
 <b>{html.escape(m.get('normalisation', 'train'))}</b> · commit <code>{html.escape(m['commit'][:10])}</code>
 {'(with uncommitted changes)' if m.get('dirty') else ''} · {_given(m)}{html.escape(m['created'])} ·
-total wall time {m['wall_s_total']:.0f} s on {m['machine']['cpus']} CPU cores ·
+{_wall(m)} on {m['machine']['cpus']} CPU cores ·
 <a href="manifest.json">manifest.json</a></p>
 <p>Regenerated from <i>Recurrent LSTM-based UAV Trajectory Prediction with ADS-B Information</i>:
 RLSTM (an LSTM retrained on each trajectory's own history at every new ADS-B point) against
