@@ -243,3 +243,14 @@ def test_nobody_watching_costs_no_snapshot_and_a_poll_of_aircraft_json_starts_th
         assert json.loads(_get(screen, f"/t/{TOKEN}/data/aircraft.json")[1])["aircraft"]
     finally:
         screen.close()
+
+
+def test_the_page_server_starts_as_a_module_without_warnings():
+    """``python -m rlstm_utils.screen.page_server``: no module of the package imports it first (runpy would warn),
+    and with no settings on its input it stops at once."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-W", "error", "-m", "rlstm_utils.screen.page_server", "0"],
+                          input=b"", capture_output=True, timeout=60)
+    assert done.returncode == 1 and b"Warning" not in done.stderr, done.stderr.decode()

@@ -22,7 +22,6 @@ import hmac
 import ipaddress
 import json
 import socket
-import struct
 import sys
 import threading
 import time
@@ -31,6 +30,7 @@ from importlib import resources
 from urllib.parse import parse_qs, urlsplit
 
 from . import snapshot
+from .frames import read_frame
 
 QUEUE = 2                    # snapshots waiting for one page at most; one more and the page is dropped
 MAX_CLIENTS = 32             # pages at once (more: 503)
@@ -42,25 +42,6 @@ WANTED_S = 10.0              # a data/ file asked for keeps snapshots coming thi
 STATE_EVERY_S = 0.1          # how often a changed state is reported to the service at most
 STATIC = {"index.html": "text/html; charset=utf-8", "app.js": "text/javascript; charset=utf-8",
           "app.css": "text/css; charset=utf-8", "LICENSE.txt": "text/plain; charset=utf-8"}
-FRAME = struct.Struct(">I")
-
-
-def write_frame(stream, payload: bytes) -> None:
-    """One frame on ``stream`` (the service's side of the pipe)."""
-    stream.write(FRAME.pack(len(payload)) + payload)
-    stream.flush()
-
-
-def read_frame(stream) -> bytes | None:
-    """The next frame of ``stream``; None at its end."""
-    head = stream.read(FRAME.size)
-    if len(head) < FRAME.size:
-        return None
-    (n,) = FRAME.unpack(head)
-    body = stream.read(n)
-    return body if len(body) == n else None
-
-
 def allowed_hosts(host: str, port: int) -> set[str]:
     """The Host headers this server answers to."""
     names = {host, "localhost", "127.0.0.1", "::1", socket.gethostname(), socket.getfqdn()}

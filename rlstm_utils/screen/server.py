@@ -31,7 +31,7 @@ from ..core.settings import check, setting
 from ..core.validate import Rule
 from ..feeds.feed import parse_hostport
 from . import views
-from .page_server import write_frame
+from .frames import write_frame
 
 log = logging.getLogger(__name__)
 
