@@ -7,6 +7,7 @@
 * :mod:`.server`   -- the service's side: when to take a snapshot, the page server started and fed, acknowledgements
   written;
 * :mod:`.page_server` -- the asyncio HTTP server, a process of its own: the page, one Server-Sent Event a second;
+  :mod:`.frames`, the pipe between them;
 * ``static/``      -- the page itself (HTML, a canvas drawn by plain JavaScript, CSS): no CDN, no library.
 """
 from .server import Screen, ScreenConfig
