@@ -169,3 +169,17 @@ def test_a_run_of_some_chapters_keeps_the_others_provenance_in_the_manifest():
     assert build._kept_from(previous, "quick", None, ("08_alerts",)) == {}
     assert build._kept_from(previous, "paper", {"normalisation": "history"}, ("08_alerts",)) == {}
     assert build._kept_from(previous, "paper", None, chapters.NOTEBOOKS) == {}
+
+
+def test_the_committed_report_names_no_folder_of_the_machine_that_built_it():
+    """The executed chapters, their HTML pages and the manifests of the committed report name folders relative to
+    the repository: a reader's clone is elsewhere (a report built with a data or report folder outside the clone
+    records that folder as given)."""
+    import re
+
+    from rlstm_utils.core import paths
+
+    machine = re.compile(r"(?<![\w.])/(?:work|tmp|home|root|Users|mnt)/[\w.-]")
+    files = [p for p in paths.REPORTS.rglob("*") if p.suffix in (".ipynb", ".html") or p.name == "manifest.json"]
+    found = {str(p.relative_to(paths.REPORTS)) for p in files if machine.search(p.read_text(encoding="utf-8"))}
+    assert files and not found, f"absolute paths of the building machine in: {sorted(found)[:5]}"
