@@ -205,7 +205,8 @@ def main() -> None:
             s = json.loads(path.read_text())
             report[name] = {k: s[k] for k in keys}
         if a.beast:
-            report["beast_kept_of_sbs_kept"] = round(report["follow_beast"]["reports"] / report["follow"]["reports"], 4)
+            kept = report["follow"]["reports"]          # 0: dump1090 wrote no airborne position (MSG,3) at all
+            report["beast_kept_of_sbs_kept"] = round(report["follow_beast"]["reports"] / kept, 4) if kept else None
         print(json.dumps(report, indent=1))
     finally:
         d1090.terminate()
