@@ -7,11 +7,10 @@ import pytest
 from rlstm_utils.surveillance import service as service_module
 
 
-@pytest.mark.parametrize("whole", [10**9, 5])          # candidates found in one call, or a block at a time
 @pytest.mark.parametrize("probe", ["probability", "radius"])
-def test_a_small_pair_chunk_raises_the_alerts_of_one_pass(probe, whole):
+def test_a_small_pair_chunk_raises_the_alerts_of_one_pass(probe):
     s = nodefeed.service(probe)
-    s.pair_chunk, s.pairs_whole = 3, whole
+    s.pair_chunk = 3
     for rec in nodefeed.records():
         s.step(rec)
     s.finish()
@@ -27,16 +26,33 @@ def test_chunks_join_to_one_call():
     assert empty["a"].shape == (0,)
 
 
-def test_candidates_a_block_at_a_time_are_the_candidates_of_one_call():
+def _brute(xy, reach):
+    i, j = np.triu_indices(len(xy), 1)
+    d = np.hypot(*(xy[i] - xy[j]).T)
+    keep = d < reach[i] + reach[j]
+    return {(int(a), int(b)) for a, b in zip(i[keep], j[keep])}
+
+
+@pytest.mark.parametrize("spread", ["even", "one wide", "classes", "same spot"])
+def test_candidates_a_block_at_a_time_are_the_pairs_within_reach(spread):
+    """Every pair within the sum of its reaches, each once, however the reaches spread over their classes and
+    however small the chunk (a block of tracks at a time): checked against all n (n - 1) / 2 distances."""
     from rlstm_utils.surveillance.conflicts import candidate_chunks, candidate_pairs
 
     rng = np.random.default_rng(1)
     xy, reach = rng.uniform(0, 1000, (300, 2)), rng.uniform(20, 120, 300)
-    one = {tuple(p) for p in candidate_pairs(xy, reach).tolist()}
-    parts = list(candidate_chunks(xy, reach, chunk=500, whole=10))
-    assert len(parts) > 10 and all(len(p) <= 500 for p in parts)
+    if spread == "one wide":
+        reach[7] = 5000.0                                          # one track reaches everyone
+    elif spread == "classes":
+        reach = 10.0 * 2.0 ** rng.integers(0, 6, 300) * rng.uniform(1, 2, 300)
+    elif spread == "same spot":
+        xy[:40] = xy[0]                                            # hovering UAVs reported at one point
+    want = _brute(xy, reach)
+    assert {tuple(p) for p in candidate_pairs(xy, reach).tolist()} == want
+    parts = list(candidate_chunks(xy, reach, chunk=500))
     got = [tuple(p) for part in parts for p in part.tolist()]
-    assert len(got) == len(set(got)) and set(got) == one
+    assert len(parts) > 1 and all(len(p) <= 500 for p in parts)
+    assert len(got) == len(set(got)) and set(got) == want
 
 
 def _crowd(path, n=30, seconds=60):

@@ -207,3 +207,49 @@ def test_the_non_central_chi_square_without_scipy_stats_is_scipys_to_the_bit():
     x = rng.uniform(1e-9, 1e4, 50_000)
     nc = np.where(rng.random(50_000) < 0.1, 0.0, rng.exponential(50.0, 50_000))
     assert np.array_equal(ncx2_cdf_2(x, nc), ncx2.cdf(x, 2, nc))
+
+
+def _pair_field(seed=0, n=400, s=16, p=20_000):
+    """Paths, sigmas and pairs spread over near and far, with a NaN position, a NaN and an infinite sigma."""
+    rng = np.random.default_rng(seed)
+    pos = rng.normal(0, 200, (n, s, 3)).cumsum(1) * 0.1 + rng.uniform(-3000, 3000, (n, 1, 3))
+    sig_h, sig_v = rng.uniform(1, 300, (n, s)), rng.uniform(1, 30, (n, s))
+    sig_h[5, 3], sig_h[7], pos[9, 4, 0] = np.nan, np.inf, np.nan
+    pairs = np.stack([rng.integers(0, n, p), rng.integers(0, n, p)], 1)
+    pairs[:50, 0], pairs[50:100, 1], pairs[100:150, 0] = 5, 7, 9
+    rho = rng.uniform(0, 0.9, p) * (rng.uniform(size=p) > 0.5)
+    return pos, sig_h, sig_v, pairs, rho
+
+
+@pytest.mark.parametrize("div", [0.0, 1.0013])
+@pytest.mark.parametrize("correlated", [False, True])
+def test_the_native_far_pair_test_keeps_the_pairs_numpys_keeps(div, correlated):
+    from rlstm_utils.learning import native
+
+    if not native.available():
+        pytest.skip("no C compiler: the probe runs NumPy's test")
+    pos, sig_h, _, pairs, rho = _pair_field()
+    rho = rho if correlated else None
+    with np.errstate(invalid="ignore"):                               # inf - inf where a sigma is infinite
+        want = probability._near_numpy(pos, sig_h, pairs, rho, 50.0, div)
+    assert 0.05 < want.mean() < 0.95                                 # both kinds are there
+    assert np.array_equal(native.pairs_near(pos, sig_h, pairs, rho, 50.0, probability.NEGLIGIBLE_Z, div), want)
+
+
+def test_a_floor_leaves_every_probability_at_or_above_it_to_the_bit(monkeypatch):
+    """The probe skips the non-central chi-square where a bound says a point is below the floor: each pair at or
+    above it gets the probability and time it gets without the floor, in either far-pair test."""
+    pos, sig_h, sig_v, pairs, rho = _pair_field(1, n=150, p=5_000)
+    sig_h[7] = 50.0                                                   # finite sigmas: values to compare
+    pos[..., 2] *= 0.02                                               # most pairs level: probabilities to compare
+    s = np.arange(16) * 2.0
+    full = probability.probe(pos, s, sig_h, sig_v, pairs, rho=rho)
+    for native_test in (True, False):
+        monkeypatch.setattr(probability, "NATIVE", native_test)
+        for floor in (0.005, 0.02):
+            part = probability.probe(pos, s, sig_h, sig_v, pairs, rho=rho, floor=floor)
+            keep = full["probability"] >= floor
+            assert keep.sum() > 20
+            assert np.array_equal(part["probability"] >= floor, keep)
+            assert np.array_equal(part["probability"][keep], full["probability"][keep])
+            assert np.array_equal(part["t_max"][keep], full["t_max"][keep])

@@ -1,5 +1,6 @@
-"""The native kernels, compiled on first use: the training loop (``_kernels.c``) and the IMM filter
-(``_imm.c``, a motion model of :mod:`rlstm_utils.predictors.imm`).
+"""The native kernels, compiled on first use: the training loop (``_kernels.c``), the IMM filter
+(``_imm.c``, a motion model of :mod:`rlstm_utils.predictors.imm`) and the probability probe's far-pair test
+(``_pairs.c``, :mod:`rlstm_utils.surveillance.probability`).
 
 The C files are compiled with the system C compiler (``$CC``, default ``cc``)
 into one shared library cached under ``~/.cache/rlstm_utils/`` by a hash of the
@@ -27,7 +28,7 @@ from ..core import paths
 
 log = logging.getLogger(__name__)
 
-SOURCES = (Path(__file__).with_name("_kernels.c"), Path(__file__).with_name("_imm.c"))
+SOURCES = tuple(Path(__file__).with_name(f) for f in ("_kernels.c", "_imm.c", "_pairs.c"))
 COMMON = ["-O3", "-fopenmp", "-fPIC", "-shared", "-std=c99"]
 # portable (the default): IEEE arithmetic in source order, fused multiply-adds only where the kernel writes
 # them (fmaf / vfma: rounded once, so the same value with or without FMA hardware), exp/tanh written in the
@@ -77,7 +78,7 @@ def library(build: str | None = None):
     return _library(build_mode(build))
 
 
-SYMBOLS = ("rlstm_train", "rlstm_grad", "rlstm_imm_filter")
+SYMBOLS = ("rlstm_train", "rlstm_grad", "rlstm_imm_filter", "rlstm_pairs_near")
 
 
 def built_path(build: str) -> Path:
@@ -139,6 +140,8 @@ def _library(build: str):
     dbl = ctypes.c_double
     lib.rlstm_imm_filter.argtypes = [i, i, i, d, d, d, d, dbl, dbl, dbl, d, d, d, i]
     lib.rlstm_imm_filter.restype = i
+    lib.rlstm_pairs_near.argtypes = [ctypes.c_long, i, d, d, i64, d, dbl, dbl, dbl, ctypes.POINTER(ctypes.c_ubyte)]
+    lib.rlstm_pairs_near.restype = None
     return lib
 
 
@@ -232,3 +235,22 @@ def imm_filter(z: np.ndarray, tau: np.ndarray, rates: np.ndarray, trans: np.ndar
     if rc:
         raise ValueError(f"the native IMM takes 1 to 8 modes, not {J}")
     return x, P, mu
+
+
+def pairs_near(pos: np.ndarray, sig_h: np.ndarray, pairs: np.ndarray, rho: np.ndarray | None, min_h: float,
+               z: float, div: float) -> np.ndarray | None:
+    """The far-pair test of :func:`rlstm_utils.surveillance.probability.probe` in the kernels: a boolean (P,), True
+    for the pairs it must compute (``div``: the plane's stretch with its margin, 0 for none), or None when the
+    kernels are unavailable. The same pairs as the NumPy test, to the bit (tests/test_probability.py)."""
+    lib = library()
+    if lib is None:
+        return None
+    d, u8 = ctypes.c_double, ctypes.c_ubyte
+    pos = np.ascontiguousarray(pos, np.float64)
+    sig_h = np.ascontiguousarray(sig_h, np.float64)
+    pairs = np.ascontiguousarray(pairs, np.int64)
+    near = np.empty(len(pairs), np.uint8)
+    rho = None if rho is None else np.ascontiguousarray(rho, np.float64)
+    lib.rlstm_pairs_near(len(pairs), pos.shape[1], _ptr(pos, d), _ptr(sig_h, d), _ptr(pairs, ctypes.c_int64),
+                         None if rho is None else _ptr(rho, d), float(min_h), float(z), float(div), _ptr(near, u8))
+    return near.view(bool)

@@ -92,62 +92,119 @@ def path_at(tau_f: np.ndarray, pred: np.ndarray, last: np.ndarray, lag: np.ndarr
     return p0 + w * (p1 - p0)
 
 
-def relative(pos: np.ndarray, pairs: np.ndarray, grid=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def relative(pos: np.ndarray, pairs: np.ndarray, grid=None, frame=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pair's first track relative to its second on paths ``pos`` (N, S, 3): east, north and up arrays
     (P, S). With ``grid`` (a :class:`.tracks.Grid` with an origin, the plane ``pos`` is on) east and north are
     measured in the frame local to the pair's midpoint at each time (:meth:`.tracks.Grid.local`), so the pair
     geometry is exact however far the pair is from the plane's origin; without it, on the plane as given.
     The map at the midpoint is taken as the mean of the two tracks' maps (:meth:`.tracks.Grid.jacobian`,
     one per track and time, not per pair: ten times fewer trigonometric functions on a dense airspace),
-    equal to it within (separation / Earth radius)^2: a micrometre at 1 km."""
+    equal to it within (separation / Earth radius)^2: a micrometre at 1 km. ``frame``: those maps of every
+    track of ``pos`` (``grid.jacobian`` of its x and y), computed once for many calls."""
     a, b = pairs[:, 0], pairs[:, 1]
     dx, dy, dz = (pos[a, :, c] - pos[b, :, c] for c in range(3))
     if grid is None or grid.origin is None or not len(pairs):
         return dx, dy, dz
-    tracks, ab = np.unique(pairs, return_inverse=True)      # the maps of the tracks in a pair only
-    shear, scale = grid.jacobian(pos[tracks, :, 0], pos[tracks, :, 1])
-    a, b = ab.reshape(pairs.shape).T
+    if frame is None:
+        tracks, ab = np.unique(pairs, return_inverse=True)      # the maps of the tracks in a pair only
+        frame = grid.jacobian(pos[tracks, :, 0], pos[tracks, :, 1])
+        a, b = ab.reshape(pairs.shape).T
+    shear, scale = frame
     return dx - 0.5 * (shear[a] + shear[b]) * dy, 0.5 * (scale[a] + scale[b]) * dy, dz
 
 
 def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``."""
+    """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``, in (i, j) order."""
+    parts = list(candidate_chunks(xy, reach, chunk=max(len(xy), 1) ** 2))
+    return _ordered(np.concatenate(parts)) if parts else np.zeros((0, 2), int)
+
+
+def _ordered(pairs: np.ndarray) -> np.ndarray:
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def reach_classes(reach: np.ndarray, least: int = 256) -> list[np.ndarray]:
+    """The tracks (indices, ascending) grouped by reach within a factor of 2, a group of fewer than ``least``
+    tracks joined to the next wider (the widest stay apart, however few): the search radius of a group pair is
+    the sum of their largest reaches, so a few tracks of a wide reach do not widen the search of all others, and
+    a few tracks make one group, one search."""
+    ok = ~np.isnan(reach)                      # a reach of NaN (no path) reaches no one
+    if not ok.any():
+        return []
+    ratio = reach / reach[ok].min()
+    k = np.where(np.isfinite(ratio), np.floor(np.log2(np.maximum(ratio, 1.0))), 2048).astype(int)
+    classes, counts = np.unique(k[ok], return_counts=True)
+    groups, since = [], 0
+    for c, total in zip(classes, np.cumsum(counts)):
+        if total - since >= least or c == classes[-1]:
+            groups.append((c, total - since))
+            since = total
+    bounds = np.array([c for c, _ in groups])
+    g = np.searchsorted(bounds, k)                       # the group of each track: its class or the next wider
+    return [np.flatnonzero(ok & (g == i)) for i in range(len(bounds))]
+
+
+def candidate_chunks(xy: np.ndarray, reach: np.ndarray, chunk: int):
+    """:func:`candidate_pairs` as arrays (each pair once, i < j) of about ``chunk`` pairs at most, found in a
+    working set bounded by it: per pair of reach classes (:func:`reach_classes`) the neighbours within the sum
+    of the two classes' largest reaches are counted first (no list is built), then found a block of tracks at a
+    time (one block: sparse traffic), each kept where its distance is below the pair's own reach; the classes'
+    pairs are joined up to ``chunk`` (sparse traffic: one array)."""
+    held, n = [], 0
+    for part in _class_pairs(xy, reach, chunk):
+        if n + len(part) > chunk and held:
+            yield np.concatenate(held)
+            held, n = [], 0
+        held.append(part)
+        n += len(part)
+    yield np.concatenate(held) if held else np.zeros((0, 2), int)
+
+
+def _class_pairs(xy, reach, chunk):
     if len(xy) < 2:
-        return np.zeros((0, 2), int)
+        return
     from scipy.spatial import cKDTree  # here: ~0.3 s to import, and a router or a consumer never needs it
 
-    pairs = cKDTree(xy).query_pairs(2 * float(reach.max()), output_type="ndarray")
-    return _within(xy, reach, pairs)
+    groups = reach_classes(np.asarray(reach, float))
+    trees = [cKDTree(xy[g]) for g in groups]
+    top = [float(reach[g].max()) for g in groups]
+    for u, (gu, tu) in enumerate(zip(groups, trees)):
+        for v in range(u, len(groups)):
+            r, gv, tv = top[u] + top[v], groups[v], trees[v]
+            counts = tv.query_ball_point(xy[gu], r, return_length=True)
+            if counts.sum() <= chunk:
+                yield _found(xy, reach, tu, tv, gu, gv, r, u == v)
+                continue
+            for block in _blocks(counts, chunk):
+                yield _found(xy, reach, cKDTree(xy[gu[block]]), tv, gu[block], gv, r, u == v)
 
 
-def _within(xy, reach, pairs):
-    d = np.hypot(*(xy[pairs[:, 0]] - xy[pairs[:, 1]]).T)
-    return pairs[d < reach[pairs[:, 0]] + reach[pairs[:, 1]]]
+def _blocks(counts: np.ndarray, chunk: int):
+    """Consecutive slices of ``counts`` whose sums stay within ``chunk`` (a single count above it: its own)."""
+    end = np.cumsum(counts)
+    lo = 0
+    while lo < len(counts):
+        hi = max(int(np.searchsorted(end, end[lo] - counts[lo] + chunk, "right")), lo + 1)
+        yield slice(lo, hi)
+        lo = hi
 
 
-def candidate_chunks(xy: np.ndarray, reach: np.ndarray, chunk: int, whole: int):
-    """:func:`candidate_pairs` as arrays of about ``chunk`` pairs at most, in a working set bounded by it: the
-    pairs are counted first (no list is built), and up to ``whole`` of them come as one array, as
-    :func:`candidate_pairs` gives them; more (dense traffic: ~n^2 / 2) are found a block of points at a time,
-    each block's pairs in (i, j) order."""
-    if len(xy) < 2:
-        yield np.zeros((0, 2), int)
-        return
-    from scipy.spatial import cKDTree
-
-    tree, r = cKDTree(xy), 2 * float(reach.max())
-    if (tree.count_neighbors(tree, r) - len(xy)) // 2 <= whole:
-        yield _within(xy, reach, tree.query_pairs(r, output_type="ndarray"))
-        return
-    block = max(1, chunk // len(xy))
-    for i0 in range(0, len(xy), block):
-        idx = np.arange(i0, min(i0 + block, len(xy)))
-        near = tree.query_ball_point(xy[idx], r, return_sorted=True)
-        counts = np.fromiter(map(len, near), int, len(idx))
-        j = np.concatenate(near).astype(int) if counts.sum() else np.zeros(0, int)
-        i = np.repeat(idx, counts)
-        later = j > i
-        yield _within(xy, reach, np.stack([i[later], j[later]], 1))
+def _found(xy, reach, ta, tb, ga, gb, r, same):
+    """Pairs between the tracks ``ga`` of tree ``ta`` and ``gb`` of ``tb`` within ``r``, as (i < j) of the
+    whole set, each once, within their own reach."""
+    if same and ta is tb:                      # one group with itself: each pair once, (i < j) as ga ascends
+        m = ta.query_pairs(r, output_type="ndarray")
+        i, j = ga[m[:, 0]], ga[m[:, 1]]
+    else:
+        m = ta.sparse_distance_matrix(tb, r, output_type="ndarray")
+        i, j = ga[m["i"]], gb[m["j"]]
+    if same:                                   # a block against its group: both orders and itself come back
+        keep = i < j
+        i, j = i[keep], j[keep]
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    d = np.hypot(*(xy[i] - xy[j]).T)
+    keep = d < reach[i] + reach[j]
+    return np.stack([i[keep], j[keep]], 1)
 
 
 def _interval_h(dx, dy, ddx, ddy, R):
@@ -175,7 +232,7 @@ def _interval_v(z0, dz, V):
 
 
 def detect(pos: np.ndarray, s: np.ndarray, rh: np.ndarray, rv: np.ndarray, pairs: np.ndarray,
-           min_h: float = 50.0, min_v: float = 15.0, grid=None) -> dict[str, np.ndarray]:
+           min_h: float = 50.0, min_v: float = 15.0, grid=None, frame=None) -> dict[str, np.ndarray]:
     """Conflicts of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with error radii ``rh``, ``rv`` (N, S).
 
@@ -183,12 +240,12 @@ def detect(pos: np.ndarray, s: np.ndarray, rh: np.ndarray, rv: np.ndarray, pairs
     infringed, s, NaN if never); ``t_cpa``, ``h_cpa`` (closest horizontal approach of
     the predicted centres within the look-ahead, its time and distance) and
     ``v_cpa`` (vertical distance then). With ``grid`` the pairs' geometry is measured in each pair's local
-    frame (:func:`relative`).
+    frame (:func:`relative`; ``frame``: its maps, precomputed).
     """
     a, b = pairs[:, 0], pairs[:, 1]
     # one (P, S-1) array per coordinate: the relative position at each segment's start and its change
     # (arithmetic on whole arrays, no reductions over an axis of length 2 or 3)
-    (x0, dx), (y0, dy), (z0, dz) = ((d[:, :-1], d[:, 1:] - d[:, :-1]) for d in relative(pos, pairs, grid))
+    (x0, dx), (y0, dy), (z0, dz) = ((d[:, :-1], d[:, 1:] - d[:, :-1]) for d in relative(pos, pairs, grid, frame))
     R = min_h + np.maximum(rh[a, :-1], rh[a, 1:]) + np.maximum(rh[b, :-1], rh[b, 1:])
     V = min_v + np.maximum(rv[a, :-1], rv[a, 1:]) + np.maximum(rv[b, :-1], rv[b, 1:])
     hlo, hhi = _interval_h(x0, y0, dx, dy, R)

@@ -22,8 +22,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import chdtr, chndtr, ndtr
 
+from ..learning import native
 from .conflicts import relative
 
+NATIVE = True          # the far-pair test in the native kernels where they build (False: NumPy's, the same pairs)
 NEGLIGIBLE_Z = 4.0     # a pair this many sigmas outside the minima on either axis: P < 3.2e-5, taken as 0
 
 
@@ -35,13 +37,19 @@ def ncx2_cdf_2(x: np.ndarray, nc: np.ndarray) -> np.ndarray:
 
 
 def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v: np.ndarray,
-                     min_h: float, min_v: float) -> np.ndarray:
+                     min_h: float, min_v: float, floor: float = 0.0) -> np.ndarray:
     r"""P(loss of separation) at one time, elementwise: squared horizontal distance ``d_h2`` and vertical
     offset ``d_v`` of the relative mean, per-axis horizontal variance ``var_h`` and vertical sigma ``sig_v``.
 
     Where the mean lies more than ``NEGLIGIBLE_Z`` sigmas outside the minima on an axis the probability is
     below :math:`\Phi(-4) = 3.2 \cdot 10^{-5}` (the disc lies beyond a half-plane that far away) and is
-    returned as 0 without the costly non-central chi-square: the probe's thresholds are far above that."""
+    returned as 0 without the costly non-central chi-square: the probe's thresholds are far above that.
+
+    ``floor``: probabilities below it are not wanted (the probe keeps a pair at its alert book's lower threshold);
+    where an upper bound of the horizontal factor -- the disc's chance is at most that of the strip
+    :math:`|x \cdot \hat d| < H`, :math:`\Phi((H - |d|) / \sigma)`, and at most its area times the peak
+    density, :math:`H^2 / 2\sigma^2` -- times the vertical factor is below it, 0 is returned without the
+    non-central chi-square. Every value at or above ``floor`` is the one computed without it, to the bit."""
     var_h = np.maximum(var_h, 1e-6)
     sig_v = np.maximum(sig_v, 1e-3)
     sig_h = np.sqrt(var_h)
@@ -49,15 +57,20 @@ def loss_probability(d_h2: np.ndarray, d_v: np.ndarray, var_h: np.ndarray, sig_v
     out = np.zeros(np.broadcast(d_h2, d_v, var_h, sig_v).shape)
     if near.any():
         dh2, dv, vh, sv = (np.broadcast_to(x, out.shape)[near] for x in (d_h2, d_v, var_h, sig_v))
-        ph = ncx2_cdf_2(min_h * min_h / vh, dh2 / vh)
         pv = ndtr((min_v - dv) / sv) - ndtr((-min_v - dv) / sv)             # scipy.stats.norm.cdf
+        if floor > 0:
+            bound = pv * np.minimum(ndtr((min_h - np.sqrt(dh2)) / np.sqrt(vh)), min_h * min_h / (2 * vh))
+            wanted = bound * (1 + 1e-9) >= floor                             # (a margin for the bound's rounding)
+            near[near] = wanted
+            dh2, vh, pv = dh2[wanted], vh[wanted], pv[wanted]
+        ph = ncx2_cdf_2(min_h * min_h / vh, dh2 / vh)
         out[near] = ph * pv
     return out
 
 
 def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray,
           min_h: float = 50.0, min_v: float = 15.0, grid=None, rho: np.ndarray | None = None,
-          stretch: float | None = None) -> dict[str, np.ndarray]:
+          stretch: float | None = None, frame=None, floor: float = 0.0) -> dict[str, np.ndarray]:
     """Conflict probability of ``pairs`` (P, 2) on paths ``pos`` (N, S, 3) (x, y, z metres) at common times
     ``s`` (S,) seconds from now, with per-axis sigmas ``sig_h``, ``sig_v`` (N, S).
 
@@ -67,33 +80,56 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     within half its length of an end) get 0 without the full computation. That test runs on the plane, its
     distances divided by the plane's largest stretch (``stretch``, else :meth:`.tracks.Grid.path_stretch` of
     the pairs' paths): a lower bound of the true distances. With ``grid`` the pairs it keeps are measured in
-    each pair's local frame (:func:`.conflicts.relative`). ``rho`` (P,): the correlation of each pair's
-    errors on every axis (:func:`motion_correlation`; default 0, independent), so that the relative
-    position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
+    each pair's local frame (:func:`.conflicts.relative`; ``frame``: its maps, precomputed). ``rho`` (P,): the
+    correlation of each pair's errors on every axis (:func:`motion_correlation`; default 0, independent), so
+    that the relative position's variance on an axis is sigma_a^2 + sigma_b^2 - 2 rho sigma_a sigma_b.
+    ``floor``: the lowest probability wanted (:func:`loss_probability`): a pair below it may come back lower, one
+    at or above it (its probability and ``t_max``) exactly as without it. The far-pair test runs in the native
+    kernels where they build (:func:`rlstm_utils.learning.native.pairs_near`), else in NumPy: the same pairs.
     """
     out = {"probability": np.zeros(len(pairs)), "t_max": np.zeros(len(pairs))}
     if not len(pairs):
         return out
-    a, b = pairs[:, 0], pairs[:, 1]
-    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]      # on the plane, for the filter below
-    vh_all, sv_all = sig_h[a] ** 2 + sig_h[b] ** 2, np.sqrt(sig_v[a] ** 2 + sig_v[b] ** 2)
-    if rho is not None and np.any(rho):
-        rho = np.asarray(rho, float)
-        vh_all = vh_all - _shared(rho, sig_h[a], sig_h[b])
-        sv_all = np.sqrt(np.maximum(sv_all ** 2 - _shared(rho, sig_v[a], sig_v[b]), 0.0))
-    sh = np.sqrt(vh_all)
-    dist = np.hypot(dx, dy)
-    lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
+    rho = None if rho is None or not np.any(rho) else np.asarray(rho, float)
+    div = 0.0
     if grid is not None and grid.origin is not None:   # a true distance is at least the plane's over its stretch
         stretch = grid.path_stretch(pos[np.unique(pairs)]) if stretch is None else stretch
-        lower = lower / (1.001 * stretch)              # (with a margin for a path's bend)
-    far = (lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
-    k = np.flatnonzero(~far)
+        div = 1.001 * stretch                          # (with a margin for a path's bend)
+    near = native.pairs_near(pos, sig_h, pairs, rho, min_h, NEGLIGIBLE_Z, div) if NATIVE else None
+    k = np.flatnonzero(_near_numpy(pos, sig_h, pairs, rho, min_h, div) if near is None else near)
     if len(k):
-        d = np.stack(relative(pos, pairs[k], grid), -1)              # (P, S, 3), in each pair's frame
-        p, t = _probe(d, s, vh_all[k], sv_all[k], min_h, min_v)
+        a, b = pairs[k, 0], pairs[k, 1]
+        vh, sv = _variances(sig_h[a], sig_h[b], sig_v[a], sig_v[b], None if rho is None else rho[k])
+        d = np.stack(relative(pos, pairs[k], grid, frame), -1)              # (P, S, 3), in each pair's frame
+        p, t = _probe(d, s, vh, sv, min_h, min_v, floor)
         out["probability"][k], out["t_max"][k] = p, t
     return out
+
+
+def _variances(sha, shb, sva, svb, rho):
+    """The relative position's horizontal variance and vertical sigma (P, S) from the two tracks' sigmas."""
+    vh, sv = sha ** 2 + shb ** 2, np.sqrt(sva ** 2 + svb ** 2)
+    if rho is not None:
+        vh = vh - _shared(rho, sha, shb)
+        sv = np.sqrt(np.maximum(sv ** 2 - _shared(rho, sva, svb), 0.0))
+    return vh, sv
+
+
+def _near_numpy(pos, sig_h, pairs, rho, min_h, div) -> np.ndarray:
+    """The pairs (a boolean, P) whose centres come within ``NEGLIGIBLE_Z`` horizontal sigmas of the minimum on some
+    segment (a point of a segment is within half its length of an end), on the plane, distances over ``div`` (0:
+    none): what :func:`probe` must compute. :func:`rlstm_utils.learning.native.pairs_near` is this test in C."""
+    a, b = pairs[:, 0], pairs[:, 1]
+    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]
+    vh = sig_h[a] ** 2 + sig_h[b] ** 2
+    if rho is not None:
+        vh = vh - _shared(rho, sig_h[a], sig_h[b])
+    sh = np.sqrt(vh)
+    dist = np.hypot(dx, dy)
+    lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
+    if div > 0:
+        lower = lower / div
+    return ~(lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
 
 
 def _shared(rho: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
@@ -102,7 +138,7 @@ def _shared(rho: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
         return np.where(rho[:, None] > 0, 2 * rho[:, None] * sa * sb, 0.0)
 
 
-def _probe(d, s, vh, sv, min_h, min_v):
+def _probe(d, s, vh, sv, min_h, min_v, floor=0.0):
     # each segment's closest horizontal approach of the centres, with the sigmas interpolated there
     d0, dd = d[:, :-1], d[:, 1:] - d[:, :-1]
     a2 = dd[..., 0] ** 2 + dd[..., 1] ** 2
@@ -113,7 +149,7 @@ def _probe(d, s, vh, sv, min_h, min_v):
     tc = s[:-1] + u * np.diff(s)
     D = np.concatenate([d, dc], 1)
     p = loss_probability(D[..., 0] ** 2 + D[..., 1] ** 2, D[..., 2], np.concatenate([vh, vc], 1),
-                         np.concatenate([sv, svc], 1), min_h, min_v)
+                         np.concatenate([sv, svc], 1), min_h, min_v, floor)
     times = np.concatenate([np.broadcast_to(s, (len(d), len(s))), tc], 1)
     k = np.argmax(p, 1)
     rows = np.arange(len(d))

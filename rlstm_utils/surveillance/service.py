@@ -148,7 +148,6 @@ class ServiceConfig:
 
 
 PAIR_CHUNK = 50_000     # candidate pairs probed at once: the probe's working set is bounded by it, not by n^2
-PAIRS_WHOLE = 2_000_000  # more candidates than this (dense traffic) are found a block of tracks at a time
 # pairs the probe keeps in one batch (within reach of a conflict) at most: each is an alert to hold and write, so
 # beyond this the memory grows with them (1,344 MB at 5,000 UAVs in one cell) and no operator could read them
 MAX_KEPT = 200_000
@@ -180,7 +179,6 @@ class Service:
     per predictor name; ``alerts_out``: where alert JSON lines go."""
 
     pair_chunk = PAIR_CHUNK          # candidate pairs probed at once (a test sets an instance's small)
-    pairs_whole = PAIRS_WHOLE        # up to this many candidates are found in one call, more a block at a time
     max_kept = MAX_KEPT              # pairs kept in one batch at most (more: CapacityError)
 
     def __init__(self, config: ServiceConfig | None = None, motion: predict.Predictor | None = None,
@@ -464,30 +462,36 @@ class Service:
             reach = move + rh.max(1) + cfg.alerts.min_h_m / 2
             stretch = tr.grid.path_stretch(pos)
             reach = reach * stretch               # true metres, searched on the plane
+            frame = tr.grid.jacobian(pos[..., 0], pos[..., 1])      # each track's local map, once per batch
             if by_probability:                # the probability; the centres' geometry of the pairs it keeps
+                floor = min(cfg.alerts.p_clear, cfg.alerts.p_alert)
+
                 def kept(pc):
                     rho = probability.motion_correlation(pos, self.s, pc, cfg.alerts.pair_correlation)
                     p = probability.probe(pos, self.s, gh, gv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                          grid=tr.grid, rho=rho, stretch=stretch)
-                    keep = p["probability"] >= min(cfg.alerts.p_clear, cfg.alerts.p_alert)
+                                          grid=tr.grid, rho=rho, stretch=stretch, frame=frame, floor=floor)
+                    keep = p["probability"] >= floor
                     return {"pairs": pc[keep], **{k: v[keep] for k, v in p.items()}}
             else:
                 def kept(pc):
-                    d = detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m, grid=tr.grid)
+                    d = detect(pos, self.s, rh, rv, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m, grid=tr.grid,
+                               frame=frame)
                     return {"pairs": pc[d["conflict"]], **{k: v[d["conflict"]] for k, v in d.items()}}
             parts, n_probed, n_kept = [], 0, 0
-            for pc in candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk, self.pairs_whole):
+            for pc in candidate_chunks(pos[:, 0, :2], reach, self.pair_chunk):
                 n_probed += len(pc)
                 parts.append(_in_chunks(kept, pc, self.pair_chunk))
                 n_kept += len(parts[-1]["pairs"])
                 if n_kept > self.max_kept:
                     raise CapacityError(self._too_dense(pos[:, 0, :2], n_kept, now))
             res = _join(parts)
+            order = np.lexsort((res["pairs"][:, 1], res["pairs"][:, 0]))   # the pairs in (i, j) order, however found
+            res = {k: v[order] for k, v in res.items()}
             pairs = res.pop("pairs")
             if by_probability:
                 prob, zero = res, np.zeros(lag.shape)
                 res = _in_chunks(lambda pc: detect(pos, self.s, zero, zero, pc, cfg.alerts.min_h_m, cfg.alerts.min_v_m,
-                                                   grid=tr.grid), pairs, self.pair_chunk)
+                                                   grid=tr.grid, frame=frame), pairs, self.pair_chunk)
                 res["conflict"], res["t_in"] = np.ones(len(pairs), bool), prob["t_max"]
             hit = np.flatnonzero(res["conflict"])
             pi, pj = pairs[hit, 0], pairs[hit, 1]

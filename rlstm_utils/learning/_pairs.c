@@ -1,0 +1,45 @@
+/* The probability probe's far-pair test (float64): which pairs rlstm_utils/surveillance/probability.py's probe
+ * must compute, pair by pair, stopping at a pair's first segment that is not far.
+ *
+ * A surveillance kernel, not training: it lives beside _kernels.c and _imm.c only because all three are compiled
+ * into one library by rlstm_utils/learning/native.py, with the portable flags (IEEE arithmetic in source order, no
+ * fused multiply-add). The same operations in the same order as the NumPy test (probability._near_numpy), NaN
+ * kept as NumPy keeps it (np.minimum / np.maximum propagate it; a comparison with NaN is false), so the two give
+ * the same pairs (tested). */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+static double np_min(double x, double y) { return (isnan(x) || isnan(y)) ? NAN : (x < y ? x : y); }
+static double np_max(double x, double y) { return (isnan(x) || isnan(y)) ? NAN : (x > y ? x : y); }
+
+/* near[p] = 1 unless every segment of pair p lies further than z horizontal sigmas outside min_h: on the plane
+ * the centres' distance at a segment's ends, less half the segment's relative motion, over div (the plane's
+ * stretch with its margin; 0: none), against z times the larger of the relative position's sigmas at its ends.
+ * pos (N, S, 3), sig_h (N, S), pairs (P, 2), rho (P) or NULL: a pair's correlation, used where > 0. */
+void rlstm_pairs_near(long P, int S, const double *pos, const double *sig_h, const int64_t *pairs,
+                      const double *rho, double min_h, double z, double div, unsigned char *near) {
+    for (long p = 0; p < P; p++) {
+        const int64_t a = pairs[2 * p], b = pairs[2 * p + 1];
+        const double *pa = pos + a * S * 3, *pb = pos + b * S * 3, *sa = sig_h + a * S, *sb = sig_h + b * S;
+        const double r2 = (rho != NULL && rho[p] > 0) ? 2 * rho[p] : 0.0;
+        double dx0 = 0, dy0 = 0, dist0 = 0, sh0 = 0;
+        near[p] = 0;
+        for (int t = 0; t < S; t++) {
+            const double dx = pa[3 * t] - pb[3 * t], dy = pa[3 * t + 1] - pb[3 * t + 1];
+            const double dist = hypot(dx, dy);
+            double vh = sa[t] * sa[t] + sb[t] * sb[t];
+            if (r2 > 0) vh = vh - r2 * sa[t] * sb[t];
+            const double sh = sqrt(vh);
+            if (t > 0) {
+                double lower = np_min(dist0, dist) - 0.5 * hypot(dx - dx0, dy - dy0);
+                if (div > 0) lower = lower / div;
+                if (!(lower - min_h > z * np_max(sh0, sh))) {
+                    near[p] = 1;
+                    break;
+                }
+            }
+            dx0 = dx, dy0 = dy, dist0 = dist, sh0 = sh;
+        }
+    }
+}
