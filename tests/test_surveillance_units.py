@@ -95,3 +95,13 @@ def test_alert_life_cycle():
     recs = [json.loads(line) for line in out.getvalue().splitlines()]
     assert {r["a"] for r in recs} == {"A"} and len({r["id"] for r in recs}) == 1
     assert recs[0]["t"] == "1970-01-01T00:00:00.000Z"
+
+
+def test_one_reports_metres_per_degree_are_those_of_an_array_of_them():
+    from rlstm_utils.surveillance.tracks import metres_per_degree
+
+    lat = np.random.default_rng(3).uniform(-89.9, 89.9, 2000)
+    north, east = metres_per_degree(lat)
+    one = np.array([metres_per_degree(float(v)) for v in lat])
+    np.testing.assert_array_max_ulp(one[:, 0], north, maxulp=1)
+    np.testing.assert_array_max_ulp(one[:, 1], east, maxulp=1)

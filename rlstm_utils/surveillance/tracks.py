@@ -50,6 +50,7 @@ report, however far away, never moves the plane; until then nothing is probed.
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -71,9 +72,12 @@ def metres_per_degree(lat):
     >>> [round(float(v)) for v in metres_per_degree(36.0)]
     [110959, 90164]
     """
-    p = np.radians(np.asarray(lat, float))
-    north = 111132.92 - 559.82 * np.cos(2 * p) + 1.175 * np.cos(4 * p) - 0.0023 * np.cos(6 * p)
-    east = 111412.84 * np.cos(p) - 93.5 * np.cos(3 * p) + 0.118 * np.cos(5 * p)
+    if isinstance(lat, float):                 # one report's: math's cosine (NumPy's within an ulp), 10x faster
+        p, cos = math.radians(lat), math.cos
+    else:
+        p, cos = np.radians(np.asarray(lat, float)), np.cos
+    north = 111132.92 - 559.82 * cos(2 * p) + 1.175 * cos(4 * p) - 0.0023 * cos(6 * p)
+    east = 111412.84 * cos(p) - 93.5 * cos(3 * p) + 0.118 * cos(5 * p)
     return north, east
 
 
@@ -248,8 +252,8 @@ class Tracks:
     def add(self, p: Position) -> int | None:
         """Clean ``p`` against its track and append it; the slot, or None if refused (counted)."""
         values = (p.t, p.lat, p.lon, p.alt)
-        if not all(np.isfinite(values)):     # as cleaning.py: NaN is missing, an infinity non_finite
-            return self._refuse("missing" if any(np.isnan(values)) else "non_finite")
+        if not all(map(math.isfinite, values)):    # as cleaning.py: NaN is missing, an infinity non_finite
+            return self._refuse("missing" if any(map(math.isnan, values)) else "non_finite")
         if abs(p.lat) > 90 or abs(p.lon) > 180 or p.alt < -500:
             return self._refuse("out_of_range")
         if self.grid.origin is not None and self._far(p):
@@ -324,7 +328,7 @@ class Tracks:
         """The report's distance from the origin in km when it is beyond ``FAR_KM`` (else 0)."""
         lat0, lon0 = self.grid.origin
         dlon = (p.lon - lon0 + 180.0) % 360.0 - 180.0
-        km = 111.2 * float(np.hypot(p.lat - lat0, dlon * np.cos(np.radians(0.5 * (p.lat + lat0)))))
+        km = 111.2 * math.hypot(p.lat - lat0, dlon * math.cos(math.radians(0.5 * (p.lat + lat0))))
         return km if km > FAR_KM else 0.0
 
     def set_velocity(self, ident: str, ground_speed_ms: float) -> None:
