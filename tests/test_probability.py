@@ -218,6 +218,13 @@ def _pair_field(seed=0, n=400, s=16, p=20_000):
     pairs = np.stack([rng.integers(0, n, p), rng.integers(0, n, p)], 1)
     pairs[:50, 0], pairs[50:100, 1], pairs[100:150, 0] = 5, 7, 9
     rho = rng.uniform(0, 0.9, p) * (rng.uniform(size=p) > 0.5)
+    if n >= 400:   # pairs on the test's edge: b held still 50 m + 4 sigmas east of a, an ulp either side
+        k = np.arange(300, 400, 2)
+        sig_h[k] = sig_h[k + 1] = rng.uniform(5, 50, (len(k), 1))
+        edge = 50.0 + 4.0 * np.sqrt(sig_h[k, 0] ** 2 + sig_h[k + 1, 0] ** 2)
+        pos[k], pos[k + 1] = 0.0, 0.0
+        pos[k + 1, :, 0] = np.nextafter(edge, np.inf * rng.choice([-1, 1], len(k)))[:, None]
+        pairs[-len(k):] = np.stack([k, k + 1], 1)
     return pos, sig_h, sig_v, pairs, rho
 
 

@@ -27,14 +27,25 @@ void rlstm_pairs_near(long P, int S, const double *pos, const double *sig_h, con
         near[p] = 0;
         for (int t = 0; t < S; t++) {
             const double dx = pa[3 * t] - pb[3 * t], dy = pa[3 * t + 1] - pb[3 * t + 1];
-            const double dist = hypot(dx, dy);
+            const double dist = sqrt(dx * dx + dy * dy);    /* hypot's within 1e-15 relative: see below */
             double vh = sa[t] * sa[t] + sb[t] * sb[t];
             if (r2 > 0) vh = vh - r2 * sa[t] * sb[t];
             const double sh = sqrt(vh);
             if (t > 0) {
-                double lower = np_min(dist0, dist) - 0.5 * hypot(dx - dx0, dy - dy0);
+                const double step = sqrt((dx - dx0) * (dx - dx0) + (dy - dy0) * (dy - dy0));
+                double lower = np_min(dist0, dist) - 0.5 * step;
                 if (div > 0) lower = lower / div;
-                if (!(lower - min_h > z * np_max(sh0, sh))) {
+                const double lhs = lower - min_h, rhs = z * np_max(sh0, sh);
+                /* a margin far above sqrt's error against hypot (a few ulps of the distances): outside it the
+                 * test is hypot's; inside it (or with an infinity or NaN) it is done again with hypot itself */
+                const double tol = 1e-12 * (fabs(dist0) + fabs(dist) + step + fabs(min_h) + fabs(rhs));
+                int far_seg = lhs > rhs;
+                if (!(fabs(lhs - rhs) > tol)) {
+                    double exact = np_min(hypot(dx0, dy0), hypot(dx, dy)) - 0.5 * hypot(dx - dx0, dy - dy0);
+                    if (div > 0) exact = exact / div;
+                    far_seg = exact - min_h > rhs;
+                }
+                if (!far_seg) {
                     near[p] = 1;
                     break;
                 }
