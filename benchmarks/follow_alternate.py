@@ -10,12 +10,13 @@ alternating, ``--repeats`` times each. Reported per run: the realtime factor (fe
 latency per report and per batch, the pairs probed per batch, the peak resident memory, and a digest of the alert
 records (each batch's records as a set: the same digest means the same alerts).
 
-    python benchmarks/follow_alternate.py --baseline /tmp/base [--uavs 2000,10000] [--feed-s 60]
-        [--pattern straight,patterns] [--repeats 2] [--out reports/results/speed/follow_alternate.json]
+    python benchmarks/follow_alternate.py [--baseline /tmp/base] [--uavs 2000,10000] [--feed-s 60]
+        [--pattern straight,patterns] [--per-km2 4] [--repeats 2] [--out reports/results/speed/follow_alternate.json]
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -63,11 +64,11 @@ print(json.dumps({"wall_s": round(wall, 2), "realtime_factor": round(feed_s / wa
 """
 
 
-def pattern_traffic(n: int, feed_s: float, seed: int = 0) -> pd.DataFrame:
-    """``n`` UAVs flying the encounter model's patterns (a random one each, heading and start), at
-    :func:`traffic`'s density, reporting every ~2 s with 2.5 m GNSS noise, in the tidy schema."""
+def pattern_traffic(n: int, feed_s: float, seed: int = 0, per_km2: float = 4.0) -> pd.DataFrame:
+    """``n`` UAVs flying the encounter model's patterns (a random one each, heading and start), ``per_km2`` per
+    km^2 as :func:`traffic`, reporting every ~2 s with 2.5 m GNSS noise, in the tidy schema."""
     rng = np.random.default_rng(seed)
-    half = 250.0 * np.sqrt(n)
+    half = 250.0 * np.sqrt(n) * np.sqrt(4.0 / per_km2)
     vehicles = rng.choice(["multirotor", "fixed-wing"], n)
     refs = []
     for v in vehicles:
@@ -98,28 +99,30 @@ def run(root: Path, feed: Path, feed_s: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", type=Path, required=True, help="a worktree of the earlier commit")
+    ap.add_argument("--baseline", type=Path, help="a worktree of the earlier commit (none: this checkout only)")
     ap.add_argument("--uavs", default="2000,10000")
     ap.add_argument("--feed-s", type=float, default=60.0)
     ap.add_argument("--pattern", default="straight,patterns")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--per-km2", default="4", help="densities, UAVs per km^2 (default 4: one per 0.25 km^2)")
     ap.add_argument("--out", type=Path, default=Path("reports/results/speed/follow_alternate.json"))
     args = ap.parse_args()
-    base = subprocess.run(["git", "-C", str(args.baseline), "rev-parse", "--short", "HEAD"], capture_output=True,
-                          text=True, check=True).stdout.strip()
+    base = None if args.baseline is None else subprocess.run(
+        ["git", "-C", str(args.baseline), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+        check=True).stdout.strip()
+    codes = [("after", ROOT)] if base is None else [("before", args.baseline), ("after", ROOT)]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for pattern in args.pattern.split(","):
-            for n in (int(v) for v in args.uavs.split(",")):
-                df = (traffic if pattern == "straight" else pattern_traffic)(n, args.feed_s)
-                feed = Path(tmp) / f"{pattern}_{n}.sbs"
-                feed.write_text("".join(line + "\n" for line in sbs.to_sbs(df, callsign_every=10 ** 9)))
-                for rep in range(args.repeats):
-                    for code, root in (("before", args.baseline), ("after", ROOT)):
-                        row = {"pattern": pattern, "uavs": n, "code": code, "repeat": rep, **run(root, feed,
-                                                                                                  args.feed_s)}
-                        rows.append(row)
-                        print(json.dumps(row), flush=True)
+        for pattern, density, n in itertools.product(args.pattern.split(","), map(float, args.per_km2.split(",")),
+                                                     map(int, args.uavs.split(","))):
+            df = (traffic if pattern == "straight" else pattern_traffic)(n, args.feed_s, per_km2=density)
+            feed = Path(tmp) / f"{pattern}_{n}_{density:g}.sbs"
+            feed.write_text("".join(line + "\n" for line in sbs.to_sbs(df, callsign_every=10 ** 9)))
+            for rep, (code, root) in itertools.product(range(args.repeats), codes):
+                row = {"pattern": pattern, "per_km2": density, "uavs": n, "code": code, "repeat": rep,
+                       **run(root, feed, args.feed_s)}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
     out = {"made": code_version(), "baseline": base, "feed_s": args.feed_s, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")

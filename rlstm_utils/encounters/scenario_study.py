@@ -216,11 +216,11 @@ def reading(scores: pd.DataFrame, warning_s: float = 15.0) -> str:
 INTERVAL_S = 2.0
 
 
-def traffic(n: int, feed_s: float, seed: int = 0) -> pd.DataFrame:
+def traffic(n: int, feed_s: float, seed: int = 0, per_km2: float = 4.0) -> pd.DataFrame:
     """``n`` straight-flying UAVs reporting every ~2 s for ``feed_s`` seconds, in the tidy schema
-    (about one UAV per 0.25 km^2, 8-25 m/s, 2.5 m GNSS noise)."""
+    (``per_km2`` UAVs per km^2, by default one per 0.25 km^2; 8-25 m/s, 2.5 m GNSS noise)."""
     rng = np.random.default_rng(seed)
-    half = 250.0 * np.sqrt(n)                          # ~ one UAV per 0.25 km^2
+    half = 250.0 * np.sqrt(n) * np.sqrt(4.0 / per_km2)   # the square's half side, metres
     k = int(feed_s / INTERVAL_S)
     t = rng.uniform(0, INTERVAL_S, (n, 1)) + INTERVAL_S * np.arange(k) + rng.uniform(-0.2, 0.2, (n, k))
     heading, speed = rng.uniform(0, 2 * np.pi, n), rng.uniform(8, 25, n)
