@@ -30,7 +30,7 @@ def test_iterations_table_one_row_per_variant_and_iterations_spent(tiny):
     same, metres = budget.skip_radius_from_training(model, train_arrays, metres=True)
     assert same == radius and metres > 0
     named = budget.default_variants(online.OnlineConfig(iters=12), [radius], [metres])
-    assert list(named)[-1] == f"skip r={radius:.3g} (~{metres:.0f} m)"
+    assert list(named)[-1] == f"skip ~{metres:.0f} m (r={radius:.3g})"
     k = 12
     variants = budget.default_variants(online.OnlineConfig(iters=k), [radius])
     assert list(variants) == ["k=12 (chapter 4)", "k=4", "k=1", "stop p=1", "stop p=2", f"skip r={radius:.3g}"]

@@ -304,26 +304,29 @@ def ablation(table: pd.DataFrame, title=""):
     return fig
 
 
-def iterations(table: pd.DataFrame, paper: str | None = None, title=""):
-    """Error against model-iterations per report (log x), one marker per variant with its std across
-    repeats as error bar (:func:`rlstm_utils.studies.budget.iterations_table`); ``paper`` (default the first
-    row) highlighted."""
+def iterations(table: pd.DataFrame, paper: str | None = None, title="", interval_s: float = 2.0):
+    """Mean error against the UAVs one machine follows in real time (log x), one marker per variant with its std
+    across repeats as error bar and its name in the legend (no labels on the points to overlap)
+    (:func:`rlstm_utils.studies.budget.iterations_table`); ``paper`` (default the first row) highlighted."""
     paper = table.variant.iloc[0] if paper is None else paper
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig, ax = plt.subplots(figsize=(8, 3.8))
     kinds = {"k=": ("o", "tab:blue"), "stop": ("s", "tab:green"), "skip": ("D", "tab:purple")}
-    order = table.iters_per_report.rank(method="first").to_numpy()     # alternate labels above and below
-    for n, (_, r) in enumerate(table.iterrows()):
-        marker, colour = next((v for k, v in kinds.items() if r.variant.startswith(k)), ("o", "tab:gray"))
+    shades = {}
+    for _, r in table.iterrows():
+        kind = next((k for k in kinds if r.variant.startswith(k)), None)
+        marker, colour = kinds.get(kind, ("o", "tab:gray"))
         main = r.variant == paper
-        ax.errorbar(r.iters_per_report, r.mean_m, yerr=r.std_m, fmt="*" if main else marker,
-                    ms=14 if main else 7, color="tab:red" if main else colour, capsize=3, zorder=3 if main else 2)
-        below = order[n] % 2 == 0
-        ax.annotate(r.variant, (r.iters_per_report, r.mean_m), xytext=(6, -12 if below else 5),
-                    textcoords="offset points", fontsize=9, color="tab:red" if main else "black")
+        shades[kind] = shades.get(kind, -1) + (not main)
+        alpha = 1.0 if main else max(0.45, 1.0 - 0.25 * shades[kind])          # one kind's variants told apart
+        ax.errorbar(r.uavs_realtime, r.mean_m, yerr=r.std_m, fmt="*" if main else marker, ms=14 if main else 7,
+                    color="tab:red" if main else colour, alpha=alpha, capsize=3, zorder=3 if main else 2,
+                    label=f"{r.variant} ({r.iters_per_report:.0f} it./report)")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set(xlabel="model-iterations per report per copy (log)", ylabel="mean 3D error (m, log), T1..T7",
+    ax.set(xlabel=f"UAVs followed in real time at {interval_s:g} s (log)", ylabel="mean 3D error (m, log), T1..T7",
            title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.margins(x=0.15, y=0.12)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    fig.tight_layout()
     return fig

@@ -69,7 +69,7 @@ def default_variants(base: OnlineConfig, skip_radii=(), radii_m=()) -> dict:
     radii = np.atleast_1d(skip_radii)
     metres = list(np.atleast_1d(radii_m)) if len(np.atleast_1d(radii_m)) else [None] * len(radii)
     for r, m in zip(radii, metres):
-        name = f"skip r={float(r):.3g}" + (f" (~{float(m):.0f} m)" if m is not None else "")
+        name = f"skip ~{float(m):.0f} m (r={float(r):.3g})" if m is not None else f"skip r={float(r):.3g}"
         out.setdefault(name, make(skip_radius=float(r)))
     return out
 
