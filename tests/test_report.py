@@ -1,6 +1,5 @@
 """The report command end to end (quick profile), and what it does when a notebook fails."""
 import json
-import re
 import shutil
 
 import nbformat
@@ -143,8 +142,16 @@ def test_index_names_the_chapter_parameters_a_run_was_given():
 def test_no_report_page_loads_anything_from_the_network(quick_report):
     pages = sorted(quick_report["out"].rglob("*.html"))
     assert len(pages) > 10
-    remote = [p.name for p in pages if re.search(r'<script[^>]+src="https?:', p.read_text(encoding="utf-8"))]
+    remote = [p.name for p in pages if build.NETWORK.search(p.read_text(encoding="utf-8"))]
     assert not remote, f"pages loading a script from the network: {remote}"
+
+
+def test_no_committed_report_page_loads_anything_from_the_network():
+    """Every page of the committed reports works offline: no script, module or stylesheet from a CDN (nbconvert's
+    template loads require.js and mermaid from one; the export drops both, `report --html-only` re-exports)."""
+    pages = sorted(paths.REPORTS.rglob("*.html"))
+    remote = [str(p.relative_to(paths.REPORTS)) for p in pages if build.NETWORK.search(p.read_text(encoding="utf-8"))]
+    assert pages and not remote, f"pages loading from the network: {remote[:5]}"
 
 
 def test_an_executed_chapter_names_no_folder_of_the_machine_that_built_it(tmp_path):

@@ -21,6 +21,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "VALUE is read as JSON, else as text), e.g. --param extra_test=300")
     r.add_argument("--chapters", nargs="+", default=None, metavar="NN",
                    help="run only these chapters, by number or name (e.g. --chapters 01 02 03); default all")
+    r.add_argument("--html-only", action="store_true",
+                   help="export the HTML of the executed chapters already in --out again (after a change to the "
+                        "export), running nothing")
     r.add_argument("--notebooks", type=Path, default=None, help=argparse.SUPPRESS)
     return r
 
@@ -73,6 +76,11 @@ def parse_params(pairs, source: Path | None = None) -> dict:
 
 def run(args) -> int:
     from ..report import build
+
+    if args.html_only:
+        done = build.rerender(args.out)
+        print(f"report: exported {len(done)} executed chapters of {args.out} again")
+        return 0
 
     params = {"normalisation": args.normalisation} if args.normalisation != "train" else {}
     params = {**params, **parse_params(args.param, args.notebooks)} or None

@@ -148,6 +148,13 @@ MATHJAX_CONFIG = ("<script>window.MathJax = {tex: {inlineMath: [['$', '$'], ['\\
                   "displayMath: [['$$', '$$'], ['\\\\[', '\\\\]']], processEscapes: true}};</script>")
 
 
+# nbconvert's loader of mermaid diagrams: a module script importing mermaid.js from a CDN when a page has one
+MERMAID = re.compile(r'<script type="module">\s*document\.addEventListener\("DOMContentLoaded", async \(\) => \{\s*'
+                     r'const diagrams = document\.querySelectorAll\("\.jp-Mermaid.*?</script>', re.S)
+# what a page loading from the network contains
+NETWORK = re.compile(r'<script[^>]+src="https?:|import\(\s*"https?:|"https?://cdn', re.I)
+
+
 # a tqdm bar as it reaches a file: "desc:  42%|████      | 42/100 [00:10<00:14,  4.1it/s]", or,
 # without a total, "desc: 42it [00:10,  4.1it/s]"
 PROGRESS_BAR = re.compile(r"\d{1,3}%\|.*\|\s*\S+/\S+\s*\[.*\]|\d+(?:\.\d+)?[kMGT]?it \[\d+:\d\d")
@@ -260,12 +267,30 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js",
         body, _ = exporter.from_notebook_node(tidy_outputs(nb, stderr=not exclude))
         body = describe_images(body)
         body = body.replace(f'<script src="{exporter.require_js_url}"></script>', "", 1)   # from a CDN; unused
+        body = MERMAID.sub("", body, count=1)      # loads mermaid from a CDN for diagrams no chapter has
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/
         if PLOT_DIV in body:
             body = body.replace("</head>", f'<script src="{plotly_url}"></script>\n</head>', 1)
         nb_path.with_suffix(suffix).write_text(body)
+
+
+def rerender(out: Path) -> list[Path]:
+    """The HTML of every executed chapter already in the report folder ``out`` exported again (after a change
+    to the export), running nothing; the executed notebooks, figures, results and manifest are left as they
+    are. Returns the notebooks exported."""
+    out = Path(out)
+    done = sorted(p for p in out.glob("*/*.ipynb") if p.parent.name != "static")
+    if not done:
+        raise ReportError(f"{out}: no executed chapters (<dataset>/NN_name.ipynb) to export again")
+    (out / "static").mkdir(exist_ok=True)
+    shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
+    for nb_path in done:
+        _convert(nb_path)
+    if any(PLOT_DIV in p.read_text(encoding="utf-8") for p in out.glob("*/*.html")):
+        copy_plotly(out / "static")              # a page with an interactive figure loads it
+    return done
 
 
 def copy_plotly(folder: Path) -> Path:
