@@ -320,7 +320,7 @@ def iterations(table: pd.DataFrame, paper: str | None = None, title="", interval
         alpha = 1.0 if main else max(0.45, 1.0 - 0.25 * shades[kind])          # one kind's variants told apart
         ax.errorbar(r.uavs_realtime, r.mean_m, yerr=r.std_m, fmt="*" if main else marker, ms=14 if main else 7,
                     color="tab:red" if main else colour, alpha=alpha, capsize=3, zorder=3 if main else 2,
-                    label=f"{r.variant} ({r.iters_per_report:.0f} it./report)")
+                    label=f"{r.variant} ({r.iters_per_report:.3g} it./report)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set(xlabel=f"UAVs followed in real time at {interval_s:g} s (log)", ylabel="mean 3D error (m, log), T1..T7",
