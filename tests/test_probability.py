@@ -225,6 +225,13 @@ def _pair_field(seed=0, n=400, s=16, p=20_000):
         pos[k], pos[k + 1] = 0.0, 0.0
         pos[k + 1, :, 0] = np.nextafter(edge, np.inf * rng.choice([-1, 1], len(k)))[:, None]
         pairs[-len(k):] = np.stack([k, k + 1], 1)
+        # and pairs stacked on the vertical edge: b 15 m + 4 vertical sigmas above a, an ulp either side
+        k = np.arange(200, 300, 2)
+        sig_v[k] = sig_v[k + 1] = rng.uniform(1, 10, (len(k), 1))
+        edge = 15.0 + 4.0 * np.sqrt(sig_v[k, 0] ** 2 + sig_v[k + 1, 0] ** 2) * (1 + 1e-9) + 1e-9
+        pos[k], pos[k + 1] = 0.0, 0.0
+        pos[k + 1, :, 2] = np.nextafter(edge, np.inf * rng.choice([-1, 1], len(k)))[:, None]
+        pairs[-2 * len(k):-len(k)] = np.stack([k, k + 1], 1)
     return pos, sig_h, sig_v, pairs, rho
 
 
@@ -235,12 +242,32 @@ def test_the_native_far_pair_test_keeps_the_pairs_numpys_keeps(div, correlated):
 
     if not native.available():
         pytest.skip("no C compiler: the probe runs NumPy's test")
-    pos, sig_h, _, pairs, rho = _pair_field()
+    pos, sig_h, sig_v, pairs, rho = _pair_field()
     rho = rho if correlated else None
     with np.errstate(invalid="ignore"):                               # inf - inf where a sigma is infinite
-        want = probability._near_numpy(pos, sig_h, pairs, rho, 50.0, div)
+        want = probability._near_numpy(pos, sig_h, sig_v, pairs, rho, 50.0, 15.0, div)
     assert 0.05 < want.mean() < 0.95                                 # both kinds are there
-    assert np.array_equal(native.pairs_near(pos, sig_h, pairs, rho, 50.0, probability.NEGLIGIBLE_Z, div), want)
+    assert 0 < want[-100:].sum() < 100                                # the edges are cut where they lie
+    got = native.pairs_near(pos, sig_h, sig_v, pairs, rho, 50.0, 15.0, probability.NEGLIGIBLE_Z, div)
+    assert np.array_equal(got, want)
+
+
+def test_the_pairs_the_probe_leaves_out_are_those_whose_every_point_it_would_give_zero():
+    """The far-pair test (horizontal or vertical, segment by segment) leaves out no pair with a probability: the
+    probe equals the full computation on every pair, the pairs it leaves out included, to the bit."""
+    from rlstm_utils.surveillance.conflicts import relative
+
+    pos, sig_h, sig_v, pairs, rho = _pair_field(2, n=400, p=8_000)
+    sig_h[7], sig_h[5, 3], pos[9, 4, 0] = 40.0, 40.0, 0.0                # finite: values to compare
+    pos[..., 2] *= 0.1                                                # many pairs near in height too
+    s = np.arange(16) * 2.0
+    got = probability.probe(pos, s, sig_h, sig_v, pairs, rho=rho)
+    a, b = pairs[:, 0], pairs[:, 1]
+    vh, sv = probability._variances(sig_h[a], sig_h[b], sig_v[a], sig_v[b], rho)
+    full, _ = probability._probe(np.stack(relative(pos, pairs), -1), s, vh, sv, 50.0, 15.0)
+    assert (full > 0).sum() > 100 and (probability._near_numpy(pos, sig_h, sig_v, pairs, rho, 50.0, 15.0, 0.0)
+                                       .mean() < 0.9)
+    assert np.array_equal(got["probability"], full)
 
 
 def test_a_floor_leaves_every_probability_at_or_above_it_to_the_bit(monkeypatch):

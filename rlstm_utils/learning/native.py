@@ -140,7 +140,8 @@ def _library(build: str):
     dbl = ctypes.c_double
     lib.rlstm_imm_filter.argtypes = [i, i, i, d, d, d, d, dbl, dbl, dbl, d, d, d, i]
     lib.rlstm_imm_filter.restype = i
-    lib.rlstm_pairs_near.argtypes = [ctypes.c_long, i, d, d, i64, d, dbl, dbl, dbl, ctypes.POINTER(ctypes.c_ubyte)]
+    lib.rlstm_pairs_near.argtypes = [ctypes.c_long, i, d, d, d, i64, d, dbl, dbl, dbl, dbl,
+                                     ctypes.POINTER(ctypes.c_ubyte)]
     lib.rlstm_pairs_near.restype = None
     return lib
 
@@ -237,8 +238,8 @@ def imm_filter(z: np.ndarray, tau: np.ndarray, rates: np.ndarray, trans: np.ndar
     return x, P, mu
 
 
-def pairs_near(pos: np.ndarray, sig_h: np.ndarray, pairs: np.ndarray, rho: np.ndarray | None, min_h: float,
-               z: float, div: float) -> np.ndarray | None:
+def pairs_near(pos: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, pairs: np.ndarray, rho: np.ndarray | None,
+               min_h: float, min_v: float, z: float, div: float) -> np.ndarray | None:
     """The far-pair test of :func:`rlstm_utils.surveillance.probability.probe` in the kernels: a boolean (P,), True
     for the pairs it must compute (``div``: the plane's stretch with its margin, 0 for none), or None when the
     kernels are unavailable. The same pairs as the NumPy test, to the bit (tests/test_probability.py)."""
@@ -248,9 +249,11 @@ def pairs_near(pos: np.ndarray, sig_h: np.ndarray, pairs: np.ndarray, rho: np.nd
     d, u8 = ctypes.c_double, ctypes.c_ubyte
     pos = np.ascontiguousarray(pos, np.float64)
     sig_h = np.ascontiguousarray(sig_h, np.float64)
+    sig_v = np.ascontiguousarray(sig_v, np.float64)
     pairs = np.ascontiguousarray(pairs, np.int64)
     near = np.empty(len(pairs), np.uint8)
     rho = None if rho is None else np.ascontiguousarray(rho, np.float64)
-    lib.rlstm_pairs_near(len(pairs), pos.shape[1], _ptr(pos, d), _ptr(sig_h, d), _ptr(pairs, ctypes.c_int64),
-                         None if rho is None else _ptr(rho, d), float(min_h), float(z), float(div), _ptr(near, u8))
+    lib.rlstm_pairs_near(len(pairs), pos.shape[1], _ptr(pos, d), _ptr(sig_h, d), _ptr(sig_v, d),
+                         _ptr(pairs, ctypes.c_int64), None if rho is None else _ptr(rho, d), float(min_h), float(min_v),
+                         float(z), float(div), _ptr(near, u8))
     return near.view(bool)

@@ -95,8 +95,8 @@ def probe(pos: np.ndarray, s: np.ndarray, sig_h: np.ndarray, sig_v: np.ndarray, 
     if grid is not None and grid.origin is not None:   # a true distance is at least the plane's over its stretch
         stretch = grid.path_stretch(pos[np.unique(pairs)]) if stretch is None else stretch
         div = 1.001 * stretch                          # (with a margin for a path's bend)
-    near = native.pairs_near(pos, sig_h, pairs, rho, min_h, NEGLIGIBLE_Z, div) if NATIVE else None
-    k = np.flatnonzero(_near_numpy(pos, sig_h, pairs, rho, min_h, div) if near is None else near)
+    near = native.pairs_near(pos, sig_h, sig_v, pairs, rho, min_h, min_v, NEGLIGIBLE_Z, div) if NATIVE else None
+    k = np.flatnonzero(_near_numpy(pos, sig_h, sig_v, pairs, rho, min_h, min_v, div) if near is None else near)
     if len(k):
         a, b = pairs[k, 0], pairs[k, 1]
         vh, sv = _variances(sig_h[a], sig_h[b], sig_v[a], sig_v[b], None if rho is None else rho[k])
@@ -115,21 +115,31 @@ def _variances(sha, shb, sva, svb, rho):
     return vh, sv
 
 
-def _near_numpy(pos, sig_h, pairs, rho, min_h, div) -> np.ndarray:
-    """The pairs (a boolean, P) whose centres come within ``NEGLIGIBLE_Z`` horizontal sigmas of the minimum on some
-    segment (a point of a segment is within half its length of an end), on the plane, distances over ``div`` (0:
-    none): what :func:`probe` must compute. :func:`rlstm_utils.learning.native.pairs_near` is this test in C."""
+def _near_numpy(pos, sig_h, sig_v, pairs, rho, min_h, min_v, div) -> np.ndarray:
+    """The pairs (a boolean, P) that come within ``NEGLIGIBLE_Z`` sigmas of the minima on both axes on some segment:
+    what :func:`probe` must compute (:func:`rlstm_utils.learning.native.pairs_near` is this test in C). A segment
+    is far horizontally when the centres' distance at its ends, less half its length (a point of a segment is
+    within that of an end), on the plane over ``div`` (0: none), stays ``NEGLIGIBLE_Z`` sigmas beyond the minimum;
+    vertically when both ends lie on one side, the nearer one that far beyond it (the larger end's sigma, floored at
+    1 mm as :func:`loss_probability` floors it, with a margin for rounding). Every point :func:`probe` evaluates
+    on a far segment is one :func:`loss_probability` returns as 0."""
     a, b = pairs[:, 0], pairs[:, 1]
-    dx, dy = pos[a, :, 0] - pos[b, :, 0], pos[a, :, 1] - pos[b, :, 1]
-    vh = sig_h[a] ** 2 + sig_h[b] ** 2
+    dx, dy, dz = (pos[a, :, c] - pos[b, :, c] for c in range(3))
+    vh, vv = sig_h[a] ** 2 + sig_h[b] ** 2, sig_v[a] ** 2 + sig_v[b] ** 2
     if rho is not None:
         vh = vh - _shared(rho, sig_h[a], sig_h[b])
-    sh = np.sqrt(vh)
+        vv = vv - _shared(rho, sig_v[a], sig_v[b])
+    sh, sv = np.sqrt(vh), np.maximum(np.sqrt(np.maximum(vv, 0.0)), 1e-3)
     dist = np.hypot(dx, dy)
     lower = np.minimum(dist[:, :-1], dist[:, 1:]) - 0.5 * np.hypot(np.diff(dx), np.diff(dy))
     if div > 0:
         lower = lower / div
-    return ~(lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])).all(1)
+    far_h = lower - min_h > NEGLIGIBLE_Z * np.maximum(sh[:, :-1], sh[:, 1:])
+    z0, z1 = dz[:, :-1], dz[:, 1:]
+    side = ((z0 > 0) & (z1 > 0)) | ((z0 < 0) & (z1 < 0))
+    gap = np.minimum(np.abs(z0), np.abs(z1)) - min_v
+    far_v = side & (gap > NEGLIGIBLE_Z * np.maximum(sv[:, :-1], sv[:, 1:]) * (1 + 1e-9) + 1e-9)
+    return ~(far_h | far_v).all(1)
 
 
 def _shared(rho: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
