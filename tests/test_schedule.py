@@ -33,6 +33,24 @@ def test_chapters_wait_for_the_one_before_and_chapter_7_only_for_the_model():
     assert no_seven["adsb-real", "06_beyond"].cost == schedule.COST["06_beyond"]
 
 
+def test_each_chapters_worked_solutions_run_after_that_chapter_and_its_page_links_to_them():
+    from rlstm_utils.report import solutions
+
+    wanted = solutions.wanted(CHAPTERS + ["07_surveillance"], ["adsb-real", "uav-sim"])
+    assert wanted["01_data_cleaning"] == "adsb-real" and wanted["03_baselines"] == "uav-sim" and len(wanted) == 7
+    tasks = schedule.plan({"adsb-real": CHAPTERS, "uav-sim": ["03_baselines"]}, solutions=wanted,
+                          costs={(schedule.SOLUTIONS, "03_baselines"): 9.0})
+    assert tasks[schedule.SOLUTIONS, "01_data_cleaning"].after == [("adsb-real", "01_data_cleaning")]
+    assert tasks[schedule.SOLUTIONS, "03_baselines"].after == [("uav-sim", "03_baselines")]
+    assert tasks[schedule.SOLUTIONS, "03_baselines"].cost == 9.0
+    assert tasks[schedule.SOLUTIONS, "04_rlstm"].after == []            # its chapter is not in this run
+    assert tasks[schedule.SOLUTIONS, "04_rlstm"].cost == schedule.COST["solutions"]
+    assert solutions.wanted(CHAPTERS, ["uav-sim"]).get("01_data_cleaning") is None    # its dataset is not run
+    page = '<a href="solutions/04_rlstm_solutions.ipynb">x</a> <a href="../docs/a.md">'
+    assert solutions.link(page) == '<a href="../solutions/04_rlstm_solutions.html">x</a> <a href="../docs/a.md">'
+    assert all(solutions.source(c).exists() for c in wanted)
+
+
 def test_the_chosen_order_is_no_worse_than_the_critical_path_and_near_the_bound():
     tasks = _tasks()
     critical = schedule.simulate(tasks, schedule.priorities(tasks), 2)

@@ -34,7 +34,9 @@ from pathlib import Path
 from ..core import paths, profiles
 from ..core.errors import ReportError
 from ..learning.checkpoints import git_commit
+from . import solutions
 from .chapters import NOTEBOOKS, ONCE, notebooks_for
+from .schedule import SOLUTIONS
 
 PACKAGES = ("torch", "numpy", "pandas", "scipy", "matplotlib", "plotly", "ipywidgets", "traffic", "pyproj",
             "filterpy", "papermill", "nbconvert", "rlstm-utils")
@@ -81,16 +83,22 @@ def _from_notebooks(folder) -> str:
 def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: Path | None = None) -> float:
     """Execute chapter ``name`` for ``dataset`` into ``out/dataset/name.ipynb`` and export its HTML;
     returns the seconds papermill took. Raises :class:`ReportError` naming the notebook and cell."""
+    tic = time.perf_counter()
+    path = Path(source or paths.NOTEBOOKS) / f"{name}.ipynb"
+    execute(path, out / dataset / f"{name}.ipynb", parameters, f"[{dataset}] notebook {name}")
+    return round(time.perf_counter() - tic, 2)
+
+
+def execute(path: Path, target: Path, parameters: dict, label: str) -> None:
+    """papermill runs ``path`` into ``target`` (in the notebooks' folder, each notebook given the ``parameters`` it
+    declares), then its provenance is made relative and its HTML exported. :class:`ReportError` names ``label``
+    and the cell."""
     _quiet_imports()
     import papermill as pm
 
     from .warmkernels import WarmKernelManager
 
-    folder = out / dataset
-    folder.mkdir(parents=True, exist_ok=True)
-    target = folder / f"{name}.ipynb"
-    tic = time.perf_counter()
-    path = Path(source or paths.NOTEBOOKS) / f"{name}.ipynb"
+    target.parent.mkdir(parents=True, exist_ok=True)
     declared = pm.inspect_notebook(str(path))
     given = {k: v for k, v in parameters.items() if k in declared}    # each notebook gets its own
     try:
@@ -100,13 +108,11 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
                             kernel_manager_class=WarmKernelManager,   # as usual without a zygote
                             store_widget_state=False)   # an explore widget's state holds its JavaScript (MBs)
     except pm.PapermillExecutionError as exc:
-        raise ReportError(f"[{dataset}] notebook {name} failed in cell {exc.cell_index} "
+        raise ReportError(f"{label} failed in cell {exc.cell_index} "
                           f"(execution count {exc.exec_count}): {exc.ename}: {exc.evalue}\n"
                           f"  the executed notebook is kept at {target}") from None
-    seconds = round(time.perf_counter() - tic, 2)
     _relative_provenance(target)
     _convert(target)
-    return seconds
 
 
 def _relative_provenance(nb_path: Path) -> None:
@@ -271,6 +277,7 @@ def _convert(nb_path: Path, mathjax_url: str = "../static/mathjax-tex-svg.js",
         body = body.replace(f'<script src="{mathjax_url}"> </script>',
                             f'{MATHJAX_CONFIG}<script src="{mathjax_url}"></script>', 1)
         body = body.replace('href="../docs/', 'href="../../docs/')   # chapters link docs/ from notebooks/
+        body = solutions.link(body)                                   # and their worked solutions, executed here
         if PLOT_DIV in body:
             body = body.replace("</head>", f'<script src="{plotly_url}"></script>\n</head>', 1)
         nb_path.with_suffix(suffix).write_text(body)
@@ -318,12 +325,14 @@ def versions() -> dict:
 
 def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None,
         data_root: Path | None = None, jobs: int = 2, params: dict | None = None,
-        source: Path | None = None, chapters=None) -> Path:
+        source: Path | None = None, chapters=None, with_solutions: bool | None = None) -> Path:
     """Run everything and write the report; returns the path of ``index.html``.
 
     ``params`` go to every notebook that declares them, e.g.
     ``{"normalisation": "history"}`` for chapter 2. ``chapters``: the notebooks to run (names of
-    :data:`NOTEBOOKS`, in order; default :func:`paper_chapters`).
+    :data:`NOTEBOOKS`, in order; default :func:`paper_chapters`). ``with_solutions``: also run the chapters' worked
+    solutions (:mod:`.solutions`); default: in a paper-profile report without ``params`` (the tests run them on
+    the quick report themselves).
     """
     chapters = tuple(chapters) if chapters else paper_chapters(params)
     unknown = [c for c in chapters if c not in NOTEBOOKS]
@@ -339,7 +348,11 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
     (out / "static").mkdir(exist_ok=True)
     shutil.copy(MATHJAX, out / "static" / MATHJAX.name)
     copy_plotly(out / "static")
-    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters, previous)
+    if with_solutions is None:
+        with_solutions = profile == "paper" and not params
+    solved = solutions.wanted(chapters, datasets) if with_solutions else {}
+    runs = _run_parallel(profile, list(datasets), out, data_root, jobs, params, source, chapters, previous, solved)
+    solved_s = runs.pop(SOLUTIONS, {})
     total = time.perf_counter() - started
     commit = git_commit()
     kept = _kept_from(previous, profile, params, chapters)
@@ -354,6 +367,7 @@ def run(profile: str = "paper", datasets=paths.DATASETS, out: Path | None = None
         settings=profiles.resolve(profile).to_dict(), normalisation=(params or {}).get("normalisation", "train"),
         packages=versions(), machine=dict(cpus=os.cpu_count(), platform=platform.platform()),
         warm_default_model_s={ds: runs[ds]["warm_s"] for ds in datasets if runs[ds].get("warm_s") is not None},
+        solutions_s={**kept.get("solutions_s", {}), **solved_s},
         validation_choices={**kept.get("validation_choices", {}),
                             **_validation_choices(out, [ds for ds in datasets if "06_beyond" in runs[ds]["timings"]])},
     )
@@ -426,7 +440,7 @@ def _kept_from(previous: dict, profile: str, params: dict | None, chapters) -> d
         return {}
     made = {ds: {c: previous.get("made", {}).get(ds, {}).get(c, previous.get("commit")) for c in t}
             for ds, t in previous.get("wall_s", {}).items()}
-    return {"wall_s": previous.get("wall_s", {}), "made": made,
+    return {"wall_s": previous.get("wall_s", {}), "made": made, "solutions_s": previous.get("solutions_s", {}),
             "validation_choices": previous.get("validation_choices", {})}
 
 
@@ -438,19 +452,24 @@ def _previous_manifest(out: Path) -> dict:
         return {}
 
 
-def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters, previous=None):
-    """Every dataset's chapters, and the default model chapters 7 and 8 need, as tasks on ``jobs`` worker
+def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapters, previous=None, solved=None):
+    """Every dataset's chapters, the default model chapters 7 and 8 need, and the worked solutions ``solved``
+    ({chapter: dataset}, :mod:`.solutions`; each after its chapter), as tasks on ``jobs`` worker
     processes (:mod:`rlstm_utils.report.schedule`), ordered by the seconds each took in ``previous`` (a
     manifest); ``jobs <= 1``: dataset after dataset in this process."""
     from . import schedule
 
+    solved = solved or {}
     chapters_of = {ds: notebooks_for(ds, chapters) for ds in datasets}
     costs = schedule.costs_from(previous) if (previous or {}).get("profile") == profile else None
-    tasks = schedule.plan(chapters_of, warm_for=("07_surveillance", "08_alerts"), costs=costs)
+    tasks = schedule.plan(chapters_of, warm_for=("07_surveillance", "08_alerts"), costs=costs, solutions=solved)
     jobs = min(jobs, sum(1 for t in tasks.values() if not t.after))  # chains that can run side by side
     if jobs <= 1:          # one chain (one dataset, no chapter 7): in this process, with every core
-        return {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
+        runs = {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
                 for ds in datasets}
+        runs[SOLUTIONS] = {name: solutions.run(name, parameters_for(ds, profile, out, data_root, params), out)
+                           for name, ds in solved.items()}
+        return runs
     cmd = [sys.executable, "-m", "rlstm_utils.report.build", "--serve", "--profile", profile, "--out", str(out)]
     if data_root:
         cmd += ["--data-root", str(data_root)]
@@ -464,6 +483,7 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapt
                      parameters=parameters_for(ds, profile, out, data_root, params)) for ds in datasets}
     if schedule.WARM in done:
         runs[ONCE["07_surveillance"]]["warm_s"] = done[schedule.WARM]["seconds"]
+    runs[SOLUTIONS] = {name: done[SOLUTIONS, name]["seconds"] for name in solved}
     return runs
 
 
@@ -500,7 +520,12 @@ def _serve_tasks(args, out: Path, params) -> int:
     for line in sys.stdin:
         dataset, name = json.loads(line)
         try:
-            if (dataset, name) == schedule.WARM:
+            if dataset == SOLUTIONS:
+                print(f"[solutions] {name} ...", flush=True)
+                seconds = solutions.run(name, parameters_for(solutions.DATASET[name], args.profile, out,
+                                                             args.data_root, params), out)
+                print(f"[solutions] {name} done in {seconds:.1f} s", flush=True)
+            elif (dataset, name) == schedule.WARM:
                 print("[chapter 7] training or loading the default learned model ...", flush=True)
                 seconds = warm_default_model()
                 print(f"[chapter 7] default learned model ready in {seconds:.1f} s", flush=True)

@@ -204,5 +204,20 @@ same (trajectory, t) pairs; networks over {html.escape(str(m['parameters'][m['da
 repeats. The headline metric is the geodesic 3D error (WGS84 East-North-Up), not the
 printed eq. 4, which measures altitude only (chapter 3).</p>
 {''.join(sections)}
+{_solutions(out, m)}
 {_variant(out, m['datasets'])}
 </body></html>"""
+
+
+def _solutions(out: Path, manifest: dict) -> str:
+    """The executed worked solutions (:mod:`.solutions`), a row each, where the report ran them."""
+    rows = "".join(
+        f"<tr><td>{ch}</td><td><a href='solutions/{ch}_solutions.nocode.html'>read</a></td>"
+        f"<td><a href='solutions/{ch}_solutions.html'>with code</a></td>"
+        f"<td><a href='solutions/{ch}_solutions.ipynb'>.ipynb</a></td><td>{s:.1f} s</td></tr>"
+        for ch, s in manifest.get("solutions_s", {}).items() if (out / "solutions" / f"{ch}_solutions.html").exists())
+    if not rows:
+        return ""
+    return ("<h2>Worked solutions to the exercises</h2><p>Each chapter's answers, run after it on this report's data "
+            "and results (quick settings where an answer retrains something).</p><table><tr><th>chapter</th>"
+            f"<th>without code</th><th>with code</th><th>notebook</th><th>wall time</th></tr>{rows}</table>")

@@ -35,7 +35,8 @@ RESULT = "@result "
 WARM = ("warm", "")                # the default learned model of chapter 7 (report.warm_default_model)
 COST = {"01_data_cleaning": 20, "02_normalisation": 10, "03_baselines": 48, "04_rlstm": 60,
         "05_error_analysis": 50, "06_beyond": 90, "07_surveillance": 110, "08_alerts": 120,
-        "warm": 60}
+        "warm": 60, "solutions": 15}
+SOLUTIONS = "solutions"            # a chapter's worked solutions: (SOLUTIONS, chapter), after that chapter
 
 
 @dataclass
@@ -52,19 +53,22 @@ def costs_from(manifest: dict) -> dict:
     out = {(ds, name): float(s) for ds, chapters in manifest.get("wall_s", {}).items() for name, s in chapters.items()}
     for s in manifest.get("warm_default_model_s", {}).values():
         out[WARM] = float(s)
+    for name, s in manifest.get("solutions_s", {}).items():
+        out[SOLUTIONS, name] = float(s)
     return out
 
 
-def plan(chapters_of: dict, warm_for=None, costs: dict | None = None) -> dict:
+def plan(chapters_of: dict, warm_for=None, costs: dict | None = None, solutions: dict | None = None) -> dict:
     """The tasks of a report: ``chapters_of`` {dataset: its chapters in order}; ``warm_for``: the chapter
     or chapters (e.g. ``("07_surveillance", "08_alerts")``) that read none of their dataset's other chapters
     and wait for :data:`WARM` only, or None; ``costs``: {key: seconds} known from an earlier run
-    (:func:`costs_from`), else :data:`COST`. Returns {key: Task}."""
+    (:func:`costs_from`), else :data:`COST`; ``solutions``: {chapter: dataset} whose worked solutions run, each
+    after that chapter of that dataset (when it runs). Returns {key: Task}."""
     costs = costs or {}
     warm_for = {warm_for} if isinstance(warm_for, str) else set(warm_for or ())
 
     def cost(key):
-        return costs.get(key, COST.get(key[1] or key[0], 30.0))
+        return costs.get(key, COST.get(SOLUTIONS if key[0] == SOLUTIONS else key[1] or key[0], 30.0))
 
     tasks = {}
     if any(name in warm_for for chs in chapters_of.values() for name in chs):
@@ -78,6 +82,9 @@ def plan(chapters_of: dict, warm_for=None, costs: dict | None = None) -> dict:
             elif before is not None:
                 t.after.append(before)
             before = (ds, name)
+    for name, ds in (solutions or {}).items():
+        key = (SOLUTIONS, name)
+        tasks[key] = Task(key, cost(key), [(ds, name)] if (ds, name) in tasks else [])
     return tasks
 
 
@@ -188,4 +195,5 @@ def run(tasks: dict, cmd: list, jobs: int, env: dict | None = None) -> dict:
     return done
 
 
-__all__ = ["COST", "RESULT", "WARM", "Task", "costs_from", "order", "plan", "priorities", "run", "simulate"]
+__all__ = ["COST", "RESULT", "SOLUTIONS", "WARM", "Task", "costs_from", "order", "plan", "priorities", "run",
+           "simulate"]

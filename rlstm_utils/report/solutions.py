@@ -1,0 +1,49 @@
+"""The worked solutions (``notebooks/solutions/``) executed in the report, each after its chapter.
+
+A paper-profile report runs each chapter's solutions once, on the dataset its exercises are about (chapter 1's on
+``adsb-real``, the others on ``uav-sim``), with the quick settings where an answer retrains something (a few seconds
+to a minute each), against the report's own data and results folders, which they read and never write. The
+executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises link there.
+"""
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+from ..core import paths
+from .chapters import NOTEBOOKS
+
+FOLDER = "solutions"
+DATASET = {name: "adsb-real" if name == "01_data_cleaning" else "uav-sim" for name in NOTEBOOKS}
+PROFILE = "quick"           # what an answer retrains, it retrains with the quick settings
+LINK = re.compile(r'href="solutions/([\w-]+)\.ipynb"')
+
+
+def source(chapter: str) -> Path:
+    return paths.NOTEBOOKS / FOLDER / f"{chapter}_solutions.ipynb"
+
+
+def wanted(chapters, datasets) -> dict:
+    """{chapter: dataset} of the solutions a report of ``chapters`` on ``datasets`` runs."""
+    return {c: DATASET[c] for c in chapters if DATASET[c] in datasets}
+
+
+def link(html: str) -> str:
+    """A chapter's links to its worked solutions (``solutions/NN_name_solutions.ipynb``, right from the notebooks'
+    folder) pointed at their executed HTML in the report."""
+    return LINK.sub(rf'href="../{FOLDER}/\1.html"', html)
+
+
+def run(chapter: str, parameters: dict, out: Path) -> float:
+    """Execute ``chapter``'s solutions with the dataset's ``parameters`` (its folders; the profile is
+    :data:`PROFILE`) into ``out/solutions/`` and export their HTML; the seconds it took."""
+    from . import build
+
+    tic = time.perf_counter()
+    given = {**parameters, "profile": PROFILE}
+    build.execute(source(chapter), Path(out) / FOLDER / source(chapter).name, given, f"[solutions] {chapter}")
+    return round(time.perf_counter() - tic, 2)
+
+
+__all__ = ["DATASET", "FOLDER", "PROFILE", "link", "run", "source", "wanted"]
