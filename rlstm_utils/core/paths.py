@@ -18,10 +18,12 @@ def shown(path) -> str:
     """``path`` as a reader of this project sees it: relative to the project root when inside it (so an
     executed chapter names no folder of the machine that ran it), else as given."""
     p = Path(path)
-    try:
-        return str(p.resolve().relative_to(PROJECT_ROOT))
-    except ValueError:
-        return str(path)
+    for q in (p.absolute(), p.resolve()):      # a folder linked into the project (data/ in a worktree) stays inside
+        try:
+            return str(q.relative_to(PROJECT_ROOT))
+        except ValueError:
+            pass
+    return str(path)
 
 
 def raw_dir(dataset: str, root: Path | None = None) -> Path:
