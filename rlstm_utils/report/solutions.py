@@ -1,9 +1,11 @@
 """The worked solutions (``notebooks/solutions/``) executed in the report, each after its chapter.
 
 A paper-profile report runs each chapter's solutions once, on the dataset its exercises are about (chapter 1's on
-``adsb-real``, the others on ``uav-sim``), with the quick settings where an answer retrains something (a few seconds
-to a minute each), against the report's own data and results folders, which they read and never write. The
-executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises link there.
+``adsb-real``, the others on ``uav-sim``), against the report's own data and results folders, which they read and
+never write, at the report's profile: an answer that compares with its chapter's run then names that run's settings
+(at another profile it would not). Chapters 6 and 8's answers rerun their chapter's whole study, so they run at the
+quick settings (:data:`QUICK`; they print the settings they ran): 7 to 45 s each, under three minutes of work in
+all. The executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises link there.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from .chapters import NOTEBOOKS
 
 FOLDER = "solutions"
 DATASET = {name: "adsb-real" if name == "01_data_cleaning" else "uav-sim" for name in NOTEBOOKS}
-PROFILE = "quick"           # what an answer retrains, it retrains with the quick settings
+QUICK = {"06_beyond": "quick", "08_alerts": "quick"}   # answers that rerun their chapter's study: the quick settings
 LINK = re.compile(r'href="solutions/([\w-]+)\.ipynb"')
 
 
@@ -36,14 +38,14 @@ def link(html: str) -> str:
 
 
 def run(chapter: str, parameters: dict, out: Path) -> float:
-    """Execute ``chapter``'s solutions with the dataset's ``parameters`` (its folders; the profile is
-    :data:`PROFILE`) into ``out/solutions/`` and export their HTML; the seconds it took."""
+    """Execute ``chapter``'s solutions with the dataset's ``parameters`` (its folders and profile; :data:`QUICK` for
+    chapters 6 and 8) into ``out/solutions/`` and export their HTML; the seconds it took."""
     from . import build
 
     tic = time.perf_counter()
-    given = {**parameters, "profile": PROFILE}
+    given = {**parameters, "profile": QUICK.get(chapter, parameters["profile"])}
     build.execute(source(chapter), Path(out) / FOLDER / source(chapter).name, given, f"[solutions] {chapter}")
     return round(time.perf_counter() - tic, 2)
 
 
-__all__ = ["DATASET", "FOLDER", "PROFILE", "link", "run", "source", "wanted"]
+__all__ = ["DATASET", "FOLDER", "QUICK", "link", "run", "source", "wanted"]
