@@ -89,6 +89,13 @@ def run_notebook(dataset: str, name: str, parameters: dict, out: Path, source: P
     return round(time.perf_counter() - tic, 2)
 
 
+def run_solutions(chapter: str, parameters: dict, out: Path) -> float:
+    """Execute ``chapter``'s worked solutions into ``out/solutions/`` (:func:`.solutions.job`); the seconds it took."""
+    tic = time.perf_counter()
+    execute(*solutions.job(chapter, parameters, out))
+    return round(time.perf_counter() - tic, 2)
+
+
 def execute(path: Path, target: Path, parameters: dict, label: str) -> None:
     """papermill runs ``path`` into ``target`` (in the notebooks' folder, each notebook given the ``parameters`` it
     declares), then its provenance is made relative and its HTML exported. :class:`ReportError` names ``label``
@@ -467,7 +474,7 @@ def _run_parallel(profile, datasets, out, data_root, jobs, params, source, chapt
     if jobs <= 1:          # one chain (one dataset, no chapter 7): in this process, with every core
         runs = {ds: run_dataset(ds, profile, out, data_root, notebooks=chapters, params=params, source=source)
                 for ds in datasets}
-        runs[SOLUTIONS] = {name: solutions.run(name, parameters_for(ds, profile, out, data_root, params), out)
+        runs[SOLUTIONS] = {name: run_solutions(name, parameters_for(ds, profile, out, data_root, params), out)
                            for name, ds in solved.items()}
         return runs
     cmd = [sys.executable, "-m", "rlstm_utils.report.build", "--serve", "--profile", profile, "--out", str(out)]
@@ -522,7 +529,7 @@ def _serve_tasks(args, out: Path, params) -> int:
         try:
             if dataset == SOLUTIONS:
                 print(f"[solutions] {name} ...", flush=True)
-                seconds = solutions.run(name, parameters_for(solutions.DATASET[name], args.profile, out,
+                seconds = run_solutions(name, parameters_for(solutions.DATASET[name], args.profile, out,
                                                              args.data_root, params), out)
                 print(f"[solutions] {name} done in {seconds:.1f} s", flush=True)
             elif (dataset, name) == schedule.WARM:

@@ -10,7 +10,6 @@ all. The executed copies go to ``<out>/solutions/`` with their HTML, and each ch
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 
 from ..core import paths
@@ -37,15 +36,12 @@ def link(html: str) -> str:
     return LINK.sub(rf'href="../{FOLDER}/\1.html"', html)
 
 
-def run(chapter: str, parameters: dict, out: Path) -> float:
-    """Execute ``chapter``'s solutions with the dataset's ``parameters`` (its folders and profile; :data:`QUICK` for
-    chapters 6 and 8) into ``out/solutions/`` and export their HTML; the seconds it took."""
-    from . import build
-
-    tic = time.perf_counter()
+def job(chapter: str, parameters: dict, out: Path) -> tuple[Path, Path, dict, str]:
+    """What running ``chapter``'s solutions with the dataset's ``parameters`` (its folders and profile; :data:`QUICK`
+    for chapters 6 and 8) is: the notebook, its executed copy in ``out/solutions/``, the parameters and the label an
+    error names (:func:`rlstm_utils.report.build.run_solutions` runs it)."""
     given = {**parameters, "profile": QUICK.get(chapter, parameters["profile"])}
-    build.execute(source(chapter), Path(out) / FOLDER / source(chapter).name, given, f"[solutions] {chapter}")
-    return round(time.perf_counter() - tic, 2)
+    return source(chapter), Path(out) / FOLDER / source(chapter).name, given, f"[solutions] {chapter}"
 
 
-__all__ = ["DATASET", "FOLDER", "QUICK", "link", "run", "source", "wanted"]
+__all__ = ["DATASET", "FOLDER", "QUICK", "job", "link", "source", "wanted"]
