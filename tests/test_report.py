@@ -186,7 +186,7 @@ def test_the_committed_report_names_no_folder_of_the_machine_that_built_it():
 
     from rlstm_utils.core import paths
 
-    machine = re.compile(r"(?<![\w.])/(?:work|tmp|home|root|Users|mnt)/[\w.-]")
+    machine = re.compile(r"(?<![\w.])/(?:work|tmp|var|home|root|Users|mnt)/[\w.-]")
     files = [p for p in paths.REPORTS.rglob("*") if p.suffix in (".ipynb", ".html") or p.name == "manifest.json"]
     found = {str(p.relative_to(paths.REPORTS)) for p in files if machine.search(p.read_text(encoding="utf-8"))}
     assert files and not found, f"absolute paths of the building machine in: {sorted(found)[:5]}"
