@@ -116,11 +116,13 @@ def relative(pos: np.ndarray, pairs: np.ndarray, grid=None, frame=None) -> tuple
 def candidate_pairs(xy: np.ndarray, reach: np.ndarray) -> np.ndarray:
     """Pairs (P, 2), i < j, whose current horizontal distance is below ``reach_i + reach_j``, in (i, j) order."""
     parts = list(candidate_chunks(xy, reach, chunk=max(len(xy), 1) ** 2))
-    return _ordered(np.concatenate(parts)) if parts else np.zeros((0, 2), int)
+    pairs = np.concatenate(parts) if parts else np.zeros((0, 2), int)
+    return pairs[pair_order(pairs)]
 
 
-def _ordered(pairs: np.ndarray) -> np.ndarray:
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+def pair_order(pairs: np.ndarray) -> np.ndarray:
+    """The permutation that puts ``pairs`` (P, 2) in (i, j) order, however they were found."""
+    return np.lexsort((pairs[:, 1], pairs[:, 0]))
 
 
 def reach_classes(reach: np.ndarray, least: int = 256) -> list[np.ndarray]:

@@ -61,7 +61,18 @@ from ..core.validate import Rule
 from ..feeds.sbs import Callsign, Parser, Position, Velocity, Zone
 from . import predict, probability
 from .clock import ClockConfig, FeedClock, TickGrid
-from .conflicts import END_OF_INPUT, SCHEMA, STOPPED, AlertBook, AlertConfig, Radius, candidate_chunks, detect, path_at
+from .conflicts import (
+    END_OF_INPUT,
+    SCHEMA,
+    STOPPED,
+    AlertBook,
+    AlertConfig,
+    Radius,
+    candidate_chunks,
+    detect,
+    pair_order,
+    path_at,
+)
 from .tracks import TrackConfig, Tracks
 from .uncertainty import FLOOR_H_M, FLOOR_V_M, Spread, track_scale
 
@@ -485,7 +496,7 @@ class Service:
                 if n_kept > self.max_kept:
                     raise CapacityError(self._too_dense(pos[:, 0, :2], n_kept, now))
             res = _join(parts)
-            order = np.lexsort((res["pairs"][:, 1], res["pairs"][:, 0]))   # the pairs in (i, j) order, however found
+            order = pair_order(res["pairs"])               # the pairs in (i, j) order, however they were found
             res = {k: v[order] for k, v in res.items()}
             pairs = res.pop("pairs")
             if by_probability:
