@@ -89,4 +89,14 @@ def test_study_scores_and_aggregate(tmp_path):
     assert "**cv** at level 0" in scenario_study.findings(agg)
 
 
+def test_the_findings_name_a_detector_that_meets_the_warning_goal_or_say_none_does():
+    row = dict(level=0.0, losses=4, alerted=4, recall=1.0, warning_s_min=6.0, warning_s_median=20.0, alert_encounters=5)
+    scores = pd.DataFrame([dict(row, detector="mix", alerted_by_warning=3, false_alerts=1),
+                           dict(row, detector="kf", alerted_by_warning=4, false_alerts=2)])
+    assert "with the fewest false alerts: **kf** at level 0, 2." in scenario_study.findings(scores)
+    late = scores.assign(alerted_by_warning=[3, 2])
+    assert "No detector alerts every loss at least 15 s ahead. The most in time: **mix** at level 0, 3 of 4" \
+        in scenario_study.findings(late)
+
+
 # The chapter itself runs headless in the quick report (tests/test_report.py), like every chapter.

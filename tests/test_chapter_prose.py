@@ -23,7 +23,7 @@ EVERYWHERE = {"2–3 s": "the paper's broadcast interval (Sec. IV)"}
 ALLOWED = {
     "02": {"0.1 %": "an exercise's hypothetical precision"},
     "03": {t: "eq. 4's constants and the metres per degree the paper's text names" for t in
-           ("114.1", "89.9", "111.1", "111.7", "111.3")},
+           ("114.1", "89.9", "111.1", "111.7", "111.3")} | {"95 %": LEVELS},
     "05": {"0.01": "the paper's learning rate"},
     "06": {"1.3": "the README's final check on held-out real flights (its own run, named there)",
            "2–30 s": "the look-aheads section 6.7 studies"},
@@ -34,7 +34,8 @@ ALLOWED = {
                                   "60–300 m", "100–300 m", "3–10 m", "0–12 m", "1–5 s")},
            **{t: LEVELS for t in ("95 %", "90 %", "92 %", "0.9", "0.1", "10–120 s")},
            **{t: "benchmarks/heldout_check.py's ratios, docs/alerts.md (its own run, named there)"
-              for t in ("1.02", "1.11")}},
+              for t in ("1.02", "1.11")},
+           **{t: "the 90 % points of a 2D and of a 1D Gaussian, constants" for t in ("2.15", "1.64")}},
 }
 
 

@@ -190,3 +190,42 @@ def test_the_committed_report_names_no_folder_of_the_machine_that_built_it():
     files = [p for p in paths.REPORTS.rglob("*") if p.suffix in (".ipynb", ".html") or p.name == "manifest.json"]
     found = {str(p.relative_to(paths.REPORTS)) for p in files if machine.search(p.read_text(encoding="utf-8"))}
     assert files and not found, f"absolute paths of the building machine in: {sorted(found)[:5]}"
+
+
+def _noise(nb_path) -> list:
+    """What a reader should not see in an executed chapter: a progress bar, a stderr stream, a warning."""
+    nb = nbformat.read(nb_path, as_version=4)
+    found = []
+    for i, cell in enumerate(nb.cells):
+        for out in cell.get("outputs", []):
+            text = out.get("text", "") if out.get("output_type") == "stream" else str(out.get("data", {}))
+            if out.get("name") == "stderr":
+                found.append((i, "stderr", text[:80]))
+            elif build.PROGRESS_BAR.search(text) or build.WIDGET in out.get("data", {}):
+                found.append((i, "progress bar", text[:80]))
+            elif "Warning:" in text:
+                found.append((i, "warning", text[:80]))
+    return found
+
+
+def test_an_executed_chapter_shows_no_progress_bar_stderr_or_warning(quick_report):
+    found = {p.name: _noise(p) for p in sorted(quick_report["out"].rglob("*.ipynb"))}
+    assert len(found) > 10 and not any(found.values()), {k: v for k, v in found.items() if v}
+
+
+def test_the_committed_executed_chapters_show_no_progress_bar_stderr_or_warning():
+    """The committed executed chapters too (the report runs them with ``progress = False``); the HTML export
+    would hide a bar, the ``.ipynb`` would not."""
+    pages = sorted(paths.REPORTS.rglob("*.ipynb"))
+    found = {str(p.relative_to(paths.REPORTS)): _noise(p) for p in pages}
+    assert pages and not any(found.values()), {k: v[:2] for k, v in found.items() if v}
+
+
+def test_the_noise_check_sees_a_bar_a_stderr_stream_and_a_warning(tmp_path):
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("", outputs=[
+        nbformat.v4.new_output("stream", name="stdout",
+                               text="\rpretrain lstm:  42%|████      | 42/100 [00:10<00:14,  4.1it/s]"),
+        nbformat.v4.new_output("stream", name="stderr", text="a log line\n"),
+        nbformat.v4.new_output("stream", name="stdout", text="x.py:3: UserWarning: careful\n")])])
+    nbformat.write(nb, tmp_path / "n.ipynb")
+    assert [kind for _, kind, _ in _noise(tmp_path / "n.ipynb")] == ["progress bar", "stderr", "warning"]

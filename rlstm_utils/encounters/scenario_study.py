@@ -162,14 +162,21 @@ def aggregate(scores: pd.DataFrame) -> pd.DataFrame:
 
 def findings(scores: pd.DataFrame, warning_s: float = 15.0) -> str:
     """The :func:`aggregate` table in words (Markdown): per detector and level the recall, the warning
-    and the false alerts; then the detector with the fewest false alerts at the best recall."""
+    and the false alerts; then, of the detectors that alert every loss ``warning_s`` ahead (chapter 7's goal),
+    the one with the fewest false alerts, or, when none does, the one that alerts the most losses in time."""
     lines = [f"* **{r.detector}** at level {r.level:g}: {r.alerted}/{r.losses} losses alerted, "
              f"{r.alerted_by_warning} of them >= {warning_s:g} s ahead (least {r.warning_s_min:.1f} s, median "
              f"{r.warning_s_median:.1f} s); {r.false_alerts} false of {r.alert_encounters} alert encounters"
              for r in scores.itertuples()]
-    best = scores[scores.recall == scores.recall.max()].sort_values("false_alerts").iloc[0]
-    return "\n".join(lines) + (f"\n\nFewest false alerts at the best recall ({best.recall:.0%}): **{best.detector}** "
-                               f"at level {best.level:g}, {best.false_alerts}.")
+    goal = scores[scores.alerted_by_warning == scores.losses]          # every loss alerted warning_s ahead
+    if len(goal):
+        best = goal.sort_values("false_alerts").iloc[0]
+        return "\n".join(lines) + (f"\n\nEvery loss alerted at least {warning_s:g} s ahead, with the fewest false "
+                                   f"alerts: **{best.detector}** at level {best.level:g}, {best.false_alerts}.")
+    best = scores.sort_values(["alerted_by_warning", "false_alerts"], ascending=[False, True]).iloc[0]
+    return "\n".join(lines) + (f"\n\nNo detector alerts every loss at least {warning_s:g} s ahead. The most in time: "
+                               f"**{best.detector}** at level {best.level:g}, {best.alerted_by_warning} of "
+                               f"{best.losses}, with {best.false_alerts} false alerts.")
 
 
 MOTION = ("cv", "ca", "kf", "imm")

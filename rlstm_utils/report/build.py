@@ -66,9 +66,9 @@ def _quiet_imports() -> None:
 def parameters_for(dataset: str, profile: str, out: Path, data_root, params: dict | None = None) -> dict:
     """What the report gives the notebooks of ``dataset`` (each takes the ones it declares). Folders inside
     the project go relative to the notebooks' folder (the kernels' working directory), so an executed
-    chapter names no folder of the machine that built it."""
+    chapter names no folder of the machine that built it; progress bars are off (a bar is noise on a page)."""
     return dict(dataset=dataset, profile=profile, reports_root=_from_notebooks(out),
-                data_root=_from_notebooks(data_root) if data_root else "", **(params or {}))
+                data_root=_from_notebooks(data_root) if data_root else "", progress=False, **(params or {}))
 
 
 def _from_notebooks(folder) -> str:

@@ -4,7 +4,8 @@ NOTEBOOKS = ("01_data_cleaning", "02_normalisation", "03_baselines", "04_rlstm",
              "07_surveillance", "08_alerts")
 # chapters that do not depend on the dataset: run with this one only
 ONCE = {"07_surveillance": "uav-sim", "08_alerts": "uav-sim"}
-RUN_PARAMETERS = ("dataset", "profile", "reports_root", "data_root")   # the report sets these for every notebook
+# what the report sets for every notebook (each takes those it declares)
+RUN_PARAMETERS = ("dataset", "profile", "reports_root", "data_root", "progress")
 
 
 def notebooks_for(dataset: str, notebooks=NOTEBOOKS) -> tuple:

@@ -219,6 +219,6 @@ def _solutions(out: Path, manifest: dict) -> str:
     if not rows:
         return ""
     return ("<h2>Worked solutions to the exercises</h2><p>Each chapter's answers, run after it on this report's data "
-            "and results at its profile (chapters 6 and 8's, which rerun their chapter's study, at the quick settings)."
+            "and results at its profile."
             "</p><table><tr><th>chapter</th>"
             f"<th>without code</th><th>with code</th><th>notebook</th><th>wall time</th></tr>{rows}</table>")

@@ -304,6 +304,16 @@ def ablation(table: pd.DataFrame, title=""):
     return fig
 
 
+def _plain_log_labels(axis) -> None:
+    """A log axis labelled in plain numbers (1,000 not 10³) at 1, 2 and 5 times each power of ten only, so that
+    the labels of a range narrower than a decade do not run into each other."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:,.0f}" if v >= 1 else f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def iterations(table: pd.DataFrame, paper: str | None = None, title="", interval_s: float = 2.0):
     """Mean error against the UAVs one machine follows in real time (log x), one marker per variant with its std
     across repeats as error bar and its name in the legend (no labels on the points to overlap)
@@ -323,6 +333,8 @@ def iterations(table: pd.DataFrame, paper: str | None = None, title="", interval
                     label=f"{r.variant} ({r.iters_per_report:.3g} it./report)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        _plain_log_labels(axis)
     ax.set(xlabel=f"UAVs followed in real time at {interval_s:g} s (log)", ylabel="mean 3D error (m, log), T1..T7",
            title=title)
     ax.grid(True, which="both", alpha=0.3)

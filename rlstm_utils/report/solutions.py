@@ -3,9 +3,10 @@
 A paper-profile report runs each chapter's solutions once, on the dataset its exercises are about (chapter 1's on
 ``adsb-real``, the others on ``uav-sim``), against the report's own data and results folders, which they read and
 never write, at the report's profile: an answer that compares with its chapter's run then names that run's settings
-(at another profile it would not). Chapters 6 and 8's answers rerun their chapter's whole study, so they run at the
-quick settings (:data:`QUICK`; they print the settings they ran): 7 to 45 s each, under three minutes of work in
-all. The executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises link there.
+(at another profile it would not), and an answer that reruns part of its chapter's study (chapters 6 and 8) has
+enough data to show what its exercise asks (at the quick profile a few encounters show nothing): 5 to 65 s each at
+the paper profile. The executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises
+link there.
 """
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ from .chapters import NOTEBOOKS
 
 FOLDER = "solutions"
 DATASET = {name: "adsb-real" if name == "01_data_cleaning" else "uav-sim" for name in NOTEBOOKS}
-QUICK = {"06_beyond": "quick", "08_alerts": "quick"}   # answers that rerun their chapter's study: the quick settings
 LINK = re.compile(r'href="solutions/([\w-]+)\.ipynb"')
 
 
@@ -37,11 +37,10 @@ def link(html: str) -> str:
 
 
 def job(chapter: str, parameters: dict, out: Path) -> tuple[Path, Path, dict, str]:
-    """What running ``chapter``'s solutions with the dataset's ``parameters`` (its folders and profile; :data:`QUICK`
-    for chapters 6 and 8) is: the notebook, its executed copy in ``out/solutions/``, the parameters and the label an
-    error names (:func:`rlstm_utils.report.build.run_solutions` runs it)."""
-    given = {**parameters, "profile": QUICK.get(chapter, parameters["profile"])}
-    return source(chapter), Path(out) / FOLDER / source(chapter).name, given, f"[solutions] {chapter}"
+    """What running ``chapter``'s solutions with the dataset's ``parameters`` (its folders and profile) is: the
+    notebook, its executed copy in ``out/solutions/``, the parameters and the label an error names
+    (:func:`rlstm_utils.report.build.run_solutions` runs it)."""
+    return source(chapter), Path(out) / FOLDER / source(chapter).name, dict(parameters), f"[solutions] {chapter}"
 
 
-__all__ = ["DATASET", "FOLDER", "QUICK", "job", "link", "source", "wanted"]
+__all__ = ["DATASET", "FOLDER", "job", "link", "source", "wanted"]
