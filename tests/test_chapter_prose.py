@@ -25,16 +25,13 @@ ALLOWED = {
     "03": {t: "eq. 4's constants and the metres per degree the paper's text names" for t in
            ("114.1", "89.9", "111.1", "111.7", "111.3")} | {"95 %": LEVELS},
     "05": {"0.01": "the paper's learning rate"},
-    "06": {"1.3": "the README's final check on held-out real flights (its own run, named there)",
-           "2–30 s": "the look-aheads section 6.7 studies"},
+    "06": {"2–30 s": "the look-aheads section 6.7 studies"},
     "07": {**{t: DESIGN for t in ("90–160 m", "35–55 m", "350–500 m", "80–100 m", "0.2", "0–20 m", "0–6 m")},
            "95 %": LEVELS},
     "08": {**{t: DESIGN for t in ("40–120 m", "15–45 s", "80–300 m", "120–200 s", "0–45 m", "55–150 m", "18–45 m",
                                   "150–400 m", "300–1000 m", "80–150 m", "1.5–4 m", "0.2", "55–300 m", "200–600 m",
                                   "60–300 m", "100–300 m", "3–10 m", "0–12 m", "1–5 s")},
            **{t: LEVELS for t in ("95 %", "90 %", "92 %", "0.9", "0.1", "10–120 s")},
-           **{t: "benchmarks/heldout_check.py's ratios, docs/alerts.md (its own run, named there)"
-              for t in ("1.02", "1.11")},
            **{t: "the 90 % points of a 2D and of a 1D Gaussian, constants" for t in ("2.15", "1.64")}},
 }
 

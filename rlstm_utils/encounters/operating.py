@@ -129,13 +129,23 @@ def scores(tables: pd.DataFrame, encounters: int) -> dict:
     return out
 
 
+def _pooled(tables: list) -> pd.DataFrame:
+    """The feeds' tables as one. A feed where nothing alerted has all-NA alert columns; pandas warns that it will
+    stop ignoring those when it picks the result's dtypes, which changes nothing here (they are float either way)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "The behavior of DataFrame concatenation with empty or all-NA", FutureWarning)
+        return pd.concat(tables, ignore_index=True)
+
+
 def sweep(runs, grid=P_GRID, t_req: float = 15.0) -> pd.DataFrame:
     """One row per alert threshold of ``grid`` (``p_clear = p_alert / 4``): :func:`scores` of the alerts
     replayed from ``runs``, a list of (:class:`Recorder` events, truth table) -- several feeds pooled."""
     n = sum(len(truth) for _, truth in runs)
     rows = []
     for p in grid:
-        tables = pd.concat([table(replay(events, p), truth, t_req) for events, truth in runs], ignore_index=True)
+        tables = _pooled([table(replay(events, p), truth, t_req) for events, truth in runs])
         rows.append({"p_alert": p, "p_clear": p / HYSTERESIS, **scores(tables, n)})
     return pd.DataFrame(rows)
 

@@ -11,7 +11,8 @@ import matplotlib.pyplot as plt
 
 from ..encounters.pattern_plots import COLOURS
 
-MORE = {"kf-tuned": "tab:olive", "imm-tuned": "tab:pink", "bluesky-cd": "tab:brown"}
+MORE = {"kf-tuned": "tab:olive", "imm-tuned": "tab:pink", "bluesky-cd": "tab:brown", "lookahead-hindcast": "0.3",
+        "lookahead-no-survey": "tab:cyan", "lookahead-no-survey-hindcast": "darkslateblue"}
 
 
 def _colour(det: str) -> str:
@@ -21,7 +22,8 @@ def _colour(det: str) -> str:
 def intervals(sets: list[dict]):
     """``sets``: :func:`.study.results`' entries. Failed (x) against incorrect alerts (y), each with its interval."""
     n = max(len(sets), 1)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.8), squeeze=False)
+    legend_w = 2.2                                 # inches on the right for the one legend
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + legend_w, 3.8), squeeze=False)
     for ax, res in zip(axes[0], sets):
         for r in res["points"].itertuples():
             ax.errorbar(r.failed, r.incorrect, xerr=[[r.failed - r.failed_lo], [r.failed_hi - r.failed]],
@@ -31,8 +33,12 @@ def intervals(sets: list[dict]):
         ax.set(title=f"{res['label']}\n({losses} losses)", xlabel="failed (missed + late + short)",
                ylabel="incorrect alerts")
         ax.title.set_fontsize(9)
-    axes[0][0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    shown = {}                                     # one legend for every panel's detectors, each named once
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            shown.setdefault(label, handle)
+    fig.tight_layout(rect=(0, 0, 4.2 * n / (4.2 * n + legend_w), 1))
+    fig.legend(list(shown.values()), list(shown), fontsize=7, loc="center right", frameon=False)
     return fig
 
 

@@ -32,7 +32,17 @@ def trajectory_map(df: pd.DataFrame, split: pd.DataFrame | None = None, ax=None,
         ax.legend(loc="best", fontsize=8)
     ax.set_aspect(1 / np.cos(np.radians(df.lat.mean())))
     ax.ticklabel_format(useOffset=False)          # degrees as they are, not "+1.2e2"
+    _few_ticks(ax.xaxis, ax.yaxis)
     return ax
+
+
+def _few_ticks(*axes, n: int = 4) -> None:
+    """At most ``n`` ticks on each axis: degrees written out in full (5 decimals on a small region) would run into
+    each other."""
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in axes:
+        axis.set_major_locator(MaxNLocator(nbins=n))
 
 
 def regions(df: pd.DataFrame, gap_km: float = 100.0) -> list:
@@ -173,6 +183,7 @@ def fig3a(traj: pd.DataFrame, pred: np.ndarray, steps: np.ndarray, title="Predic
     ax.plot(p[:, 1], p[:, 0], np.full(len(p), z0), ".", ms=2, color="tab:red", alpha=0.6, label="GPPTP")
     ax.set(xlabel="longitude (deg)", ylabel="latitude (deg)", zlabel="altitude (m)", title=title)
     ax.ticklabel_format(useOffset=False)
+    _few_ticks(ax.xaxis, ax.yaxis, n=3)
     ax.legend(loc="upper left", fontsize=8)
     return fig
 
@@ -255,11 +266,12 @@ def fig5(per_traj: pd.DataFrame, title="Average prediction error of each test tr
 def latency(step_seconds: np.ndarray, active: np.ndarray, interval_s: float = 2.0, title=""):
     """Wall time of each online step against the broadcast interval."""
     fig, ax = plt.subplots(figsize=(7, 3.4))
-    ax.plot(step_seconds, ".-", label="retrain + predict, all active copies")
+    step = np.arange(1, len(step_seconds) + 1)                # 1: the first prediction, as in Fig. 3b
+    ax.plot(step, step_seconds, ".-", label="retrain + predict, all active copies")
     ax.axhline(interval_s, color="tab:red", ls="--", label=f"broadcast interval {interval_s:g} s")
-    ax.set(xlabel="online step (t - 16)", ylabel="seconds", yscale="log", title=title)
+    ax.set(xlabel="prediction time step (1 = the first prediction)", ylabel="seconds", yscale="log", title=title)
     ax2 = ax.twinx()
-    ax2.plot(active, color="tab:gray", alpha=0.5)
+    ax2.plot(step, active, color="tab:gray", alpha=0.5)
     ax2.set_ylabel("copies in the ensemble", color="tab:gray")
     ax.legend(fontsize=8)
     return fig
