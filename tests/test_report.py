@@ -201,7 +201,7 @@ def _noise(nb_path) -> list:
             text = out.get("text", "") if out.get("output_type") == "stream" else str(out.get("data", {}))
             if out.get("name") == "stderr":
                 found.append((i, "stderr", text[:80]))
-            elif build.PROGRESS_BAR.search(text) or build.WIDGET in out.get("data", {}):
+            elif build.PROGRESS_BAR.search(text):                  # a bar as text, or tqdm's widget (its text/plain)
                 found.append((i, "progress bar", text[:80]))
             elif "Warning:" in text:
                 found.append((i, "warning", text[:80]))
