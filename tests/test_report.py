@@ -209,7 +209,7 @@ def _noise(nb_path) -> list:
 
 
 def test_an_executed_chapter_shows_no_progress_bar_stderr_or_warning(quick_report):
-    found = {p.name: _noise(p) for p in sorted(quick_report["out"].rglob("*.ipynb"))}
+    found = {str(p.relative_to(quick_report["out"])): _noise(p) for p in sorted(quick_report["out"].rglob("*.ipynb"))}
     assert len(found) > 10 and not any(found.values()), {k: v for k, v in found.items() if v}
 
 
