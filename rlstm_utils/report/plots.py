@@ -97,11 +97,14 @@ def region_maps(df: pd.DataFrame, split: pd.DataFrame | None = None, title="", g
 
 
 def trajectories_3d(df: pd.DataFrame, n: int = 12, title=""):
-    """A few trajectories in 3D, local metres around the data's centre."""
+    """A few trajectories of the most populous region (:func:`regions`) in 3D, local metres around their centre:
+    flights hundreds of km apart would shrink to specks in one box."""
     fig = plt.figure(figsize=(6.5, 5))
     ax = fig.add_subplot(projection="3d")
+    shown = regions(df)[0][:n]
+    df = df[df.traj_id.isin(shown)]
     lat0, lon0 = df.lat.mean(), df.lon.mean()
-    for tid in list(dict.fromkeys(df.traj_id))[:n]:
+    for tid in shown:
         g = df[df.traj_id == tid]
         e, nn, _ = geo.geodetic_to_enu(g.lat, g.lon, 0.0, lat0, lon0, 0.0)
         ax.plot(e / 1000, nn / 1000, g.alt, lw=1)
