@@ -105,6 +105,10 @@ def test_replayed_thresholds_write_what_a_run_at_them_writes(drawn, tmp_path):
     curve = operating.sweep([(events, truth)], grid=(0.001, 0.05, 0.5))
     assert curve.losses.iloc[0] == truth.los.sum()
     assert (np.diff(curve.incorrect) <= 0).all()                   # a higher threshold: no more nuisance
+    both = operating.sweep([(events, truth)], grid=(0.001, 0.05, 0.5), t_req=(15.0, 25.0))   # one replay for both
+    for t in (15.0, 25.0):
+        one = operating.sweep([(events, truth)], grid=(0.001, 0.05, 0.5), t_req=t)
+        pd.testing.assert_frame_equal(both[both.t_req_s == t].drop(columns="t_req_s").reset_index(drop=True), one)
 
 
 def test_choose_takes_the_fewest_failures_within_the_nuisance_budget():
@@ -135,3 +139,17 @@ def test_the_lowest_thresholds_replay_what_a_run_at_them_writes(drawn, tmp_path)
         [tuple(r.get(k) for k in keys) for r in direct]
     with pytest.raises(ValueError, match="recorded at 0.00025"):
         operating.replay(events, 0.0002)
+
+
+def test_the_radius_probe_runs_on_the_test_feeds_only(tmp_path, monkeypatch):
+    sets = {"validation": [(tmp_path / "v.sbs", None)], "test": [(tmp_path / "t.sbs", None)]}
+    seen = []
+
+    def record(path, **kw):
+        seen.append((path.name, kw.get("probe", "probability")))
+        return [], [], {"reports": 0}
+
+    monkeypatch.setattr(operating, "record", record)
+    runs, _ = pattern_study.run(sets, list(pattern_study.detectors(("kf",), radius=True)), tmp_path, log=None)
+    assert ("v.sbs", "radius") not in seen and ("t.sbs", "radius") in seen and ("v.sbs", "probability") in seen
+    assert set(runs) == {("validation", "kf"), ("test", "kf"), ("test", "kf bare minima"), ("test", "kf radius 0.9")}

@@ -139,15 +139,21 @@ def _pooled(tables: list) -> pd.DataFrame:
         return pd.concat(tables, ignore_index=True)
 
 
-def sweep(runs, grid=P_GRID, t_req: float = 15.0) -> pd.DataFrame:
+def sweep(runs, grid=P_GRID, t_req: float | tuple = 15.0) -> pd.DataFrame:
     """One row per alert threshold of ``grid`` (``p_clear = p_alert / 4``): :func:`scores` of the alerts
-    replayed from ``runs``, a list of (:class:`Recorder` events, truth table) -- several feeds pooled."""
+    replayed from ``runs``, a list of (:class:`Recorder` events, truth table) -- several feeds pooled.
+    ``t_req`` a tuple: the rows of each required warning in turn, with a column ``t_req_s``; each threshold
+    is replayed once for all of them."""
     n = sum(len(truth) for _, truth in runs)
-    rows = []
+    many = isinstance(t_req, (tuple, list))
+    rows = {t: [] for t in (t_req if many else (t_req,))}
     for p in grid:
-        tables = _pooled([table(replay(events, p), truth, t_req) for events, truth in runs])
-        rows.append({"p_alert": p, "p_clear": p / HYSTERESIS, **scores(tables, n)})
-    return pd.DataFrame(rows)
+        replayed = [(replay(events, p), truth) for events, truth in runs]
+        for t, out in rows.items():
+            tables = _pooled([table(records, truth, t) for records, truth in replayed])
+            extra = {"t_req_s": t} if many else {}
+            out.append({"p_alert": p, "p_clear": p / HYSTERESIS, **scores(tables, n), **extra})
+    return pd.DataFrame([r for out in rows.values() for r in out])
 
 
 def balanced(curve: pd.DataFrame) -> float:

@@ -62,10 +62,13 @@ def detectors(motion=MOTION, learned=None, radius: bool = True):
 
 def run(sets: dict, dets, folder: Path, log=print) -> tuple[dict, pd.DataFrame]:
     """``(set, label) -> [(events or records, truth) per feed]`` and each run's wall time; the radius probe's
-    radii are calibrated into ``folder``."""
+    radii are calibrated into ``folder``. The radius probe has no threshold to choose, so it runs on the sets
+    other than ``validation`` only."""
     out, times = {}, []
     for name, fs in sets.items():
         for label, kw in dets:
+            if name == "validation" and kw.get("probe") == "radius":
+                continue
             runs = []
             for path, truth in fs:
                 t0 = time.perf_counter()
@@ -121,8 +124,9 @@ def evaluate(runs: dict, labels) -> dict:
     a dict of ``curves``, ``chosen`` (label -> threshold), ``budget`` (the Kalman filter's incorrect
     alerts per validation encounter), ``points``, ``patterns`` and ``warnings`` (tables)."""
     probability = [lb for lb in labels if lb not in dict(RADIUS)]
-    curves = pd.concat([operating.sweep(runs[name, lb], t_req=t).assign(set=name, detector=lb, t_req_s=t)
-                        for name in ("validation", "test") for lb in probability for t in T_REQ], ignore_index=True)
+    curves = pd.concat([operating.sweep(runs[name, lb], t_req=T_REQ).assign(set=name, detector=lb)
+                        for name in ("validation", "test") for lb in probability], ignore_index=True)
+    curves = curves[[c for c in curves if c != "t_req_s"] + ["t_req_s"]]
     val = curves[(curves.set == "validation") & (curves.t_req_s == 15.0)]
     kf = val[val.detector == "kf"]
     kf_p = operating.balanced(kf)
@@ -132,8 +136,10 @@ def evaluate(runs: dict, labels) -> dict:
     for lb in labels:
         test = runs["test", lb]
         n = sum(len(tr) for _, tr in test)
+        p = chosen.get(lb)
+        records = [(operating.replay(ev, p) if p is not None else ev, tr) for ev, tr in test]   # once for every t
         for t in T_REQ:
-            tab = tables(test, chosen.get(lb), t)
+            tab = tables(records, None, t)
             rows.append({"detector": lb, "p_alert": chosen.get(lb), "t_req_s": t, **operating.scores(tab, n)})
             if t == T_REQ[0]:
                 pats.append(per_pattern(tab, [tr for _, tr in test]).assign(detector=lb))
