@@ -102,6 +102,8 @@ def test_replayed_thresholds_write_what_a_run_at_them_writes(drawn, tmp_path):
         replayed = operating.replay(events, p_alert, p_clear)
         assert [tuple(r.get(k) for k in keys) for r in replayed] == [tuple(r.get(k) for k in keys) for r in direct]
         assert direct                                              # the comparison is of something
+    assert {e[0] for e in events} == {"observe", "drop", "close_all"}
+    assert operating.load_events(operating.save_events(events, tmp_path / "ev.parquet")) == events   # as recorded
     curve = operating.sweep([(events, truth)], grid=(0.001, 0.05, 0.5))
     assert curve.losses.iloc[0] == truth.los.sum()
     assert (np.diff(curve.incorrect) <= 0).all()                   # a higher threshold: no more nuisance

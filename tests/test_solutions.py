@@ -42,7 +42,7 @@ def test_every_exercise_has_a_worked_solution_and_the_source_has_no_outputs(chap
     assert len(tagged) == 1 and "profile: str" in tagged[0].source and "data_root: str" in tagged[0].source
 
 
-ALONE = ("07_surveillance", "08_alerts")   # their answers read neither the data nor the report folders
+ALONE = ("07_surveillance",)   # its answers read neither the data nor the report folders
 
 
 @pytest.fixture(scope="session")

@@ -80,6 +80,37 @@ def record(sbs_path, predictor: str = "kf", learned=None, calibration=None, prob
     return book.events, list(book.written), summary
 
 
+def save_events(events: list, path) -> Path:
+    """A :class:`Recorder`'s ``events`` as one table (parquet): a row per conflict of each probe (an empty probe:
+    one row without a pair), per track dropped, per final close; :func:`load_events` reads it back."""
+    rows = []
+    for k, (kind, now, payload) in enumerate(events):
+        if kind == "observe":
+            rows += [(k, kind, now, c["a"], c["b"], c["t"], c["probability"], None) for c in payload] or [
+                (k, kind, now, None, None, None, None, None)]
+        else:
+            rows += [(k, kind, now, None, None, None, None, item) for item in payload] or [
+                (k, kind, now, None, None, None, None, None)]
+    table = pd.DataFrame(rows, columns=["event", "kind", "now", "a", "b", "t", "probability", "item"])
+    table.astype({"t": float, "probability": float}).to_parquet(path, index=False)
+    return Path(path)
+
+
+def load_events(path) -> list:
+    """The events :func:`save_events` wrote, as the :class:`Recorder` held them."""
+    table = pd.read_parquet(path)
+    out = []
+    for _, g in table.groupby("event", sort=True):
+        kind, now = g.kind.iloc[0], float(g.now.iloc[0])
+        if kind == "observe":
+            payload = [{"a": a, "b": b, "t": float(t), "probability": None if np.isnan(p) else float(p)}
+                       for a, b, t, p in zip(g.a, g.b, g.t, g.probability) if a is not None]
+        else:
+            payload = [x for x in g["item"] if x is not None]
+        out.append((kind, now, payload))
+    return out
+
+
 def replay(events, p_alert: float, p_clear: float | None = None, config: AlertConfig | None = None) -> list[dict]:
     """The alert records a run with thresholds ``p_alert`` / ``p_clear`` (default ``p_alert / 4``) would have
     written, from a :class:`Recorder`'s ``events`` recorded at thresholds no higher than them (:data:`P_FLOOR`: a
@@ -176,5 +207,5 @@ def choose(curve: pd.DataFrame, incorrect_rate: float | None = None) -> float:
     return float(np.max(best.p_alert))
 
 
-__all__ = ["HYSTERESIS", "P_FLOOR", "P_GRID", "Recorder", "balanced", "choose", "record", "replay", "scores", "sweep",
-           "table"]
+__all__ = ["HYSTERESIS", "P_FLOOR", "P_GRID", "Recorder", "balanced", "choose", "load_events", "record", "replay",
+           "save_events", "scores", "sweep", "table"]

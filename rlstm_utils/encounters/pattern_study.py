@@ -27,7 +27,7 @@ PATTERNS = ("transit", "survey", "orbit", "inspection", "delivery", "hover")
 T_REQ = (15.0, 25.0)
 CLASSES = ("correct", "short", "late", "missed", "incorrect")
 PROFILES = {
-    "paper": dict(per_seed=80, motion=MOTION, learned=True, radius=True),     # the report's time budget
+    "paper": dict(per_seed=60, motion=MOTION, learned=True, radius=True),     # the report's time budget
     "quick": dict(per_seed=4, motion=("cv", "kf"), learned=False, radius=False),
 }
 
@@ -82,6 +82,32 @@ def run(sets: dict, dets, folder: Path, log=print) -> tuple[dict, pd.DataFrame]:
                     log(f"  {name} {label} {path.name}: {times[-1]['wall_s']:.0f} s")
             out[name, label] = runs
     return out, pd.DataFrame(times)
+
+
+def save_recordings(runs: dict, sets: dict, label: str, folder: Path) -> None:
+    """Detector ``label``'s recordings of every set (:func:`run`) and each feed's truth table, beside the feeds in
+    ``folder`` (``<feed>.<label>.events.parquet``, ``<feed>.truth.parquet``), for :func:`recordings`."""
+    for name, fs in sets.items():
+        for (path, truth), (events, _) in zip(fs, runs[name, label]):
+            operating.save_events(events, Path(folder) / f"{path.stem}.{label}.events.parquet")
+            truth.to_parquet(Path(folder) / f"{path.stem}.truth.parquet", index=False)
+
+
+def recordings(folder: Path, label: str) -> tuple[dict, dict]:
+    """``(sets, runs)`` of the validation and test feeds as :func:`feeds` and :func:`run` made them, read back from
+    the files :func:`save_recordings` wrote in ``folder`` (chapter 8 writes the Kalman filter's)."""
+    sets, runs = {}, {}
+    for name in ("validation", "test"):
+        for seed in generator.SEEDS[name]:
+            path = Path(folder) / f"{name}_{seed}.sbs"
+            events = path.with_name(f"{path.stem}.{label}.events.parquet")
+            if not (path.exists() and events.exists()):
+                raise FileNotFoundError(f"no recording of {label!r} for {path.name} in {folder}: run chapter 8 "
+                                        "(notebooks/08_alerts.ipynb) with these folders first")
+            truth = pd.read_parquet(path.with_name(f"{path.stem}.truth.parquet"))
+            sets.setdefault(name, []).append((path, truth))
+            runs.setdefault((name, label), []).append((operating.load_events(events), truth))
+    return sets, runs
 
 
 def tables(runs, p: float | None, t_req: float = 15.0) -> pd.DataFrame:
@@ -193,4 +219,5 @@ def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0, neighbours
 
 
 __all__ = ["CLASSES", "MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "examples",
-           "feeds", "per_pattern", "relative_to_kf", "run", "settings", "tables", "verdict"]
+           "feeds", "per_pattern", "recordings", "relative_to_kf", "run", "save_recordings", "settings", "tables",
+           "verdict"]

@@ -3,10 +3,10 @@
 A paper-profile report runs each chapter's solutions once, on the dataset its exercises are about (chapter 1's on
 ``adsb-real``, the others on ``uav-sim``), against the report's own data and results folders, which they read and
 never write, at the report's profile: an answer that compares with its chapter's run then names that run's settings
-(at another profile it would not), and an answer that reruns part of its chapter's study (chapters 6 and 8) has
-enough data to show what its exercise asks (at the quick profile a few encounters show nothing): 5 to 65 s each at
-the paper profile. The executed copies go to ``<out>/solutions/`` with their HTML, and each chapter's exercises
-link there.
+(at another profile it would not), and an answer that reruns part of its chapter's study (chapter 6, chapter 8's
+exercise 4) has enough data to show what its exercise asks (at the quick profile a few encounters show nothing):
+2 to 70 s each at the paper profile. Chapter 8's answers replay the chapter's own recordings. The executed copies go
+to ``<out>/solutions/`` with their HTML, and each chapter's exercises link there.
 """
 from __future__ import annotations
 
