@@ -51,15 +51,42 @@ def test_each_chapters_worked_solutions_run_after_that_chapter_and_its_page_link
     assert all(solutions.source(c).exists() for c in wanted)
 
 
-def test_the_chosen_order_is_no_worse_than_the_critical_path_and_near_the_bound():
+def test_the_chosen_order_is_near_the_bound():
     tasks = _tasks()
-    critical = schedule.simulate(tasks, schedule.priorities(tasks), 2)
     priority, seconds = schedule.order(tasks, 2)
-    assert seconds == schedule.simulate(tasks, priority, 2) <= critical
+    assert seconds == schedule.simulate(tasks, priority, 2)
     total = sum(t.cost for t in tasks.values())
     assert seconds >= total / 2 and seconds < 1.05 * total / 2     # two workers, nearly never idle
     assert schedule.order(tasks, 2) == (priority, seconds)        # seeded: the same order every time
     assert schedule.simulate(tasks, priority, 1) == pytest.approx(total)
+
+
+# a fresh clone's paper report (2-core AMD EPYC, 2026-12-24): the seconds its committed manifest held (partial
+# reruns with warm caches; no default model to train), and the seconds each task then took
+LAST = {"adsb-real": (14, 10, 43, 79, 34, 61), "uav-sim": (10, 9, 43, 60, 28, 62, 98, 425),
+        "solutions": (12, 2, 18, 40, 14, 71, 15, 54)}
+FRESH = {"adsb-real": (39, 7, 47, 93, 32, 73), "uav-sim": (30, 7, 42, 59, 34, 75, 111, 381),
+         "solutions": (18, 2, 16, 39, 15, 70, 20, 37), "warm": 0}
+
+
+def _report(seconds):
+    from rlstm_utils.report import chapters, solutions
+
+    names = list(chapters.NOTEBOOKS)
+    costs = {(ds if ds != "solutions" else schedule.SOLUTIONS, n): float(s)
+             for ds, row in seconds.items() if ds != "warm" for n, s in zip(names, row)}
+    if "warm" in seconds:
+        costs[schedule.WARM] = float(seconds["warm"])
+    return schedule.plan({"adsb-real": names[:6], "uav-sim": names}, warm_for=("07_surveillance", "08_alerts"),
+                         costs=costs, solutions={n: solutions.DATASET[n] for n in names})
+
+
+def test_an_order_chosen_on_last_runs_seconds_holds_when_they_change():
+    priority, _ = schedule.order(_report(LAST), 2)
+    fresh = _report(FRESH)
+    ran = schedule.simulate(fresh, priority, 2)
+    bound = sum(t.cost for t in fresh.values()) / 2
+    assert ran < 1.03 * bound       # fitted to LAST's exact seconds: 692 s, 1.11x
 
 
 def test_costs_come_from_a_previous_manifest():

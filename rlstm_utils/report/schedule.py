@@ -6,9 +6,9 @@ nothing the others write, are independent, so
 one chain per process leaves a core idle while the longer chain finishes. :func:`plan` makes the
 tasks and their dependencies; :func:`run` keeps ``jobs`` workers busy, each time starting the ready
 task of highest priority. The priorities are those of the best list schedule :func:`order` finds
-when it simulates the tasks with their costs: the critical path (a task's cost plus the longest
-chain waiting for it), or one of a few thousand seeded random orders that finishes sooner (with two
-workers and a few long tasks at the end, the critical path leaves a core idle). Costs are the
+when it simulates the tasks with their costs, each off by up to 30 %: the critical path (a task's cost
+plus the longest chain waiting for it), or one of a few hundred seeded random orders that finishes
+sooner on average. Costs are the
 seconds each task took in the previous report in the same folder (its manifest), else
 :data:`COST`, measured once on a 2-core machine; only the order depends on them.
 
@@ -118,18 +118,30 @@ def simulate(tasks: dict, priority: dict, jobs: int) -> float:
     return now
 
 
-def order(tasks: dict, jobs: int, tries: int = 2000, seed: int = 0) -> tuple[dict, float]:
-    """``(priority, simulated seconds)``: the critical path's priorities, or the seeded random ones
-    whose simulated schedule (:func:`simulate`) finishes first."""
-    best = priorities(tasks)
-    best_s = simulate(tasks, best, jobs)
+def order(tasks: dict, jobs: int, tries: int = 300, seed: int = 0, noise: float = 0.3,
+          draws: int = 8) -> tuple[dict, float]:
+    """``(priority, simulated seconds)``: the critical path's priorities, or the seeded random ones whose
+    schedule (:func:`simulate`) finishes first on average over ``draws`` copies of the tasks, each task's cost
+    off by a factor drawn in [1 - ``noise``, 1 + ``noise``]. Costs are last run's seconds, and a task's seconds
+    move by tens of per cent between runs and hours: an order fitted to the exact costs packs the last tasks
+    tightly and is the first to leave a core idle when they change (replayed with the seconds a fresh clone's
+    report then took, such an order ran 692 s where two busy workers need 624 s; this one 626 s,
+    ``tests/test_schedule.py``). The seconds are those of the chosen order on the costs as given."""
     rng = random.Random(seed)
+    copies = [{k: Task(t.key, t.cost * rng.uniform(1 - noise, 1 + noise), t.after) for k, t in tasks.items()}
+              for _ in range(draws)]
+
+    def expected(priority):
+        return sum(simulate(c, priority, jobs) for c in copies) / draws
+
+    best = priorities(tasks)
+    best_s = expected(best)
     for _ in range(tries):
         p = {k: rng.random() for k in tasks}
-        s = simulate(tasks, p, jobs)
+        s = expected(p)
         if s < best_s - 1e-9:
             best, best_s = p, s
-    return best, best_s
+    return best, simulate(tasks, best, jobs)
 
 
 class _Worker:
