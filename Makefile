@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PROFILE ?= paper
 
-.PHONY: report report-history test test-suite test-no-native test-heavy benchmark nodes lab clean
+.PHONY: report report-history test test-suite test-no-native test-heavy test-heavy-suite benchmark nodes lab clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,20 +23,21 @@ report-history: $(STAMP)  ## the variant with per-trajectory (history) normalisa
 		--out reports/history --data-root data/history
 	$(BIN)/python -m rlstm_utils index --out reports
 
-# the suite on two workers and, beside it, the no-compiler subset in one process (25 s of one core when it ran
-# after the suite; beside it, it shares the cores with the suite's workers); each one's output is printed when
-# it ends
-test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile), and training without a compiler
+test: $(STAMP)  ## lint, unit tests + every notebook headless (quick profile)
 	$(BIN)/ruff check .
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-suite test-no-native
+	$(MAKE) --no-print-directory test-suite
 
 # a module's tests, and those that read the quick report, stay on one worker; tests/conftest.py orders the
 # groups longest first, and --no-loadscope-reorder keeps that order (xdist's own puts the largest counts first)
 test-suite: $(STAMP)  ## unit tests + every notebook headless (quick profile), on two workers
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder -m "not heavy"
 
-# what make test leaves out to stay within five minutes (pyproject.toml's `heavy` marker); CI runs it after make test
-test-heavy: $(STAMP)  ## faults injected into real processes, deployments started twice, the worked solutions
+# what make test leaves out to stay within five minutes (pyproject.toml's `heavy` marker, and training without a
+# compiler beside it); CI runs it after make test; each one's output is printed when it ends
+test-heavy: $(STAMP)  ## faults injected into real processes, deployments started twice, the worked solutions, no cc
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-heavy-suite test-no-native
+
+test-heavy-suite: $(STAMP)
 	$(BIN)/python -m pytest -n 2 --dist loadgroup --no-loadscope-reorder -m heavy
 
 # one torch thread: these models are tiny, and on a busy 2-core machine torch's spinning OpenMP threads

@@ -288,6 +288,7 @@ def test_unit_mistake_ends_with_the_hint(ck, tmp_path, capsys):
 
 # -- clean interrupts -----------------------------------------------------------------------------------
 
+@pytest.mark.heavy
 @pytest.mark.slow
 def test_sigterm_during_evaluate(ck, tmp_path):
     big = simulate.simulate(n_trajectories=12, seed=5)

@@ -29,6 +29,7 @@ def test_a_compiler_that_writes_a_broken_library_is_not_cached(fresh, monkeypatc
     assert not list((fresh / "cache").glob("kernels-*"))
 
 
+@pytest.mark.heavy
 def test_a_cached_library_cut_short_is_removed_and_the_fast_path_used(fresh, caplog):
     target = native.built_path("portable")
     target.parent.mkdir(parents=True)

@@ -87,7 +87,8 @@ def test_a_node_made_again_from_its_snapshot_goes_on_as_if_nothing_happened():
         other.restore(nodes["0-0"].snapshot())
 
 
-@pytest.mark.parametrize("cuts", [("", ""), ("0", "0")], ids=["1 node", "4 nodes"])   # 2 nodes: the motion models' test
+@pytest.mark.parametrize("cuts", [pytest.param(("", ""), id="1 node"),     # 2 nodes: the motion models' test
+                                  pytest.param(("0", "0"), id="4 nodes", marks=pytest.mark.heavy)])   # make test-heavy
 def test_nodes_with_the_look_ahead_network_raise_exactly_the_alerts_of_one_service(cuts):
     ref = nodefeed.single(learned=True)
     assert any("lookahead" in r["predictor"] for r in ref)

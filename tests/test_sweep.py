@@ -106,6 +106,7 @@ def test_a_setting_of_a_sweep_is_evaluate_alone(sim, in_process, tmp_path):
     assert np.isnan(spread.loc["cv", "j3d_geodesic_m_repeat_std"])
 
 
+@pytest.mark.heavy
 @pytest.mark.slow
 def test_a_sweep_on_a_cluster_is_the_sweep_in_process(sim, in_process, tmp_path, monkeypatch):
     """Submitted two tasks at a time (the window of 4 per worker, narrowed), as results come back."""
