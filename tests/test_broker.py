@@ -444,6 +444,7 @@ def test_the_broker_killed_for_good_stops_the_router_after_its_give_up_time(serv
     assert "never retrieved" not in caplog.text
 
 
+@pytest.mark.heavy
 @pytest.mark.slow
 def test_nodes_local_starts_broker_router_nodes_and_alerts_as_a_user_would_and_checks_them(tools, tmp_path, capsys,
                                                                                           monkeypatch):

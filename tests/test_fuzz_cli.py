@@ -231,6 +231,7 @@ def test_every_bad_option_is_one_line_and_a_non_zero_exit(ck, tmp_path, capsys):
     assert not (tmp_path / "o" / "summary.csv").exists()
 
 
+@pytest.mark.heavy
 @pytest.mark.slow
 def test_bad_options_through_the_real_command_line(ck, tmp_path):
     """A sample of the table through ``python -m rlstm_utils`` (a process each, ~2 s)."""

@@ -295,6 +295,7 @@ def test_a_last_line_cut_mid_longitude_is_counted_as_truncated_not_parsed(enc, t
     assert len(list(feed.replay(path, counts=counts))) == len(enc["records"]) and not counts
 
 
+@pytest.mark.heavy
 def test_a_calibration_file_that_cannot_be_written_is_one_error(enc, tmp_path, monkeypatch, capsys):
     import errno
 
