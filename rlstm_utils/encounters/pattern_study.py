@@ -27,7 +27,7 @@ PATTERNS = ("transit", "survey", "orbit", "inspection", "delivery", "hover")
 T_REQ = (15.0, 25.0)
 CLASSES = ("correct", "short", "late", "missed", "incorrect")
 PROFILES = {
-    "paper": dict(per_seed=60, motion=MOTION, learned=True, radius=True),     # the report's time budget
+    "paper": dict(per_seed=45, motion=MOTION, learned=True, radius=True),     # the report's time budget
     "quick": dict(per_seed=4, motion=("cv", "kf"), learned=False, radius=False),
 }
 
