@@ -94,11 +94,10 @@ def test_replayed_thresholds_write_what_a_run_at_them_writes(drawn, tmp_path):
     df, truth, _ = drawn
     path = tmp_path / "enc.sbs"
     sbs.write_sbs(df, path)
-    cal = tmp_path / "radius_cv.json"
-    events, _, _ = operating.record(path, "cv", calibration=cal)
+    events, _, _ = operating.record(path, "cv")
     keys = ("t", "a", "b", "state", "id", "reason")
     for p_alert, p_clear in ((0.3, 0.01),):        # p_clear: a probability rounded to it is not at it
-        _, direct, _ = operating.record(path, "cv", calibration=cal, p_alert=p_alert, p_clear=p_clear)
+        _, direct, _ = operating.record(path, "cv", p_alert=p_alert, p_clear=p_clear)
         replayed = operating.replay(events, p_alert, p_clear)
         assert [tuple(r.get(k) for k in keys) for r in replayed] == [tuple(r.get(k) for k in keys) for r in direct]
         assert direct                                              # the comparison is of something
