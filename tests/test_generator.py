@@ -154,3 +154,25 @@ def test_the_radius_probe_runs_on_the_test_feeds_only(tmp_path, monkeypatch):
     runs, _ = pattern_study.run(sets, list(pattern_study.detectors(("kf",), radius=True)), tmp_path, log=None)
     assert ("v.sbs", "radius") not in seen and ("t.sbs", "radius") in seen and ("v.sbs", "probability") in seen
     assert set(runs) == {("validation", "kf"), ("test", "kf"), ("test", "kf bare minima"), ("test", "kf radius 0.9")}
+
+
+def test_a_detectors_recordings_come_back_as_they_were_saved_and_missing_ones_say_what_to_run(tmp_path):
+    events = [("observe", 10.0, [{"a": "AAAAAA", "b": "BBBBBB", "t": 9.5, "probability": 0.03}]),
+              ("observe", 11.0, []), ("drop", 12.0, ["AAAAAA"]), ("close_all", 13.0, [])]
+    sets, runs = {}, {}
+    for name in ("validation", "test"):
+        for k, seed in enumerate(em.SEEDS[name]):
+            path = tmp_path / f"{name}_{seed}.sbs"
+            path.write_text("")
+            truth = pd.DataFrame({"a_hex": ["AAAAAA"], "b_hex": ["BBBBBB"], "los": [bool(k)]})
+            sets.setdefault(name, []).append((path, truth))
+            runs.setdefault((name, "kf"), []).append((events[k:], truth))
+    pattern_study.save_recordings(runs, sets, "kf", tmp_path)
+    back_sets, back_runs = pattern_study.recordings(tmp_path, "kf")
+    assert [p for p, _ in back_sets["test"]] == [p for p, _ in sets["test"]]
+    for key, feeds in runs.items():
+        for (ev, truth), (ev2, truth2) in zip(feeds, back_runs[key]):
+            assert ev2 == ev
+            pd.testing.assert_frame_equal(truth2, truth)
+    with pytest.raises(FileNotFoundError, match="run chapter 8"):
+        pattern_study.recordings(tmp_path, "imm")
