@@ -86,11 +86,10 @@ def save_events(events: list, path) -> Path:
     rows = []
     for k, (kind, now, payload) in enumerate(events):
         if kind == "observe":
-            rows += [(k, kind, now, c["a"], c["b"], c["t"], c["probability"], None) for c in payload] or [
-                (k, kind, now, None, None, None, None, None)]
+            part = [(k, kind, now, c["a"], c["b"], c["t"], c["probability"], None) for c in payload]
         else:
-            rows += [(k, kind, now, None, None, None, None, item) for item in payload] or [
-                (k, kind, now, None, None, None, None, None)]
+            part = [(k, kind, now, None, None, None, None, item) for item in payload]
+        rows += part or [(k, kind, now, None, None, None, None, None)]
     table = pd.DataFrame(rows, columns=["event", "kind", "now", "a", "b", "t", "probability", "item"])
     table.astype({"t": float, "probability": float}).to_parquet(path, index=False)
     return Path(path)

@@ -43,10 +43,15 @@ def feeds(name: str, per_seed: int, folder: Path, paths: dict | None = None) -> 
     out = []
     for seed in generator.SEEDS[name]:
         df, truth = generator.draw(per_seed, seed, paths=paths)
-        path = Path(folder) / f"{name}_{seed}.sbs"
+        path = feed_path(folder, name, seed)
         sbs.write_sbs(df, path)
         out.append((path, truth))
     return out
+
+
+def feed_path(folder: Path, name: str, seed: int) -> Path:
+    """Where :func:`feeds` writes set ``name``'s feed of ``seed``."""
+    return Path(folder) / f"{name}_{seed}.sbs"
 
 
 def detectors(motion=MOTION, learned=None, radius: bool = True):
@@ -99,7 +104,7 @@ def recordings(folder: Path, label: str) -> tuple[dict, dict]:
     sets, runs = {}, {}
     for name in ("validation", "test"):
         for seed in generator.SEEDS[name]:
-            path = Path(folder) / f"{name}_{seed}.sbs"
+            path = feed_path(folder, name, seed)
             events = path.with_name(f"{path.stem}.{label}.events.parquet")
             if not (path.exists() and events.exists()):
                 raise FileNotFoundError(f"no recording of {label!r} for {path.name} in {folder}: run chapter 8 "
@@ -111,8 +116,8 @@ def recordings(folder: Path, label: str) -> tuple[dict, dict]:
 
 
 def tables(runs, p: float | None, t_req: float = 15.0) -> pd.DataFrame:
-    """The encounters of ``runs`` classified (:func:`.operating.table`) at threshold ``p`` (None: the
-    radius probe's own records)."""
+    """The encounters of ``runs`` classified (:func:`.operating.table`) at threshold ``p`` (None: ``runs`` hold
+    alert records already, the radius probe's own or replayed ones)."""
     return pd.concat([operating.table(operating.replay(ev, p) if p is not None else ev, tr, t_req)
                       for ev, tr in runs], ignore_index=True)
 
@@ -219,5 +224,5 @@ def verdict(points: pd.DataFrame, budget: float, t_req: float = 15.0, neighbours
 
 
 __all__ = ["CLASSES", "MOTION", "PATTERNS", "PROFILES", "RADIUS", "T_REQ", "detectors", "evaluate", "examples",
-           "feeds", "per_pattern", "recordings", "relative_to_kf", "run", "save_recordings", "settings", "tables",
-           "verdict"]
+           "feed_path", "feeds", "per_pattern", "recordings", "relative_to_kf", "run", "save_recordings", "settings",
+           "tables", "verdict"]
